@@ -1,0 +1,31 @@
+"""PRIMAS core: pure-Python motion-capture maths and file formats (never imports bpy).
+
+Inside Blender this package is ``bl_ext.<repo>.primas.core``; in tests and on the command
+line it is ``core``. It therefore keeps no module-level mutable state and uses only
+relative imports.
+"""
+
+from .camera import Camera, CameraSet
+from .errors import (
+    CalibrationError,
+    FileFormatError,
+    ImageError,
+    InputError,
+    PrimasError,
+    ProtocolError,
+    ReconstructionError,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Camera",
+    "CameraSet",
+    "CalibrationError",
+    "FileFormatError",
+    "ImageError",
+    "InputError",
+    "PrimasError",
+    "ProtocolError",
+    "ReconstructionError",
+]
