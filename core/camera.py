@@ -102,23 +102,24 @@ def undistort_normalized(xyd: np.ndarray, dist: np.ndarray, iterations: int = 12
         return xyd.copy()
     x = xyd[:, 0].copy()
     y = xyd[:, 1].copy()
-    for _ in range(iterations):
-        r2 = x * x + y * y
-        q = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        dq = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # dq/d(r2)
-        fx = x * q + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x) - xyd[:, 0]
-        fy = y * q + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y - xyd[:, 1]
-        j11 = q + 2.0 * x * x * dq + 2.0 * p1 * y + 6.0 * p2 * x
-        j12 = 2.0 * x * y * dq + 2.0 * p1 * x + 2.0 * p2 * y
-        j21 = 2.0 * x * y * dq + 2.0 * p1 * x + 2.0 * p2 * y
-        j22 = q + 2.0 * y * y * dq + 6.0 * p1 * y + 2.0 * p2 * x
-        det = j11 * j22 - j12 * j21
-        with np.errstate(divide="ignore", invalid="ignore"):
+    # Far outside the invertible region Newton may overflow; such points end up NaN below.
+    with np.errstate(all="ignore"):
+        for _ in range(iterations):
+            r2 = x * x + y * y
+            q = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            dq = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # dq/d(r2)
+            fx = x * q + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x) - xyd[:, 0]
+            fy = y * q + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y - xyd[:, 1]
+            j11 = q + 2.0 * x * x * dq + 2.0 * p1 * y + 6.0 * p2 * x
+            j12 = 2.0 * x * y * dq + 2.0 * p1 * x + 2.0 * p2 * y
+            j21 = 2.0 * x * y * dq + 2.0 * p1 * x + 2.0 * p2 * y
+            j22 = q + 2.0 * y * y * dq + 6.0 * p1 * y + 2.0 * p2 * x
+            det = j11 * j22 - j12 * j21
             x = x - (j22 * fx - j12 * fy) / det
             y = y - (j11 * fy - j21 * fx) / det
-    out = np.column_stack([x, y])
-    back = distort_normalized(out, np.asarray(dist))
-    bad = ~np.all(np.abs(back - xyd) < 1e-9 * (1.0 + np.abs(xyd)), axis=1)
+        out = np.column_stack([x, y])
+        back = distort_normalized(out, np.asarray(dist))
+        bad = ~np.all(np.abs(back - xyd) < 1e-9 * (1.0 + np.abs(xyd)), axis=1)
     out[bad] = np.nan
     return out
 
@@ -153,6 +154,11 @@ class Camera:
         K = np.array(self.K, dtype=np.float64)
         if K.shape != (3, 3):
             raise InputError(f"camera {self.name!r}: K must be 3x3; got shape {K.shape}")
+        if K[1, 0] != 0 or np.any(K[2] != (0.0, 0.0, 1.0)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise InputError(
+                f"camera {self.name!r}: K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with "
+                f"fx, fy > 0; got {K.tolist()}"
+            )
         dist = np.zeros(5)
         d = np.asarray(self.dist, dtype=np.float64).ravel()
         if d.size > 5:
@@ -168,7 +174,14 @@ class Camera:
             raise InputError(f"camera {self.name!r}: R must be 3x3; got shape {R.shape}")
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise InputError(f"camera {self.name!r}: R is not a rotation matrix")
-        t = np.array(self.t, dtype=np.float64).reshape(3)
+        t = np.array(self.t, dtype=np.float64)
+        if t.size != 3:
+            raise InputError(f"camera {self.name!r}: t must have shape (3,); got shape {t.shape}")
+        t = t.reshape(3)
+        if np.shape(self.size) != (2,):
+            raise InputError(
+                f"camera {self.name!r}: size must be (width, height); got {self.size!r}"
+            )
         size = (int(self.size[0]), int(self.size[1]))
         if size[0] <= 0 or size[1] <= 0:
             raise InputError(f"camera {self.name!r}: image size must be positive; got {size}")
@@ -206,9 +219,18 @@ class Camera:
 
     # --- projection -----------------------------------------------------------------------
     def project(self, X) -> np.ndarray:
-        """Project world points ``(N, 3)`` to raw (distorted) pixels ``(N, 2)``.
+        """Project world points to raw (distorted) pixels, as :func:`cv2.projectPoints`.
 
-        Points at or behind the camera (``Z_c <= 0``) give NaN.
+        Parameters
+        ----------
+        X : (N, 3) or (3,) array_like
+            World points in metres.
+
+        Returns
+        -------
+        (N, 2) float64
+            Pixel coordinates (OpenCV convention). Points at or behind the camera
+            (``Z_c <= 0``) give NaN.
         """
         X = _points(X, 3, "X")
         Xc = X @ self.R.T + self.t
@@ -223,7 +245,19 @@ class Camera:
         return np.column_stack([u, v])
 
     def normalize(self, uv) -> np.ndarray:
-        """Raw pixels ``(N, 2)`` → undistorted normalised coordinates ``(N, 2)``."""
+        """Raw pixels → undistorted normalised coordinates ``(X_c/Z_c, Y_c/Z_c)``.
+
+        Parameters
+        ----------
+        uv : (N, 2) or (2,) array_like
+            Raw (distorted) pixel coordinates.
+
+        Returns
+        -------
+        (N, 2) float64
+            The inverse of :meth:`project` up to depth; NaN where the distortion cannot be
+            inverted (see :func:`undistort_normalized`).
+        """
         uv = _points(uv, 2, "uv")
         K = self.K
         y = (uv[:, 1] - K[1, 2]) / K[1, 1]
@@ -231,7 +265,18 @@ class Camera:
         return undistort_normalized(np.column_stack([x, y]), self.dist)
 
     def undistort(self, uv) -> np.ndarray:
-        """Raw pixels ``(N, 2)`` → ideal pinhole pixels ``(N, 2)`` with the same ``K``."""
+        """Raw pixels → ideal (distortion-free) pinhole pixels with the same ``K``.
+
+        Parameters
+        ----------
+        uv : (N, 2) or (2,) array_like
+            Raw (distorted) pixel coordinates.
+
+        Returns
+        -------
+        (N, 2) float64
+            ``K @ (x, y, 1)`` of :meth:`normalize`; NaN where it is NaN.
+        """
         xy = self.normalize(uv)
         K = self.K
         return np.column_stack(
