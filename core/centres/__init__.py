@@ -1,0 +1,320 @@
+"""Marker centre estimation: from a camera image to sub-pixel marker centres.
+
+:func:`detect_markers` runs the marker processor of the paper (sections 2–3): the
+comparator threshold splits each line into run-length segments, segments are grouped into
+blobs (marker images), optional filters drop what is not a marker, and one *centre
+estimator*, chosen by name, turns each blob into a sub-pixel centre plus quality figures.
+
+Estimators (see :data:`ESTIMATORS`)
+-----------------------------------
+Binary (1-bit, from the segments alone): ``centroid`` (equation (1)), ``circle``,
+``bewri``, ``ring``. Grey-scale (from the selected grey values): ``weighted``,
+``weighted-boundary``, ``interpolated``, ``interpolated-rows``, ``model``.
+
+Adding an estimator is one function ``f(ctx: BlobContext) -> (xy, quality)`` in a module
+of this package and one line in :data:`ESTIMATORS`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from ..image import GreyImage, as_grey
+from ..segments import Segments, find_segments
+from ..selection import SELECTION_MODES, BlobPixels, bytes_per_frame, select_pixels
+
+__all__ = ["ESTIMATORS", "BlobContext", "MarkerImages", "detect_markers", "estimator_names"]
+
+#: name → "module:function" of every centre estimator (resolved on first use).
+ESTIMATORS = {
+    "centroid": "binary:centroid",
+    "circle": "binary:circle_fit",
+    "bewri": "binary:bewri",
+    "ring": "binary:ring_fit",
+    "weighted": "grey:weighted",
+    "weighted-boundary": "grey:weighted_boundary",
+    "interpolated": "grey:interpolated",
+    "interpolated-rows": "grey:interpolated_rows",
+    "model": "model:model_fit",
+}
+
+#: Estimators that use only the binary image (the segments).
+BINARY_ESTIMATORS = ("centroid", "circle", "bewri", "ring")
+
+
+def estimator_names() -> list[str]:
+    """Names accepted by ``detect_markers(method=...)``."""
+    return list(ESTIMATORS)
+
+
+def _resolve(method: str):
+    try:
+        target = ESTIMATORS[method]
+    except KeyError:
+        raise InputError(
+            f"unknown centre estimator {method!r}; choose one of: {', '.join(ESTIMATORS)}"
+        ) from None
+    module_name, func_name = target.split(":")
+    module = importlib.import_module(f"{__name__}.{module_name}")
+    return getattr(module, func_name)
+
+
+@dataclass(eq=False)
+class BlobContext:
+    """Everything an estimator may use for one image; grey pixels are gathered on demand.
+
+    Attributes
+    ----------
+    image : GreyImage
+    segments : Segments
+        Comparator segments of the blobs to estimate (after filtering).
+    threshold : float
+        Comparator level (raw counts).
+    selection_level : float
+        Low level for the grey-value selection (raw counts).
+    selection : str
+        Data-selector mode (see :mod:`core.selection`).
+    background : float or None
+        Known background level (raw counts), or None to estimate it per blob.
+    options : dict
+        Estimator-specific keyword options.
+    """
+
+    image: GreyImage
+    segments: Segments
+    threshold: float
+    selection_level: float
+    selection: str = "neighbours"
+    background: float | None = None
+    options: dict = field(default_factory=dict)
+    _pixels: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def n_blobs(self) -> int:
+        return self.segments.n_blobs
+
+    def pixels(self, mode: str | None = None) -> BlobPixels:
+        """Selected grey pixels of every blob (cached per mode)."""
+        mode = mode or self.selection
+        if mode not in self._pixels:
+            self._pixels[mode] = select_pixels(
+                self.image.data,
+                self.segments,
+                level=self.selection_level,
+                mode=mode,
+                background=self.background,
+            )
+        return self._pixels[mode]
+
+
+@dataclass(frozen=True, eq=False)
+class MarkerImages:
+    """The marker images found in one camera image.
+
+    Attributes
+    ----------
+    xy : (N, 2) float64
+        Sub-pixel centres (x right, y down, centre of the top-left pixel at (0, 0)).
+    quality : dict of str → (N,) ndarray
+        Per-marker figures: always ``area`` (pixels above threshold), ``radius``
+        (``sqrt(area/π)``), ``border`` (blob touches the image edge); estimators add their
+        own (e.g. ``circularity``, ``distortion``, ``residual``).
+    method : str
+    threshold : float
+    shape : (int, int)
+        Image ``(H, W)``.
+    bytes_per_frame : int
+        Data volume of the segments (and selected grey values, for grey estimators).
+    notes : tuple of str
+        Why markers were dropped or nothing was found, for the user.
+    """
+
+    xy: np.ndarray
+    quality: dict
+    method: str
+    threshold: float
+    shape: tuple[int, int]
+    bytes_per_frame: int = 0
+    notes: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+
+def _empty(method, threshold, shape, notes):
+    q = {"area": np.zeros(0, np.int64), "radius": np.zeros(0), "border": np.zeros(0, bool)}
+    return MarkerImages(np.zeros((0, 2)), q, method, float(threshold), shape, 0, tuple(notes))
+
+
+def detect_markers(
+    image,
+    *,
+    threshold: float | None = None,
+    method: str = "interpolated",
+    selection: str = "neighbours",
+    selection_level: float | None = None,
+    background: float | None = None,
+    bits: int | None = None,
+    min_area: int = 1,
+    max_area: int | None = None,
+    min_circularity: float | None = None,
+    mask=None,
+    drop_border: bool = False,
+    **options,
+) -> MarkerImages:
+    """Find the marker images in a camera image and estimate their centres.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, 3) array_like
+        uint8/uint16/bool/float grey or colour image (see :func:`core.image.as_grey`).
+    threshold : float, optional
+        Comparator level in the image's raw counts; a pixel is part of a blob when its
+        value is above it. Default: half of the image's maximum.
+    method : str
+        Centre estimator, one of :data:`ESTIMATORS`.
+    selection : {"above", "neighbours", "boundary"}
+        Data-selector mode for the grey estimators (:mod:`core.selection`).
+    selection_level : float, optional
+        Low level for selecting grey values, raw counts. Default: a quarter of the way
+        from the background (given, or the image minimum) to the threshold, so that
+        partly covered edge pixels are kept.
+    background : float, optional
+        Known background level (raw counts); default: estimated per blob.
+    bits : int, optional
+        Signal bit depth of integer images (see :func:`core.image.as_grey`).
+    min_area, max_area : int, optional
+        Blob size limits in pixels above threshold.
+    min_circularity : float, optional
+        Drop markers whose ``circularity`` quality (1 for a perfect disk) is below this.
+    mask : StaticMask or (H, W) bool array, optional
+        Pixels of static reflections; blobs that overlap them are dropped.
+    drop_border : bool
+        Drop blobs that touch the image edge (their centres are biased).
+    **options
+        Estimator-specific options (e.g. ``crossing_level`` for ``interpolated``).
+
+    Returns
+    -------
+    MarkerImages
+    """
+    grey = as_grey(image, bits=bits)
+    data = grey.data
+    if selection not in SELECTION_MODES:
+        raise InputError(f"selection must be one of {SELECTION_MODES}; got {selection!r}")
+    estimate = _resolve(method)
+    lo, hi = float(data.min()), float(data.max())
+    if threshold is None:
+        if hi <= 0:
+            return _empty(method, 0.0, data.shape, ["the image is black: no markers"])
+        threshold = 0.5 * hi
+    threshold = float(threshold)
+    if not np.isfinite(threshold):
+        raise InputError(f"threshold must be a finite number; got {threshold}")
+    if lo == hi and lo > threshold:
+        return _empty(
+            method, threshold, data.shape,
+            [f"every pixel is {lo:g}, above the threshold {threshold:g}: the image is "
+             "saturated or the threshold too low; reduce exposure or raise the threshold"],
+        )
+    notes: list[str] = []
+    segments = find_segments(data, threshold)
+    segments, dropped = _filter_blobs(segments, min_area, max_area, mask, drop_border)
+    notes.extend(dropped)
+    if segments.n_blobs == 0:
+        if not notes:
+            notes.append(f"no pixel is above the threshold {threshold:g}")
+        return _empty(method, threshold, data.shape, notes)
+    if selection_level is None:
+        base = lo if background is None else float(background)
+        selection_level = base + 0.25 * (threshold - base)
+    ctx = BlobContext(
+        grey, segments, threshold, float(selection_level), selection, background, options
+    )
+    xy, quality = estimate(ctx)
+    area = segments.blob_areas()
+    quality = {
+        "area": area,
+        "radius": np.sqrt(area / np.pi),
+        "border": segments.touches_border(),
+        **quality,
+    }
+    if method in BINARY_ESTIMATORS:
+        volume = bytes_per_frame(segments)
+    else:
+        value_bytes = 1 if data.dtype == np.uint8 else 2
+        volume = bytes_per_frame(segments, ctx.pixels(), value_bytes=value_bytes)
+    keep = np.all(np.isfinite(xy), axis=1)
+    if min_circularity is not None and "circularity" in quality:
+        keep &= quality["circularity"] >= min_circularity
+        n_round = int(np.count_nonzero(quality["circularity"] < min_circularity))
+        if n_round:
+            notes.append(f"{n_round} blob(s) below circularity {min_circularity:g} dropped")
+    if not np.all(keep):
+        n_bad = int(np.count_nonzero(~np.all(np.isfinite(xy), axis=1)))
+        if n_bad:
+            notes.append(f"{n_bad} blob(s) without a centre estimate dropped")
+        xy = xy[keep]
+        quality = {k: np.asarray(v)[keep] for k, v in quality.items()}
+    return MarkerImages(
+        np.ascontiguousarray(xy, dtype=np.float64), quality, method, threshold,
+        data.shape, int(volume), tuple(notes),
+    )
+
+
+def _filter_blobs(segments: Segments, min_area, max_area, mask, drop_border):
+    notes = []
+    if segments.n_blobs == 0:
+        return segments, notes
+    keep = np.ones(segments.n_blobs, dtype=bool)
+    area = segments.blob_areas()
+    if min_area and min_area > 1:
+        small = area < min_area
+        if small.any():
+            notes.append(f"{int(small.sum())} blob(s) smaller than {min_area} px dropped")
+        keep &= ~small
+    if max_area is not None:
+        big = area > max_area
+        if big.any():
+            notes.append(f"{int(big.sum())} blob(s) larger than {max_area} px dropped")
+        keep &= ~big
+    if mask is not None:
+        hit = _blobs_hitting_mask(segments, mask)
+        if hit.any():
+            notes.append(f"{int(hit.sum())} blob(s) on masked static reflections dropped")
+        keep &= ~hit
+    if drop_border:
+        edge = segments.touches_border()
+        if edge.any():
+            notes.append(f"{int(edge.sum())} blob(s) touching the image edge dropped")
+        keep &= ~edge
+    if keep.all():
+        return segments, notes
+    return segments.select(keep), notes
+
+
+def _blobs_hitting_mask(segments: Segments, mask) -> np.ndarray:
+    csum = getattr(mask, "row_cumsum", None)
+    if csum is None:
+        csum = mask_row_cumsum(np.asarray(mask, dtype=bool))
+    if csum.shape != (segments.shape[0], segments.shape[1] + 1):
+        raise InputError(
+            f"mask has shape {csum.shape[0]}x{csum.shape[1] - 1} but the image is "
+            f"{segments.shape[0]}x{segments.shape[1]}; learn the mask from frames of this camera"
+        )
+    # row-wise cumulative sums give the masked count inside every run in O(1)
+    per_run = csum[segments.y, segments.x2 + 1] - csum[segments.y, segments.x1]
+    hits = np.bincount(segments.blob, weights=per_run, minlength=segments.n_blobs)
+    return hits > 0
+
+
+
+def mask_row_cumsum(pixels: np.ndarray) -> np.ndarray:
+    """``(H, W + 1)`` int32 row-wise cumulative sums of a boolean mask (leading zero column)."""
+    out = np.zeros((pixels.shape[0], pixels.shape[1] + 1), dtype=np.int32)
+    np.cumsum(pixels, axis=1, dtype=np.int32, out=out[:, 1:])
+    return out

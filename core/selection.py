@@ -1,0 +1,291 @@
+"""Selection of grey values around each blob (paper section 3, the camera's data selector).
+
+The comparator ``threshold`` finds the blobs. The grey-scale estimators then work on the
+pixels the camera stores around them, chosen by a configurable data selector:
+
+``"above"``
+    the pixels above a low *selection level* that are connected to a blob;
+``"neighbours"``
+    those plus their nearest below-level neighbours (a 3 × 3 dilation: the pixel before
+    and after each run on its line, and the lines above and below, which the camera's
+    one-line FIFO makes available) — the default, since background and sub-pixel edges
+    need them;
+``"boundary"``
+    only the boundary pixels of the above-level region (those with a 4-neighbour below
+    the level) and their outer neighbours: the opposite in data reduction.
+
+Each blob's background is estimated from the below-level pixels of its ring (median) where
+the mode stores them, or given; its plateau is its brightest selected value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+from .segments import (
+    Segments,
+    dilate_segments,
+    label_segments,
+    segment_pixels,
+    segments_from_mask,
+)
+
+__all__ = ["SELECTION_MODES", "BlobPixels", "select_pixels", "bytes_per_frame"]
+
+SELECTION_MODES = ("above", "neighbours", "boundary")
+
+
+@dataclass(frozen=True, eq=False)
+class BlobPixels:
+    """Selected grey pixels of all blobs of one image, grouped by blob.
+
+    Pixels are sorted by blob, then in raster order; blob ``k`` owns the slice
+    ``ptr[k]:ptr[k+1]``.
+
+    Attributes
+    ----------
+    y, x : (P,) int64
+        Pixel coordinates (row, column).
+    value : (P,) float64
+        Raw grey values.
+    blob : (P,) int64
+        Blob index of each pixel (indices of the comparator :class:`~core.segments.Segments`).
+    ptr : (n_blobs + 1,) int64
+        Offsets of each blob's pixels.
+    above : (P,) bool
+        Pixel is above the selection level (False: a stored neighbour).
+    background : (n_blobs,) float64
+        Background level of each blob.
+    plateau : (n_blobs,) float64
+        Brightest selected value of each blob.
+    shared : (n_blobs,) bool
+        The blob's above-level region also holds another blob (touching markers); its
+        pixels were split between them by distance.
+    mode : str
+    level : float
+        Selection level (raw counts).
+    """
+
+    y: np.ndarray
+    x: np.ndarray
+    value: np.ndarray
+    blob: np.ndarray
+    ptr: np.ndarray
+    above: np.ndarray
+    background: np.ndarray
+    plateau: np.ndarray
+    shared: np.ndarray
+    mode: str
+    level: float
+
+    @property
+    def n_blobs(self) -> int:
+        return len(self.ptr) - 1
+
+    def __len__(self) -> int:
+        return len(self.y)
+
+
+def select_pixels(
+    image: np.ndarray,
+    segments: Segments,
+    *,
+    level: float,
+    mode: str = "neighbours",
+    background: float | None = None,
+) -> BlobPixels:
+    """Gather the grey values the data selector stores for each blob.
+
+    Parameters
+    ----------
+    image : (H, W) ndarray
+        Grey image in raw counts.
+    segments : Segments
+        Comparator segments (``value > threshold``) grouped into blobs.
+    level : float
+        Selection level in raw counts (``<=`` the comparator threshold).
+    mode : {"above", "neighbours", "boundary"}
+    background : float, optional
+        Known background level; default: estimated per blob (median of its stored
+        below-level pixels; where a mode stores none, the median of the blob's 3 × 3 ring
+        is read for the estimate).
+
+    Returns
+    -------
+    BlobPixels
+    """
+    if mode not in SELECTION_MODES:
+        raise InputError(f"selection mode must be one of {SELECTION_MODES}; got {mode!r}")
+    h, w = image.shape
+    n_blobs = segments.n_blobs
+    # low-level segments and their blobs
+    ly, lx1, lx2 = segments_from_mask(image > level)
+    llab, n_low = label_segments(ly, lx1, lx2, w)
+    # which low blob holds each comparator blob (a comparator run lies inside one low run)
+    stride = np.int64(w) + 3
+    lkey = ly.astype(np.int64) * stride + lx1
+    ckey = segments.y.astype(np.int64) * stride + segments.x1
+    host = llab[np.searchsorted(lkey, ckey, side="right") - 1] if n_blobs else np.zeros(0, int)
+    owners = np.full(n_low, -1, dtype=np.int64)
+    owners[host] = segments.blob  # some owner per low blob
+    count = np.zeros(n_low, dtype=np.int64)
+    pairs = np.unique(np.column_stack([host, segments.blob]), axis=0) if n_blobs else np.zeros((0, 2), int)
+    np.add.at(count, pairs[:, 0], 1)
+    keep_low = owners >= 0
+    m = keep_low[llab]
+    ly, lx1, lx2, llab = ly[m], lx1[m], lx2[m], llab[m]
+
+    if mode == "neighbours":
+        sy, sx1, sx2 = dilate_segments(ly, lx1, lx2, (h, w))
+    else:
+        sy, sx1, sx2 = ly, lx1, lx2
+    seg, px = segment_pixels(sx1, sx2)
+    py = sy[seg].astype(np.int64)
+    val = image[py, px].astype(np.float64)
+    above = val > level
+    if mode == "boundary":
+        keep = _boundary_and_outer(image, py, px, level)
+        ring_y, ring_x = _outer_ring(ly, lx1, lx2, (h, w))
+        outer = image[ring_y, ring_x] <= level
+        ring_y, ring_x = ring_y[outer], ring_x[outer]
+        py = np.concatenate([py[keep], ring_y])
+        px = np.concatenate([px[keep], ring_x])
+        val = image[py, px].astype(np.float64)
+        above = val > level
+
+    # assign each pixel to a blob: the single owner, or the nearest blob where shared
+    pix_low = _low_blob_of(py, px, ly, lx1, lx2, llab, stride)
+    blob = np.where(pix_low >= 0, owners[np.maximum(pix_low, 0)], -1)
+    shared_low = count > 1
+    shared = np.zeros(n_blobs, dtype=bool)
+    if np.any(shared_low):
+        shared[pairs[shared_low[pairs[:, 0]], 1]] = True
+        amb = (pix_low >= 0) & shared_low[np.maximum(pix_low, 0)]
+        blob[amb] = _nearest_blob(py[amb], px[amb], segments, pairs, pix_low[amb])
+    ok = blob >= 0
+    py, px, val, above, blob = py[ok], px[ok], val[ok], above[ok], blob[ok]
+    order = np.lexsort((px, py, blob))
+    py, px, val, above, blob = py[order], px[order], val[order], above[order], blob[order]
+    ptr = np.searchsorted(blob, np.arange(n_blobs + 1))
+
+    plateau = np.zeros(n_blobs)
+    if len(val):
+        np.maximum.at(plateau, blob, val)
+    if background is not None:
+        bg = np.full(n_blobs, float(background))
+    else:
+        bg = _ring_background(
+            image, ly, lx1, lx2, llab, owners, n_blobs, val, blob, above, mode, level
+        )
+    return BlobPixels(
+        py, px, val, blob, ptr, above, bg, plateau, shared, mode, float(level)
+    )
+
+
+def _low_blob_of(py, px, ly, lx1, lx2, llab, stride):
+    """Low-level blob of each pixel: inside a low run, or (a dilated pixel) next to one."""
+    key = ly.astype(np.int64) * stride + lx1
+    out = np.full(len(py), -1, dtype=np.int64)
+    for dy in (0, -1, 1):
+        for dxo in (0, -1, 1):
+            todo = out < 0
+            if not np.any(todo):
+                return out
+            qy = py[todo] + dy
+            qx = px[todo] + dxo
+            i = np.searchsorted(key, qy * stride + qx, side="right") - 1
+            valid = (i >= 0) & (ly[np.maximum(i, 0)] == qy) & (lx2[np.maximum(i, 0)] >= qx)
+            idx = np.flatnonzero(todo)
+            out[idx[valid]] = llab[i[valid]]
+    return out
+
+
+def _nearest_blob(py, px, segments, pairs, pix_low):
+    """Blob (among those sharing the pixel's low region) whose nearest run is closest."""
+    seg_xm = 0.5 * (segments.x1 + segments.x2)
+    seg_half = 0.5 * segments.dx
+    best = np.full(len(py), -1, dtype=np.int64)
+    best_d = np.full(len(py), np.inf)
+    for low, b in pairs:
+        sel = pix_low == low
+        if not np.any(sel):
+            continue
+        s = segments.blob == b
+        dy = py[sel, None] - segments.y[s][None, :]
+        dxs = np.maximum(np.abs(px[sel, None] - seg_xm[s][None, :]) - seg_half[s][None, :], 0)
+        d = np.min(dy * dy + dxs * dxs, axis=1)
+        idx = np.flatnonzero(sel)
+        better = d < best_d[idx]
+        best[idx[better]] = b
+        best_d[idx[better]] = d[better]
+    return best
+
+
+def _boundary_and_outer(image, py, px, level):
+    h, w = image.shape
+    keep = np.zeros(len(py), dtype=bool)
+    for dy, dxo in ((0, -1), (0, 1), (-1, 0), (1, 0)):
+        qy = np.clip(py + dy, 0, h - 1)
+        qx = np.clip(px + dxo, 0, w - 1)
+        outside = (py + dy < 0) | (py + dy >= h) | (px + dxo < 0) | (px + dxo >= w)
+        keep |= outside | (image[qy, qx] <= level)
+    return keep
+
+
+def _outer_ring(ly, lx1, lx2, shape):
+    dy, dx1, dx2 = dilate_segments(ly, lx1, lx2, shape)
+    seg, x = segment_pixels(dx1, dx2)
+    y = dy[seg].astype(np.int64)
+    return y, x
+
+
+def _ring_background(image, ly, lx1, lx2, llab, owners, n_blobs, val, blob, above, mode, level):
+    if mode != "above":
+        below = ~above
+        ring_vals, ring_blob = val[below], blob[below]
+    else:
+        ry, rx = _outer_ring(ly, lx1, lx2, image.shape)
+        v = image[ry, rx].astype(np.float64)
+        stride = np.int64(image.shape[1]) + 3
+        low = _low_blob_of(ry, rx, ly, lx1, lx2, llab, stride)
+        outer = (v <= level) & (low >= 0)
+        ring_vals, ring_blob = v[outer], owners[low[outer]]
+    return _group_median(ring_vals, ring_blob, n_blobs)
+
+
+def _group_median(values, groups, n):
+    out = np.zeros(n)
+    if len(values) == 0:
+        return out
+    order = np.lexsort((values, groups))
+    g = groups[order]
+    v = values[order]
+    starts = np.searchsorted(g, np.arange(n), side="left")
+    ends = np.searchsorted(g, np.arange(n), side="right")
+    has = ends > starts
+    lo = (starts + ends - 1) // 2
+    hi = (starts + ends) // 2
+    out[has] = 0.5 * (v[lo[has]] + v[hi[has]])
+    return out
+
+
+def bytes_per_frame(segments: Segments, pixels: BlobPixels | None = None, *, value_bytes: int = 1) -> int:
+    """Data volume the camera sends for one frame under a selection mode.
+
+    Each stored run costs 6 bytes (``Y``, ``X2``, ``dX`` as 16-bit words); each stored grey
+    value ``value_bytes`` (1 for 8-bit, 2 for deeper video). Without ``pixels`` this is the
+    1-bit (segments only) volume.
+    """
+    n_runs = len(segments)
+    if pixels is None:
+        return 6 * n_runs
+    # runs of the stored pixels: consecutive columns on one row within one blob
+    y, x, b = pixels.y, pixels.x, pixels.blob
+    if len(y) == 0:
+        return 0
+    new = np.ones(len(y), dtype=bool)
+    new[1:] = (x[1:] != x[:-1] + 1) | (y[1:] != y[:-1]) | (b[1:] != b[:-1])
+    return 6 * int(new.sum()) + value_bytes * len(y)
