@@ -1,0 +1,1 @@
+"""Synthetic data with exact ground truth for tests and benchmarks (rigs, recordings)."""
