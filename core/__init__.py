@@ -15,6 +15,7 @@ from .errors import (
     ProtocolError,
     ReconstructionError,
 )
+from .formats.calibration_toml import load_calibration, save_calibration
 
 __version__ = "0.1.0"
 
@@ -28,4 +29,6 @@ __all__ = [
     "PrimasError",
     "ProtocolError",
     "ReconstructionError",
+    "load_calibration",
+    "save_calibration",
 ]
