@@ -3,6 +3,7 @@
 import importlib.util
 import itertools
 import os
+import zlib
 
 import numpy as np
 import pytest
@@ -92,7 +93,9 @@ def test_auto_fit_uses_sensor_width_across_the_longer_side():
 
 @pytest.mark.parametrize("res, fit, shift, aspect, pct", list(all_configs()))
 def test_camera_to_blender_round_trip(rng_seed, res, fit, shift, aspect, pct):
-    rng = np.random.default_rng(rng_seed + hash((res, fit, shift, aspect, pct)) % 1000)
+    rng = np.random.default_rng(
+        [rng_seed, zlib.crc32(repr((res, fit, shift, aspect, pct)).encode())]
+    )
     cam = blender_to_camera(**params(rng, res, fit, shift, aspect, pct), name="c")
     for chosen_fit in FITS:
         p = camera_to_blender(cam, sensor_width=rng.uniform(8, 36), sensor_fit=chosen_fit)

@@ -10,7 +10,11 @@ from scipy.spatial.transform import Rotation
 import core
 from core.camera import Camera, CameraSet
 from core.errors import FileFormatError, InputError
-from core.formats.calibration_toml import load_calibration, save_calibration
+from core.formats.calibration_toml import (
+    calibration_from_dict,
+    load_calibration,
+    save_calibration,
+)
 
 
 def random_set(rng, n=3, **metadata) -> CameraSet:
@@ -148,13 +152,9 @@ def test_aniposelib_file_loads_in_file_or_sorted_order_and_mm(tmp_path):
 
 
 def test_order_sorted_follows_aniposelib():
-    text = ANIPOSE_FILE.replace('[cam_10]\nname = "K"', '[cam_10]\nname = "K"', 1)
-    doc_path_order = ["A", "B", "K", "C"]
-    reordered = text.replace("[cam_0]", "[cam_3]")  # now sorted: cam_1, cam_10, cam_2, cam_3
-    from core.formats.calibration_toml import calibration_from_dict
-
+    reordered = ANIPOSE_FILE.replace("[cam_0]", "[cam_3]")  # sorted: cam_1, cam_10, cam_2, cam_3
     doc = tomllib.loads(reordered)
-    assert calibration_from_dict(doc).names == doc_path_order
+    assert calibration_from_dict(doc).names == ["A", "B", "K", "C"]
     assert calibration_from_dict(doc, order="sorted").names == ["B", "K", "C", "A"]
     with pytest.raises(InputError, match="order must be one of file, sorted"):
         calibration_from_dict(doc, order="name")
