@@ -283,11 +283,8 @@ def model_fit(ctx):
         out["residual"][idx], out["sigma_x"][idx], out["sigma_y"][idx] = res, sx, sy
         converged[idx] = conv
     xy = theta[:, :2].copy()
-    outside = ~(
-        (xy[:, 0] >= x_lo - 0.5) & (xy[:, 0] <= x_hi + 0.5)
-        & (xy[:, 1] >= y_lo - 0.5) & (xy[:, 1] <= y_hi + 0.5)
-    )
-    xy[outside] = np.nan
+    xy[_left_window(xy, theta[:, 2], box, m, (img_h, img_w))] = np.nan
+    outside = np.isnan(xy[:, 0])
     quality = {
         "residual": out["residual"],
         "radius": theta[:, 2],
@@ -299,6 +296,18 @@ def model_fit(ctx):
         "converged": converged & ~outside,
     }
     return xy, quality
+
+
+def _left_window(xy, radius, box, margin, shape):
+    """Fits whose centre left the blob's box grown by the margin (by ``r`` at image edges)."""
+    h, w = shape
+    reach = margin + 0.5
+    x_lo = box[:, 0] - reach - np.where(box[:, 0] == 0, radius, 0.0)
+    y_lo = box[:, 1] - reach - np.where(box[:, 1] == 0, radius, 0.0)
+    x_hi = box[:, 2] + reach + np.where(box[:, 2] == w - 1, radius, 0.0)
+    y_hi = box[:, 3] + reach + np.where(box[:, 3] == h - 1, radius, 0.0)
+    inside = (xy[:, 0] >= x_lo) & (xy[:, 0] <= x_hi) & (xy[:, 1] >= y_lo) & (xy[:, 1] <= y_hi)
+    return ~inside
 
 
 def _start(values, mask, gx, gy, background, plateau, opts, n_par):

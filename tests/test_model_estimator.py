@@ -1,0 +1,244 @@
+"""The ``model`` centre estimator (least-squares disk fit) and its Cramér–Rao bound.
+
+Ground truth comes from the issue's simulation (:func:`core.synth.disks.render_disks`):
+sharp disks, plateau 0.8 of full scale on a zero background, comparator threshold at half
+the plateau (0.4 × 255 counts), random sub-pixel positions.
+"""
+
+import numpy as np
+import pytest
+
+from core.centres import detect_markers
+from core.centres.crb import (
+    disk_centre_crb,
+    disk_fisher_information,
+    quantised_information,
+)
+from core.centres.model import coverage_derivatives
+from core.errors import InputError
+from core.synth.disks import pixel_coverage, render_disks
+
+THRESHOLD = 0.4 * 255
+GRID = 5  # markers per row and column of one test image
+PITCH = 30
+
+
+def _frames(n_frames, rng, *, radius=5.0, noise=0.0, blur_sigma=0.0):
+    """Images of GRID × GRID disks at random sub-pixel positions, with their true centres."""
+    base = np.stack(np.meshgrid(np.arange(GRID), np.arange(GRID)), -1).reshape(-1, 2)
+    size = GRID * PITCH + 20
+    for _ in range(n_frames):
+        centres = 20.0 + PITCH * base + rng.random(base.shape)
+        image = render_disks(
+            (size, size), centres, radius, noise=noise, blur_sigma=blur_sigma, rng=rng
+        )
+        yield image, centres
+
+
+def _errors(frames, **options):
+    """Centre errors ``(N, 2)`` of ``model`` over all frames, and the pooled quality."""
+    errors, quality = [], []
+    for image, centres in frames:
+        found = detect_markers(image, threshold=THRESHOLD, method="model", **options)
+        assert len(found) == len(centres)
+        nearest = np.argmin(((found.xy[:, None] - centres[None]) ** 2).sum(-1), axis=0)
+        errors.append(found.xy[nearest] - centres)
+        quality.append({k: np.asarray(v)[nearest] for k, v in found.quality.items()})
+    pooled = {k: np.concatenate([q[k] for q in quality]) for k in quality[0]}
+    return np.concatenate(errors), pooled
+
+
+def _rms(errors):
+    return np.sqrt(np.mean(errors**2, axis=0))
+
+
+# --- the analytic coverage derivatives ---------------------------------------------------
+
+
+def test_coverage_derivatives_match_finite_differences():
+    rng = np.random.default_rng(11)
+    px = np.arange(-8, 9)[None, :]
+    py = np.arange(-8, 9)[:, None]
+    for _ in range(5):
+        x0, y0 = rng.uniform(-0.5, 0.5, 2)
+        r = rng.uniform(0.7, 6.5)
+        cov, d_x, d_y, d_r = coverage_derivatives(px, py, x0, y0, r)
+        np.testing.assert_allclose(cov, pixel_coverage(px, py, x0, y0, r))
+        h = 1e-6
+        for analytic, shift in ((d_x, (h, 0, 0)), (d_y, (0, h, 0)), (d_r, (0, 0, h))):
+            up = pixel_coverage(px, py, x0 + shift[0], y0 + shift[1], r + shift[2])
+            down = pixel_coverage(px, py, x0 - shift[0], y0 - shift[1], r - shift[2])
+            np.testing.assert_allclose(analytic, (up - down) / (2 * h), atol=1e-6)
+        # moving the disk right moves coverage out of the left half: Σ ∂C/∂x0 = 0, Σ ∂C/∂r = 2πr
+        assert abs(d_x.sum()) < 1e-9
+        assert d_r.sum() == pytest.approx(2 * np.pi * r, rel=1e-9)
+
+
+# --- the Cramér–Rao bound ----------------------------------------------------------------
+
+
+def test_crb_reproduces_the_issue_figure():
+    """8-bit, read noise 1 % of full scale, plateau 0.8, radius 5: about 0.0033 px."""
+    bound = disk_centre_crb(5.0, noise=0.01, bits=8, n_positions=100, rng=1)
+    assert 0.0030 < bound.per_axis < 0.0036
+    assert bound.x == pytest.approx(bound.y, rel=0.05)
+    # quantisation adds 1/12 LSB² to 2.55² LSB²: 0.6 % more variance, 0.3 % on the bound
+    plain = disk_centre_crb(5.0, noise=0.01, bits=8, quantisation=False, n_positions=100, rng=1)
+    assert bound.per_axis / plain.per_axis == pytest.approx(np.sqrt(1 + 1 / 12 / 2.55**2), rel=1e-9)
+    # the bound scales with the noise
+    half = disk_centre_crb(5.0, noise=0.005, bits=None, n_positions=100, rng=1)
+    none = disk_centre_crb(5.0, noise=0.01, bits=None, n_positions=100, rng=1)
+    assert half.per_axis == pytest.approx(0.5 * none.per_axis, rel=1e-9)
+
+
+def test_crb_exact_quantised_model_agrees_with_gaussian_approximation():
+    """Exact Fisher information of the clipped 8-bit output vs σ² + Δ²/12."""
+    exact = disk_centre_crb(5.0, noise=0.01, bits=8, noise_model="quantised", n_positions=20)
+    approx = disk_centre_crb(5.0, noise=0.01, bits=8, n_positions=20)
+    assert exact.per_axis == pytest.approx(approx.per_axis, rel=0.03)
+    # away from the clip, one pixel's information is 1/(σ² + 1/12) for σ of a few LSB
+    info = quantised_information(np.array([100.0, 100.37]), 2.55, 255)
+    np.testing.assert_allclose(info, 1 / (2.55**2 + 1 / 12), rtol=0.01)
+    # at 0 the clip hides half of the noise distribution: for a censored Gaussian the
+    # information falls to Φ(0) + φ(0)²/(1 − Φ(0)) ≈ 0.82 of the unclipped value
+    ratio = quantised_information(np.array([0.0]), 2.55, 255)[0] / info[0]
+    assert ratio == pytest.approx(0.5 + 1 / np.pi, abs=0.07)
+
+
+def test_fisher_information_background_term_counts_pixels():
+    fisher = disk_fisher_information(20.3, 20.6, 5.0, 204.0, 0.0, noise=2.0, bits=None, margin=2)
+    n_pixels = (int(np.ceil(25.3)) - int(np.floor(15.3)) + 5) * (int(np.ceil(25.6)) - int(np.floor(15.6)) + 5)
+    assert fisher[4, 4] == pytest.approx(n_pixels / 4.0)
+    assert np.allclose(fisher, fisher.T)
+
+
+def test_crb_rejects_bad_input():
+    with pytest.raises(InputError):
+        disk_centre_crb(0.0)
+    with pytest.raises(InputError):
+        disk_centre_crb(5.0, noise_model="poisson")
+    with pytest.raises(InputError):
+        disk_centre_crb(5.0, known=("x0",))
+    with pytest.raises(InputError):
+        disk_fisher_information(0, 0, 5, 200, 0, noise=0.0)
+
+
+# --- accuracy ----------------------------------------------------------------------------
+
+
+def test_noise_free_8bit_error_is_quantisation_only():
+    errors, quality = _errors(_frames(8, np.random.default_rng(3)))  # 200 positions
+    assert np.all(_rms(errors) <= 1e-3)
+    assert np.abs(errors).max() <= 3e-3
+    np.testing.assert_allclose(quality["radius"], 5.0, atol=5e-3)
+    np.testing.assert_allclose(quality["amplitude"], 0.8 * 255, rtol=5e-3)
+    assert np.all(quality["residual"] < 0.005)  # ≈ (1/√12 LSB) / 204 LSB
+    assert np.all(quality["converged"])
+
+
+def test_noisy_8bit_within_1_3_crb():
+    """8-bit, read noise 1 % of full scale, radius 5, 400 positions: ≤ 1.3 × the bound."""
+    bound = disk_centre_crb(5.0, noise=0.01, bits=8, n_positions=100, rng=2)
+    errors, quality = _errors(_frames(16, np.random.default_rng(5), noise=0.01))
+    rms = _rms(errors)
+    assert np.all(rms <= 1.3 * bound.per_axis), (rms, bound.per_axis)
+    # the estimate is unbiased at this level: |mean| within 3 standard errors
+    assert np.all(np.abs(errors.mean(axis=0)) < 3 * rms / np.sqrt(len(errors)))
+    # the residual is about noise / amplitude (a little less: the background clips at 0)
+    assert 0.6 * 0.01 / 0.8 < np.median(quality["residual"]) < 1.1 * 0.01 / 0.8
+    # standard errors: right order (low, since clipping shrinks the residual variance)
+    assert 0.6 * rms.mean() < np.median(quality["sigma_x"]) < 1.3 * rms.mean()
+
+
+def test_clipping_at_zero_background():
+    """Read noise below a zero background clips at 0: the plain fit absorbs it into the
+    background (≈ σ/√(2π) ≈ 1 count) and the centre is unaffected; ``read_noise`` models
+    the clipped mean and recovers background 0 and the true amplitude."""
+    frames = list(_frames(4, np.random.default_rng(8), noise=0.01))
+    plain_err, plain = _errors(frames)
+    clip_err, clipped = _errors(frames, read_noise=0.01 * 255)
+    assert 0.6 < np.median(plain["background"]) < 1.4
+    assert abs(np.median(clipped["background"])) < 0.25
+    assert np.median(clipped["amplitude"]) == pytest.approx(204.0, abs=0.5)
+    # the centres hardly change (the clipping is the same all round the edge)
+    assert np.sqrt(np.mean((plain_err - clip_err) ** 2)) < 0.3 * np.sqrt(np.mean(plain_err**2))
+
+
+def test_blurred_disks_fit_blur():
+    errors, quality = _errors(_frames(4, np.random.default_rng(9), blur_sigma=0.7), blur=None)
+    assert np.all(_rms(errors) <= 1.5e-3)
+    np.testing.assert_allclose(quality["blur"], 0.7, atol=0.01)
+    np.testing.assert_allclose(quality["radius"], 5.0, atol=0.02)
+    # a sharp model on blurred disks is worse, and its residual says so
+    sharp_err, sharp = _errors(_frames(4, np.random.default_rng(9), blur_sigma=0.7), blur=0)
+    assert np.median(sharp["residual"]) > 5 * np.median(quality["residual"])
+
+
+def test_fixed_blur_and_sharp_data_with_fitted_blur():
+    frames = list(_frames(2, np.random.default_rng(10), blur_sigma=0.7))
+    errors, quality = _errors(frames, blur=0.7)
+    assert np.all(_rms(errors) <= 1.5e-3)
+    assert np.all(quality["blur"] == 0.7)
+    errors, quality = _errors(_frames(2, np.random.default_rng(12)), blur=None)
+    assert np.all(_rms(errors) <= 1e-3)
+    assert np.all(quality["blur"] < 0.35)  # sharp disks: the blur heads to 0
+
+
+def test_noisy_8bit_radius_3_and_10_within_1_3_crb():
+    for radius in (3.0, 10.0):
+        bound = disk_centre_crb(radius, noise=0.01, bits=8, n_positions=100, rng=2)
+        errors, _ = _errors(_frames(16, np.random.default_rng(6), radius=radius, noise=0.01))
+        assert np.all(_rms(errors) <= 1.3 * bound.per_axis), (radius, _rms(errors), bound)
+
+
+# --- degenerate inputs -------------------------------------------------------------------
+
+
+def test_one_pixel_blob():
+    image = np.zeros((20, 20), np.uint8)
+    image[10, 7] = 200
+    found = detect_markers(image, method="model")
+    np.testing.assert_allclose(found.xy, [[7.0, 10.0]], atol=1e-6)  # symmetric: the centre
+    # a tiny disk (radius 0.6, two pixels above threshold) lands near its true centre
+    image = render_disks((20, 20), [[7.2, 10.4]], 0.6)
+    found = detect_markers(image, threshold=image.max() / 2, method="model")
+    assert np.all(np.abs(found.xy - [7.2, 10.4]) < 0.1)
+
+
+@pytest.mark.parametrize("centre", [(2.3, 30.6), (-1.2, 30.3), (0.4, 0.7), (57.6, 58.9)])
+def test_border_blob_fits_the_visible_part(centre):
+    """Pixels outside the image are simply absent: the cut disk is fitted where it shows."""
+    image = render_disks((60, 60), [centre], 5.0)
+    found = detect_markers(image, threshold=THRESHOLD, method="model")
+    assert len(found) == 1 and found.quality["border"][0]
+    np.testing.assert_allclose(found.xy[0], centre, atol=5e-3)
+    assert found.quality["residual"][0] < 0.005
+
+
+def test_touching_markers_are_flagged_by_the_residual():
+    single = detect_markers(
+        render_disks((60, 80), [[30.3, 30.2]], 5.0, noise=0.01, rng=1),
+        threshold=THRESHOLD, method="model",
+    ).quality["residual"][0]
+    merged = detect_markers(
+        render_disks((60, 80), [[30.3, 30.2], [39.1, 30.6]], 5.0, noise=0.01, rng=1),
+        threshold=THRESHOLD, method="model",
+    )
+    assert len(merged) == 1  # one blob holds both disks
+    assert merged.quality["residual"][0] > 20 * single
+    # close but separate: each fit excludes the other's pixels and stays accurate
+    truth = np.array([[30.3, 30.2], [41.6, 30.6]])
+    near = detect_markers(
+        render_disks((60, 80), truth, 5.0, noise=0.01, rng=1), threshold=THRESHOLD,
+        method="model",
+    )
+    assert len(near) == 2
+    np.testing.assert_allclose(near.xy, truth, atol=0.015)
+    assert np.all(near.quality["residual"] < 2 * single)
+
+
+def test_options_are_checked():
+    image = render_disks((40, 40), [[20.2, 19.7]], 4.0)
+    for bad in ({"blurr": 0.5}, {"blur": -1.0}, {"read_noise": 0.0}, {"margin": 1.5}):
+        with pytest.raises(InputError):
+            detect_markers(image, method="model", **bad)
