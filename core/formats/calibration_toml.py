@@ -39,7 +39,6 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-import tomli_w
 
 from ..camera import Camera, CameraSet, matrix_to_rodrigues, rodrigues_to_matrix
 from ..errors import FileFormatError, InputError
@@ -152,6 +151,8 @@ def save_calibration(path, camera_set: CameraSet) -> None:
     """
     if not isinstance(camera_set, CameraSet):
         raise InputError(f"save_calibration needs a CameraSet; got {type(camera_set).__name__}")
+    import tomli_w  # only writing needs it (reading uses the standard library's tomllib)
+
     try:
         text = tomli_w.dumps(calibration_to_dict(camera_set))
     except (TypeError, ValueError) as exc:
