@@ -183,52 +183,74 @@ def weighted_boundary(ctx):
     return xy, {"peak": contrast, "sum": total}
 
 
-def _chords(blob, line, pos, value, level, fill=None):
-    """Sub-pixel chords of the runs above ``level`` along ``pos`` within each ``line``.
+def _line_neighbours(px):
+    """Index of each pixel's stored neighbour before/after it along rows and columns.
 
-    Inputs are ``(P,)`` arrays sorted by ``(blob, line, pos)``; ``level`` is per pixel.
-    Each run's ends are found from its last pixel above the level and the stored pixels
-    outward of it on the same line (see :func:`interpolated` for the two edge models:
-    ``fill`` given → the area model, None → linear interpolation). Where an outer
-    neighbour was not stored (image edge, a pixel of a touching blob, a sparse selection
-    mode) it counts as background; with the linear model the run then ends at the pixel
-    edge ``pos ± 1/2``.
+    Each blob's pixels are scattered into a private grid (its bounding box grown by one
+    pixel), so the four neighbours are four gathers. Missing neighbours (not stored for this
+    blob) get the sentinel index ``P`` (one past the end).
 
     Returns
     -------
-    run_blob, run_line : (R,) int64
-    lo, hi : (R,) float64
-        Sub-pixel start and end of every run.
+    left, right, up, down : (P + 1,) int64
+        The sentinel's own entries point at itself.
     """
-    n = len(value)
-    above = value > level
-    adj = np.zeros(n + 1, dtype=bool)  # adj[i]: pixels i-1 and i are neighbours on a line
-    adj[1:n] = (blob[1:] == blob[:-1]) & (line[1:] == line[:-1]) & (pos[1:] == pos[:-1] + 1)
-    has_prev, has_next = adj[:n], adj[1:]
-    prev_above = np.zeros(n, dtype=bool)
-    prev_above[1:] = above[:-1]
-    next_above = np.zeros(n, dtype=bool)
-    next_above[:-1] = above[1:]
-    s = np.flatnonzero(above & ~(has_prev & prev_above))
-    e = np.flatnonzero(above & ~(has_next & next_above))
-    p1 = np.maximum(s - 1, 0)  # s - 1 is valid wherever has_prev[s]
-    n1 = np.minimum(e + 1, n - 1)
-    if fill is None:
-        vs, ve = value[s], value[e]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lo = np.where(has_prev[s], pos[s] - (vs - level[s]) / (vs - value[p1]),
-                          pos[s] - 0.5)
-            hi = np.where(has_next[e], pos[e] + (ve - level[e]) / (ve - value[n1]),
-                          pos[e] + 0.5)
-        return blob[s], line[s], lo, hi
-    f = np.clip(fill, 0.0, 1.0)
-    ok1 = has_prev[s]
-    ok2 = ok1 & has_prev[p1] & (s >= 2)
-    lo_sum = f[s] + np.where(ok1, f[p1], 0.0) + np.where(ok2, f[np.maximum(s - 2, 0)], 0.0)
-    ok1 = has_next[e]
-    ok2 = ok1 & has_next[n1] & (e + 2 < n)
-    hi_sum = f[e] + np.where(ok1, f[n1], 0.0) + np.where(ok2, f[np.minimum(e + 2, n - 1)], 0.0)
-    return blob[s], line[s], pos[s] + 0.5 - lo_sum, pos[e] - 0.5 + hi_sum
+    n = len(px.x)
+    x, y, blob, start = px.x, px.y, px.blob, px.ptr[:-1]
+    if n == 0:
+        z = np.zeros(1, dtype=np.int64)
+        return z, z, z, z
+    x_min = np.minimum.reduceat(x, start)
+    width = np.maximum.reduceat(x, start) - x_min + 3
+    height = y[px.ptr[1:] - 1] - y[start] + 3  # pixels are sorted by row within a blob
+    offset = np.cumsum(width * height) - width * height
+    bw = width[blob]
+    cell = offset[blob] + (y - y[start][blob] + 1) * bw + (x - x_min[blob] + 1)
+    grid = np.full(int(offset[-1] + width[-1] * height[-1]), n, dtype=np.int64)
+    grid[cell] = np.arange(n)
+    sentinel = np.array([n])
+    return (
+        np.concatenate([grid[cell - 1], sentinel]),
+        np.concatenate([grid[cell + 1], sentinel]),
+        np.concatenate([grid[cell - bw], sentinel]),
+        np.concatenate([grid[cell + bw], sentinel]),
+    )
+
+
+def _run_ends(pos, value, above, before, after, fill):
+    """Sub-pixel ends of the runs above the crossing level along one direction.
+
+    ``before``/``after`` index each pixel's neighbour along the line (sentinel ``P`` where
+    not stored); ``pos`` is the pixel coordinate along the line. See :func:`interpolated`
+    for the two edge models (``fill`` given: the area model; None: linear interpolation
+    with ``value`` and ``level``, a tuple ``(value, level)``).
+
+    Returns
+    -------
+    s, e : (R,) int64
+        Pixel index of each run's first and last pixel (runs in no particular pairing).
+    lo, hi : (R,) float64
+        The sub-pixel start of the run at ``s`` and end of the run at ``e``.
+    """
+    ab = np.append(above, False)
+    s = np.flatnonzero(above & ~ab[before[:-1]])
+    e = np.flatnonzero(above & ~ab[after[:-1]])
+    if fill is not None:
+        f = fill  # (P + 1,), 0 at the sentinel
+        b1 = before[s]
+        a1 = after[e]
+        lo = pos[s] + 0.5 - (f[s] + f[b1] + f[before[b1]])
+        hi = pos[e] - 0.5 + (f[e] + f[a1] + f[after[a1]])
+        return s, e, lo, hi
+    v, level = value
+    n = len(pos)
+    b1 = before[s]
+    a1 = after[e]
+    vs, ve = v[s], v[e]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo = np.where(b1 < n, pos[s] - (vs - level[s]) / (vs - v[b1]), pos[s] - 0.5)
+        hi = np.where(a1 < n, pos[e] + (ve - level[e]) / (ve - v[a1]), pos[e] + 0.5)
+    return s, e, lo, hi
 
 
 def _crossing_levels(ctx, px, name):
@@ -254,44 +276,53 @@ def _crossing_levels(ctx, px, name):
 
 
 def _interpolated(ctx, name, *, column_y: bool):
+    opts = ctx.options
     px = ctx.pixels()
     n = ctx.n_blobs
     level = _crossing_levels(ctx, px, name)
-    lev = level[px.blob]
-    # rows: the selection is already sorted by (blob, y, x)
-    edge = ctx.options.get("edge", "area")
+    edge = opts.get("edge", "area")
     if edge not in ("area", "linear"):
-        raise InputError(f"{name!r} edge must be 'area' or 'linear'; got {edge!r}")
-    fill = _fills(px)[2] if edge == "area" else None
-    rb, ry, rlo, rhi = _chords(px.blob, px.y, px.x, px.value, lev, fill)
-    rlen = np.maximum(rhi - rlo, 0.0)
-    rmid = 0.5 * (rlo + rhi)
-    sum_r = np.bincount(rb, weights=rlen, minlength=n)
+        raise InputError(f"{name!r}: edge must be 'area' or 'linear'; got {edge!r}")
+    blob, y, x, v = px.blob, px.y, px.x, px.value
+    lev = level[blob]
+    above = v > lev
+    left, right, up, down = _line_neighbours(px)
+    if edge == "area":
+        fill = np.append(np.clip(_fills(px)[2], 0.0, 1.0), 0.0)
+        rows = _run_ends(x, None, above, left, right, fill)
+        cols = _run_ends(y, None, above, up, down, fill)
+    else:
+        rows = _run_ends(x, (v, lev), above, left, right, None)
+        cols = _run_ends(y, (v, lev), above, up, down, None)
+    # equation (1) with sub-pixel ends: Σ mid·len = Σ (hi² − lo²)/2, Σ len = Σ hi − Σ lo,
+    # so the starts and ends of the runs can be summed separately
+    rs, re_, rlo, rhi = rows
+    cs, ce, clo, chi = cols
+
+    def per_blob(starts, ends, w_start, w_end):
+        return (np.bincount(blob[ends], weights=w_end, minlength=n)
+                - np.bincount(blob[starts], weights=w_start, minlength=n))
+
     with np.errstate(divide="ignore", invalid="ignore"):
-        x0 = np.bincount(rb, weights=rlen * rmid, minlength=n) / sum_r
-    # columns: the same pixels sorted by (blob, x, y)
-    order = np.lexsort((px.y, px.x, px.blob))
-    cb, cx, clo, chi = _chords(px.blob[order], px.x[order], px.y[order], px.value[order],
-                               lev[order], None if fill is None else fill[order])
-    clen = np.maximum(chi - clo, 0.0)
-    cmid = 0.5 * (clo + chi)
-    with np.errstate(divide="ignore", invalid="ignore"):
+        sum_r = per_blob(rs, re_, rlo, rhi)
+        x0 = 0.5 * per_blob(rs, re_, rlo * rlo, rhi * rhi) / sum_r
         if column_y:
-            sum_c = np.bincount(cb, weights=clen, minlength=n)
-            y0 = np.bincount(cb, weights=clen * cmid, minlength=n) / sum_c
+            y0 = 0.5 * per_blob(cs, ce, clo * clo, chi * chi) / per_blob(cs, ce, clo, chi)
         else:
-            y0 = np.bincount(rb, weights=rlen * ry, minlength=n) / sum_r
+            y0 = per_blob(rs, re_, y[rs] * rlo, y[re_] * rhi) / sum_r
     xy = np.column_stack([x0, y0])
     xy[~np.isfinite(xy).all(axis=1)] = np.nan
-    # quality: distances of the interpolated edge points from the centre
-    ex = np.concatenate([rlo, rhi, cx, cx])
-    ey = np.concatenate([ry, ry, clo, chi])
-    eb = np.concatenate([rb, rb, cb, cb])
-    d = np.hypot(ex - xy[eb, 0], ey - xy[eb, 1])
+    # quality: distances of the interpolated edge points (all run ends) from the centre
+    eb = np.concatenate([blob[rs], blob[re_], blob[cs], blob[ce]])
+    ex = np.concatenate([rlo, rhi, x[cs], x[ce]])
+    ey = np.concatenate([y[rs], y[re_], clo, chi])
+    d2 = (ex - xy[eb, 0]) ** 2 + (ey - xy[eb, 1]) ** 2
+    d = np.sqrt(d2)
     cnt = np.bincount(eb, minlength=n)
     with np.errstate(divide="ignore", invalid="ignore"):
         radius = np.bincount(eb, weights=d, minlength=n) / cnt
-        rms = np.sqrt(np.bincount(eb, weights=(d - radius[eb]) ** 2, minlength=n) / cnt)
+        var = np.bincount(eb, weights=d2, minlength=n) / cnt - radius * radius
+        rms = np.sqrt(np.maximum(var, 0.0))
         circularity = 1.0 - rms / radius
     return xy, {
         "edge_radius": radius,
