@@ -1,0 +1,95 @@
+"""``primas detect IMAGE``: marker centres of one camera image as CSV on stdout.
+
+Columns: ``x,y`` (pixels; x right, y down, centre of the top-left pixel at (0, 0)), then
+``area`` (pixels above threshold), ``radius`` (``sqrt(area/π)``), ``border`` (0/1), then the
+estimator's own quality figures. Notes on dropped blobs go to stderr.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ImageError, InputError
+
+NAME = "detect"
+HELP = "find the marker centres in an image and print them as CSV"
+
+_COMMON = ("area", "radius", "border")
+
+
+def add_arguments(parser) -> None:
+    from ..centres import ESTIMATORS
+    from ..selection import SELECTION_MODES
+
+    parser.add_argument("image", metavar="IMAGE",
+                        help="8/16-bit grey or colour image (PNG, TIFF, ... anything OpenCV reads)")
+    parser.add_argument("--method", default="interpolated", choices=list(ESTIMATORS),
+                        help="centre estimator (default interpolated)")
+    parser.add_argument("--threshold", type=float, default=None, metavar="T",
+                        help="comparator level in the image's raw counts (default: half the image's maximum)")
+    parser.add_argument("--selection", default="neighbours", choices=list(SELECTION_MODES),
+                        help="grey-value selection mode (default neighbours)")
+    parser.add_argument("--min-area", type=int, default=1, metavar="A",
+                        help="drop blobs with fewer pixels above threshold")
+    parser.add_argument("--max-area", type=int, default=None, metavar="A",
+                        help="drop blobs with more pixels above threshold")
+    parser.add_argument("--min-circularity", type=float, default=None, metavar="C",
+                        help="drop markers whose circularity (estimators that report it) is below C")
+    parser.add_argument("--drop-border", action="store_true", help="drop blobs touching the image edge")
+    parser.add_argument("--mask", default=None, metavar="MASK",
+                        help="static-reflection mask (.npz or .png) of this camera")
+    parser.add_argument("--bits", type=int, default=None,
+                        help="signal bit depth of integer images (e.g. 12 for 12-bit data in 16-bit files)")
+
+
+def read_image(path) -> np.ndarray:
+    """Read an image file unchanged (8/16-bit, grey or BGR colour) with OpenCV."""
+    import cv2
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"image file {p} does not exist; give the path of a PNG or TIFF image")
+    image = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise ImageError(f"cannot read {p} as an image; give a PNG, TIFF or other file OpenCV reads")
+    return image
+
+
+def _format(value) -> str:
+    if isinstance(value, (bool, np.bool_)):
+        return str(int(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    return f"{float(value):.6g}"
+
+
+def run(args) -> int:
+    from ..centres import detect_markers
+    from ..filters import StaticMask
+    from ..image import as_grey
+
+    image = read_image(args.image)
+    grey = as_grey(image, bits=args.bits, channel_order="bgr")
+    mask = StaticMask.load(args.mask) if args.mask else None
+    if args.min_area < 1:
+        raise InputError(f"--min-area must be at least 1; got {args.min_area}")
+    if args.max_area is not None and args.max_area < args.min_area:
+        raise InputError(f"--max-area ({args.max_area}) is below --min-area ({args.min_area})")
+    markers = detect_markers(
+        grey, threshold=args.threshold, method=args.method, selection=args.selection,
+        min_area=args.min_area, max_area=args.max_area, min_circularity=args.min_circularity,
+        mask=mask, drop_border=args.drop_border,
+    )
+    extra = [k for k in markers.quality if k not in _COMMON]
+    out = csv.writer(sys.stdout, lineterminator="\n")
+    out.writerow(["x", "y", *_COMMON, *extra])
+    columns = [np.asarray(markers.quality[k]) for k in (*_COMMON, *extra)]
+    for i, (x, y) in enumerate(markers.xy):
+        out.writerow([f"{x:.4f}", f"{y:.4f}", *(_format(c[i]) for c in columns)])
+    for note in markers.notes:
+        print(f"primas detect: {note}", file=sys.stderr)
+    return 0
