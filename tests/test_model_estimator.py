@@ -136,10 +136,11 @@ def test_noise_free_8bit_error_is_quantisation_only():
     assert np.all(quality["converged"])
 
 
-def test_noisy_8bit_within_1_3_crb():
+@pytest.mark.parametrize("blur", [None, 0])
+def test_noisy_8bit_within_1_3_crb(blur):
     """8-bit, read noise 1 % of full scale, radius 5, 400 positions: ≤ 1.3 × the bound."""
     bound = disk_centre_crb(5.0, noise=0.01, bits=8, n_positions=100, rng=2)
-    errors, quality = _errors(_frames(16, np.random.default_rng(5), noise=0.01))
+    errors, quality = _errors(_frames(16, np.random.default_rng(5), noise=0.01), blur=blur)
     rms = _rms(errors)
     assert np.all(rms <= 1.3 * bound.per_axis), (rms, bound.per_axis)
     # the estimate is unbiased at this level: |mean| within 3 standard errors
@@ -172,6 +173,7 @@ def test_blurred_disks_fit_blur():
     # a sharp model on blurred disks is worse, and its residual says so
     sharp_err, sharp = _errors(_frames(4, np.random.default_rng(9), blur_sigma=0.7), blur=0)
     assert np.median(sharp["residual"]) > 5 * np.median(quality["residual"])
+    assert np.all(_rms(sharp_err) > 5 * _rms(errors))
 
 
 def test_fixed_blur_and_sharp_data_with_fitted_blur():
@@ -179,9 +181,12 @@ def test_fixed_blur_and_sharp_data_with_fitted_blur():
     errors, quality = _errors(frames, blur=0.7)
     assert np.all(_rms(errors) <= 1.5e-3)
     assert np.all(quality["blur"] == 0.7)
-    errors, quality = _errors(_frames(2, np.random.default_rng(12)), blur=None)
+    errors, quality = _errors(_frames(2, np.random.default_rng(12)))  # default: blur fitted
     assert np.all(_rms(errors) <= 1e-3)
     assert np.all(quality["blur"] < 0.35)  # sharp disks: the blur heads to 0
+    errors, quality = _errors(_frames(2, np.random.default_rng(12)), blur=0)
+    assert np.all(_rms(errors) <= 1e-3)
+    assert np.all(quality["blur"] == 0)
 
 
 def test_noisy_8bit_radius_3_and_10_within_1_3_crb():

@@ -44,8 +44,10 @@ background-subtracted weighted centroid of the window with ``r = √(Σ(v − b)
 Options (``detect_markers(method="model", **options)``)
 -------------------------------------------------------
 blur : None, 0 or float
-    Gaussian blur σ in pixels: None fits it (start ``blur_start``), 0 (default) fits the
-    sharp disk, a positive value holds it fixed.
+    Gaussian blur σ in pixels: None (default) fits it (start ``blur_start``), 0 fits the
+    sharp disk (2–3 × faster), a positive value holds it fixed. A sharp model on blurred
+    images is biased (0.03 px RMS for σ = 0.7 px at radius 5), while fitting σ on sharp
+    images costs no accuracy (σ heads to 0, where its effect on the centre vanishes).
 blur_start : float
     Start σ when fitting it (default 0.8).
 margin : int
@@ -207,7 +209,7 @@ def _options(ctx):
         raise InputError(
             f"unknown option(s) {sorted(unknown)} for method 'model'; it accepts {list(_OPTIONS)}"
         )
-    blur = opts.get("blur", 0.0)
+    blur = opts.get("blur")
     if blur is not None and not (np.isfinite(blur) and blur >= 0):
         raise InputError(f"blur must be None (fit it), 0 (sharp) or a sigma > 0 in pixels; got {blur}")
     noise = opts.get("read_noise")
