@@ -14,8 +14,8 @@ pixels the camera stores around them, chosen by a configurable data selector:
     only the boundary pixels of the above-level region (those with a 4-neighbour below
     the level) and their outer neighbours: the opposite in data reduction.
 
-Each blob's background is estimated from the below-level pixels of its ring (median) where
-the mode stores them, or given; its plateau is its brightest selected value.
+Each blob's background is a trimmed mean of the below-level pixels of its 3 × 3 ring
+(:func:`ring_background`), or given; its plateau is its brightest selected value.
 """
 
 from __future__ import annotations
@@ -88,6 +88,19 @@ class BlobPixels:
     def __len__(self) -> int:
         return len(self.y)
 
+    def select(self, keep_blobs: np.ndarray) -> BlobPixels:
+        """The pixels of the blobs where ``keep_blobs`` (``(n_blobs,)`` bool) is true, relabelled."""
+        keep_blobs = np.asarray(keep_blobs, dtype=bool)
+        new_label = np.cumsum(keep_blobs) - 1
+        m = keep_blobs[self.blob]
+        blob = new_label[self.blob[m]]
+        n = int(keep_blobs.sum())
+        return BlobPixels(
+            self.y[m], self.x[m], self.value[m], blob, np.searchsorted(blob, np.arange(n + 1)),
+            self.above[m], self.background[keep_blobs], self.plateau[keep_blobs],
+            self.shared[keep_blobs], self.mode, self.level,
+        )
+
 
 def select_pixels(
     image: np.ndarray,
@@ -109,9 +122,9 @@ def select_pixels(
         Selection level in raw counts (``<=`` the comparator threshold).
     mode : {"above", "neighbours", "boundary"}
     background : float, optional
-        Known background level; default: estimated per blob (median of its stored
-        below-level pixels; where a mode stores none, the median of the blob's 3 × 3 ring
-        is read for the estimate).
+        Known background level; default: estimated per blob from the below-level pixels of
+        its 3 × 3 ring (:func:`ring_background`; read from the image where the mode does
+        not store them).
 
     Returns
     -------
@@ -253,22 +266,73 @@ def _ring_background(image, ly, lx1, lx2, llab, owners, n_blobs, val, blob, abov
         low = _low_blob_of(ry, rx, ly, lx1, lx2, llab, stride)
         outer = (v <= level) & (low >= 0)
         ring_vals, ring_blob = v[outer], owners[low[outer]]
-    return _group_median(ring_vals, ring_blob, n_blobs)
+    return ring_background(ring_vals, ring_blob, n_blobs, level)
 
 
-def _group_median(values, groups, n):
+def ring_background(values: np.ndarray, groups: np.ndarray, n: int, level: float) -> np.ndarray:
+    """Background of each blob from its ring of below-level pixels: a trimmed mean.
+
+    The mean ``m`` of the ring is taken first; then the mean of the ring pixels at or
+    below ``m + (level − m) / 4``, which drops the faint tails of the marker image that reach
+    into the ring (partly covered pixels below the level) while keeping the read noise,
+    so the estimate is unbiased on a noisy flat background (a median of noise clipped at
+    zero is not). Costs a few array passes, unlike a median.
+
+    Parameters
+    ----------
+    values : (P,) float
+        Ring pixel values.
+    groups : (P,) int
+        Blob of each pixel.
+    n : int
+        Number of blobs.
+    level : float
+        Selection level.
+
+    Returns
+    -------
+    (n,) float64
+        0 for a blob without ring pixels.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    count = np.bincount(groups, minlength=n)
+    first = np.bincount(groups, weights=values, minlength=n) / np.maximum(count, 1)
+    keep = values <= first[groups] + 0.25 * (level - first[groups])
+    count2 = np.bincount(groups[keep], minlength=n)
+    second = np.bincount(groups[keep], weights=values[keep], minlength=n)
+    return np.where(count2 > 0, second / np.maximum(count2, 1), first)
+
+
+def group_median(values: np.ndarray, groups: np.ndarray, n: int) -> np.ndarray:
+    """Median of ``values`` ``(P,)`` in each of ``n`` groups ``(P,)`` int (0 where empty).
+
+    Small non-negative integer values (grey levels) are counted in one histogram per group,
+    which is much faster here than sorting; other values are sorted.
+    """
     out = np.zeros(n)
     if len(values) == 0:
         return out
-    order = np.lexsort((values, groups))
-    g = groups[order]
-    v = values[order]
-    starts = np.searchsorted(g, np.arange(n), side="left")
-    ends = np.searchsorted(g, np.arange(n), side="right")
-    has = ends > starts
-    lo = (starts + ends - 1) // 2
-    hi = (starts + ends) // 2
-    out[has] = 0.5 * (v[lo[has]] + v[hi[has]])
+    groups = np.asarray(groups, dtype=np.int64)
+    counts = np.bincount(groups, minlength=n)
+    top = int(values.max()) if values.dtype.kind in "ui" else 1 << 30
+    if top < 4096 and n * (top + 1) < 4_000_000:
+        span = top + 1
+        hist = np.bincount(groups * span + values.astype(np.int64), minlength=n * span)
+        cum = np.cumsum(hist.reshape(n, span), axis=1)
+        lo_rank = (counts - 1) // 2 + 1  # 1-based ranks of the two middle values
+        hi_rank = counts // 2 + 1
+        lo = np.argmax(cum >= lo_rank[:, None], axis=1)
+        hi = np.argmax(cum >= hi_rank[:, None], axis=1)
+        out = 0.5 * (lo + hi)
+    else:
+        order = np.lexsort((values, groups))
+        v = values[order]
+        starts = np.cumsum(counts) - counts
+        idx_lo = starts + (counts - 1) // 2
+        idx_hi = starts + counts // 2
+        has = counts > 0
+        out[has] = 0.5 * (v[idx_lo[has]] + v[idx_hi[has]])
+    out[counts == 0] = 0.0
     return out
 
 

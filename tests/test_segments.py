@@ -117,7 +117,7 @@ def test_selection_modes(mode):
     nearest = np.argmin(d, axis=1)
     # blobs are numbered in raster order: the second disk starts higher up
     assert np.array_equal(nearest, 1 - px.blob)
-    assert np.allclose(px.background, 10)
+    assert np.allclose(px.background, 10, atol=0.1)  # trimmed mean keeps faint tails
     if mode != "boundary":
         assert np.allclose(px.plateau, 210)
     if mode == "neighbours":

@@ -22,10 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..blobs import Blobs, BlobWindows, extract_blobs
 from ..errors import InputError
 from ..image import GreyImage, as_grey
-from ..segments import Segments, find_segments
-from ..selection import SELECTION_MODES, BlobPixels, bytes_per_frame, select_pixels
+from ..segments import Segments
+from ..selection import SELECTION_MODES, BlobPixels, select_pixels
 
 __all__ = ["ESTIMATORS", "BlobContext", "MarkerImages", "detect_markers", "estimator_names"]
 
@@ -65,13 +66,14 @@ def _resolve(method: str):
 
 @dataclass(eq=False)
 class BlobContext:
-    """Everything an estimator may use for one image; grey pixels are gathered on demand.
+    """Everything an estimator may use for one image; each form is built on demand.
 
     Attributes
     ----------
     image : GreyImage
-    segments : Segments
-        Comparator segments of the blobs to estimate (after filtering).
+    blobs : Blobs
+        The blobs to estimate (after filtering), in three forms: ``segments``,
+        ``pixels(mode)`` and ``windows()``.
     threshold : float
         Comparator level (raw counts).
     selection_level : float
@@ -85,30 +87,41 @@ class BlobContext:
     """
 
     image: GreyImage
-    segments: Segments
+    blobs: Blobs
     threshold: float
     selection_level: float
     selection: str = "neighbours"
     background: float | None = None
     options: dict = field(default_factory=dict)
-    _pixels: dict = field(default_factory=dict, repr=False)
+    _other_modes: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def segments(self) -> Segments:
+        """Comparator segments of the blobs."""
+        return self.blobs.segments
 
     @property
     def n_blobs(self) -> int:
-        return self.segments.n_blobs
+        return self.blobs.n_blobs
 
     def pixels(self, mode: str | None = None) -> BlobPixels:
         """Selected grey pixels of every blob (cached per mode)."""
         mode = mode or self.selection
-        if mode not in self._pixels:
-            self._pixels[mode] = select_pixels(
+        if mode == self.blobs.mode:
+            return self.blobs.pixels
+        if mode not in self._other_modes:
+            self._other_modes[mode] = select_pixels(
                 self.image.data,
                 self.segments,
                 level=self.selection_level,
                 mode=mode,
                 background=self.background,
             )
-        return self._pixels[mode]
+        return self._other_modes[mode]
+
+    def windows(self) -> list[BlobWindows]:
+        """The blobs as dense windows (for the selection mode of the context)."""
+        return self.blobs.windows
 
 
 @dataclass(frozen=True, eq=False)
@@ -222,32 +235,33 @@ def detect_markers(
              "saturated or the threshold too low; reduce exposure or raise the threshold"],
         )
     notes: list[str] = []
-    segments = find_segments(data, threshold)
-    segments, dropped = _filter_blobs(segments, min_area, max_area, mask, drop_border)
-    notes.extend(dropped)
-    if segments.n_blobs == 0:
-        if not notes:
-            notes.append(f"no pixel is above the threshold {threshold:g}")
-        return _empty(method, threshold, data.shape, notes)
     if selection_level is None:
         base = lo if background is None else float(background)
         selection_level = base + 0.25 * (threshold - base)
-    ctx = BlobContext(
-        grey, segments, threshold, float(selection_level), selection, background, options
+    selection_level = min(float(selection_level), threshold)
+    binary = method in BINARY_ESTIMATORS
+    blobs = extract_blobs(
+        data,
+        threshold=threshold,
+        level=threshold if binary else selection_level,
+        mode="above" if binary else selection,
+        background=background,
     )
+    blobs = _filter_blobs(blobs, min_area, max_area, mask, drop_border, notes)
+    if blobs.n_blobs == 0:
+        if not notes:
+            notes.append(f"no pixel is above the threshold {threshold:g}")
+        return _empty(method, threshold, data.shape, notes)
+    ctx = BlobContext(grey, blobs, threshold, selection_level, selection, background, options)
     xy, quality = estimate(ctx)
-    area = segments.blob_areas()
+    area = blobs.areas()
     quality = {
         "area": area,
         "radius": np.sqrt(area / np.pi),
-        "border": segments.touches_border(),
+        "border": blobs.touches_border(),
         **quality,
     }
-    if method in BINARY_ESTIMATORS:
-        volume = bytes_per_frame(segments)
-    else:
-        value_bytes = 1 if data.dtype == np.uint8 else 2
-        volume = bytes_per_frame(segments, ctx.pixels(), value_bytes=value_bytes)
+    volume = blobs.bytes_per_frame(grey=not binary, value_bytes=1 if data.dtype == np.uint8 else 2)
     keep = np.all(np.isfinite(xy), axis=1)
     if min_circularity is not None and "circularity" in quality:
         keep &= quality["circularity"] >= min_circularity
@@ -266,12 +280,14 @@ def detect_markers(
     )
 
 
-def _filter_blobs(segments: Segments, min_area, max_area, mask, drop_border):
-    notes = []
-    if segments.n_blobs == 0:
-        return segments, notes
-    keep = np.ones(segments.n_blobs, dtype=bool)
-    area = segments.blob_areas()
+def _filter_blobs(blobs: Blobs, min_area, max_area, mask, drop_border, notes) -> Blobs:
+    """Apply the blob filters, noting what they dropped."""
+    if blobs.n_blobs == 0 or not (
+        (min_area and min_area > 1) or max_area is not None or mask is not None or drop_border
+    ):
+        return blobs
+    keep = np.ones(blobs.n_blobs, dtype=bool)
+    area = blobs.areas()
     if min_area and min_area > 1:
         small = area < min_area
         if small.any():
@@ -283,18 +299,16 @@ def _filter_blobs(segments: Segments, min_area, max_area, mask, drop_border):
             notes.append(f"{int(big.sum())} blob(s) larger than {max_area} px dropped")
         keep &= ~big
     if mask is not None:
-        hit = _blobs_hitting_mask(segments, mask)
+        hit = _blobs_hitting_mask(blobs.segments, mask)
         if hit.any():
             notes.append(f"{int(hit.sum())} blob(s) on masked static reflections dropped")
         keep &= ~hit
     if drop_border:
-        edge = segments.touches_border()
+        edge = blobs.touches_border()
         if edge.any():
             notes.append(f"{int(edge.sum())} blob(s) touching the image edge dropped")
         keep &= ~edge
-    if keep.all():
-        return segments, notes
-    return segments.select(keep), notes
+    return blobs if keep.all() else blobs.select(keep)
 
 
 def _blobs_hitting_mask(segments: Segments, mask) -> np.ndarray:

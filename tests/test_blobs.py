@@ -1,0 +1,92 @@
+"""The one-pass blob extraction gives exactly what the general path gives, in every form."""
+
+import numpy as np
+import pytest
+
+from core.blobs import extract_blobs, find_blobs_general
+from core.synth.disks import render_disks
+
+FIELDS_SEG = ("y", "x2", "dx", "blob")
+FIELDS_PIX = ("y", "x", "value", "blob", "ptr", "above", "plateau", "background")
+
+
+def _scene(seed, n=40, shape=(300, 400), radius=(1.0, 6.0), margin=-3.0, bits=8, noise=0.01):
+    rng = np.random.default_rng(seed)
+    # well separated centres (the fast path's case), some clipped by the image edge
+    pts = []
+    while len(pts) < n:
+        p = rng.uniform([margin, margin], [shape[1] - margin, shape[0] - margin])
+        if all(np.hypot(*(p - q)) > 2 * radius[1] + 6 for q in pts):
+            pts.append(p)
+    radii = rng.uniform(*radius, n)
+    return render_disks(shape, np.array(pts), radii, bits=bits, noise=noise, background=0.05, rng=seed)
+
+
+def _same(a, b):
+    for f in FIELDS_SEG:
+        assert np.array_equal(getattr(a.segments, f), getattr(b.segments, f)), f
+    for f in FIELDS_PIX:
+        np.testing.assert_allclose(getattr(a.pixels, f), getattr(b.pixels, f), err_msg=f)
+    assert np.array_equal(a.areas(), b.areas())
+    assert np.array_equal(a.touches_border(), b.touches_border())
+    assert a.bytes_per_frame(grey=True) == b.bytes_per_frame(grey=True)
+    assert a.bytes_per_frame(grey=False) == b.bytes_per_frame(grey=False)
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("mode", ["neighbours", "above"])
+def test_fast_path_equals_general_path(seed, mode):
+    img = _scene(seed)
+    fast = extract_blobs(img, threshold=110, level=35, mode=mode)
+    assert fast._windows is not None, "the scene should take the one-pass path"
+    _same(fast, find_blobs_general(img, threshold=110, level=35, mode=mode))
+
+
+def test_uint16_and_float_images_take_the_fast_path():
+    img8 = _scene(1)
+    for img, t, lv in ((img8.astype(np.uint16) * 16, 1760, 560), (img8 / 255.0, 110 / 255, 35 / 255)):
+        fast = extract_blobs(img, threshold=t, level=lv)
+        assert fast._windows is not None
+        _same(fast, find_blobs_general(img, threshold=t, level=lv))
+
+
+def test_touching_markers_fall_back_and_stay_correct():
+    img = render_disks((60, 80), [(30.0, 30.0), (39.0, 30.0), (60.0, 20.0)], 4.0, bits=8)
+    fast = extract_blobs(img, threshold=102, level=10)
+    assert fast._windows is None  # two comparator blobs in one low-level component
+    assert fast.n_blobs == 3
+    _same(fast, find_blobs_general(img, threshold=102, level=10))
+
+
+def test_windows_round_trip_from_the_general_path():
+    img = _scene(2)
+    fast = extract_blobs(img, threshold=110, level=35)
+    general = find_blobs_general(img, threshold=110, level=35)
+    wins = general.windows  # scattered from flat pixels, in size buckets
+    assert sum(len(w.blob) for w in wins) == fast.n_blobs
+    for w in wins:
+        f = fast.windows[0]
+        for i, b in enumerate(w.blob):
+            j = int(np.flatnonzero(f.blob == b)[0])
+            ys, xs = np.nonzero(w.selected[i])
+            yf, xf = np.nonzero(f.selected[j])
+            assert sorted(zip(ys + w.origin[i, 1], xs + w.origin[i, 0], strict=True)) == sorted(
+                zip(yf + f.origin[j, 1], xf + f.origin[j, 0], strict=True)
+            )
+            assert w.comparator[i].sum() == f.comparator[j].sum()
+
+
+def test_select_keeps_forms_consistent():
+    img = _scene(3)
+    fast = extract_blobs(img, threshold=110, level=35)
+    keep = np.arange(fast.n_blobs) % 3 != 0
+    sub = fast.select(keep)
+    ref = find_blobs_general(img, threshold=110, level=35)
+    assert sub.n_blobs == keep.sum()
+    assert np.array_equal(sub.areas(), ref.areas()[keep])
+    np.testing.assert_allclose(sub.pixels.background, ref.pixels.background[keep])
+
+
+def test_empty_image():
+    blobs = extract_blobs(np.zeros((10, 10), np.uint8), threshold=5, level=2)
+    assert blobs.n_blobs == 0
