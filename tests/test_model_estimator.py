@@ -147,8 +147,9 @@ def test_noisy_8bit_within_1_3_crb(blur):
     assert np.all(np.abs(errors.mean(axis=0)) < 3 * rms / np.sqrt(len(errors)))
     # the residual is about noise / amplitude (a little less: the background clips at 0)
     assert 0.6 * 0.01 / 0.8 < np.median(quality["residual"]) < 1.1 * 0.01 / 0.8
-    # standard errors: right order (low, since clipping shrinks the residual variance)
-    assert 0.6 * rms.mean() < np.median(quality["sigma_x"]) < 1.3 * rms.mean()
+    # the standard errors describe the scatter (from the unclipped pixels' residuals)
+    assert 0.8 * rms[0] < np.sqrt(np.mean(quality["sigma_x"] ** 2)) < 1.25 * rms[0]
+    assert 0.8 * rms[1] < np.sqrt(np.mean(quality["sigma_y"] ** 2)) < 1.25 * rms[1]
 
 
 def test_clipping_at_zero_background():

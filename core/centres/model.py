@@ -67,7 +67,9 @@ residual
 radius, amplitude, background, blur
     Fitted ``r`` (pixels), amplitude and background (raw counts), ``σ`` (pixels).
 sigma_x, sigma_y
-    Standard errors of ``x0, y0`` from ``s² (JᵀJ)⁻¹`` with ``s²`` the residual variance.
+    Standard errors of ``x0, y0`` from ``s² (JᵀJ)⁻¹``, ``s²`` the given ``read_noise``² (+ 1/12
+    LSB²) or else the residual variance of the pixels the clipping at 0 and full scale
+    does not reach.
 converged
     The iteration met ``tol`` within ``max_iter``.
 """
@@ -351,6 +353,23 @@ def _constrain(theta, shape):
     return theta
 
 
+def _noise_variance(model, res, mask, cost, n_eff, n_par, opts, image, top):
+    """Per-blob noise variance for the standard errors.
+
+    The given ``read_noise`` (plus ``1/12`` LSB² for integer images); otherwise the residual
+    variance of the pixels whose model lies 3 residual-sigmas inside ``(0, top)``, since
+    clipped pixels (a zero background) have less scatter than the noise.
+    """
+    if opts["read_noise"] is not None:
+        lsb = 1.0 / 12.0 if image.data.dtype.kind in "ui" else 0.0
+        return np.full(len(model), opts["read_noise"] ** 2 + lsb)
+    s_all = np.sqrt(cost / np.maximum(n_eff - n_par, 1.0))[:, None]
+    free = (mask > 0) & (model > 3 * s_all) & (model < top - 3 * s_all)
+    n_free = free.sum(axis=1)
+    s2_free = np.where(free, res * res, 0.0).sum(axis=1) / np.maximum(n_free - n_par, 1.0)
+    return np.where(n_free > 2 * n_par, s2_free, s_all[:, 0] ** 2)
+
+
 def _levenberg_marquardt(values, mask, x_lo, y_lo, shape, theta, opts, ctx):
     """Batched Levenberg–Marquardt over the blobs of one window size."""
     top = float(ctx.image.full_scale)
@@ -387,10 +406,10 @@ def _levenberg_marquardt(values, mask, x_lo, y_lo, shape, theta, opts, ctx):
         done[acc[moved < opts["tol"]]] = True
         done[lam > 1e12] = True
     n_eff = mask.sum(axis=1)
-    s2 = cost / np.maximum(n_eff - n_par, 1.0)
     jm = jac * mask[:, :, None]
     cov = np.linalg.pinv(np.einsum("gnp,gnq->gpq", jm, jm))
     residual = np.sqrt(cost / np.maximum(n_eff, 1.0)) / np.abs(theta[:, 3])
+    s2 = _noise_variance(model, res, mask, cost, n_eff, n_par, opts, ctx.image, top)
     sx = np.sqrt(np.maximum(cov[:, 0, 0], 0.0) * s2)
     sy = np.sqrt(np.maximum(cov[:, 1, 1], 0.0) * s2)
     return theta, residual, sx, sy, done
