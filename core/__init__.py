@@ -6,6 +6,7 @@ relative imports.
 """
 
 from .camera import Camera, CameraSet
+from .centres import MarkerImages, detect_markers, estimator_names
 from .errors import (
     CalibrationError,
     FileFormatError,
@@ -21,6 +22,9 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Camera",
+    "MarkerImages",
+    "detect_markers",
+    "estimator_names",
     "CameraSet",
     "CalibrationError",
     "FileFormatError",

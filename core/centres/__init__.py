@@ -157,6 +157,26 @@ class MarkerImages:
     def __len__(self) -> int:
         return len(self.xy)
 
+    def columns(self) -> list[str]:
+        """CSV column names: ``x, y``, the common quality figures, then the estimator's."""
+        common = [k for k in ("area", "radius", "border") if k in self.quality]
+        return ["x", "y", *common, *(k for k in self.quality if k not in common)]
+
+    def to_csv(self) -> str:
+        """The markers as CSV text, header first, one row per marker."""
+        names = self.columns()
+        cols = [np.asarray(self.quality[k]) for k in names[2:]]
+        lines = [",".join(names)]
+        for i, (x, y) in enumerate(self.xy):
+            lines.append(",".join([f"{x:.4f}", f"{y:.4f}", *(_csv_value(c[i]) for c in cols)]))
+        return "\n".join(lines) + "\n"
+
+
+def _csv_value(value) -> str:
+    if isinstance(value, (bool, np.bool_, int, np.integer)):
+        return str(int(value))
+    return f"{float(value):.6g}"
+
 
 def _empty(method, threshold, shape, notes):
     q = {"area": np.zeros(0, np.int64), "radius": np.zeros(0), "border": np.zeros(0, bool)}

@@ -1,0 +1,23 @@
+"""The Blender side of PRIMAS: panels, operators and properties (bpy code only).
+
+The maths lives in the sibling package ``core`` (imported as ``from .. import core``),
+which never imports bpy.
+"""
+
+import bpy
+
+from . import operators, panels
+
+_MODULES = (operators, panels)
+
+
+def register():
+    for module in _MODULES:
+        for cls in module.CLASSES:
+            bpy.utils.register_class(cls)
+
+
+def unregister():
+    for module in reversed(_MODULES):
+        for cls in reversed(module.CLASSES):
+            bpy.utils.unregister_class(cls)

@@ -1,0 +1,1 @@
+"""Building and reading Blender scenes: cameras, markers, calibration objects."""
