@@ -242,3 +242,11 @@ def test_bad_options_are_rejected(method, options):
     img = render_disks((20, 20), [[10.2, 9.7]], 3.0, bits=8)
     with pytest.raises(InputError):
         detect_markers(img, threshold=_threshold(8), method=method, **options)
+
+
+@pytest.mark.parametrize("method, radius, target",
+                         [("weighted", 3, 0.011), ("weighted", 5, 0.007),
+                          ("interpolated", 3, 0.015), ("interpolated", 5, 0.015)])
+def test_boundary_selection_restores_the_skipped_interior(method, radius, target):
+    """The boundary selector stores no interior pixels; the estimators take them as full."""
+    assert _rms(method, radius, 8, seed=radius + 40, selection="boundary") <= target

@@ -19,8 +19,8 @@ Estimators
     the same with each partly filled pixel's position moved to the centroid of its
     covered part (a straight-edge model from nearest-neighbour amplitudes).
 ``interpolated``
-    interpolated-boundary centre (fig. 4): sub-pixel run ends where the video crosses the
-    crossing level, X from the rows' chords and Y from the columns' chords, each the
+    interpolated-boundary centre (fig. 4): sub-pixel ends of the runs above the crossing
+    level, X from the rows' chords and Y from the columns' chords, each the
     length-weighted mean of the chord midpoints as in equation (1).
 ``interpolated_rows``
     the same X; Y from equation (1) (length-weighted row numbers of the row chords).
@@ -33,6 +33,8 @@ measurement with grey-scale coordinate extraction for high-resolution real-time 
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -50,6 +52,40 @@ def _check_options(ctx, allowed: tuple[str, ...], name: str) -> dict:
             f"{hint}"
         )
     return ctx.options
+
+
+def _pixels(ctx):
+    """The selected pixels; in ``"boundary"`` mode with the skipped interior restored.
+
+    The boundary selector stores the above-level pixels that have a 4-neighbour below the
+    level, plus the below-level ring. A gap on a row between two stored above-level pixels
+    of one blob is therefore interior (every pixel in it is above the level with all four
+    neighbours above it): it is filled with pixels at the blob's plateau (fill 1). This is
+    the paper's boundary method, which "skips (most of) the interior points"; it is exact
+    where the interior pixels are fully covered.
+    """
+    px = ctx.pixels()
+    if px.mode != "boundary" or len(px) == 0:
+        return px
+    b, y, x = px.blob, px.y, px.x
+    gap = (b[1:] == b[:-1]) & (y[1:] == y[:-1]) & (x[1:] > x[:-1] + 1)
+    i = np.flatnonzero(gap & px.above[:-1] & px.above[1:])
+    if len(i) == 0:
+        return px
+    lengths = x[i + 1] - x[i] - 1
+    first = np.repeat(i, lengths)
+    step = np.arange(int(lengths.sum())) - np.repeat(np.cumsum(lengths) - lengths, lengths) + 1
+    at = np.repeat(i + 1, lengths)  # inserted in order before pixel i + 1: raster order kept
+    blob = np.insert(b, at, b[first])
+    return replace(
+        px,
+        y=np.insert(y, at, y[first]),
+        x=np.insert(x, at, x[first] + step),
+        value=np.insert(px.value, at, px.plateau[b[first]]),
+        blob=blob,
+        ptr=np.searchsorted(blob, np.arange(px.n_blobs + 1)),
+        above=np.insert(px.above, at, True),
+    )
 
 
 def _fills(px):
@@ -90,7 +126,7 @@ def weighted(ctx):
         integrated brightness above background).
     """
     _check_options(ctx, (), "weighted")
-    px = ctx.pixels()
+    px = _pixels(ctx)
     w, contrast, _ = _fills(px)
     xy, total = _weighted_mean(px, w, px.x, px.y, ctx.n_blobs)
     return xy, {"peak": contrast, "sum": total}
@@ -158,28 +194,37 @@ def weighted_boundary(ctx):
         ``peak``, ``sum`` as for :func:`weighted`.
     """
     _check_options(ctx, (), "weighted-boundary")
-    px = ctx.pixels()
+    px = _pixels(ctx)
     w, contrast, fill = _fills(px)
     data = ctx.image.data
     h, wd = data.shape
-    y, x = px.y, px.x
-    bg = px.background[px.blob]
+    # only partly filled pixels move; full and empty ones keep their centres
+    part = np.flatnonzero((fill > 0.0) & (fill < 1.0))
+    y, x = px.y[part], px.x[part]
+    bg = px.background[px.blob[part]]
+    flat = data.ravel()
+    at = y * wd + x
+    edge = (x == 0) | (x == wd - 1) | (y == 0) | (y == h - 1)
 
-    def nb(dy, dx):
-        qy, qx = y + dy, x + dx
-        inside = (qy >= 0) & (qy < h) & (qx >= 0) & (qx < wd)
-        v = data[np.clip(qy, 0, h - 1), np.clip(qx, 0, wd - 1)].astype(np.float64)
-        return np.where(inside, v, bg)
+    def nb(step, off_image):
+        v = flat.take(at + step, mode="clip").astype(np.float64)
+        if edge.any():
+            v = np.where(off_image, bg, v)
+        return v
 
-    gx = nb(0, 1) - nb(0, -1)
-    gy = nb(1, 0) - nb(-1, 0)
+    gx = nb(1, x == wd - 1) - nb(-1, x == 0)
+    gy = nb(wd, y == h - 1) - nb(-wd, y == 0)
     norm = np.hypot(gx, gy)
     with np.errstate(divide="ignore", invalid="ignore"):
         nx = np.where(norm > 0, gx / norm, 0.0)
         ny = np.where(norm > 0, gy / norm, 0.0)
     ax, ay = np.abs(nx), np.abs(ny)
-    m = _covered_offset(fill, np.maximum(ax, ay), np.minimum(ax, ay))
-    xy, total = _weighted_mean(px, w, x + m * nx, y + m * ny, ctx.n_blobs)
+    m = _covered_offset(fill[part], np.maximum(ax, ay), np.minimum(ax, ay))
+    xs = px.x.astype(np.float64)
+    ys = px.y.astype(np.float64)
+    xs[part] += m * nx
+    ys[part] += m * ny
+    xy, total = _weighted_mean(px, w, xs, ys, ctx.n_blobs)
     return xy, {"peak": contrast, "sum": total}
 
 
@@ -277,7 +322,7 @@ def _crossing_levels(ctx, px, name):
 
 def _interpolated(ctx, name, *, column_y: bool):
     opts = ctx.options
-    px = ctx.pixels()
+    px = _pixels(ctx)
     n = ctx.n_blobs
     level = _crossing_levels(ctx, px, name)
     edge = opts.get("edge", "area")
@@ -335,14 +380,36 @@ def _interpolated(ctx, name, *, column_y: bool):
 def interpolated(ctx):
     """Interpolated-boundary centre (paper fig. 4), X from rows and Y from columns.
 
-    On every line of the blob's selected pixels, each run above the crossing level gets
-    sub-pixel ends by linear interpolation between its last pixel above the level and the
-    first below (fig. 4's ``a, b`` and ``c, d``); ``X1, X2`` are these crossings. Then, as
-    in equation (1), ``X0 = Σ (X1 + X2)/2 · (X2 − X1) / Σ (X2 − X1)`` over the rows' runs,
-    and ``Y0`` the same over vertical runs built from the same pixels sorted by column
-    (the paper's "vertical segments across the pixel grid"). All runs at the crossing level
-    count, not only the comparator's. Needs the runs' outer neighbours: use the
-    ``"neighbours"`` selection (the default).
+    On every line of the blob's selected pixels, each run of pixels above the crossing
+    level gets sub-pixel ends ``X1, X2`` from its last pixel above the level and the stored
+    pixels outward of it (fig. 4's ``a, b`` and ``c, d``). Then, as in equation (1),
+    ``X0 = Σ (X1 + X2)/2 · (X2 − X1) / Σ (X2 − X1)`` over the rows' runs, and ``Y0`` the
+    same over vertical runs of the same pixels (the paper's "vertical segments across the
+    pixel grid"). All runs at the crossing level count, not only the comparator's. Since
+    ``Σ mid·len = Σ (X2² − X1²)/2`` the starts and ends are summed separately.
+
+    Edge models (option ``edge``)
+    -----------------------------
+    ``"linear"``
+        The paper's: the crossing of the level by the straight line between the two pixel
+        values, ``X2 = x_b + (v_b − level) / (v_b − v_a)``. Pixel values are the marker
+        image *integrated over the pixel area*, so across a sharp edge they form a ramp of
+        one pixel's width sampled at pixel centres, and the interpolated crossing is off
+        the true edge by up to ±0.09 px depending on the edge's sub-pixel phase
+        (e.g. 0.083 px for a pixel 3/4 covered). Over a disk's chords this leaves about
+        0.02 px RMS at 8 bits, whatever the bit depth.
+    ``"area"`` (default)
+        Reads the edge off the area-integrated profile instead: with fills
+        ``f = (v − B)/(P − B)`` clipped to [0, 1], the run's last pixel ``b`` and the two
+        stored pixels beyond it, ``X2 = x_b − 1/2 + f_b + f_{b+1} + f_{b+2}`` (mirrored at
+        the start). It is exact for a straight edge whose ramp (one pixel wide, wider on
+        slanted edges) lies within those three pixels and whose pixel before ``b`` is
+        fully covered; the crossing level then only decides which pixels form the runs.
+        Missing neighbours (image edge, another blob's pixel, a sparse selection mode)
+        count as empty, so such runs end at the pixel edge.
+
+    Needs the runs' outer neighbours: use the ``"neighbours"`` selection (the default); its
+    3 × 3 ring keeps the partly covered pixels below the selection level.
 
     Options
     -------
@@ -351,15 +418,18 @@ def interpolated(ctx):
         plateau.
     crossing_level : float, optional
         A fixed crossing level in raw counts for every blob (instead of the fraction).
+    edge : {"area", "linear"}
+        Edge model (above).
 
     Returns
     -------
     xy : (B, 2) float64
     quality : dict
-        ``edge_radius`` — mean distance of the interpolated edge points (the chord ends)
-        from the centre; ``edge_rms`` — their RMS deviation from that circle;
-        ``circularity`` — ``1 − edge_rms / edge_radius`` (1 for a perfect disk);
-        ``crossing_level`` — the level used (raw counts).
+        ``edge_radius`` — mean distance of the interpolated edge points (all run ends, both
+        directions) from the centre; ``edge_rms`` — their RMS deviation from that circle;
+        ``circularity`` — ``1 − edge_rms / edge_radius`` (1 for a perfect disk; below about
+        0.97 for elongated or distorted images); ``crossing_level`` — the level used
+        (raw counts).
     """
     return _interpolated(ctx, "interpolated", column_y=True)
 
