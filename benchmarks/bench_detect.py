@@ -1,0 +1,128 @@
+"""Marker detection speed and accuracy: every centre estimator beside an OpenCV baseline.
+
+The frame (issue 2): 1280 × 1024, 8-bit, 50 markers of radius 4 px (exact pixel-area
+disks, plateau 0.8 of full scale on a zero background), read noise 1 % of full scale,
+threshold half the plateau (102 counts). Baseline, measured in the same run: OpenCV
+``threshold`` + ``findContours`` (external, simple chain) + grey ``moments`` of each
+contour's bounding-rectangle ROI — the usual "find blobs with OpenCV" code.
+
+Figures: milliseconds per frame of ``detect_markers`` (median over ``REPEAT`` interleaved runs
+after warm-up, one frame), the RMS per-axis error against the truth over ``FRAMES`` frames, and
+the absolute budget: 6 cameras at 100 Hz on one core leave 1.6 ms per frame.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import cv2
+import numpy as np
+
+from core.centres import ESTIMATORS, detect_markers
+from core.fig3 import PLATEAU, rms_errors, scatter_disks
+from core.synth.disks import render_disks
+
+SHAPE = (1024, 1280)
+N_MARKERS = 50
+RADIUS = 4.0
+NOISE = 0.01
+THRESHOLD = 0.5 * PLATEAU * 255
+FRAMES = 4
+REPEAT = 50
+WARMUP = 3
+BUDGET_MS = 1000.0 / (6 * 100)  # 6 cameras × 100 Hz on one core
+
+
+def make_frames(n=FRAMES, seed=2026):
+    """``n`` test frames and their true centres."""
+    rng = np.random.default_rng(seed)
+    frames, truths = [], []
+    for _ in range(n):
+        truth = scatter_disks(SHAPE, N_MARKERS, RADIUS, rng=rng, gap=4.0)
+        frames.append(render_disks(SHAPE, truth, RADIUS, plateau=PLATEAU, bits=8, noise=NOISE, rng=rng))
+        truths.append(truth)
+    return frames, truths
+
+
+def opencv_baseline(image, threshold=THRESHOLD):
+    """OpenCV threshold + findContours + grey moments per contour (bounding-rect ROI).
+
+    Returns
+    -------
+    (N, 2) float64
+        Centres in the pixel-centre convention (moments use column/row indices).
+    """
+    _, binary = cv2.threshold(image, threshold, 255, cv2.THRESH_BINARY)
+    contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    out = np.empty((len(contours), 2))
+    for i, c in enumerate(contours):
+        x, y, w, h = cv2.boundingRect(c)
+        m = cv2.moments(image[y:y + h, x:x + w])
+        out[i] = (x + m["m10"] / m["m00"], y + m["m01"] / m["m00"])
+    return out
+
+
+def time_ms(funcs: dict, repeat=REPEAT, warmup=WARMUP) -> dict:
+    """Median wall time of each ``funcs[name]()`` in milliseconds.
+
+    The functions are timed in interleaved rounds (one call of each per round), so a load
+    change on the shared machine affects all of them alike and the ratios stay fair.
+    """
+    for _ in range(warmup):
+        for f in funcs.values():
+            f()
+    times = {name: np.empty(repeat) for name in funcs}
+    for i in range(repeat):
+        for name, f in funcs.items():
+            t0 = time.perf_counter()
+            f()
+            times[name][i] = time.perf_counter() - t0
+    return {name: 1e3 * float(np.median(t)) for name, t in times.items()}
+
+
+def _pooled_rms(found_per_frame, truths):
+    errors, missed = [], 0
+    for found, truth in zip(found_per_frame, truths, strict=True):
+        s = rms_errors(found, truth)
+        errors.append(s["errors"])
+        missed += s["missed"]
+    err = np.vstack(errors)
+    return float(np.sqrt(np.mean(err**2))), missed
+
+
+def main(methods=None, repeat=REPEAT) -> list[dict]:
+    methods = list(ESTIMATORS) if methods is None else list(methods)
+    frames, truths = make_frames()
+    frame = frames[0]
+    funcs = {"opencv": lambda: opencv_baseline(frame)}
+    for m in methods:
+        funcs[m] = lambda m=m: detect_markers(frame, threshold=THRESHOLD, method=m)
+    timing = time_ms(funcs, repeat)
+    base_ms = timing["opencv"]
+    base_rms, base_missed = _pooled_rms([opencv_baseline(f) for f in frames], truths)
+    rows = [
+        dict(stage="detect", figure="opencv baseline ms/frame", value=base_ms,
+             baseline=BUDGET_MS, ratio=base_ms / BUDGET_MS, unit="ms (baseline: 6 cam x 100 Hz budget)"),
+        dict(stage="detect", figure="opencv baseline RMS error", value=base_rms,
+             baseline=None, ratio=None, unit=f"px ({base_missed} missed)"),
+    ]
+    for m in methods:
+        ms = timing[m]
+        rms, missed = _pooled_rms(
+            [detect_markers(f, threshold=THRESHOLD, method=m).xy for f in frames], truths)
+        rows += [
+            dict(stage="detect", figure=f"{m} ms/frame", value=ms, baseline=base_ms,
+                 ratio=ms / base_ms, unit="ms (baseline: opencv)"),
+            dict(stage="detect", figure=f"{m} vs 1.6 ms budget", value=ms, baseline=BUDGET_MS,
+                 ratio=ms / BUDGET_MS, unit="ms (6 cam x 100 Hz)"),
+            dict(stage="detect", figure=f"{m} RMS error", value=rms, baseline=base_rms,
+                 ratio=rms / base_rms, unit=f"px (baseline: opencv; {missed} missed)"),
+        ]
+    return rows
+
+
+if __name__ == "__main__":
+    from run_all import format_table
+
+    print(format_table(main(sys.argv[1:] or None)))
