@@ -16,10 +16,15 @@ bound of :mod:`core.centres.crb`.
 Pixels fitted
 -------------
 The image is read directly (``ctx.image.data``) in a window: the blob's comparator
-bounding box grown by ``margin`` pixels (default 2, i.e. one ring beyond the
-"neighbours" selection, which already extends the above-level region by one pixel).
-Pixels that the "neighbours" data selector assigned to *another* blob are left out, so
-adjacent markers do not pull each other; pixels outside the image are left out.
+bounding box grown by ``margin`` pixels (default 2: for a sharp disk about the
+"neighbours" selection — the above-level region plus one pixel — and one more ring, so
+every pixel the disk touches and some background are in). Pixels that the "neighbours"
+data selector assigned to *another* blob are left out, so adjacent markers do not pull
+each other, and so are pixels outside the image (a blob cut by the image edge is fitted
+on its visible part; its centre may then lie outside the image). The ``selection``
+argument of :func:`~core.centres.detect_markers` does not change these pixels. The model
+is evaluated on exactly the pixels used, so cutting the window adds no bias; a strongly
+blurred marker whose tails reach beyond the window only loses some information.
 
 Clipping at zero
 ----------------
