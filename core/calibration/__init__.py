@@ -1,0 +1,1 @@
+"""Camera calibration: the shared bundle adjustment, DLT, plate (SMAC) and quality figures."""
