@@ -109,7 +109,27 @@ def _extent(inner, outer, centre, *, exact: bool, reach: float = 2.0, steps: int
     return float(hi.max())
 
 
-def feasible_mean(inner, outer, centre, *, grid: int = 24, exact: bool = False):
+def _most_feasible(inner, outer, centre, *, exact: bool, levels: int = 8):
+    """``centre`` if feasible, else the maximiser of ``r_hi − r_lo`` nearby if that is
+    positive (shrinking 7 × 7 grid search), else None."""
+    r_lo, r_hi = _limits(inner, outer, centre[:1], centre[1:], exact=exact)
+    if r_hi[0] > r_lo[0]:
+        return centre
+    t = np.linspace(-1.0, 1.0, 7)
+    ox, oy = np.repeat(t, 7), np.tile(t, 7)
+    h = 0.3
+    for _ in range(levels):
+        cx, cy = centre[0] + h * ox, centre[1] + h * oy
+        r_lo, r_hi = _limits(inner, outer, cx, cy, exact=exact)
+        best = int(np.argmax(r_hi - r_lo))
+        centre = np.array([cx[best], cy[best]])
+        if r_hi[best] > r_lo[best]:
+            return centre
+        h *= 0.4
+    return None
+
+
+def feasible_mean(inner, outer, centre_in, *, grid: int = 24, exact: bool = False):
     """Mean centre and radius of the disks that rasterise to one blob.
 
     Parameters
@@ -118,8 +138,9 @@ def feasible_mean(inner, outer, centre, *, grid: int = 24, exact: bool = False):
         Centres of the blob's inner boundary pixels (must be covered by more than half).
     outer : (Q, 2) float64
         Centres of its outer boundary pixels (covered by at most half).
-    centre : (2,) float64
-        A point of the feasible set or near it (the ring-fit centre).
+    centre_in : (2,) float64
+        A point of the feasible set or near it (the ring-fit centre); when it is not
+        feasible, the most feasible point within 0.3 px is searched first.
     grid : int
         Integration grid points per axis.
     exact : bool
@@ -134,11 +155,15 @@ def feasible_mean(inner, outer, centre, *, grid: int = 24, exact: bool = False):
     std : float
         RMS per-axis standard deviation of the feasible centres.
     """
-    centre = np.asarray(centre, dtype=np.float64)
-    r_lo, r_hi = _limits(inner, outer, centre[:1], centre[1:], exact=exact)
-    if not r_hi[0] > r_lo[0]:
+    centre = _most_feasible(inner, outer, np.asarray(centre_in, dtype=np.float64), exact=exact)
+    if centre is None:
+        if not exact:  # the first-order rule may miss a tiny feasible set
+            return feasible_mean(inner, outer, centre_in, grid=grid, exact=True)
         return np.full(2, np.nan), np.nan, np.nan
-    half = 1.15 * _extent(inner, outer, centre, exact=False) + 0.01
+    reach = _extent(inner, outer, centre, exact=False)
+    if reach < 1e-3:
+        reach = _extent(inner, outer, centre, exact=True)
+    half = 1.15 * reach + 0.01
     t = (np.arange(grid) - 0.5 * (grid - 1)) * (2.0 * half / grid)
     cx = np.repeat(centre[0] + t, grid)
     cy = np.tile(centre[1] + t, grid)
@@ -146,6 +171,8 @@ def feasible_mean(inner, outer, centre, *, grid: int = 24, exact: bool = False):
     w = np.maximum(r_hi - r_lo, 0.0)
     total = w.sum()
     if not total > 0:
+        if not exact:
+            return feasible_mean(inner, outer, centre_in, grid=grid, exact=True)
         return np.full(2, np.nan), np.nan, np.nan
     mx = (w @ cx) / total
     my = (w @ cy) / total
