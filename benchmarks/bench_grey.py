@@ -3,8 +3,9 @@
 One 1280 × 1024 8-bit frame with 50 markers of radius 4 px and read noise of 1 % of full
 scale (issue 2). Each estimator runs through ``detect_markers``; the baseline is
 ``cv2.threshold`` + ``cv2.findContours`` + ``cv2.moments`` of the grey ROI of each
-contour's bounding rectangle. Prints milliseconds per frame (median of repeats), the ratio
-to the baseline and the RMS centre error of each against the true centres.
+contour's bounding rectangle. Prints milliseconds per frame (minimum and median over rounds), the
+ratio to the baseline and the per-axis RMS centre error of each against the true centres
+(``centroid``, the framework's 1-bit path, shows the cost of the shared stages).
 
     .venv/bin/python benchmarks/bench_grey.py [--repeats N] [--profile METHOD]
 """
@@ -51,14 +52,21 @@ def baseline(img):
     return out
 
 
-def time_it(fn, repeats):
-    fn()  # warm up (imports, caches)
-    t = []
+def time_all(fns, repeats):
+    """Milliseconds per call of each function: (min, median) over ``repeats`` rounds.
+
+    The functions take turns in every round, so load from other processes on the machine
+    hits them alike; the minimum is the least disturbed figure.
+    """
+    for fn in fns.values():
+        fn()  # warm up (imports, caches)
+    times = {k: [] for k in fns}
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        t.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(t))
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t0)
+    return {k: (1e3 * min(v), 1e3 * float(np.median(v))) for k, v in times.items()}
 
 
 def rms_error(xy, truth):
@@ -81,14 +89,19 @@ def main(argv=None) -> int:
         prof.disable()
         pstats.Stats(prof).sort_stats("tottime").print_stats(25)
         return 0
-    t_base = time_it(lambda: baseline(img), args.repeats)
-    print(f"{'method':<20}{'ms/frame':>10}{'ratio':>8}{'RMS px':>9}")
-    print(f"{'opencv baseline':<20}{t_base:>10.3f}{1.0:>8.2f}{rms_error(baseline(img), truth):>9.4f}")
-    for method in METHODS:
-        t = time_it(lambda m=method: detect_markers(img, threshold=THRESHOLD, method=m),
-                    args.repeats)
-        xy = detect_markers(img, threshold=THRESHOLD, method=method).xy
-        print(f"{method:<20}{t:>10.3f}{t / t_base:>8.2f}{rms_error(xy, truth):>9.4f}")
+    fns = {"opencv baseline": lambda: baseline(img)}
+    for method in ("centroid", *METHODS):
+        fns[method] = lambda m=method: detect_markers(img, threshold=THRESHOLD, method=m)
+    times = time_all(fns, args.repeats)
+    base_min, base_med = times["opencv baseline"]
+    print(f"{img.shape[1]}x{img.shape[0]} 8-bit, {len(truth)} markers of radius 4 px, 1 % noise; "
+          f"{args.repeats} rounds")
+    print(f"{'method':<18}{'min ms':>8}{'ratio':>7}{'median ms':>11}{'ratio':>7}{'RMS px':>9}")
+    for name, (t_min, t_med) in times.items():
+        xy = baseline(img) if name == "opencv baseline" else detect_markers(
+            img, threshold=THRESHOLD, method=name).xy
+        print(f"{name:<18}{t_min:>8.3f}{t_min / base_min:>7.2f}{t_med:>11.3f}"
+              f"{t_med / base_med:>7.2f}{rms_error(xy, truth):>9.4f}")
     return 0
 
 

@@ -98,11 +98,31 @@ def _fills(px):
     return w, contrast, w * scale[px.blob]
 
 
-def _weighted_mean(px, w, x, y, n):
-    total = np.bincount(px.blob, weights=w, minlength=n)
+def _clipped_fills(px):
+    """Fills ``(v − B)/(P − B)`` clipped to [0, 1] (0 for blobs without contrast)."""
+    contrast = px.plateau - px.background
     with np.errstate(divide="ignore", invalid="ignore"):
-        x0 = np.bincount(px.blob, weights=w * x, minlength=n) / total
-        y0 = np.bincount(px.blob, weights=w * y, minlength=n) / total
+        inv = np.where(contrast > 0, 1.0 / contrast, 0.0)
+    fill = px.value * inv[px.blob]
+    fill -= (px.background * inv)[px.blob]
+    return np.clip(fill, 0.0, 1.0, out=fill)
+
+
+def _blob_sums(values, ptr):
+    """Sum of ``values`` over each blob's slice ``ptr[k]:ptr[k+1]`` (``np.add.reduceat``,
+    much faster than ``np.bincount`` on sorted groups; empty blobs give 0)."""
+    ext = np.zeros(len(values) + 1)
+    ext[:-1] = values
+    out = np.add.reduceat(ext, ptr[:-1])
+    out[ptr[1:] == ptr[:-1]] = 0.0
+    return out
+
+
+def _weighted_mean(px, w, x, y):
+    total = _blob_sums(w, px.ptr)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x0 = _blob_sums(w * x, px.ptr) / total
+        y0 = _blob_sums(w * y, px.ptr) / total
     bad = ~(total > 0)
     x0[bad] = np.nan
     y0[bad] = np.nan
@@ -128,7 +148,7 @@ def weighted(ctx):
     _check_options(ctx, (), "weighted")
     px = _pixels(ctx)
     w, contrast, _ = _fills(px)
-    xy, total = _weighted_mean(px, w, px.x, px.y, ctx.n_blobs)
+    xy, total = _weighted_mean(px, w, px.x, px.y)
     return xy, {"peak": contrast, "sum": total}
 
 
@@ -224,77 +244,78 @@ def weighted_boundary(ctx):
     ys = px.y.astype(np.float64)
     xs[part] += m * nx
     ys[part] += m * ny
-    xy, total = _weighted_mean(px, w, xs, ys, ctx.n_blobs)
+    xy, total = _weighted_mean(px, w, xs, ys)
     return xy, {"peak": contrast, "sum": total}
 
 
-def _line_neighbours(px):
-    """Index of each pixel's stored neighbour before/after it along rows and columns.
+#: Empty cells kept around each blob's bounding box in the neighbour grid.
+_PAD = 2
 
-    Each blob's pixels are scattered into a private grid (its bounding box grown by one
-    pixel), so the four neighbours are four gathers. Missing neighbours (not stored for this
-    blob) get the sentinel index ``P`` (one past the end).
+
+def _grid_cells(px):
+    """Cells of the pixels in a zero-padded grid, one block per blob.
+
+    Each blob's bounding box, grown by ``_PAD`` pixels, becomes a block of one grid, so a
+    pixel's neighbours along its row and column are the cells ``± 1`` and ``± stride``;
+    unstored pixels are empty cells. Blocks are of equal size (the largest box) unless
+    that would waste much memory (one very large blob), then of each blob's own size.
 
     Returns
     -------
-    left, right, up, down : (P + 1,) int64
-        The sentinel's own entries point at itself.
+    cell : (P,) int64
+    stride : int or (P,) int64
+        Row stride of each pixel's block.
+    size : int
+        Number of cells.
     """
-    n = len(px.x)
     x, y, blob, start = px.x, px.y, px.blob, px.ptr[:-1]
-    if n == 0:
-        z = np.zeros(1, dtype=np.int64)
-        return z, z, z, z
     x_min = np.minimum.reduceat(x, start)
-    width = np.maximum.reduceat(x, start) - x_min + 3
-    height = y[px.ptr[1:] - 1] - y[start] + 3  # pixels are sorted by row within a blob
-    offset = np.cumsum(width * height) - width * height
-    bw = width[blob]
-    cell = offset[blob] + (y - y[start][blob] + 1) * bw + (x - x_min[blob] + 1)
-    grid = np.full(int(offset[-1] + width[-1] * height[-1]), n, dtype=np.int64)
-    grid[cell] = np.arange(n)
-    sentinel = np.array([n])
-    return (
-        np.concatenate([grid[cell - 1], sentinel]),
-        np.concatenate([grid[cell + 1], sentinel]),
-        np.concatenate([grid[cell - bw], sentinel]),
-        np.concatenate([grid[cell + bw], sentinel]),
-    )
+    y_min = y[start]  # pixels are sorted by row within a blob
+    widths = np.maximum.reduceat(x, start) - x_min + (2 * _PAD + 1)
+    heights = y[px.ptr[1:] - 1] - y_min + (2 * _PAD + 1)
+    width, height = int(widths.max()), int(heights.max())
+    if px.n_blobs * width * height <= 8 * len(x) + 4096:
+        size = px.n_blobs * width * height
+        corner = np.arange(px.n_blobs) * (width * height) - (y_min - _PAD) * width - (
+            x_min - _PAD)
+        return corner[blob] + y * width + x, width, size
+    areas = widths * heights
+    corner = np.cumsum(areas) - areas - (y_min - _PAD) * widths - (x_min - _PAD)
+    stride = widths[blob]
+    return corner[blob] + y * stride + x, stride, int(areas.sum())
 
 
-def _run_ends(pos, value, above, before, after, fill):
+def _run_ends(cell, step, pos, above, grid_above, fill, grid_fill, linear=None):
     """Sub-pixel ends of the runs above the crossing level along one direction.
 
-    ``before``/``after`` index each pixel's neighbour along the line (sentinel ``P`` where
-    not stored); ``pos`` is the pixel coordinate along the line. See :func:`interpolated`
-    for the two edge models (``fill`` given: the area model; None: linear interpolation
-    with ``value`` and ``level``, a tuple ``(value, level)``).
+    ``cell ± step`` are the neighbours along the line in the grid of :func:`_grid_cells`
+    (``grid_above``: stored and above the level; ``grid_fill``: fills, 0 where not
+    stored); ``pos`` is the pixel coordinate along the line. See :func:`interpolated` for
+    the edge models; ``linear = (value, level, grid_value)`` selects linear interpolation
+    (``grid_value`` NaN where not stored).
 
     Returns
     -------
     s, e : (R,) int64
-        Pixel index of each run's first and last pixel (runs in no particular pairing).
+        Pixel index of each run's first and last pixel (starts and ends are not paired).
     lo, hi : (R,) float64
         The sub-pixel start of the run at ``s`` and end of the run at ``e``.
     """
-    ab = np.append(above, False)
-    s = np.flatnonzero(above & ~ab[before[:-1]])
-    e = np.flatnonzero(above & ~ab[after[:-1]])
-    if fill is not None:
-        f = fill  # (P + 1,), 0 at the sentinel
-        b1 = before[s]
-        a1 = after[e]
-        lo = pos[s] + 0.5 - (f[s] + f[b1] + f[before[b1]])
-        hi = pos[e] - 0.5 + (f[e] + f[a1] + f[after[a1]])
+    s = np.flatnonzero(above & ~grid_above[cell - step])
+    e = np.flatnonzero(above & ~grid_above[cell + step])
+    cs, ce = cell[s], cell[e]
+    ss = step if np.isscalar(step) else step[s]
+    se = step if np.isscalar(step) else step[e]
+    if linear is None:
+        lo = pos[s] + 0.5 - (fill[s] + grid_fill[cs - ss] + grid_fill[cs - 2 * ss])
+        hi = pos[e] - 0.5 + (fill[e] + grid_fill[ce + se] + grid_fill[ce + 2 * se])
         return s, e, lo, hi
-    v, level = value
-    n = len(pos)
-    b1 = before[s]
-    a1 = after[e]
+    v, level, grid_v = linear
+    a, b = grid_v[cs - ss], grid_v[ce + se]
     vs, ve = v[s], v[e]
     with np.errstate(divide="ignore", invalid="ignore"):
-        lo = np.where(b1 < n, pos[s] - (vs - level[s]) / (vs - v[b1]), pos[s] - 0.5)
-        hi = np.where(a1 < n, pos[e] + (ve - level[e]) / (ve - v[a1]), pos[e] + 0.5)
+        lo = np.where(np.isnan(a), pos[s] - 0.5, pos[s] - (vs - level[s]) / (vs - a))
+        hi = np.where(np.isnan(b), pos[e] + 0.5, pos[e] + (ve - level[e]) / (ve - b))
     return s, e, lo, hi
 
 
@@ -329,16 +350,25 @@ def _interpolated(ctx, name, *, column_y: bool):
     if edge not in ("area", "linear"):
         raise InputError(f"{name!r}: edge must be 'area' or 'linear'; got {edge!r}")
     blob, y, x, v = px.blob, px.y, px.x, px.value
+    if len(v) == 0:
+        nan = np.full(n, np.nan)
+        return np.full((n, 2), np.nan), {
+            "edge_radius": nan, "edge_rms": nan, "circularity": nan, "crossing_level": level}
     lev = level[blob]
     above = v > lev
-    left, right, up, down = _line_neighbours(px)
-    if edge == "area":
-        fill = np.append(np.clip(_fills(px)[2], 0.0, 1.0), 0.0)
-        rows = _run_ends(x, None, above, left, right, fill)
-        cols = _run_ends(y, None, above, up, down, fill)
-    else:
-        rows = _run_ends(x, (v, lev), above, left, right, None)
-        cols = _run_ends(y, (v, lev), above, up, down, None)
+    cell, stride, size = _grid_cells(px)
+    grid_above = np.zeros(size, dtype=bool)
+    grid_above[cell] = above
+    fill = _clipped_fills(px)
+    grid_fill = np.zeros(size)
+    grid_fill[cell] = fill
+    linear = None
+    if edge == "linear":
+        grid_v = np.full(size, np.nan)
+        grid_v[cell] = v
+        linear = (v, lev, grid_v)
+    rows = _run_ends(cell, 1, x, above, grid_above, fill, grid_fill, linear)
+    cols = _run_ends(cell, stride, y, above, grid_above, fill, grid_fill, linear)
     # equation (1) with sub-pixel ends: Σ mid·len = Σ (hi² − lo²)/2, Σ len = Σ hi − Σ lo,
     # so the starts and ends of the runs can be summed separately
     rs, re_, rlo, rhi = rows
