@@ -119,6 +119,21 @@ def test_symmetric_disks_are_exact(method, offset, radius):
     np.testing.assert_allclose(m.xy, c, atol=1e-9)
 
 
+@pytest.mark.parametrize(
+    "method, kw",
+    [(m, {}) for m in GREY]
+    + [("interpolated", {"edge": "linear"}), ("interpolated-rows", {"edge": "linear"})],
+)
+def test_on_1_bit_images_every_grey_estimator_is_the_geometric_centroid(method, kw):
+    # fills are 0 or 1: runs end at pixel edges and every chord is a comparator segment
+    rng = np.random.default_rng(1)
+    c = np.column_stack([np.arange(1, 6) * 20.0, np.full(5, 15.0)]) + rng.random((5, 2))
+    img = render_disks((30, 120), c, 4.3, bits=1)
+    ref = detect_markers(img, threshold=0.5, method="centroid").xy
+    xy = detect_markers(img, threshold=0.5, method=method, **kw).xy
+    np.testing.assert_allclose(xy, ref, atol=1e-12)
+
+
 @pytest.mark.parametrize("method", GREY)
 def test_one_pixel_blob(method):
     img = np.zeros((9, 11), dtype=np.uint8)
