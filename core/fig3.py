@@ -15,8 +15,10 @@ digitised image instead (a digital comparator: with 2 bits a pixel is above
 ``0.4 · 3 = 1.2`` counts only when ``round(2.4 c) >= 2``, i.e. ``c >= 0.625``, which biases
 the edge). Grey-scale estimators always find their blobs with the digital comparator.
 
-The disks of one radius lie on a grid (at least ``2r + 6`` px apart, so no selection ever
-reaches a neighbour); every estimator and bit depth sees the same positions. Errors are
+The disks of one radius lie on a grid (at least 5 px apart edge to edge, so no selection
+ever reaches a neighbour); every estimator and bit depth sees the same positions. Every
+estimator runs with :func:`~core.centres.detect_markers`' defaults (``"neighbours"``
+selection, default selection level and options) unless ``detect_options`` say otherwise. Errors are
 ``found − true`` per axis; a true disk with no centre within 1 px counts as missed
 (``n`` is the number matched). ``rms`` is the per-axis RMS ``sqrt((rms_x² + rms_y²)/2)``.
 """
