@@ -244,6 +244,23 @@ def test_touching_separate_blobs():
         np.testing.assert_allclose(res.xy, [[4.5, 4.5]], atol=1e-9)
 
 
+@pytest.mark.parametrize("method", BINARY)
+def test_neighbouring_blobs_one_pixel_apart(method):
+    # separate blobs whose outer boundary pixels overlap: each keeps its own estimate
+    truth = np.array([[10.2, 10.4], [19.1, 10.7]])
+    image = render_disks((21, 30), truth, 4.0, bits=1)
+    seg = find_segments(image, 0.5)
+    assert seg.n_blobs == 2
+    gap = seg.x1[seg.blob == 1].min() - seg.x2[seg.blob == 0].max()
+    assert gap == 2  # one empty column between them
+    res = detect_markers(image, threshold=0.5, method=method)
+    assert np.all(np.linalg.norm(res.xy - truth, axis=1) < 0.3)
+    if method == "bewri":
+        assert not res.quality["infeasible"].any()
+    if method == "ring":
+        assert np.all(res.quality["distortion"] == 0)
+
+
 def test_half_disk_large_distortion():
     truth = np.array([[15.3, 14.6]])
     full = render_disks((30, 30), truth, 6.0, bits=1)

@@ -154,25 +154,26 @@ def circle_fit(ctx):
     return xy, {"fit_radius": radius, "distortion": np.where(ok, rms, np.nan)}
 
 
-def _padded(points, ptr):
-    """``(B, M, 2)`` per-blob copies of CSR ``points`` (short rows repeat their first one)."""
-    counts = np.diff(ptr)
+def _padded(points, ptr, blobs):
+    """``(len(blobs), M, 2)`` copies of the CSR ``points`` of ``blobs`` (short rows repeat
+    their first point; blobs without points get zeros)."""
+    counts = ptr[blobs + 1] - ptr[blobs]
     m = max(int(counts.max(initial=0)), 1)
-    j = np.minimum(np.arange(m)[None, :], np.maximum(counts, 1)[:, None] - 1)
-    idx = np.minimum(ptr[:-1, None] + j, max(len(points) - 1, 0))
     if len(points) == 0:
-        return np.zeros((len(counts), m, 2))
-    return points[idx]
+        return np.zeros((len(blobs), m, 2))
+    j = np.minimum(np.arange(m)[None, :], np.maximum(counts, 1)[:, None] - 1)
+    return points[np.minimum(ptr[blobs, None] + j, len(points) - 1)]
 
 
-def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=2_000_000):
+def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=400_000):
     """Largest-margin ring between inner and outer boundary pixel centres, for all blobs.
 
     Maximises ``g(c) = min_out |q − c| − max_in |p − c|`` over the centre ``c`` by a
     shrinking ``n × n`` grid search around ``start`` (each level keeps the best grid point
-    and shrinks the grid by 3/8), vectorised over blobs. ``g`` is close to concave near
-    the centre of a blob, so the search does not get stuck. Ties keep the grid's centre,
-    so a symmetric blob keeps its symmetric centre exactly.
+    and shrinks the grid by 3/8; the search reaches about 1.6 ``half_width`` from
+    ``start``), vectorised over blobs of similar size at a time. ``g`` is close to concave
+    near the centre of a blob, so the search does not get stuck. Ties keep the grid's
+    centre, so a symmetric blob keeps its symmetric centre exactly.
 
     Parameters
     ----------
@@ -187,32 +188,39 @@ def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=2_000_000):
     r_in, r_out : (B,) float64
         ``max_in |p − c|`` and ``min_out |q − c|`` at the centre.
     """
-    inner = _padded(bp.inner, bp.inner_ptr)
-    outer = _padded(bp.outer, bp.outer_ptr)
     nb = len(start)
     t = np.linspace(-1.0, 1.0, n)
     offs = np.column_stack([np.repeat(t, n), np.tile(t, n)])
     mid = len(offs) // 2
-    centre = np.array(start, dtype=np.float64)
+    centre = np.array(start, dtype=np.float64).reshape(nb, 2)
     r_in = np.full(nb, np.nan)
     r_out = np.full(nb, np.nan)
-    step = max(1, chunk // (len(offs) * max(inner.shape[1], outer.shape[1])))
-    for lo in range(0, nb, step):
-        sl = slice(lo, min(lo + step, nb))
-        c = centre[sl]
+    size = np.maximum(np.diff(bp.inner_ptr), np.diff(bp.outer_ptr))
+    order = np.argsort(size, kind="stable")
+    lo = 0
+    while lo < nb:
+        # blobs in increasing size; a chunk holds about `chunk` distance evaluations
+        hi = lo + 1
+        while hi < nb and (hi - lo + 1) * len(offs) * max(int(size[order[hi]]), 1) <= chunk:
+            hi += 1
+        blobs = order[lo:hi]
+        inner = _padded(bp.inner, bp.inner_ptr, blobs)
+        outer = _padded(bp.outer, bp.outer_ptr, blobs)
+        rows = np.arange(len(blobs))
+        c = centre[blobs]
         h = half_width
         for _ in range(levels):
             cand = c[:, None, :] + h * offs
-            g = np.sqrt(_dist2(outer[sl], cand).min(axis=2))
-            g -= np.sqrt(_dist2(inner[sl], cand).max(axis=2))
+            g = np.sqrt(_dist2(outer, cand).min(axis=2))
+            g -= np.sqrt(_dist2(inner, cand).max(axis=2))
             best = np.argmax(g, axis=1)
-            keep = g[:, mid] >= g[np.arange(len(g)), best] - 1e-12
-            best[keep] = mid
-            c = cand[np.arange(len(g)), best]
+            best[g[:, mid] >= g[rows, best] - 1e-12] = mid
+            c = cand[rows, best]
             h *= 0.375
-        r_in[sl] = np.hypot(*(inner[sl] - c[:, None]).transpose(2, 0, 1)).max(axis=1)
-        r_out[sl] = np.hypot(*(outer[sl] - c[:, None]).transpose(2, 0, 1)).min(axis=1)
-        centre[sl] = c
+        r_in[blobs] = np.sqrt(_dist2(inner, c[:, None]).max(axis=2)[:, 0])
+        r_out[blobs] = np.sqrt(_dist2(outer, c[:, None]).min(axis=2)[:, 0])
+        centre[blobs] = c
+        lo = hi
     empty = (np.diff(bp.inner_ptr) == 0) | (np.diff(bp.outer_ptr) == 0)
     centre[empty] = np.nan
     r_in[empty] = np.nan
