@@ -265,3 +265,10 @@ def test_bad_options_are_rejected(method, options):
 def test_boundary_selection_restores_the_skipped_interior(method, radius, target):
     """The boundary selector stores no interior pixels; the estimators take them as full."""
     assert _rms(method, radius, 8, seed=radius + 40, selection="boundary") <= target
+
+
+def test_crossing_level_above_the_plateau_drops_the_marker_with_a_note():
+    img = render_disks((20, 20), [[10.2, 9.7]], 3.0, bits=8)
+    m = detect_markers(img, threshold=_threshold(8), method="interpolated", crossing_level=250)
+    assert len(m) == 0
+    assert any("without a centre estimate" in note for note in m.notes)

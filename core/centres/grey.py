@@ -2,8 +2,9 @@
 
 They work on the grey values the camera's data selector stores around each blob
 (:func:`core.selection.select_pixels`, reached through ``ctx.pixels()``): CSR arrays of
-pixels sorted by blob, then in raster order. Everything is vectorised over blobs with
-``np.bincount`` / ``np.add.reduceat`` on those arrays; there is no loop over blobs.
+pixels sorted by blob, then in raster order. Everything is vectorised over blobs
+(``np.add.reduceat`` / ``np.bincount`` over those arrays, and one zero-padded grid of
+per-blob blocks for the neighbours along rows and columns); there is no loop over blobs.
 
 Levels, per blob ``k`` (raw counts): the background ``B_k`` (given as ``ctx.background``
 or estimated by the selector from the blob's ring of below-level pixels) and the plateau
@@ -27,9 +28,10 @@ Estimators
 
 References
 ----------
-Furnée, Jobbágy, Sabel, van Veenendaal, Martin, Andriessen: "Marker-referred movement
-measurement with grey-scale coordinate extraction for high-resolution real-time 3-D at
-100 Hz", Proc. SPIE 3173 (1997), section 2.3 and fig. 4.
+E. H. Furnée, A. Jobbágy, J. C. Sabel, H. L. J. van Veenendaal, F. Martin,
+D. C. W. G. Andriessen: "Marker-referred movement measurement with grey-scale coordinate
+extraction for high-resolution real-time 3D at 100 Hz", section 2.3 (equation (1),
+fig. 4) and section 3 (the data selector).
 """
 
 from __future__ import annotations
@@ -234,7 +236,7 @@ def weighted_boundary(ctx):
 
     gx = nb(1, x == wd - 1) - nb(-1, x == 0)
     gy = nb(wd, y == h - 1) - nb(-wd, y == 0)
-    norm = np.hypot(gx, gy)
+    norm = np.sqrt(gx * gx + gy * gy)
     with np.errstate(divide="ignore", invalid="ignore"):
         nx = np.where(norm > 0, gx / norm, 0.0)
         ny = np.where(norm > 0, gy / norm, 0.0)
@@ -268,7 +270,9 @@ def _grid_cells(px):
     size : int
         Number of cells.
     """
-    x, y, blob, start = px.x, px.y, px.blob, px.ptr[:-1]
+    x = px.x.astype(np.int64, copy=False)
+    y = px.y.astype(np.int64, copy=False)
+    blob, start = px.blob, px.ptr[:-1]
     x_min = np.minimum.reduceat(x, start)
     y_min = y[start]  # pixels are sorted by row within a blob
     widths = np.maximum.reduceat(x, start) - x_min + (2 * _PAD + 1)
