@@ -34,6 +34,7 @@ import scipy.linalg
 from ..camera import Camera, CameraSet
 from ..errors import CalibrationError, InputError
 from .bundle import Bundle, BundleResult
+from .report import quality_metadata, rigid_length_errors
 
 __all__ = [
     "normalization",
@@ -196,7 +197,7 @@ def calibrate_dlt(
     loss: str = "soft_l1",
     f_scale: float = 1.0,
     reject_k: float | None = 5.0,
-) -> tuple[CameraSet, BundleResult | None]:
+) -> tuple[CameraSet, BundleResult]:
     """Calibrate each camera from identified images of 3-D control points.
 
     Parameters
@@ -217,7 +218,11 @@ def calibrate_dlt(
 
     Returns
     -------
-    CameraSet, BundleResult or None
+    CameraSet
+        With the quality figures in ``metadata`` (lengths: control-point distances
+        re-measured by triangulation with all cameras).
+    BundleResult
+        Residuals, rejected observations (none are rejected without ``refine``).
     """
     camera, marker, xy = (np.asarray(a) for a in observations)
     control = np.asarray(control, float)
@@ -241,14 +246,17 @@ def calibrate_dlt(
             K[0, 1] = 0.0
         wh = _size_for(name, size, xy[m])
         cams.append(Camera(name, wh, K, np.zeros(5), R, t))
-    result = None
-    if refine:
-        b = Bundle(cams, free=tuple(refine))
-        blk = b.add_rigid(control, np.zeros((1, 3)), np.zeros((1, 3)), fixed=True)
-        b.observe_rigid(blk, camera, 0, marker, xy, frame=0, marker=marker)
-        result = b.solve(loss=loss, f_scale=f_scale, reject_k=reject_k)
-        cams = result.cameras
-    return CameraSet(tuple(cams), {"method": "modified dlt" if modified else "dlt"}), result
+    b = Bundle(cams, free=tuple(refine or ()))
+    blk = b.add_rigid(control, np.zeros((1, 3)), np.zeros((1, 3)), fixed=True)
+    b.observe_rigid(blk, camera, 0, marker, xy, frame=0, marker=marker)
+    result = b.solve(loss=loss, f_scale=f_scale, reject_k=reject_k if refine else None)
+    method = "modified dlt" if modified else "dlt"
+    err, center = rigid_length_errors(result.cameras, result, control,
+                                      np.zeros(len(result.xy), np.int64), 1)
+    md = quality_metadata(result.cameras, result, method=method, length_err_m=err,
+                          center=center)
+    md["units"] = "m"
+    return CameraSet(tuple(result.cameras), md), result
 
 
 def _size_for(name, size, xy):

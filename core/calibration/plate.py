@@ -38,7 +38,7 @@ from ..camera import Camera, CameraSet, matrix_to_rodrigues
 from ..errors import CalibrationError, InputError
 from .bundle import Bundle, BundleResult, rodrigues_batch
 from .grid import GridOrderError, fit_homography, order_grid
-from .report import length_errors, quality_metadata, triangulate
+from .report import quality_metadata, rigid_length_errors
 
 __all__ = ["DEFAULT_FREE", "PlateResult", "zhang_intrinsics", "calibrate_plate"]
 
@@ -122,8 +122,8 @@ def _plane_frame(local):
 
 
 def _views(names, frame, camera, xy, marker, M, grid):
-    """(camera, pose) → (marker idx, xy) and the skipped views."""
-    views, skipped = {}, []
+    """(camera, pose) → (marker idx, xy), the skipped views, and the unordered blobs."""
+    views, skipped, unordered = {}, [], {}
     order = np.lexsort((frame, camera))
     keys = np.column_stack([camera[order], frame[order]])
     starts = np.flatnonzero(np.r_[True, np.any(keys[1:] != keys[:-1], axis=1)])
@@ -135,6 +135,7 @@ def _views(names, frame, camera, xy, marker, M, grid):
                 mk = order_grid(xy[idx], grid[0], grid[1], offset=grid[2])
             except GridOrderError as exc:
                 skipped.append(dict(camera=names[ci], pose=pose, reason=str(exc)))
+                unordered[(ci, pose)] = xy[idx]
                 continue
         else:
             mk = np.asarray(marker[idx], np.int64)
@@ -145,7 +146,7 @@ def _views(names, frame, camera, xy, marker, M, grid):
                                     reason=f"only {len(mk)} markers (6 needed)"))
                 continue
         views[(ci, pose)] = (mk, xy[idx])
-    return views, skipped
+    return views, skipped, unordered
 
 
 def _label(v):
@@ -224,7 +225,7 @@ def calibrate_plate(
             f"{min_poses} poses at clearly different angles (each camera must see the whole "
             "plate at least once)"
         )
-    views, skipped = _views(names, frame, camera, xy, marker, M, grid)
+    views, skipped, unordered = _views(names, frame, camera, xy, marker, M, grid)
     _check_views(names, pose_labels, views, skipped, M, need_full=intrinsics is None)
     pidx = {p: i for i, p in enumerate(pose_labels)}
     free = tuple(free)
@@ -247,31 +248,65 @@ def calibrate_plate(
     cam_T, pose_T = _chain(names, pose_labels, rel)
     cams = [c.replace(R=cam_T[i][:3, :3], t=cam_T[i][:3, 3]) for i, c in enumerate(cams)]
     # --- joint bundle adjustment --------------------------------------------------------
-    b = Bundle(cams, free=free)
     P = np.array([pose_T[p] for p in pose_labels])
+    res = _joint(cams, free, local, P, views, pidx, loss, f_scale, reject_k)
+    recovered = _identify_by_prediction(res, local, pose_labels, unordered)
+    if recovered:
+        views.update(recovered)
+        skipped = [s for s in skipped if (names.index(s["camera"]), s["pose"]) not in recovered]
+        P = _poses_of(res)
+        res = _joint(res.cameras, free, local, P, views, pidx, loss, f_scale, reject_k)
+    poses = _poses_of(res)
+    pose_of = np.array([pidx[_label(f)] for f in res.frame])
+    err, center = rigid_length_errors(res.cameras, res, local, pose_of, len(P))
+    md = quality_metadata(res.cameras, res, method="plate", length_err_m=err, center=center)
+    md.update(units="m", reference=f"plate pose {pose_labels[0]}", plate_poses=len(P),
+              skipped_views=len(skipped), views_identified_by_prediction=len(recovered))
+    return CameraSet(tuple(res.cameras), md), PlateResult(res, poses, pose_labels, skipped)
+
+
+def _joint(cams, free, local, P, views, pidx, loss, f_scale, reject_k):
+    b = Bundle(cams, free=free)
     rvecs = np.array([matrix_to_rodrigues(T[:3, :3]) for T in P])
     fixed = np.zeros(len(P), bool)
     fixed[0] = True
     blk = b.add_rigid(local, rvecs, P[:, :3, 3], fixed=fixed)
     for (ci, p), (mk, pts) in views.items():
         b.observe_rigid(blk, ci, pidx[p], mk, pts, frame=p, marker=mk)
-    res = b.solve(loss=loss, f_scale=f_scale, reject_k=reject_k)
+    return b.solve(loss=loss, f_scale=f_scale, reject_k=reject_k)
+
+
+def _poses_of(res):
     rv, tv = res.poses[0]
-    poses = np.array([_T(R, t) for R, t in zip(rodrigues_batch(rv), tv, strict=True)])
-    # --- quality: distances between triangulated plate markers --------------------------
-    pose_of = np.array([pidx[_label(f)] for f in res.frame])
-    mk_of = np.asarray(res.marker, np.int64)
-    Xtri, _ = triangulate(res.cameras, res.camera[res.inlier],
-                          (pose_of * M + mk_of)[res.inlier], res.xy[res.inlier], len(P) * M)
-    i, j = np.triu_indices(M, 1)
-    pairs = np.concatenate([np.column_stack([i, j]) + k * M for k in range(len(P))])
-    true_len = np.tile(np.linalg.norm(local[i] - local[j], axis=1), len(P))
-    err = length_errors(Xtri, pairs, true_len)
-    center = np.nanmean(Xtri, axis=0) if np.any(np.isfinite(Xtri)) else None
-    md = quality_metadata(res.cameras, res, method="plate", length_err_m=err, center=center)
-    md.update(units="m", reference=f"plate pose {pose_labels[0]}", plate_poses=len(P),
-              skipped_views=len(skipped))
-    return CameraSet(tuple(res.cameras), md), PlateResult(res, poses, pose_labels, skipped)
+    return np.array([_T(R, t) for R, t in zip(rodrigues_batch(rv), tv, strict=True)])
+
+
+def _identify_by_prediction(res, local, pose_labels, unordered, *, tol=0.25, min_markers=6):
+    """Identify blobs of views that could not be ordered (partly outside the image, …)
+    by projecting the plate with the calibrated camera and pose: a blob is taken when it is
+    the only one within ``tol`` of the local marker spacing of a predicted marker."""
+    from scipy.spatial import cKDTree
+
+    poses = _poses_of(res)
+    spacing = np.min(np.linalg.norm(local[1:] - local[0], axis=1))
+    out = {}
+    for (ci, p), pts in unordered.items():
+        T = poses[pose_labels.index(p)]
+        X = local @ T[:3, :3].T + T[:3, 3]
+        cam = res.cameras[ci]
+        pred = cam.project(X)
+        near = cam.project(X + spacing * T[:3, 0])
+        scale = np.linalg.norm(near - pred, axis=1)
+        ok = np.all(np.isfinite(pred), axis=1) & cam.in_image(np.nan_to_num(pred, nan=-1e9))
+        if ok.sum() < min_markers:
+            continue
+        idx_ok = np.flatnonzero(ok)
+        d, j = cKDTree(pred[ok]).query(pts, k=2)
+        good = (d[:, 0] < tol * scale[idx_ok[j[:, 0]]]) & (d[:, 1] > 2 * tol * scale[idx_ok[j[:, 0]]])
+        mk = idx_ok[j[good, 0]]
+        if len(mk) >= min_markers and len(np.unique(mk)) == len(mk):
+            out[(ci, p)] = (mk, pts[good])
+    return out
 
 
 def _check_views(names, pose_labels, views, skipped, M, *, need_full):

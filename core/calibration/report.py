@@ -26,6 +26,7 @@ __all__ = [
     "image_coverage",
     "triangulate",
     "length_errors",
+    "rigid_length_errors",
     "one_in",
     "quality_metadata",
     "quality_warnings",
@@ -106,6 +107,29 @@ def length_errors(X, pairs, lengths) -> np.ndarray:
     pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
     d = np.linalg.norm(X[pairs[:, 0]] - X[pairs[:, 1]], axis=1) - np.asarray(lengths, float)
     return d[np.isfinite(d)]
+
+
+def rigid_length_errors(cameras, result, local, pose, n_poses: int):
+    """Known-length errors of a rigid object re-measured with the calibration.
+
+    Every marker of every pose seen by ≥ 2 cameras (inlier observations of ``result``)
+    is triangulated; the errors are measured − true distances ``(K,)`` (metres) of all
+    marker pairs within each pose, and the centre ``(3,)`` is the mean triangulated point
+    (None when nothing could be triangulated).
+
+    ``local (M, 3)`` are the object's marker coordinates, ``pose (N,)`` the pose index of
+    each observation of ``result`` (whose ``marker`` labels index ``local``).
+    """
+    M = len(local)
+    m = result.inlier
+    pid = np.asarray(pose, np.int64) * M + np.asarray(result.marker, np.int64)
+    X, _ = triangulate(result.cameras, result.camera[m], pid[m], result.xy[m], n_poses * M)
+    i, j = np.triu_indices(M, 1)
+    pairs = np.concatenate([np.column_stack([i, j]) + k * M for k in range(n_poses)])
+    true_len = np.tile(np.linalg.norm(local[i] - local[j], axis=1), n_poses)
+    err = length_errors(X, pairs, true_len)
+    center = np.nanmean(X, axis=0) if np.any(np.isfinite(X)) else None
+    return err, center
 
 
 def one_in(cameras, center, length_rms_m: float) -> float:

@@ -63,6 +63,19 @@ class SimObservations:
     def __len__(self) -> int:
         return len(self.xy)
 
+    def to_observations(self, *, identified: bool = True, marker_names=None):
+        """As :class:`core.formats.observations_csv.Observations2D` (marker names ``str(m)``
+        or ``marker_names[m]``; no marker column when not ``identified``)."""
+        from ..formats.observations_csv import Observations2D
+
+        marker = None
+        if identified:
+            names = [str(m) for m in range(self.marker.max() + 1)] if marker_names is None \
+                else list(marker_names)
+            marker = np.array([names[m] for m in self.marker], dtype=object)
+        return Observations2D(frame=self.frame, camera=self.camera, xy=self.xy, marker=marker,
+                              camera_names=list(self.camera_names))
+
     def subset(self, mask) -> SimObservations:
         """The observations where ``mask`` ``(N,)`` is True."""
         m = np.asarray(mask, bool)
@@ -200,15 +213,17 @@ def observe(
 
 
 def plate_poses(rig: CameraSet, n_poses: int, *, spread: float = 0.8, tilt_deg=(15.0, 40.0),
-                near: int = 0, near_distance: float = 3.0, seed: int = 0) -> np.ndarray:
+                near: int = 0, near_distance: float = 3.0, plate_extent: float = 1.8,
+                near_tilt_deg=(25.0, 45.0),
+                seed: int = 0) -> np.ndarray:
     """Plate → world transforms ``(n_poses + near · N, 4, 4)`` in front of the rig's cameras.
 
     Pose ``i < n_poses`` faces camera ``i mod N`` at an angle in between it and its
     neighbour, tilted by ``tilt_deg`` about random in-plane axes, centred within ``spread``
     metres of the volume centre (``rig.metadata["target"]``). Then, for each camera, ``near``
-    poses at ``near_distance`` metres along its optical axis (shifted across its image,
-    tilted by 25–45°) where the plate fills much of that camera's view, as one records for
-    the internal parameters. The plate frame: X along the rows, Y along the columns, Z out
+    poses at ``near_distance`` metres (tilted by 25–45°, shifted across its image as far
+    as a plate of diagonal ``plate_extent`` metres stays in view) where the plate fills
+    much of that camera's view, as one records for the internal parameters. The plate frame: X along the rows, Y along the columns, Z out
     of the marker side.
     """
     rng = np.random.default_rng(seed)
@@ -238,12 +253,14 @@ def plate_poses(rig: CameraSet, n_poses: int, *, spread: float = 0.8, tilt_deg=(
         for _ in range(near):
             Tn = np.eye(4)
             w, h = cam.size
-            shift = rng.uniform(-0.12, 0.12, 2) * (w, h) / cam.K[0, 0] * near_distance
+            half = 0.5 * plate_extent * cam.K[0, 0] / near_distance  # px, worst case
+            room = np.maximum(np.array([w, h]) / 2 - half - 10.0, 0.0)
+            shift = rng.uniform(-1, 1, 2) * room / cam.K[0, 0] * near_distance
             center = cam.center + cam.R.T @ np.array([shift[0], shift[1], near_distance])
             normal = -cam.R[2]
             axis = np.cross(normal, rng.normal(size=3))
             axis /= np.linalg.norm(axis)
-            ang = np.deg2rad(rng.uniform(25.0, 45.0))
+            ang = np.deg2rad(rng.uniform(*near_tilt_deg))
             normal = normal * np.cos(ang) + np.cross(axis, normal) * np.sin(ang)
             x = np.cross(rng.normal(size=3), normal)
             x /= np.linalg.norm(x)
