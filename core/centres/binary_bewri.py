@@ -40,6 +40,15 @@ the symmetries of the pixel grid (a disk centred on a pixel centre or corner) ge
 centre to rounding error. When no grid point is feasible (``S`` empty: touching, merged,
 distorted or partly hidden markers) the blob is flagged ``infeasible`` and its centroid is
 returned.
+
+Limits
+------
+For a blob touching the image edge the pixels beyond it are unobserved, so the feasible
+set is unbounded (larger disks further out fit too); the mean is then taken over the part
+within about 2.3 px of the ring-fit centre and is biased (the caller's ``border`` flag
+marks these blobs). A uniform prior on ``r`` is not the simulation's fixed radius, so for
+one given radius the estimate is not guaranteed to beat the centroid (it does not at
+radius 1.5: 0.135 against 0.133 px).
 """
 
 from __future__ import annotations
