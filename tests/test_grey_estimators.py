@@ -104,7 +104,8 @@ def test_linear_edge_model_is_the_papers_and_coarser():
     on pixel-integrated edges it is biased with the sub-pixel phase, the area model is not."""
     linear = _rms("interpolated", 5, 8, seed=5, edge="linear")
     area = _rms("interpolated", 5, 8, seed=5)
-    assert area < 0.5 * linear <= 0.015
+    assert linear <= 0.03
+    assert area < 0.5 * linear
 
 
 # ---------------------------------------------------------------- analytic answers
