@@ -123,7 +123,8 @@ class Blobs:
             return self.segments.blob_areas()
         out = np.zeros(self.n_blobs, dtype=np.int64)
         for win in self._windows:
-            out[win.blob] = win.comparator.reshape(len(win.blob), -1).sum(axis=1)
+            flat = win.comparator.reshape(len(win.blob), -1).view(np.uint8)
+            out[win.blob] = flat.astype(np.float32) @ np.ones(flat.shape[1], np.float32)
         return out
 
     def touches_border(self) -> np.ndarray:
@@ -134,13 +135,22 @@ class Blobs:
         out = np.zeros(self.n_blobs, dtype=bool)
         for win in self._windows:
             s = win.size
-            rows = win.comparator.any(axis=2)
-            cols = win.comparator.any(axis=1)
-            top = win.origin[:, 1] + rows.argmax(axis=1)
-            bottom = win.origin[:, 1] + s - 1 - rows[:, ::-1].argmax(axis=1)
-            left = win.origin[:, 0] + cols.argmax(axis=1)
-            right = win.origin[:, 0] + s - 1 - cols[:, ::-1].argmax(axis=1)
-            out[win.blob] = (top == 0) | (left == 0) | (bottom == h - 1) | (right == w - 1)
+            # only windows at the image edge can hold blobs that reach it
+            near = np.flatnonzero(
+                (win.origin[:, 0] == 0) | (win.origin[:, 1] == 0)
+                | (win.origin[:, 0] + s >= w) | (win.origin[:, 1] + s >= h)
+            )
+            if len(near) == 0:
+                continue
+            comp = win.comparator[near]
+            rows = comp.any(axis=2)
+            cols = comp.any(axis=1)
+            org = win.origin[near]
+            top = org[:, 1] + rows.argmax(axis=1)
+            bottom = org[:, 1] + s - 1 - rows[:, ::-1].argmax(axis=1)
+            left = org[:, 0] + cols.argmax(axis=1)
+            right = org[:, 0] + s - 1 - cols[:, ::-1].argmax(axis=1)
+            out[win.blob[near]] = (top == 0) | (left == 0) | (bottom == h - 1) | (right == w - 1)
         return out
 
     def bytes_per_frame(self, *, grey: bool, value_bytes: int = 1) -> int:
@@ -215,7 +225,7 @@ def _isolated(boxes: np.ndarray, grown: np.ndarray) -> np.ndarray:
         b[..., 1] <= g[..., 3]
     )
     np.fill_diagonal(hit, False)
-    return ~(hit.any(axis=0) | hit.any(axis=1))
+    return ~(hit | hit.T).any(axis=1)
 
 
 def _overlap(a, b) -> bool:
@@ -288,23 +298,22 @@ def _cut_windows(image, grown, size, threshold, level, mode, background):
     values = image.ravel().take((ys * w)[:, :, None] + xs[:, None, :])
     low = (values > level) & inbox
     comp = (values > threshold) & inbox
-    # a component is one blob when its comparator runs chain down the rows, one per row
-    edges = np.diff(comp.view(np.int8), axis=2, prepend=np.int8(0), append=np.int8(0))
-    sk, sr, sc = np.nonzero(edges == 1)
-    if len(sk) == 0:
+    # a component is one blob when its comparator runs chain down the rows, one run per row
+    rows = comp.any(axis=2)
+    lit = rows.any(axis=1)
+    n_lit = np.count_nonzero(lit)
+    if n_lit == 0:
         return None
-    ec = np.nonzero(edges == -1)[2] - 1
-    same = sk[1:] == sk[:-1]
-    chained = (sr[1:] == sr[:-1] + 1) & (sc[1:] <= ec[:-1] + 1) & (sc[:-1] <= ec[1:] + 1)
-    if np.any(same & ~chained):
+    if n_lit < len(lit):  # components above the selection level only: not markers
+        values, low, comp, inbox, rows, grown = (
+            a[lit] for a in (values, low, comp, inbox, rows, grown)
+        )
+    if not _single_chain(comp, rows):
         return None
-    has_blob = np.zeros(len(grown), dtype=bool)
-    has_blob[sk] = True
-    first = np.searchsorted(sk, np.arange(len(grown)))
-    kept = np.flatnonzero(has_blob)
-    fr = first[kept]
+    first_row = rows.argmax(axis=1)
+    first_col = comp[np.arange(len(comp)), first_row].argmax(axis=1)
     # blobs are numbered in raster order of their first pixel, windows kept in blob order
-    order = kept[np.lexsort((grown[kept, 0] + sc[fr], grown[kept, 1] + sr[fr]))]
+    order = np.lexsort((grown[:, 0] + first_col, grown[:, 1] + first_row))
     values, low, comp, inbox = values[order], low[order], comp[order], inbox[order]
     ring = low.copy()
     ring[:, 1:, :] |= low[:, :-1, :]
@@ -324,17 +333,37 @@ def _cut_windows(image, grown, size, threshold, level, mode, background):
     return BlobWindows(np.arange(n), values, selected, low & selected, comp, origin, bg, plateau)
 
 
+def _single_chain(comp, rows) -> bool:
+    """True when every window's comparator pixels form one run per row on consecutive rows,
+    each run touching the next (so they are one 8-connected blob). Every window must have
+    at least one comparator pixel."""
+    starts = comp.copy()
+    starts[:, :, 1:] &= ~comp[:, :, :-1]
+    row_starts = rows.copy()
+    row_starts[:, 1:] &= ~rows[:, :-1]
+    # as many runs as lit rows, and as many row blocks as windows
+    if np.count_nonzero(starts) != np.count_nonzero(rows) or np.count_nonzero(
+        row_starts
+    ) != len(comp):
+        return False
+    wide = comp.copy()
+    wide[:, :, 1:] |= comp[:, :, :-1]
+    wide[:, :, :-1] |= comp[:, :, 1:]
+    apart = (rows[:, 1:] & rows[:, :-1]) & ~(comp[:, 1:] & wide[:, :-1]).any(axis=2)
+    return np.count_nonzero(apart) == 0
+
+
 def _ring_background(values, ring, level):
     """Per-window background from the ring pixels (see :func:`core.selection.ring_background`)."""
     n = len(values)
     v = values.reshape(n, -1).astype(np.float64)
-    r = ring.reshape(n, -1)
-    count = r.sum(axis=1)
-    first = (v * r).sum(axis=1) / np.maximum(count, 1)
-    cut = first + 0.25 * (level - first)
-    r2 = r & (v <= cut[:, None])
-    count2 = r2.sum(axis=1)
-    return np.where(count2 > 0, (v * r2).sum(axis=1) / np.maximum(count2, 1), first)
+    r = ring.reshape(n, -1).astype(np.float64)
+    ones = np.ones(v.shape[1])
+    count = r @ ones
+    first = np.einsum("ij,ij->i", v, r) / np.maximum(count, 1)
+    r2 = r * (v <= (first + 0.25 * (level - first))[:, None])
+    count2 = r2 @ ones
+    return np.where(count2 > 0, np.einsum("ij,ij->i", v, r2) / np.maximum(count2, 1), first)
 
 
 def _segments_from_windows(windows: list[BlobWindows], shape) -> Segments:

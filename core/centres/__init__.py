@@ -141,7 +141,8 @@ class MarkerImages:
     shape : (int, int)
         Image ``(H, W)``.
     bytes_per_frame : int
-        Data volume of the segments (and selected grey values, for grey estimators).
+        Data volume the camera sends for the frame: the segments (and the selected grey
+        values, for grey estimators); computed on first access.
     notes : tuple of str
         Why markers were dropped or nothing was found, for the user.
     """
@@ -151,8 +152,16 @@ class MarkerImages:
     method: str
     threshold: float
     shape: tuple[int, int]
-    bytes_per_frame: int = 0
     notes: tuple[str, ...] = ()
+    _volume: object = field(default=None, repr=False)
+
+    @property
+    def bytes_per_frame(self) -> int:
+        v = self._volume
+        if callable(v):
+            v = int(v())
+            object.__setattr__(self, "_volume", v)
+        return int(v or 0)
 
     def __len__(self) -> int:
         return len(self.xy)
@@ -180,7 +189,7 @@ def _csv_value(value) -> str:
 
 def _empty(method, threshold, shape, notes):
     q = {"area": np.zeros(0, np.int64), "radius": np.zeros(0), "border": np.zeros(0, bool)}
-    return MarkerImages(np.zeros((0, 2)), q, method, float(threshold), shape, 0, tuple(notes))
+    return MarkerImages(np.zeros((0, 2)), q, method, float(threshold), shape, tuple(notes), 0)
 
 
 def detect_markers(
@@ -240,7 +249,9 @@ def detect_markers(
     if selection not in SELECTION_MODES:
         raise InputError(f"selection must be one of {SELECTION_MODES}; got {selection!r}")
     estimate = _resolve(method)
-    lo, hi = float(data.min()), float(data.max())
+    hi = float(data.max())
+    # the background reference for the default selection level: a sparse sample's minimum
+    lo = float(data[::4, ::4].min())
     if threshold is None:
         if hi <= 0:
             return _empty(method, 0.0, data.shape, ["the image is black: no markers"])
@@ -248,7 +259,7 @@ def detect_markers(
     threshold = float(threshold)
     if not np.isfinite(threshold):
         raise InputError(f"threshold must be a finite number; got {threshold}")
-    if lo == hi and lo > threshold:
+    if lo == hi and lo > threshold and float(data.min()) == hi:
         return _empty(
             method, threshold, data.shape,
             [f"every pixel is {lo:g}, above the threshold {threshold:g}: the image is "
@@ -281,7 +292,11 @@ def detect_markers(
         "border": blobs.touches_border(),
         **quality,
     }
-    volume = blobs.bytes_per_frame(grey=not binary, value_bytes=1 if data.dtype == np.uint8 else 2)
+    value_bytes = 1 if data.dtype == np.uint8 else 2
+
+    def volume():
+        return blobs.bytes_per_frame(grey=not binary, value_bytes=value_bytes)
+
     keep = np.all(np.isfinite(xy), axis=1)
     if min_circularity is not None and "circularity" in quality:
         keep &= quality["circularity"] >= min_circularity
@@ -296,7 +311,7 @@ def detect_markers(
         quality = {k: np.asarray(v)[keep] for k, v in quality.items()}
     return MarkerImages(
         np.ascontiguousarray(xy, dtype=np.float64), quality, method, threshold,
-        data.shape, int(volume), tuple(notes),
+        data.shape, tuple(notes), volume,
     )
 
 
