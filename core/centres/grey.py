@@ -461,9 +461,10 @@ def interpolated(ctx):
     quality : dict
         ``edge_radius`` — mean distance of the interpolated edge points (all run ends, both
         directions) from the centre; ``edge_rms`` — their RMS deviation from that circle;
-        ``circularity`` — ``1 − edge_rms / edge_radius`` (1 for a perfect disk; below about
-        0.97 for elongated or distorted images); ``crossing_level`` — the level used
-        (raw counts).
+        ``circularity`` — ``1 − edge_rms / edge_radius`` (1 for a perfect disk; simulated
+        sharp disks give ≥ 0.97 at radius ≥ 2 with 4 bits or more, about 0.95 at radius 1;
+        two overlapping disks 6 px apart, radius 5, give 0.83); ``crossing_level`` — the
+        level used (raw counts).
     """
     return _interpolated(ctx, "interpolated", column_y=True)
 
