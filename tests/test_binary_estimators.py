@@ -45,9 +45,9 @@ def _rms(err):
 
 @pytest.fixture(scope="module")
 def simulation(rng_seed):
-    """``{radius: {method: (errors (N, 2), quality, truth)}}``, 400/250/200 positions."""
+    """``{radius: {method: (errors (N, 2), quality, truth)}}``, 400/500/300 positions."""
     out = {}
-    for radius, n in ((3, 400), (5, 250), (10, 200)):
+    for radius, n in ((3, 400), (5, 500), (10, 300)):
         image, truth = _field(radius, n, rng_seed + radius)
         out[radius] = {m: _errors(image, truth, m) + (truth,) for m in BINARY}
     return out
@@ -63,9 +63,10 @@ def test_centroid_target_radius_3(simulation):
 
 
 # Issue 2's targets are 0.80, 0.65 and 0.55 × centroid at radius 3, 5 and 10. At radius 3
-# the exact feasible-set mean (checked against a brute-force posterior below) reaches
-# about 0.82 (1600 positions: bewri 0.074 px, centroid 0.090 px), so that target is not
-# met; the bound tested there is what the estimator achieves, with sampling margin.
+# the exact feasible-set mean (checked against a brute-force posterior below) sits right on
+# the target: 0.798 pooled over 5000 positions (bewri 0.073 px, centroid 0.092 px), with
+# samples of 400-1000 positions scattering between 0.78 and 0.85. A fixed 400-position
+# test of 0.80 would pass or fail by the seed, so it checks 0.87 (the scatter's edge).
 @pytest.mark.parametrize(("radius", "ratio"), [(3, 0.87), (5, 0.65), (10, 0.55)])
 def test_bewri_beats_centroid(simulation, radius, ratio):
     e_b = _rms(simulation[radius]["bewri"][0])
