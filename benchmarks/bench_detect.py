@@ -9,6 +9,10 @@ contour's bounding-rectangle ROI — the usual "find blobs with OpenCV" code.
 Figures: milliseconds per frame of ``detect_markers`` (median over ``REPEAT`` interleaved runs
 after warm-up, one frame), the RMS per-axis error against the truth over ``FRAMES`` frames, and
 the absolute budget: 6 cameras at 100 Hz on one core leave 1.6 ms per frame.
+
+Packing (the node's output, :mod:`core.packing`): the data rate of 30 markers at 100 Hz
+beside the paper's 30 markers × 4 bytes × 100 Hz = 12 kB/s, and the time to pack and to
+unpack (validate) one frame of the bench's 50 markers beside the fastest estimator's time.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import numpy as np
 
 from core.centres import ESTIMATORS, detect_markers
 from core.fig3 import PLATEAU, rms_errors, scatter_disks
+from core.packing import data_rate, pack_markers, unpack_frame
 from core.synth.disks import render_disks
 
 SHAPE = (1024, 1280)
@@ -119,6 +124,28 @@ def main(methods=None, repeat=REPEAT) -> list[dict]:
             dict(stage="detect", figure=f"{m} RMS error", value=rms, baseline=base_rms,
                  ratio=rms / base_rms, unit=f"px (baseline: opencv; {missed} missed)"),
         ]
+    rows += _packing_rows(detect_markers(frame, threshold=THRESHOLD, method="interpolated"),
+                          min(timing[m] for m in methods), repeat)
+    return rows
+
+
+def _packing_rows(markers, fastest_ms, repeat):
+    paper = 30 * 4 * 100 / 1000  # kB/s
+    packet = pack_markers(markers, camera=0, frame=1, timestamp_us=0)
+    t = time_ms({
+        "pack": lambda: pack_markers(markers, camera=0, frame=1, timestamp_us=0),
+        "unpack": lambda: unpack_frame(packet),
+    }, repeat)
+    rows = []
+    for quality in (False, True):
+        rate = data_rate(30, 100, quality=quality) / 1000
+        rows.append(dict(stage="pack", figure=f"30 markers @ 100 Hz{' + quality' if quality else ''}",
+                         value=rate, baseline=paper, ratio=rate / paper,
+                         unit="kB/s (baseline: paper 12 kB/s)"))
+    for name in ("pack", "unpack"):
+        rows.append(dict(stage="pack", figure=f"{name} {len(markers)} markers + quality",
+                         value=t[name], baseline=fastest_ms, ratio=t[name] / fastest_ms,
+                         unit="ms (baseline: fastest estimator)"))
     return rows
 
 
