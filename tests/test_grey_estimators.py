@@ -150,8 +150,7 @@ def test_blob_touching_the_border(method):
     img = render_disks((21, 20), c, 3.2, bits=8)
     m = detect_markers(img, threshold=_threshold(8), method=method)
     assert len(m) == 1 and m.quality["border"][0]
-    if method != "interpolated-rows":
-        assert abs(m.xy[0, 1] - 10.0) < 1e-9
+    assert abs(m.xy[0, 1] - 10.0) < 1e-9
     # the visible part's centre lies right of the true centre, within the visible part
     assert 0.7 < m.xy[0, 0] < 3.9
 
