@@ -1,0 +1,651 @@
+"""C3D files: a pure-numpy reader and writer of 3-D marker data (no ezc3d needed).
+
+The reader handles every processor format of the C3D specification (https://www.c3d.org):
+Intel (processor byte 84: little-endian integers, IEEE floats), DEC (85: little-endian
+integers, VAX F floats) and SGI/MIPS (86: big-endian integers and IEEE floats); integer
+storage (coordinates scaled by ``POINT:SCALE``) and float storage (negative ``POINT:SCALE``).
+Analog samples are stepped over, not read. Events, rotations and force plates are ignored.
+
+Layout of a C3D file (512-byte blocks; 16-bit "words", counted from 1)::
+
+    block 1        header: word 1 = parameter block | 0x50, 2 = points, 3 = analog values
+                   per frame, 4/5 = first/last frame, 7-8 = scale (float), 9 = data start
+                   block, 10 = analog samples per frame, 11-12 = rate (float)
+    block 2..      parameters: 4 bytes (-, 0x50, number of blocks, processor), then records
+                   (name length (negative = locked), id (negative = group), name, 16-bit
+                   offset to the next record, and for a parameter: type (-1 char, 1 byte,
+                   2 int16, 4 float), dimensions, data in Fortran order, description)
+    DATA_START..   per frame: (x, y, z, w) per point, then the analog values
+
+The 4th word ``w`` of a point packs the sample's state: negative = missing; otherwise the high
+byte is the camera mask (bit ``i`` = camera ``i + 1`` of the first seven saw it) and the low
+byte the residual in units of ``|POINT:SCALE|`` (0 = interpolated or filtered). In float
+files ``w`` is a float holding that integer.
+
+**DEC (VAX F) floats.** A VAX F float is sign, 8-bit exponent with bias 128, 23-bit
+fraction, value ``0.1f × 2^(e-128)`` — the IEEE bit layout read with a hidden bit one place
+lower, i.e. four times smaller than the same bits as IEEE single — and it is stored as two
+little-endian 16-bit words with the high word (sign, exponent) first. So VAX bytes
+``b0 b1 b2 b3`` are the IEEE little-endian bytes ``b2 b3 b0 b1`` of ``4 × value``
+(:func:`vax_to_ieee`, :func:`ieee_to_vax`). VAX 1.0 is the bytes ``80 40 00 00``.
+
+Frame count: ``POINT:FRAMES`` (int16 read as unsigned, or a float as the C3D community
+recommends beyond 65535), else the header; ``TRIAL:ACTUAL_START_FIELD``/``ACTUAL_END_FIELD``
+(two 16-bit words each, low word first) or ``POINT:LONG_FRAMES`` when they give more.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FileFormatError, InputError
+from ..take import Take, unique_labels
+from . import atomic_write
+
+__all__ = ["read_c3d", "write_c3d", "vax_to_ieee", "ieee_to_vax", "PROCESSORS", "UNITS"]
+
+PROCESSORS = {84: "Intel", 85: "DEC", 86: "SGI"}
+UNITS = {"mm": 1e-3, "cm": 1e-2, "dm": 1e-1, "m": 1.0, "in": 0.0254, "ft": 0.3048}
+NON_MARKER_KINDS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS")
+BLOCK = 512
+
+
+def vax_to_ieee(raw: bytes | np.ndarray) -> np.ndarray:
+    """Decode DEC (VAX F) floats: bytes ``(4 N,)`` → ``(N,)`` float32 (see module notes)."""
+    words = np.frombuffer(raw, dtype="<u2").reshape(-1, 2)[:, ::-1].copy()
+    values = words.view("<f4").ravel() / np.float32(4.0)
+    exponent_zero = (words[:, 1] & 0x7F80) == 0
+    values[exponent_zero] = 0.0  # VAX zero (or a reserved operand): no denormals in VAX
+    return values
+
+
+def ieee_to_vax(values) -> bytes:
+    """Encode floats ``(N,)`` as DEC (VAX F) bytes ``(4 N,)``; the inverse of vax_to_ieee."""
+    f = np.asarray(values, dtype="<f4").ravel()
+    with np.errstate(over="raise"):
+        try:
+            scaled = f * np.float32(4.0)
+        except FloatingPointError:
+            raise InputError("a value is too large for a DEC (VAX F) float (> 1.7e38)") from None
+    scaled[np.abs(f) < np.float32(2.0**-126)] = 0.0  # below VAX's range: zero
+    return scaled.view("<u2").reshape(-1, 2)[:, ::-1].tobytes()
+
+
+class _Codec:
+    """Integers and floats of one processor format."""
+
+    def __init__(self, processor: int):
+        self.processor = processor
+        self.big = processor == 86
+        self.i2 = np.dtype(">i2" if self.big else "<i2")
+        self.u2 = np.dtype(">u2" if self.big else "<u2")
+
+    def floats(self, raw) -> np.ndarray:
+        if self.processor == 85:
+            return vax_to_ieee(raw)
+        return np.frombuffer(raw, dtype=">f4" if self.big else "<f4").astype(np.float32)
+
+    def float_bytes(self, values) -> bytes:
+        if self.processor == 85:
+            return ieee_to_vax(values)
+        return np.asarray(values, dtype=">f4" if self.big else "<f4").tobytes()
+
+
+# --- reading ----------------------------------------------------------------------------------
+
+
+def read_c3d(path) -> Take:
+    """Read the 3-D points of a C3D file into a :class:`~core.take.Take` (metres).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    Take
+        ``xyz (F, P, 3)`` in metres in the file's axes (converted from ``POINT:UNITS``),
+        NaN where the residual word is negative; ``residual`` = low byte × ``|POINT:SCALE|``
+        (in the file's residual units — px for files this project writes); ``camera_mask``
+        the high byte; ``cameras`` its bit count; labels made unique (the file's in
+        ``metadata["original_labels"]``). Metadata: ``source_units``, ``x_screen``,
+        ``y_screen``, ``up_axis``, ``processor``, ``point_scale``, ``storage``
+        (``"integer"``/``"float"``), ``descriptions``, ``point_kinds``,
+        ``non_marker_labels``, ``processing`` (from files this project wrote),
+        ``c3d_parameters``.
+
+    Raises
+    ------
+    FileFormatError
+        Not a C3D file, bad processor byte, malformed parameter section, no points or no
+        frames, truncated data.
+    """
+    path = Path(path)
+    where = str(path)
+    data = path.read_bytes()
+    if len(data) < BLOCK:
+        raise FileFormatError(
+            f"{where}: {len(data)} bytes, shorter than the 512-byte C3D header; "
+            "the file is truncated or not a C3D file"
+        )
+    if data[1] != 0x50:
+        raise FileFormatError(
+            f"{where}: byte 2 is {data[1]}, not 80 (0x50) as in every C3D header; not a C3D file"
+        )
+    param_start = (data[0] - 1) * BLOCK
+    if data[0] < 2 or param_start + 4 > len(data):
+        raise FileFormatError(
+            f"{where}: the header puts the parameter section at block {data[0]}, "
+            f"outside the file of {len(data)} bytes; the file is truncated or corrupt"
+        )
+    processor = data[param_start + 3]
+    if processor not in PROCESSORS:
+        raise FileFormatError(
+            f"{where}: unknown processor byte {processor} in the parameter section "
+            "(84 Intel, 85 DEC, 86 SGI/MIPS); the file is corrupt"
+        )
+    codec = _Codec(processor)
+    groups, info = parse_parameters(data, param_start, codec, where)
+    header = _header(data, codec)
+    point = groups.get("POINT", {})
+
+    n_points = _uint(point.get("USED"), header["points"])
+    scale = float(np.asarray(point.get("SCALE", header["scale"])).ravel()[0])
+    rate = float(np.asarray(point.get("RATE", header["rate"])).ravel()[0])
+    data_start = _uint(point.get("DATA_START"), header["data_start"])
+    first_frame, n_frames = _frame_range(groups, header)
+    if n_points == 0:
+        raise FileFormatError(f"{where}: the file holds no 3-D points (POINT:USED = 0)")
+    if n_frames <= 0:
+        raise FileFormatError(f"{where}: the file holds no frames (POINT:FRAMES = {n_frames})")
+    if not rate > 0:
+        raise FileFormatError(f"{where}: POINT:RATE is {rate}; it must be a positive rate")
+    integer = scale >= 0
+    word = 2 if integer else 4
+    start = (data_start - 1) * BLOCK
+    available = len(data) - start
+    analog_words = _analog_words(groups, header, rate, n_points, n_frames, word, available)
+    frame_words = 4 * n_points + analog_words
+    needed = n_frames * frame_words * word
+    if start < BLOCK or needed > available:
+        raise FileFormatError(
+            f"{where}: {n_frames} frames of {n_points} points and {analog_words} analog "
+            f"values need {needed} bytes from block {data_start}, but the file has "
+            f"{max(available, 0)}; the file is truncated"
+        )
+    raw = data[start : start + needed]
+    if integer:
+        words = np.frombuffer(raw, dtype=codec.i2).reshape(n_frames, frame_words)
+        words = words[:, : 4 * n_points].reshape(n_frames, n_points, 4)
+        xyz = words[..., :3] * abs(scale)
+        state = words[..., 3].astype(np.int32)
+    else:
+        words = codec.floats(raw).reshape(n_frames, frame_words)
+        words = words[:, : 4 * n_points].reshape(n_frames, n_points, 4)
+        xyz = words[..., :3].astype(np.float64)
+        state = np.where(words[..., 3] < 0, -1, np.trunc(words[..., 3])).astype(np.int32)
+    missing = state < 0
+    residual = np.where(missing, np.nan, (state & 0xFF) * abs(scale))
+    mask = np.where(missing, 0, (state >> 8) & 0x7F).astype(np.uint8)
+    units = _text(point.get("UNITS"), "mm").strip().lower() or "mm"
+    metadata = {"source_file": where, "source_format": "c3d", "source_units": units}
+    if units not in UNITS:
+        metadata["warnings"] = [f"unknown POINT:UNITS {units!r}; read as millimetres"]
+    xyz = xyz * UNITS.get(units, 1e-3)
+    xyz[missing] = np.nan
+
+    raw_labels = _strings(point, "LABELS", n_points)
+    labels = unique_labels(raw_labels)
+    kinds = {}
+    for kind in NON_MARKER_KINDS:
+        names = set(_strings(point, kind, 0)) - {""}
+        chosen = [lab for lab, raw_lab in zip(labels, raw_labels, strict=True) if raw_lab in names]
+        if chosen:
+            kinds[kind.lower()] = chosen
+    x_screen = _text(point.get("X_SCREEN"), "+X").strip().upper() or "+X"
+    y_screen = _text(point.get("Y_SCREEN"), "+Z").strip().upper() or "+Z"
+    metadata.update(
+        original_labels=raw_labels,
+        descriptions=_strings(point, "DESCRIPTIONS", n_points),
+        x_screen=x_screen,
+        y_screen=y_screen,
+        up_axis=y_screen,
+        processor=PROCESSORS[processor],
+        point_scale=scale,
+        storage="integer" if integer else "float",
+        point_kinds=kinds,
+        non_marker_labels=[lab for kind in kinds.values() for lab in kind],
+        c3d_parameters=groups,
+        c3d_parameter_info=info,
+    )
+    processing = _strings(groups.get("PRIMAS", {}), "PROCESSING", 0)
+    if processing:
+        metadata["processing"] = _decode_processing(processing)
+    return Take(
+        xyz=xyz,
+        labels=labels,
+        rate=rate,
+        first_frame=first_frame,
+        residual=residual,
+        cameras=_popcount7(mask),
+        camera_mask=mask,
+        metadata=metadata,
+    )
+
+
+def _header(data: bytes, codec: _Codec) -> dict:
+    w = np.frombuffer(data[:BLOCK], dtype=codec.u2)
+    return dict(
+        points=int(w[1]),
+        analog=int(w[2]),
+        first=int(w[3]),
+        last=int(w[4]),
+        scale=float(codec.floats(data[12:16])[0]),
+        data_start=int(w[8]),
+        analog_per_frame=int(w[9]),
+        rate=float(codec.floats(data[20:24])[0]),
+    )
+
+
+def _uint(value, default: int) -> int:
+    if value is None or np.size(value) == 0:
+        return default
+    v = np.asarray(value).ravel()[0]
+    return int(v) & 0xFFFF if np.issubdtype(np.asarray(v).dtype, np.integer) else int(v)
+
+
+def _frame_range(groups: dict, header: dict) -> tuple[int, int]:
+    point, trial = groups.get("POINT", {}), groups.get("TRIAL", {})
+    first = header["first"]
+    n = header["last"] - header["first"] + 1
+    if point.get("FRAMES") is not None and np.size(point["FRAMES"]):
+        n = _uint(point["FRAMES"], n)
+    if np.size(point.get("LONG_FRAMES", [])):
+        n = max(n, int(np.asarray(point["LONG_FRAMES"]).ravel()[0]))
+    fields = [
+        np.asarray(trial.get(k, [])).ravel() for k in ("ACTUAL_START_FIELD", "ACTUAL_END_FIELD")
+    ]
+    if all(f.size == 2 and np.issubdtype(f.dtype, np.integer) for f in fields):
+        start, end = (int(f[0] & 0xFFFF) + 65536 * int(f[1] & 0xFFFF) for f in fields)
+        if end - start + 1 > n and start >= 1:
+            first, n = start, end - start + 1
+    return first, n
+
+
+def _analog_words(groups, header, rate, n_points, n_frames, word, available) -> int:
+    """Analog values stored per frame: ANALOG:USED × ANALOG:RATE/POINT:RATE, else the header."""
+    analog = groups.get("ANALOG", {})
+    candidates = []
+    if np.size(analog.get("USED", [])):
+        used = _uint(analog["USED"], 0)
+        analog_rate = float(np.asarray(analog.get("RATE", rate)).ravel()[0]) if used else rate
+        candidates.append(used * max(int(round(analog_rate / rate)), 1) if used else 0)
+    candidates.append(header["analog"])
+    for value in candidates:
+        if n_frames * (4 * n_points + value) * word <= available:
+            return value
+    return candidates[0]
+
+
+def _popcount7(mask: np.ndarray) -> np.ndarray:
+    bits = np.unpackbits(mask[..., None], axis=-1)
+    return bits.sum(axis=-1, dtype=np.int64)
+
+
+def _text(value, default: str) -> str:
+    if value is None:
+        return default
+    if isinstance(value, str):
+        return value
+    values = list(np.ravel(np.asarray(value, dtype=object)))
+    return str(values[0]) if values else default
+
+
+def _strings(group: dict, name: str, n: int) -> list[str]:
+    """``name``, ``name2``, ``name3``, ... concatenated; the first ``n`` (all if 0), padded."""
+    out: list[str] = []
+    for i in range(1, 100):
+        value = group.get(name if i == 1 else f"{name}{i}")
+        if value is None:
+            break
+        out.extend([value] if isinstance(value, str) else [str(v) for v in np.ravel(value)])
+    out = [s.strip() for s in out]
+    if n:
+        out = (out + [""] * n)[:n]
+    return out
+
+
+def _decode_processing(entries: list[str]) -> dict:
+    out = {}
+    for entry in entries:
+        key, _, value = entry.partition("=")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+# --- writing ----------------------------------------------------------------------------------
+
+
+def write_c3d(
+    path,
+    take: Take,
+    *,
+    storage: str = "float",
+    scale: float | None = None,
+    processor: str = "Intel",
+) -> None:
+    """Write ``take`` as a C3D file in millimetres, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    take : Take
+    storage : {'float', 'integer'}
+        Float (``POINT:SCALE`` negative) keeps coordinates to float32 precision; integer
+        stores ``round(mm / scale)`` in 16 bits.
+    scale : float, optional
+        ``|POINT:SCALE|``: the residual step (px per unit of the residual byte) and, for
+        integer storage, the coordinate step in mm. Default: float storage 0.01 (residuals
+        to 0.01 px up to 2.55 px, or coarser if larger residuals need it); integer storage
+        the smallest step that fits every coordinate in 16 bits (and every residual in 255
+        steps).
+    processor : {'Intel', 'DEC', 'SGI'}
+        Number formats; Intel unless a tool needs the others.
+
+    Notes
+    -----
+    Residuals are stored as ``round(residual / scale)``, at least 1 for a positive
+    residual so a measured sample never reads back as "interpolated" (0), at most 255;
+    an unknown residual (NaN) of a valid sample is stored as 0. Camera masks come from
+    ``take.camera_mask`` (only the first seven cameras fit). Written parameters: POINT
+    (USED, FRAMES, DATA_START, SCALE, RATE, UNITS = "mm", LABELS/LABELS2…, DESCRIPTIONS,
+    X_SCREEN, Y_SCREEN from the take's axes), ANALOG (USED = 0), TRIAL (ACTUAL_START_FIELD,
+    ACTUAL_END_FIELD), MANUFACTURER (COMPANY, SOFTWARE, VERSION_LABEL) and PRIMAS:PROCESSING
+    (``metadata["processing"]`` as ``key=json`` strings).
+    """
+    if not isinstance(take, Take):
+        raise InputError(f"write_c3d needs a Take; got {type(take).__name__}")
+    codes = {name.upper(): code for code, name in PROCESSORS.items()}
+    if processor.upper() not in codes:
+        raise InputError(
+            f"processor must be one of {', '.join(PROCESSORS.values())}; got {processor!r}"
+        )
+    if storage not in ("float", "integer"):
+        raise InputError(f"storage must be 'float' or 'integer'; got {storage!r}")
+    codec = _Codec(codes[processor.upper()])
+    n_frames, n_points = take.xyz.shape[:2]
+    if n_frames == 0 or n_points == 0:
+        raise InputError(
+            f"a C3D file needs at least one frame and one marker; got xyz of shape {take.xyz.shape}"
+        )
+    valid = take.valid()
+    mm = np.where(valid[..., None], take.xyz * 1000.0, 0.0)
+    residual = np.where(valid, np.nan_to_num(take.residual, nan=0.0), 0.0)
+    scale = _choose_scale(storage, scale, mm, residual)
+    steps = np.clip(np.round(residual / scale), 0, 255)
+    steps[(residual > 0) & (steps == 0)] = 1
+    mask = np.zeros_like(valid, np.int32) if take.camera_mask is None else take.camera_mask & 0x7F
+    state = np.where(valid, (mask.astype(np.int32) << 8) | steps.astype(np.int32), -1)
+
+    params = _parameters(take, n_frames, n_points, scale if storage == "integer" else -scale)
+    n_param_blocks = -(-(4 + len(parameter_bytes(params, codec))) // BLOCK)
+    data_start = 2 + n_param_blocks
+    params["POINT"]["DATA_START"] = (np.int16(data_start), "first block of the 3-D data")
+    body = parameter_bytes(params, codec)
+    param_section = bytes([1, 0x50, n_param_blocks, codec.processor]) + body
+    param_section += bytes(n_param_blocks * BLOCK - len(param_section))
+
+    header = np.zeros(256, dtype=codec.u2)
+    last = take.first_frame + n_frames - 1
+    header[1:7] = [n_points, 0, min(max(take.first_frame, 1), 65535), min(last, 65535), 0, 0]
+    header[8:10] = [data_start, 0]
+    header_bytes = bytearray(header.tobytes())
+    header_bytes[0:2] = bytes([2, 0x50])
+    header_bytes[12:16] = codec.float_bytes([scale if storage == "integer" else -scale])
+    header_bytes[20:24] = codec.float_bytes([take.rate])
+
+    if storage == "integer":
+        coords = np.round(mm / scale)
+        frame = np.concatenate([coords, state[..., None]], axis=2).astype(codec.i2)
+        points = frame.tobytes()
+    else:
+        frame = np.concatenate([mm, state[..., None]], axis=2)
+        points = codec.float_bytes(frame.ravel())
+    pad = bytes(-len(points) % BLOCK)
+    with atomic_write(path, "wb") as f:
+        f.write(bytes(header_bytes))
+        f.write(param_section)
+        f.write(points)
+        f.write(pad)
+
+
+def _choose_scale(storage, scale, mm, residual) -> float:
+    max_residual = float(residual.max(initial=0.0))
+    if scale is not None:
+        scale = abs(float(scale))
+        if not np.isfinite(scale) or scale == 0:
+            raise InputError(f"scale must be a non-zero number; got {scale}")
+        if storage == "integer" and np.abs(mm).max(initial=0.0) / scale > 32767:
+            raise InputError(
+                f"coordinates up to {np.abs(mm).max():.1f} mm do not fit 16 bits with scale "
+                f"{scale}; use a larger scale (at least {np.abs(mm).max() / 32767:.4g}) or "
+                "float storage"
+            )
+        return scale
+    if storage == "float":
+        return float(np.float32(max(0.01, max_residual / 255)))
+    return float(np.float32(max(np.abs(mm).max(initial=0.0) / 32000, max_residual / 255, 1e-4)))
+
+
+def _parameters(take: Take, n_frames: int, n_points: int, signed_scale: float) -> dict:
+    from .. import __version__
+
+    meta = take.metadata
+    y_screen = str(meta.get("y_screen") or meta.get("up_axis") or "+Z")
+    x_screen = str(meta.get("x_screen") or ("+X" if y_screen[-1] != "X" else "+Y"))
+    labels = list(take.labels)
+    descriptions = [str(d) for d in meta.get("descriptions", [])]
+    descriptions = (
+        (descriptions + [""] * n_points)[:n_points]
+        if len(descriptions) == n_points
+        else [""] * n_points
+    )
+    point = {
+        "USED": (np.int16(n_points), "number of 3-D points"),
+        "FRAMES": (
+            np.int16(n_frames) if n_frames <= 32767 else np.float32(n_frames),
+            "number of frames",
+        ),
+        "DATA_START": (np.int16(0), "first block of the 3-D data"),
+        "SCALE": (np.float32(signed_scale), "residual step (px); negative: float storage"),
+        "RATE": (np.float32(take.rate), "frame rate (Hz)"),
+        "UNITS": ("mm", "units of the coordinates"),
+        "X_SCREEN": (x_screen, "axis pointing right on screen"),
+        "Y_SCREEN": (y_screen, "axis pointing up on screen (the vertical)"),
+    }
+    for i in range(0, max(n_points, 1), 255):
+        suffix = "" if i == 0 else str(i // 255 + 1)
+        point["LABELS" + suffix] = (labels[i : i + 255], "marker labels")
+        point["DESCRIPTIONS" + suffix] = (descriptions[i : i + 255], "marker descriptions")
+    start, end = take.first_frame, take.first_frame + n_frames - 1
+    groups = {
+        "POINT": point,
+        "ANALOG": {
+            "USED": (np.int16(0), "no analog channels"),
+            "RATE": (np.float32(take.rate), "analog rate (Hz)"),
+        },
+        "TRIAL": {
+            "ACTUAL_START_FIELD": (_two_words(start), "first frame (low word, high word)"),
+            "ACTUAL_END_FIELD": (_two_words(end), "last frame (low word, high word)"),
+        },
+        "MANUFACTURER": {
+            "COMPANY": ("PRIMAS for Blender", "the software that wrote this file"),
+            "SOFTWARE": ("primas", "program name"),
+            "VERSION_LABEL": (__version__, "program version"),
+        },
+    }
+    processing = meta.get("processing") or {}
+    if processing:
+        entries = [
+            f"{key}={json.dumps(value, default=str)}"[:255] for key, value in processing.items()
+        ]
+        groups["PRIMAS"] = {"PROCESSING": (entries, "processing applied: key=json")}
+    return groups
+
+
+def _two_words(frame: int) -> np.ndarray:
+    frame = max(int(frame), 0)
+    return np.array([frame & 0xFFFF, frame >> 16], dtype=np.uint16).view(np.int16)
+
+
+# --- parameter section ------------------------------------------------------------------------
+
+_TYPES = {-1: 1, 1: 1, 2: 2, 4: 4}
+
+
+def parse_parameters(data: bytes, start: int, codec: _Codec, where: str) -> tuple[dict, dict]:
+    """Every parameter as ``{GROUP: {NAME: value}}``, and ``{GROUP: {NAME: info}}``.
+
+    Values: ``str`` for a char parameter with one dimension, ``list[str]`` for two, object
+    arrays for more; numbers as arrays of the parameter's dimensions (Fortran order, as
+    stored; ``()`` for a scalar) of uint8, int16 or float32. Groups of the same name merge.
+    ``info``: ``locked``, ``type``, ``dims``, ``description``.
+    """
+    n_blocks = data[start + 2]
+    limit = min(len(data), start + n_blocks * BLOCK) if n_blocks else len(data)
+    group_names: dict[int, str] = {}
+    records: list[tuple[int, str, object, dict]] = []
+    pos = start + 4
+
+    def bad(what: str) -> FileFormatError:
+        return FileFormatError(
+            f"{where}: bad parameter section at byte {pos}: {what}; the file is corrupt"
+        )
+
+    while pos + 2 <= limit:
+        name_len, gid = np.frombuffer(data, np.int8, 2, pos)
+        name_len, gid = int(name_len), int(gid)
+        if name_len == 0 or gid == 0:
+            break
+        locked = name_len < 0
+        q = pos + 2 + abs(name_len)
+        if q + 2 > limit:
+            raise bad("a record runs past the end of the parameter blocks")
+        name = data[pos + 2 : q].decode("latin-1").strip().upper()
+        offset = int(np.frombuffer(data, codec.u2, 1, q)[0])
+        info = {"locked": locked}
+        if gid < 0:
+            group_names.setdefault(-gid, name)
+            info["description"] = _desc(data, q + 2, limit)
+        else:
+            if q + 4 > limit:
+                raise bad(f"parameter {name} is cut off")
+            kind, ndim = int(np.int8(data[q + 2])), data[q + 3]
+            if kind not in _TYPES:
+                raise bad(f"parameter {name} has data type {kind} (valid: -1, 1, 2, 4)")
+            dims = list(data[q + 4 : q + 4 + ndim])
+            first = q + 4 + ndim
+            size = _TYPES[kind] * int(np.prod(dims, dtype=np.int64))
+            if first + size > limit:
+                raise bad(f"parameter {name} ({kind}, dims {dims}) runs past the section")
+            value = _value(data[first : first + size], kind, dims, codec)
+            info.update(type=kind, dims=dims, description=_desc(data, first + size, limit))
+            records.append((gid, name, value, info))
+        if offset == 0:
+            break
+        if q + offset <= pos:
+            raise bad(f"the offset {offset} to the next record points backwards")
+        pos = q + offset
+    groups: dict = {name: {} for name in group_names.values()}
+    info_all: dict = {name: {} for name in group_names.values()}
+    for gid, name, value, info in records:
+        group = group_names.get(gid, f"GROUP{gid}")
+        groups.setdefault(group, {})[name] = value
+        info_all.setdefault(group, {})[name] = info
+    return groups, info_all
+
+
+def _desc(data: bytes, pos: int, limit: int) -> str:
+    if pos >= limit:
+        return ""
+    n = data[pos]
+    return data[pos + 1 : min(pos + 1 + n, limit)].decode("latin-1").strip()
+
+
+def _value(raw: bytes, kind: int, dims: list[int], codec: _Codec):
+    if kind == -1:
+        if len(dims) <= 1:
+            return raw.decode("latin-1").rstrip(" \x00")
+        length, shape = dims[0], dims[1:]
+        strings = (
+            [
+                raw[i : i + length].decode("latin-1").rstrip(" \x00")
+                for i in range(0, len(raw), length)
+            ]
+            if length
+            else [""] * int(np.prod(shape))
+        )
+        if len(shape) == 1:
+            return strings
+        return np.array(strings, dtype=object).reshape(shape, order="F")
+    if kind == 1:
+        values = np.frombuffer(raw, np.uint8)
+    elif kind == 2:
+        values = np.frombuffer(raw, codec.i2).astype(np.int16)
+    else:
+        values = codec.floats(raw)
+    return values.reshape(dims, order="F") if dims else values.reshape(())
+
+
+def parameter_bytes(groups: dict, codec: _Codec) -> bytes:
+    """The parameter records of ``{GROUP: {NAME: (value, description)}}`` (no 4-byte head).
+
+    Values: ``str``, ``list[str]``, or numpy scalars/arrays of uint8, int16 or float32.
+    """
+    records = []
+    for gid, (group, params) in enumerate(groups.items(), start=1):
+        records.append((-gid, group, None, "", None))
+        for name, (value, description) in params.items():
+            kind, dims, raw = _encode(value, codec)
+            records.append((gid, name, (kind, dims, raw), description, None))
+    out = bytearray()
+    for i, (gid, name, payload, description, _) in enumerate(records):
+        name_b = name.encode("ascii")
+        desc_b = description.encode("latin-1")[:255]
+        if payload is None:
+            tail = bytes([len(desc_b)]) + desc_b
+        else:
+            kind, dims, raw = payload
+            tail = bytes([kind & 0xFF, len(dims), *dims]) + raw + bytes([len(desc_b)]) + desc_b
+        offset = 0 if i == len(records) - 1 else 2 + len(tail)
+        out += bytes([len(name_b), gid & 0xFF]) + name_b
+        out += np.array([offset], dtype=codec.u2).tobytes() + tail
+    return bytes(out)
+
+
+def _encode(value, codec: _Codec) -> tuple[int, list[int], bytes]:
+    if isinstance(value, str):
+        raw = value.encode("latin-1")
+        return -1, [len(raw)], raw
+    if isinstance(value, list):
+        strings = [str(v).encode("latin-1")[:255] for v in value]
+        length = max([len(s) for s in strings] + [1])
+        return -1, [length, len(strings)], b"".join(s.ljust(length) for s in strings)
+    a = np.asarray(value)
+    dims = list(a.shape)
+    flat = a.ravel(order="F")
+    if a.dtype == np.uint8:
+        return 1, dims, flat.tobytes()
+    if a.dtype == np.int16:
+        return 2, dims, flat.astype(codec.i2).tobytes()
+    if a.dtype == np.float32:
+        return 4, dims, codec.float_bytes(flat)
+    raise InputError(
+        f"a C3D parameter must be str, list of str, uint8, int16 or float32; got {a.dtype}"
+    )
