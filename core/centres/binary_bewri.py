@@ -67,18 +67,19 @@ _R_MIN = np.sqrt(0.5 / np.pi)
 _RAYS = np.exp(1j * np.pi * np.arange(16) / 8)
 
 
-def _chord(dx, dy, d):
-    return d / np.maximum(np.maximum(np.abs(dx), np.abs(dy)), 1e-12)
-
-
 def _half_radius(points, cx, cy, *, exact: bool, iterations: int = 3):
     """``ρ(c)`` (G, M) for grid centres ``cx, cy`` (G,) and pixel centres ``points`` (M, 2)."""
     dx = points[None, :, 0] - cx[:, None]
     dy = points[None, :, 1] - cy[:, None]
-    d = np.hypot(dx, dy)
-    ell = np.where(d > 1e-12, _chord(dx, dy, d), 1.0)
-    rho = np.maximum(d + ell * ell / (24.0 * np.maximum(d, 0.5)), _R_MIN)
+    m = np.maximum(np.abs(dx), np.abs(dy))
+    d2 = dx * dx + dy * dy
+    d = np.sqrt(d2)
+    m2 = np.maximum(m * m, 1e-24)
+    # ρ ≈ d + ℓ²/(24 max(d, 1/2)) with ℓ² = d²/m² (ℓ = 1 at d = 0)
+    rho = d + np.where(d2 > 1e-24, d2 / m2, 1.0) / (24.0 * np.maximum(d, 0.5))
+    np.maximum(rho, _R_MIN, out=rho)
     if exact:
+        ell = np.where(d2 > 1e-24, d / np.sqrt(m2), 1.0)
         px, py = points[None, :, 0], points[None, :, 1]
         for _ in range(iterations):
             cov = pixel_coverage(px, py, cx[:, None], cy[:, None], rho)
@@ -103,7 +104,7 @@ def _limits(inner, outer, cx, cy, *, exact: bool, tol: float = 0.03):
     return r_lo, r_hi
 
 
-def _extent(inner, outer, centre, *, exact: bool, reach: float = 2.0, steps: int = 14):
+def _extent(inner, outer, centre, *, exact: bool, reach: float = 2.0, steps: int = 11):
     """Largest distance from ``centre`` along 16 rays at which ``L > 0`` (bisection)."""
     lo = np.zeros(len(_RAYS))
     hi = np.full(len(_RAYS), reach)
@@ -116,6 +117,22 @@ def _extent(inner, outer, centre, *, exact: bool, reach: float = 2.0, steps: int
         lo = np.where(ok, t, lo)
         hi = np.where(ok, hi, t)
     return float(hi.max())
+
+
+def _may_bind(inner, outer, centre, reach, margin=0.5):
+    """The pixels whose ``ρ`` can be extreme anywhere within ``reach`` of ``centre``.
+
+    ``ρ_p`` changes by at most ``reach`` plus the change of the curvature term (< 0.17 px,
+    and the exact rule differs from the first-order one by < 0.03 px) between ``centre``
+    and such a point, so a pixel more than ``2 reach + margin`` from the extreme at
+    ``centre`` never binds there."""
+    c = centre[None]
+    lo = _half_radius(inner, c[:, 0], c[:, 1], exact=False)[0]
+    hi = _half_radius(outer, c[:, 0], c[:, 1], exact=False)[0]
+    return (
+        inner[lo >= lo.max() - 2 * reach - margin],
+        outer[hi <= hi.min() + 2 * reach + margin],
+    )
 
 
 def _most_feasible(inner, outer, centre, *, exact: bool, levels: int = 8):
@@ -173,6 +190,7 @@ def feasible_mean(inner, outer, centre_in, *, grid: int = 24, exact: bool = Fals
     if reach < 1e-3:
         reach = _extent(inner, outer, centre, exact=True)
     half = 1.15 * reach + 0.01
+    inner, outer = _may_bind(inner, outer, centre, np.sqrt(2.0) * half)
     t = (np.arange(grid) - 0.5 * (grid - 1)) * (2.0 * half / grid)
     cx = np.repeat(centre[0] + t, grid)
     cy = np.tile(centre[1] + t, grid)
