@@ -21,14 +21,19 @@ little less than half, because of its curvature. Along the chord of length
 ``ℓ(θ) = 1 / max(|cos θ|, |sin θ|)`` through the pixel centre (``θ`` the direction from
 ``c`` to ``p``) the arc falls short of the tangent by ``u²/(2r)``, so to first order
 
-    ``ρ_p(c) ≈ d + ℓ(θ)² / (24 d)``,  ``d = |p − c|``.
+    ``ρ_p(c) ≈ d + ℓ(θ)² / (24 d)``,  ``d = |p − c|``
+
+(``max(d, 1/2)`` in the denominator, and at least ``sqrt(1/(2π))``, the smallest disk that
+can cover half a pixel). Against the exact rule it is off by < 0.004 px for ``d > 2``,
+< 0.015 px for ``1 < d < 2`` and up to 0.06 px for ``d < 1`` (one- or two-pixel blobs).
 
 With ``exact=True`` this is refined by Newton steps on the exact coverage of
-:func:`core.synth.disks.pixel_coverage` (derivative: the chord ``ℓ``), for the pixels
-that can bind somewhere on the grid (within a tolerance of the extreme), which makes the
-feasible set that of the simulation's rasterisation. The default is the first-order rule:
-in the simulation of the issue both give the same centres to about 1e-4 px (RMS), and the
-exact rule costs about five times as much.
+:func:`core.synth.disks.pixel_coverage` (derivative: the chord ``ℓ``, then the numerical
+derivative where that converges slowly; to |coverage − 1/2| < 1e-9), for the pixels that
+can bind somewhere on the grid (within 0.08 px of the extreme), which makes the feasible
+set that of the simulation's rasterisation. The default is the first-order rule: in the
+simulation of the issue both give the same centres to 4e-4 px RMS at radius 2 and 1e-5 px
+at radius 10, and the exact rule costs 5-8 times as much.
 
 Integration
 -----------
@@ -80,14 +85,27 @@ def _half_radius(points, cx, cy, *, exact: bool, iterations: int = 3):
     np.maximum(rho, _R_MIN, out=rho)
     if exact:
         ell = np.where(d2 > 1e-24, d / np.sqrt(m2), 1.0)
-        px, py = points[None, :, 0], points[None, :, 1]
+        px, py = np.broadcast_arrays(points[None, :, 0], points[None, :, 1], rho)[:2]
+        gx, gy = np.broadcast_arrays(cx[:, None], cy[:, None], rho)[:2]
         for _ in range(iterations):
-            cov = pixel_coverage(px, py, cx[:, None], cy[:, None], rho)
+            cov = pixel_coverage(px, py, gx, gy, rho)
             rho = np.maximum(rho - (cov - 0.5) / ell, _R_MIN)
+        # where the chord is a poor derivative (circle centre near or in the pixel), Newton
+        # steps with the numerical derivative of the coverage
+        for _ in range(6):
+            cov = pixel_coverage(px, py, gx, gy, rho)
+            todo = np.abs(cov - 0.5) > 1e-9
+            if not todo.any():
+                break
+            a, b, r = px[todo], py[todo], rho[todo]
+            u, v = gx[todo], gy[todo]
+            h = 1e-5
+            slope = (pixel_coverage(a, b, u, v, r + h) - pixel_coverage(a, b, u, v, r - h)) / (2 * h)
+            rho[todo] = np.maximum(r - (cov[todo] - 0.5) / np.maximum(slope, 1e-3), _R_MIN)
     return rho
 
 
-def _limits(inner, outer, cx, cy, *, exact: bool, tol: float = 0.03):
+def _limits(inner, outer, cx, cy, *, exact: bool, tol: float = 0.08):
     """``r_lo, r_hi`` (G,) at grid centres; exact only for the pixels that may bind."""
     lo = _half_radius(inner, cx, cy, exact=False)
     hi = _half_radius(outer, cx, cy, exact=False)
@@ -123,7 +141,7 @@ def _may_bind(inner, outer, centre, reach, margin=0.5):
     """The pixels whose ``ρ`` can be extreme anywhere within ``reach`` of ``centre``.
 
     ``ρ_p`` changes by at most ``reach`` plus the change of the curvature term (< 0.17 px,
-    and the exact rule differs from the first-order one by < 0.03 px) between ``centre``
+    and the exact rule differs from the first-order one by < 0.07 px) between ``centre``
     and such a point, so a pixel more than ``2 reach + margin`` from the extreme at
     ``centre`` never binds there."""
     c = centre[None]
