@@ -145,19 +145,20 @@ def modified_dlt(X, uv, *, max_iter: int = 50, tol: float = 1e-12) -> np.ndarray
     p = np.linalg.svd(A)[2][-1]
     for _ in range(max_iter):
         g, grad = _skew_constraint(p)
-        scale = np.linalg.norm(p.reshape(3, 4)[2, :3]) ** 4
-        if abs(g) <= tol * scale:
-            break
-        # min pᵀAᵀAp  s.t. grad·p = grad·p0 − g (linearised), pᵀp = 1 — solved in the
-        # orthogonal complement of grad: p = p_part + N y
+        m1, m2, m3 = p.reshape(3, 4)[:, :3]
+        if abs(g) <= tol * np.linalg.norm(np.cross(m1, m3)) * np.linalg.norm(np.cross(m2, m3)):
+            break  # the cosine of the angle between m1 × m3 and m2 × m3 (the skew) vanishes
+        # min pᵀAᵀAp  s.t. grad·p = grad·p0 − g (linearised), pᵀp = 1, with
+        # p = p_part + N y (N: orthonormal basis of the complement of grad)
         c = grad @ p - g
         gn = grad / np.linalg.norm(grad)
         p_part = gn * c / np.linalg.norm(grad)
         Nb = scipy.linalg.null_space(gn[None, :])
-        H = Nb.T @ AtA @ Nb
-        y = -np.linalg.solve(H, Nb.T @ AtA @ p_part)
-        p_new = p_part + Nb @ y
-        p = p_new / np.linalg.norm(p_new)
+        # unit-norm minimiser of ‖A p‖ in the affine plane: p_part is tiny (g → 0), so the
+        # component in the plane is the smallest eigenvector of the restricted AᵀA
+        y = np.linalg.eigh(Nb.T @ AtA @ Nb)[1][:, 0]
+        p_new = p_part + np.sqrt(max(0.0, 1.0 - p_part @ p_part)) * (Nb @ y)
+        p = p_new if p_new @ p >= 0 else 2 * p_part - p_new
     return _denormalize(p, T, U)
 
 
@@ -180,7 +181,6 @@ def decompose_projection(P) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if np.linalg.det(R) < 0:  # cannot happen when det M > 0, kept for safety
         raise CalibrationError("the DLT solution is degenerate (improper rotation)")
     t = np.linalg.solve(K, P[:, 3])
-    t = t / K[2, 2]
     K = K / K[2, 2]
     K[1, 0] = K[2, 0] = K[2, 1] = 0.0
     return K, R, t
