@@ -209,7 +209,12 @@ def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=400_000):
         rows = np.arange(len(blobs))
         c = centre[blobs]
         h = half_width
-        for _ in range(levels):
+        for level in range(levels):
+            if level == 2:
+                # the search now stays within `reach` of c: drop pixels that cannot bind
+                reach = np.sqrt(2.0) * h / (1.0 - 0.375)
+                inner = _prune(inner, c, reach, farthest=True)
+                outer = _prune(outer, c, reach, farthest=False)
             cand = c[:, None, :] + h * offs
             g = np.sqrt(_dist2(outer, cand).min(axis=2))
             g -= np.sqrt(_dist2(inner, cand).max(axis=2))
@@ -226,6 +231,20 @@ def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=400_000):
     r_in[empty] = np.nan
     r_out[empty] = np.nan
     return centre, r_in, r_out
+
+
+def _prune(points, c, reach, *, farthest):
+    """Padded ``points`` (B, M, 2) without those that cannot be the farthest (nearest)
+    from any centre within ``reach`` of ``c`` (B, 2): distances change by at most
+    ``reach``, so only points within ``2 reach`` of the extreme at ``c`` can bind."""
+    d = np.sqrt(_dist2(points, c[:, None])[:, 0])
+    if farthest:
+        keep = d >= d.max(axis=1, keepdims=True) - 2.0 * reach - 1e-9
+    else:
+        keep = d <= d.min(axis=1, keepdims=True) + 2.0 * reach + 1e-9
+    order = np.argsort(~keep, axis=1, kind="stable")[:, : max(int(keep.sum(axis=1).max()), 1)]
+    order = np.where(np.take_along_axis(keep, order, axis=1), order, order[:, :1])
+    return np.take_along_axis(points, order[..., None], axis=1)
 
 
 def _dist2(points, cand):
