@@ -1,0 +1,281 @@
+"""3-D reconstruction of one frame set: matching plus forward intersection.
+
+:func:`reconstruct_frame` is the per-frame function of the offline ``primas reconstruct``
+and of the live host: raw pixel centres per camera in, :class:`Points3D` out. It
+
+1. undistorts the points into observation rays (:func:`core.matching.observe_frame`);
+2. matches them with the matcher chosen by name (:data:`core.matching.MATCHERS`) and the
+   common stage :func:`core.matching.resolve` (each image used once, confirmation by the
+   other cameras, disagreeing rays dropped, two-ray points only where unambiguous);
+3. intersects each marker's rays (:func:`forward_intersection`): the linear least-squares
+   point closest to all rays, refined in image space by Gauss–Newton on the reprojection
+   error with the full distortion model, vectorised over points.
+
+Conventions: raw pixels (OpenCV), world metres, cameras in calibration order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .matching import (
+    PreparedCameras,
+    get_matcher,
+    intersect_rays,
+    match_frame,
+    observe_frame,
+    prepare_cameras,
+)
+
+__all__ = ["Points3D", "forward_intersection", "projection_jacobian", "reconstruct_frame"]
+
+
+@dataclass(eq=False)
+class Points3D:
+    """Reconstructed (unlabelled) markers of one frame set.
+
+    Attributes
+    ----------
+    xyz : (M, 3) float64
+        Positions in metres (world).
+    residual : (M,) float64
+        RMS reprojection error over the cameras used (px).
+    cameras : (M, C) bool
+        Cameras whose image contributed.
+    indices : (M, C) int64
+        Row of the 2-D point used in each camera's input array, ``-1`` where unused.
+    covariance : (M, 3, 3) float64
+        ``σ² (JᵀJ)⁻¹`` of the image-space fit (m²), ``σ`` the given centre noise or the
+        residual's estimate.
+    notes : list of str
+        Why the result is empty or partial (dropped points, missing cameras).
+    """
+
+    xyz: np.ndarray
+    residual: np.ndarray
+    cameras: np.ndarray
+    indices: np.ndarray
+    covariance: np.ndarray
+    notes: list = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.xyz)
+
+    @classmethod
+    def empty(cls, n_cameras: int, notes=()) -> Points3D:
+        return cls(np.zeros((0, 3)), np.zeros(0), np.zeros((0, n_cameras), bool),
+                   np.zeros((0, n_cameras), np.int64), np.zeros((0, 3, 3)), list(notes))
+
+
+def projection_jacobian(prepared: PreparedCameras, X: np.ndarray):
+    """Raw-pixel projections and their derivatives for every point in every camera.
+
+    ``u = K · distort(x, y)`` with ``(x, y) = (R X + t)[:2] / z``;
+    ``∂(x, y)/∂X = (R_{0,1} − (x, y) R_2) / z`` and the distortion Jacobian of
+    :func:`core.camera.distort_normalized`.
+
+    Parameters
+    ----------
+    X : (M, 3)
+
+    Returns
+    -------
+    uv : (M, C, 2)
+    J : (M, C, 2, 3)
+        ``∂uv/∂X``.
+    front : (M, C) bool
+        Point in front of the camera (``z > 0``); elsewhere ``uv``, ``J`` are meaningless.
+    """
+    R, t, K, dist = prepared.R, prepared.t, prepared.K, prepared.dist
+    Xc = np.einsum("cij,mj->mci", R, X) + t
+    z = Xc[..., 2]
+    front = z > 1e-9
+    zs = np.where(front, z, 1.0)
+    x, y = Xc[..., 0] / zs, Xc[..., 1] / zs
+    k1, k2, p1, p2, k3 = dist.T
+    r2 = x * x + y * y
+    q = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    dq = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+    xd = x * q + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * q + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    cross = 2.0 * x * y * dq + 2.0 * p1 * x + 2.0 * p2 * y
+    a11 = q + 2.0 * x * x * dq + 2.0 * p1 * y + 6.0 * p2 * x
+    a22 = q + 2.0 * y * y * dq + 6.0 * p1 * y + 2.0 * p2 * x
+    fx, s, cx, fy, cy = K[:, 0, 0], K[:, 0, 1], K[:, 0, 2], K[:, 1, 1], K[:, 1, 2]
+    uv = np.stack([fx * xd + s * yd + cx, fy * yd + cy], axis=-1)
+    A = np.stack([np.stack([fx * a11 + s * cross, fx * cross + s * a22], -1),
+                  np.stack([fy * cross, fy * a22], -1)], -2)  # (M, C, 2, 2)
+    dxy = (R[None, :, :2, :] - np.stack([x, y], -1)[..., None] * R[None, :, 2:3, :])
+    J = A @ (dxy / zs[..., None, None])
+    return uv, J, front
+
+
+def forward_intersection(prepared, uv: np.ndarray, mask: np.ndarray, *, rays=None,
+                         iterations: int = 2, gate_px: float | None = None,
+                         sigma_px: float | None = None):
+    """Forward intersection of ``M`` points from ``N >= 2`` rays each.
+
+    The linear least-squares point closest to all rays (:func:`core.matching.intersect_rays`)
+    is refined in image space: ``iterations`` Gauss–Newton steps on
+    ``Σ_c |uv_c − project_c(X)|²`` with the distortion model. With ``gate_px`` a ray whose
+    reprojection exceeds it is dropped (the worst of a point first) and the point refined
+    again.
+
+    Parameters
+    ----------
+    prepared : PreparedCameras (or CameraSet)
+    uv : (M, C, 2)
+        Observed raw pixels (any value where ``mask`` is False).
+    mask : (M, C) bool
+        Observations used.
+    rays : (M, C, 3), optional
+        Their unit world directions (computed from ``uv`` if not given).
+    iterations : int
+    gate_px : float, optional
+    sigma_px : float, optional
+        Centre noise per axis for the covariance; default the residual's estimate
+        ``Σ r² / (2 N − 3)``.
+
+    Returns
+    -------
+    X : (M, 3)
+        NaN where fewer than two usable rays remain.
+    residual : (M,)
+        RMS reprojection error over the rays used (px).
+    mask : (M, C) bool
+        Rays used in the end.
+    covariance : (M, 3, 3)
+    """
+    prepared = prepare_cameras(prepared)
+    mask = np.array(mask, dtype=bool)
+    uv = np.asarray(uv, dtype=np.float64)
+    if uv.ndim != 3 or uv.shape[1:] != (len(prepared), 2) or mask.shape != uv.shape[:2]:
+        raise InputError(
+            f"uv must have shape (M, {len(prepared)}, 2) and mask (M, {len(prepared)}); got "
+            f"{uv.shape} and {mask.shape}"
+        )
+    if rays is None:
+        rays = np.zeros(uv.shape[:2] + (3,))
+        for c, cam in enumerate(prepared.cameras):
+            if mask[:, c].any():
+                rays[mask[:, c], c] = cam.rays(uv[mask[:, c], c])
+        mask &= np.isfinite(rays).all(axis=-1)
+    X = intersect_rays(prepared.centers, rays, mask)
+    obs = np.where(mask[..., None], uv, 0.0)
+    rounds = 0
+    while True:
+        for _ in range(iterations):
+            X, mask = _gauss_newton_step(prepared, X, obs, mask)
+        proj, J, front = projection_jacobian(prepared, X)
+        r = obs - proj
+        d2 = np.where(mask, np.sum(r * r, axis=-1), 0.0)
+        if gate_px is None or rounds >= 2:
+            break
+        worst = np.argmax(d2, axis=1)
+        hit = d2[np.arange(len(X)), worst] > gate_px * gate_px
+        if not hit.any():
+            break
+        mask[np.flatnonzero(hit), worst[hit]] = False
+        rounds += 1
+    n = mask.sum(axis=1)
+    bad = (n < 2) | ~np.isfinite(X).all(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        residual = np.sqrt(d2.sum(axis=1) / np.maximum(n, 1))
+        Jm = np.where(mask[..., None, None], J, 0.0)
+        N = np.einsum("mcki,mckj->mij", Jm, Jm)
+        if sigma_px is None:
+            var = d2.sum(axis=1) / np.maximum(2 * n - 3, 1)
+        else:
+            var = np.full(len(X), float(sigma_px) ** 2)
+        cov = np.full((len(X), 3, 3), np.nan)
+        good = ~bad & (np.abs(np.linalg.det(N)) > 0)
+        cov[good] = np.linalg.inv(N[good]) * var[good, None, None]
+    X[bad] = np.nan
+    residual[bad] = np.nan
+    mask[bad] = False
+    return X, residual, mask, cov
+
+
+def _gauss_newton_step(prepared, X, obs, mask):
+    """One vectorised Gauss–Newton step; rays behind their camera are dropped."""
+    proj, J, front = projection_jacobian(prepared, X)
+    mask = mask & front
+    r = np.where(mask[..., None], obs - proj, 0.0)
+    Jm = np.where(mask[..., None, None], J, 0.0)
+    N = np.einsum("mcki,mckj->mij", Jm, Jm)
+    g = np.einsum("mcki,mck->mi", Jm, r)
+    ok = (mask.sum(axis=1) >= 2) & np.isfinite(N).all(axis=(1, 2)) & np.isfinite(g).all(axis=1)
+    ok[ok] = np.abs(np.linalg.det(N[ok])) > 1e-300
+    X = X.copy()
+    if ok.any():
+        X[ok] += np.linalg.solve(N[ok], g[ok][..., None])[..., 0]
+    return X, mask
+
+
+def reconstruct_frame(cameras, points_by_camera, *, matcher: str = "plane", min_rays: int = 2,
+                      gate_px: float = 1.0, sigma_px: float | None = None,
+                      iterations: int = 2, **options) -> Points3D:
+    """Match and reconstruct the markers of one frame set.
+
+    Parameters
+    ----------
+    cameras : CameraSet, list of Camera, or PreparedCameras
+        The calibration; pass :func:`core.matching.prepare_cameras` of it when calling
+        per frame (the live host does) to skip the per-call preparation.
+    points_by_camera : sequence of (N_i, 2) array_like
+        Raw pixel centres per camera, in calibration order (empty or ``None``: no points).
+    matcher : str
+        ``"plane"`` (default), ``"slope"``, ``"epipolar"`` or ``"rays"``.
+    min_rays : int
+        Minimum rays per marker (>= 2); two-ray markers only where unambiguous.
+    gate_px : float
+        Epipolar band half-width, confirmation and reprojection gate (px).
+    sigma_px : float, optional
+        Centre noise for the covariance (default: estimated from the residuals).
+    iterations : int
+        Gauss–Newton steps of the image-space refinement.
+    **options
+        Passed to the matcher (e.g. ``tolerance_mm`` for ``rays``).
+
+    Returns
+    -------
+    Points3D
+        Empty (with a note) for frames without markers or with fewer than two cameras
+        seeing any; points with NaN coordinates or outside the image are dropped with a note.
+    """
+    if int(min_rays) != min_rays or min_rays < 2:
+        raise InputError(f"min_rays must be an integer >= 2 (two rays meet in a point); "
+                         f"got {min_rays!r}")
+    if not np.isfinite(gate_px) or gate_px <= 0:
+        raise InputError(f"gate_px must be a positive number of pixels; got {gate_px!r}")
+    get_matcher(matcher)  # an unknown name fails before any work
+    prepared = prepare_cameras(cameras)
+    C = len(prepared)
+    frame = observe_frame(prepared, points_by_camera)
+    notes = list(frame.notes)
+    counts = frame.counts()
+    if counts.sum() == 0:
+        return Points3D.empty(C, notes + ["no marker images in this frame set"])
+    if np.count_nonzero(counts) < max(2, min_rays):
+        seeing = [prepared.cameras.names[c] for c in np.flatnonzero(counts)]
+        return Points3D.empty(C, notes + [
+            f"only {', '.join(seeing)} saw markers; at least {max(2, min_rays)} cameras "
+            "must see a marker to reconstruct it"])
+    rows = match_frame(prepared, frame, matcher, gate_px=gate_px, min_rays=min_rays, **options)
+    if len(rows) == 0:
+        return Points3D.empty(C, notes + ["no correspondences were confirmed"])
+    mask = rows >= 0
+    safe = np.where(mask, rows, 0)
+    X, residual, mask, cov = forward_intersection(
+        prepared, frame.uv[safe], mask, rays=frame.rays[safe], iterations=iterations,
+        gate_px=gate_px, sigma_px=sigma_px)
+    keep = mask.sum(axis=1) >= min_rays
+    if not keep.all():
+        notes.append(f"{np.sum(~keep)} matched markers lost rays in the refinement and "
+                     "were dropped")
+    mask = mask[keep]
+    indices = np.where(mask, frame.local[safe[keep]], -1)
+    return Points3D(X[keep], residual[keep], mask, indices, cov[keep], notes)
