@@ -164,6 +164,13 @@ def _free(args, default):
     return tuple(g.strip() for g in args.free.split(",")) if args.free else default
 
 
+def _named(rejected, names):
+    """Rejected observations with marker names instead of indices (when there are names)."""
+    if names is None:
+        return rejected
+    return [dict(r, marker=names[r["marker"]]) for r in rejected]
+
+
 def _finite(obs: Observations2D) -> Observations2D:
     return obs.select(np.all(np.isfinite(obs.xy), axis=1))
 
@@ -184,7 +191,7 @@ def calibrate_dlt_cmd(args, obs):
                             modified=not args.classical, refine=_free(args, DEFAULT_REFINE),
                             loss=args.loss, f_scale=args.f_scale,
                             reject_k=args.reject_k or None)
-    return cs, res.rejected
+    return cs, _named(res.rejected, names)
 
 
 def calibrate_plate_cmd(args, obs):
@@ -223,7 +230,7 @@ def calibrate_plate_cmd(args, obs):
                              reject_k=args.reject_k or None)
     for s in pr.skipped:
         print(f"skipped: camera {s['camera']} pose {s['pose']}: {s['reason']}")
-    return cs, pr.bundle.rejected
+    return cs, _named(pr.bundle.rejected, names if args.object else None)
 
 
 METHODS = {
