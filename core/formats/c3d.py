@@ -20,7 +20,10 @@ Layout of a C3D file (512-byte blocks; 16-bit "words", counted from 1)::
 The 4th word ``w`` of a point packs the sample's state: negative = missing; otherwise the high
 byte is the camera mask (bit ``i`` = camera ``i + 1`` of the first seven saw it) and the low
 byte the residual in units of ``|POINT:SCALE|`` (0 = interpolated or filtered). In float
-files ``w`` is a float holding that integer.
+files ``w`` is a float holding that integer. This follows c3d.org, whose example word
+0x3E10 (cameras 2-6, residual 16 × 0.0833 = 1.333) is the first sample of the c3d.org file
+Eb015pi.c3d. ezc3d 1.7 takes the two bytes the other way round (low byte = camera mask) and
+misreads them in float files (https://github.com/pyomeca/ezc3d/issues/386).
 
 **DEC (VAX F) floats.** A VAX F float is sign, 8-bit exponent with bias 128, 23-bit
 fraction, value ``0.1f × 2^(e-128)`` — the IEEE bit layout read with a hidden bit one place
@@ -29,9 +32,11 @@ little-endian 16-bit words with the high word (sign, exponent) first. So VAX byt
 ``b0 b1 b2 b3`` are the IEEE little-endian bytes ``b2 b3 b0 b1`` of ``4 × value``
 (:func:`vax_to_ieee`, :func:`ieee_to_vax`). VAX 1.0 is the bytes ``80 40 00 00``.
 
-Frame count: ``POINT:FRAMES`` (int16 read as unsigned, or a float as the C3D community
-recommends beyond 65535), else the header; ``TRIAL:ACTUAL_START_FIELD``/``ACTUAL_END_FIELD``
-(two 16-bit words each, low word first) or ``POINT:LONG_FRAMES`` when they give more.
+Frame count: ``POINT:FRAMES`` (int16 read as unsigned, or a float as c3d.org recommends
+beyond 65535), else the header; ``TRIAL:ACTUAL_START_FIELD``/``ACTUAL_END_FIELD`` (two
+16-bit words each, low word first) or ``POINT:LONG_FRAMES`` when they give more. The writer
+stores FRAMES as a 16-bit integer (65535 for longer takes, whose count is in TRIAL), since
+ezc3d refuses a float FRAMES.
 """
 
 from __future__ import annotations
@@ -270,8 +275,9 @@ def _frame_range(groups: dict, header: dict) -> tuple[int, int]:
     ]
     if all(f.size == 2 and np.issubdtype(f.dtype, np.integer) for f in fields):
         start, end = (int(f[0] & 0xFFFF) + 65536 * int(f[1] & 0xFFFF) for f in fields)
-        if end - start + 1 > n and start >= 1:
-            first, n = start, end - start + 1
+        count = end - start + 1
+        if start >= 1 and (count == n or (count > n >= 65535)):
+            first, n = start, count  # the 32-bit range where the 16-bit counts overflow
     return first, n
 
 
@@ -366,8 +372,9 @@ def write_c3d(
     ``take.camera_mask`` (only the first seven cameras fit). Written parameters: POINT
     (USED, FRAMES, DATA_START, SCALE, RATE, UNITS = "mm", LABELS/LABELS2…, DESCRIPTIONS,
     X_SCREEN, Y_SCREEN from the take's axes), ANALOG (USED = 0), TRIAL (ACTUAL_START_FIELD,
-    ACTUAL_END_FIELD), MANUFACTURER (COMPANY, SOFTWARE, VERSION_LABEL) and PRIMAS:PROCESSING
-    (``metadata["processing"]`` as ``key=json`` strings).
+    ACTUAL_END_FIELD), MANUFACTURER (COMPANY, SOFTWARE, VERSION_LABEL), PRIMAS:PROCESSING
+    (``metadata["processing"]`` as ``key=json`` strings) and POINT:ANGLES, FORCES, ... from
+    ``metadata["point_kinds"]``.
     """
     if not isinstance(take, Take):
         raise InputError(f"write_c3d needs a Take; got {type(take).__name__}")
@@ -458,8 +465,8 @@ def _parameters(take: Take, n_frames: int, n_points: int, signed_scale: float) -
     )
     point = {
         "USED": (np.int16(n_points), "number of 3-D points"),
-        "FRAMES": (
-            np.int16(n_frames) if n_frames <= 32767 else np.float32(n_frames),
+        "FRAMES": (  # 16 bits read unsigned; 0xFFFF and the TRIAL range beyond (as ezc3d)
+            np.array(min(n_frames, 65535), np.uint16).view(np.int16),
             "number of frames",
         ),
         "DATA_START": (np.int16(0), "first block of the 3-D data"),
@@ -469,6 +476,10 @@ def _parameters(take: Take, n_frames: int, n_points: int, signed_scale: float) -
         "X_SCREEN": (x_screen, "axis pointing right on screen"),
         "Y_SCREEN": (y_screen, "axis pointing up on screen (the vertical)"),
     }
+    for kind, names in (meta.get("point_kinds") or {}).items():
+        names = [name for name in names if name in labels]
+        if kind.upper() in NON_MARKER_KINDS and names:
+            point[kind.upper()] = (names, f"labels of the {kind.lower()} (not markers)")
     for i in range(0, max(n_points, 1), 255):
         suffix = "" if i == 0 else str(i // 255 + 1)
         point["LABELS" + suffix] = (labels[i : i + 255], "marker labels")
@@ -546,7 +557,7 @@ def parse_parameters(data: bytes, start: int, codec: _Codec, where: str) -> tupl
         else:
             if q + 4 > limit:
                 raise bad(f"parameter {name} is cut off")
-            kind, ndim = int(np.int8(data[q + 2])), data[q + 3]
+            kind, ndim = int(np.uint8(data[q + 2]).view(np.int8)), data[q + 3]
             if kind not in _TYPES:
                 raise bad(f"parameter {name} has data type {kind} (valid: -1, 1, 2, 4)")
             dims = list(data[q + 4 : q + 4 + ndim])
