@@ -1,0 +1,587 @@
+"""The built-in figure: a humanoid kinematic model, its forward kinematics and a procedural walk.
+
+The figure is defined as data in ``assets/figure/primas_figure.toml`` (22 segments, a T-pose)
+so that the Blender armature and this module use the same numbers. Frames and conventions:
+
+* World: Blender's, right-handed, metres, Z up; the figure stands on the floor ``z = 0``,
+  faces -Y, and its left is +X.
+* Segment rest frames are Blender's ``bone.matrix_local`` for a bone with the segment's
+  ``head``, ``tail`` and ``roll``: origin at the head, local Y along ``tail - head``, and
+  local X, Z from Blender's ``vec_roll_to_mat3``: ``R = B @ R_y(roll)``, where ``B`` is the
+  minimal rotation taking (0, 1, 0) onto the unit bone vector ``n = (x, y, z)``::
+
+      B = [[1 - x²/θ,  x,  -xz/θ  ],
+           [-x,        y,  -z     ],        θ = 1 + y
+           [-xz/θ,     z,  1 - z²/θ]]
+
+  (with Blender's small-θ series and its ``diag(-1, -1, 1)`` for bones along -Y).
+* Pose: each segment's local rotation ``Q`` is relative to its rest frame and expressed in
+  it, exactly like a Blender pose bone's ``rotation_quaternion``. Forward kinematics::
+
+      W_root = [R_root @ Q_root | t]                  t: root translation (pelvis head, world)
+      W_s    = W_parent @ (Rest_parent⁻¹ @ Rest_s) @ [Q_s | 0]
+
+  which is Blender's ``pose_bone.matrix`` for bones that inherit rotation. For the root bone,
+  Blender's pose location is ``R_root.T @ (t - head_root)``.
+* Quaternions are scipy's scalar-last ``(x, y, z, w)``; Blender's ``rotation_quaternion``
+  is ``(w, x, y, z)``.
+
+References: Blender source, ``BKE_armature.cc: vec_roll_to_mat3_normalized``; gait angle
+curves after D. A. Winter, *Biomechanics and Motor Control of Human Movement*, 4th ed.
+(2009), ch. 4 and appendix A (typical sagittal joint angles of normal walking).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.ndimage import gaussian_filter1d
+from scipy.spatial.transform import Rotation
+
+from .errors import FileFormatError, InputError
+
+__all__ = [
+    "DEFAULT_FIGURE",
+    "Segment",
+    "Figure",
+    "Motion",
+    "bone_matrices",
+    "load_figure",
+    "forward_kinematics",
+    "contact_points",
+    "static_pose",
+    "walk",
+]
+
+DEFAULT_FIGURE = Path(__file__).resolve().parents[1] / "assets" / "figure" / "primas_figure.toml"
+"""The built-in figure's definition file."""
+
+_SAFE_THRESHOLD = 6.1e-3  # Blender's thresholds in vec_roll_to_mat3_normalized
+_CRITICAL_THRESHOLD = 2.5e-4
+_FLOOR_TAU = 0.002  # m: soft minimum of the contact heights that sets the figure's height
+_SUPPORT_TAU = 0.003  # m: softmax width of the contact weights that keep the support still
+_SMOOTH = 0.02  # s: Gaussian smoothing of the figure's height and velocity (soft landings)
+
+
+# --- the definition ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One segment (Blender bone) of a figure, in the rest pose.
+
+    Attributes
+    ----------
+    name : str
+    parent : str or None
+        None for the root.
+    head, tail : (3,) float64
+        Rest positions (world, metres) of the joint and of the far end.
+    roll : float
+        Blender's bone roll in radians.
+    radius : (2,) float64
+        Radii of the occluding body at head and tail (metres).
+    contacts : (K, 3) float64
+        Floor-contact points in the segment's local frame (K may be 0).
+    """
+
+    name: str
+    parent: str | None
+    head: np.ndarray
+    tail: np.ndarray
+    roll: float
+    radius: np.ndarray
+    contacts: np.ndarray
+
+    @property
+    def length(self) -> float:
+        return float(np.linalg.norm(self.tail - self.head))
+
+
+@dataclass(frozen=True, eq=False)
+class Figure:
+    """A kinematic tree of segments in hierarchy order (every parent before its children).
+
+    Attributes
+    ----------
+    name : str
+    segments : tuple of Segment
+    parents : (S,) int
+        Index of each segment's parent, -1 for the root (index 0).
+    rest : (S, 4, 4) float64
+        Rest frames in the world (Blender's ``bone.matrix_local``).
+    offsets : (S, 4, 4) float64
+        ``rest[parent]⁻¹ @ rest[s]`` (the root's is its rest frame).
+    """
+
+    name: str
+    segments: tuple[Segment, ...]
+    parents: np.ndarray
+    rest: np.ndarray
+    offsets: np.ndarray
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.segments)
+
+    def __len__(self) -> int:
+        return len(self.segments)
+
+    def index(self, name: str) -> int:
+        """Position of the segment called ``name``."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise InputError(
+                f"the figure {self.name!r} has no segment {name!r}; its segments are "
+                f"{', '.join(self.names)}"
+            ) from None
+
+
+def bone_matrices(heads, tails, rolls) -> np.ndarray:
+    """Blender's rest matrices (``bone.matrix_local``) of bones given head, tail and roll.
+
+    Parameters
+    ----------
+    heads, tails : (N, 3) array_like
+        Bone ends in armature space (metres).
+    rolls : (N,) array_like
+        Bone rolls in radians (``edit_bone.roll``).
+
+    Returns
+    -------
+    (N, 4, 4) float64
+        ``[[R, head], [0, 1]]`` with ``R = B(n) @ R_y(roll)``, ``n = (tail - head)/|tail - head|``
+        (see the module docstring for ``B``): local Y along the bone.
+    """
+    heads = np.asarray(heads, dtype=np.float64).reshape(-1, 3)
+    tails = np.asarray(tails, dtype=np.float64).reshape(-1, 3)
+    rolls = np.asarray(rolls, dtype=np.float64).reshape(-1)
+    vec = tails - heads
+    length = np.linalg.norm(vec, axis=1)
+    if np.any(length <= 0):
+        raise InputError("bones need tail != head; got a zero-length bone")
+    x, y, z = (vec / length[:, None]).T
+    theta = 1.0 + y
+    theta_alt = x * x + z * z
+    regular = (theta > _SAFE_THRESHOLD) | (theta_alt > _CRITICAL_THRESHOLD**2)
+    theta = np.where(theta <= _SAFE_THRESHOLD, theta_alt * 0.5 + theta_alt**2 * 0.125, theta)
+    theta = np.where(regular, theta, 1.0)
+    b = np.empty((len(x), 3, 3))
+    b[:, 0] = np.stack([1 - x * x / theta, x, -x * z / theta], axis=1)
+    b[:, 1] = np.stack([-x, y, -z], axis=1)
+    b[:, 2] = np.stack([-x * z / theta, z, 1 - z * z / theta], axis=1)
+    b[~regular] = np.diag([-1.0, -1.0, 1.0])
+    out = np.zeros((len(x), 4, 4))
+    out[:, :3, :3] = b @ _rot("y", rolls)
+    out[:, :3, 3] = heads
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def _vector(table, key, where, path, *, length=3):
+    value = table.get(key)
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.shape != (length,) or not np.all(np.isfinite(arr)):
+        raise FileFormatError(
+            f"{path}: [segments.{where}] {key} must be {length} finite numbers; got {value!r}"
+        )
+    return arr
+
+
+def load_figure(path=None) -> Figure:
+    """Read a figure definition (TOML; the built-in figure when ``path`` is None).
+
+    Raises
+    ------
+    FileFormatError
+        The file is not TOML, a segment lacks ``head``/``tail``/``roll``, has a zero length,
+        names an unknown parent or comes before its parent, or there is not exactly one root.
+    """
+    path = Path(DEFAULT_FIGURE if path is None else path)
+    try:
+        with open(path, "rb") as f:
+            doc = tomllib.load(f)
+    except OSError as e:
+        raise FileFormatError(f"cannot read the figure file {path}: {e}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise FileFormatError(f"{path} is not valid TOML: {e}") from None
+    table = doc.get("segments")
+    if not isinstance(table, dict) or not table:
+        raise FileFormatError(f"{path}: no [segments.NAME] tables; define at least the root")
+    segments = []
+    for name, seg in table.items():
+        parent = seg.get("parent")
+        if parent is not None and parent not in [s.name for s in segments]:
+            raise FileFormatError(
+                f"{path}: segment {name!r} names the parent {parent!r}, which is not defined "
+                "before it; list every parent before its children"
+            )
+        if (parent is None) != (not segments):
+            raise FileFormatError(
+                f"{path}: segment {name!r} " + ("has no parent" if parent is None else "is first")
+                + "; the first segment must be the only one without a parent (the root)"
+            )
+        head, tail = _vector(seg, "head", name, path), _vector(seg, "tail", name, path)
+        if np.linalg.norm(tail - head) < 1e-6:
+            raise FileFormatError(f"{path}: segment {name!r} has tail == head; give it a length")
+        roll = seg.get("roll")
+        if isinstance(roll, bool) or not isinstance(roll, (int, float)) or not np.isfinite(roll):
+            raise FileFormatError(
+                f"{path}: segment {name!r} needs roll = a number of degrees; got {roll!r}"
+            )
+        radius = _vector(seg, "radius", name, path, length=2) if "radius" in seg else np.zeros(2)
+        contacts = np.asarray(seg.get("contacts", np.zeros((0, 3))), dtype=np.float64)
+        if contacts.ndim != 2 or contacts.shape[1] != 3:
+            raise FileFormatError(
+                f"{path}: segment {name!r} contacts must be a list of [x, y, z]; got {contacts.shape}"
+            )
+        segments.append(Segment(name, parent, head, tail, np.radians(roll), radius, contacts))
+    rest = bone_matrices([s.head for s in segments], [s.tail for s in segments],
+                         [s.roll for s in segments])
+    names = [s.name for s in segments]
+    parents = np.array([-1 if s.parent is None else names.index(s.parent) for s in segments])
+    offsets = rest.copy()
+    offsets[1:] = np.linalg.inv(rest[parents[1:]]) @ rest[1:]
+    # contact points are given in the world rest pose; store them in the local frame
+    segments = [
+        Segment(s.name, s.parent, s.head, s.tail, s.roll, s.radius,
+                (s.contacts - s.head) @ rest[i, :3, :3])
+        for i, s in enumerate(segments)
+    ]
+    return Figure(str(doc.get("figure", {}).get("name", path.stem)), tuple(segments), parents,
+                  rest, offsets)
+
+
+# --- kinematics -------------------------------------------------------------------------------
+
+
+def _rot(axis: str, angle) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) about a coordinate axis by ``angle`` radians."""
+    angle = np.asarray(angle, dtype=np.float64)
+    c, s = np.cos(angle), np.sin(angle)
+    one, zero = np.ones_like(angle), np.zeros_like(angle)
+    rows = {
+        "x": [[one, zero, zero], [zero, c, -s], [zero, s, c]],
+        "y": [[c, zero, s], [zero, one, zero], [-s, zero, c]],
+        "z": [[c, -s, zero], [s, c, zero], [zero, zero, one]],
+    }[axis]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def _as_matrices(rotations, frames: int, count: int) -> np.ndarray:
+    rotations = np.asarray(rotations, dtype=np.float64)
+    if rotations.shape == (frames, count, 3, 3):
+        return rotations
+    if rotations.shape == (frames, count, 4):
+        return Rotation.from_quat(rotations.reshape(-1, 4)).as_matrix().reshape(frames, count, 3, 3)
+    raise InputError(
+        f"rotations must be (F, S, 3, 3) matrices or (F, S, 4) quaternions (x, y, z, w) with "
+        f"F = {frames} frames and S = {count} segments; got shape {rotations.shape}"
+    )
+
+
+def forward_kinematics(figure: Figure, root_translation, rotations) -> np.ndarray:
+    """World transforms of every segment, vectorised over frames.
+
+    Parameters
+    ----------
+    figure : Figure
+    root_translation : (F, 3) array_like
+        World position of the root segment's head (metres).
+    rotations : (F, S, 3, 3) or (F, S, 4) array_like
+        Local rotations relative to the rest pose, in each segment's rest frame (matrices,
+        or scipy quaternions ``(x, y, z, w)``).
+
+    Returns
+    -------
+    (F, S, 4, 4) float64
+        ``W_s`` of the module docstring; with identity rotations and the rest head as the
+        translation these are ``figure.rest``.
+    """
+    root_translation = np.asarray(root_translation, dtype=np.float64)
+    if root_translation.ndim != 2 or root_translation.shape[1] != 3:
+        raise InputError(f"root_translation must be (F, 3); got shape {root_translation.shape}")
+    frames, count = len(root_translation), len(figure)
+    rot = _as_matrices(rotations, frames, count)
+    out = np.zeros((frames, count, 4, 4))
+    out[..., 3, 3] = 1.0
+    out[:, 0, :3, :3] = figure.rest[0, :3, :3] @ rot[:, 0]
+    out[:, 0, :3, 3] = root_translation
+    for s in range(1, count):
+        parent = out[:, figure.parents[s]]
+        off = figure.offsets[s]
+        out[:, s, :3, :3] = parent[:, :3, :3] @ (off[:3, :3] @ rot[:, s])
+        out[:, s, :3, 3] = parent[:, :3, :3] @ off[:3, 3] + parent[:, :3, 3]
+    return out
+
+
+def contact_points(figure: Figure, transforms) -> np.ndarray:
+    """World positions (F, K, 3) of all floor-contact points (segment order) per frame."""
+    transforms = np.asarray(transforms, dtype=np.float64)
+    parts = [
+        np.einsum("fij,kj->fki", transforms[:, i, :3, :3], s.contacts) + transforms[:, i, None, :3, 3]
+        for i, s in enumerate(figure.segments)
+        if len(s.contacts)
+    ]
+    return np.concatenate(parts, axis=1) if parts else np.zeros((len(transforms), 0, 3))
+
+
+@dataclass(frozen=True, eq=False)
+class Motion:
+    """A performance of a figure.
+
+    Attributes
+    ----------
+    rate : float
+        Frames per second.
+    root_translation : (F, 3) float64
+        World position of the root's head.
+    rotations : (F, S, 4) float64
+        Local rotations as scipy quaternions ``(x, y, z, w)``, sign-continuous over frames.
+    transforms : (F, S, 4, 4) float64
+        World transforms from :func:`forward_kinematics`.
+    segment_names : tuple of str
+    """
+
+    rate: float
+    root_translation: np.ndarray
+    rotations: np.ndarray
+    transforms: np.ndarray
+    segment_names: tuple[str, ...]
+
+    @property
+    def frames(self) -> int:
+        return len(self.root_translation)
+
+    @property
+    def times(self) -> np.ndarray:
+        """(F,) seconds from the first frame."""
+        return np.arange(self.frames) / self.rate
+
+    @property
+    def matrices(self) -> np.ndarray:
+        """(F, S, 3, 3) local rotation matrices."""
+        f, s = self.rotations.shape[:2]
+        return Rotation.from_quat(self.rotations.reshape(-1, 4)).as_matrix().reshape(f, s, 3, 3)
+
+
+def _motion(figure, rate, root_translation, local_matrices) -> Motion:
+    f, s = local_matrices.shape[:2]
+    quat = Rotation.from_matrix(local_matrices.reshape(-1, 3, 3)).as_quat().reshape(f, s, 4)
+    if f > 1:  # q and -q are one rotation: pick signs so consecutive frames agree
+        flips = np.einsum("fsi,fsi->fs", quat[1:], quat[:-1]) < 0
+        sign = np.concatenate([np.ones((1, s)), np.cumprod(np.where(flips, -1.0, 1.0), axis=0)])
+        quat = quat * sign[..., None]
+    transforms = forward_kinematics(figure, root_translation, local_matrices)
+    return Motion(float(rate), root_translation, quat, transforms, figure.names)
+
+
+def _check_frames_rate(frames, rate):
+    if not isinstance(frames, (int, np.integer)) or frames < 1:
+        raise InputError(f"frames must be a positive integer; got {frames!r}")
+    if not np.isfinite(rate) or rate <= 0:
+        raise InputError(f"rate must be a positive number of frames per second; got {rate!r}")
+
+
+def static_pose(figure: Figure, *, frames: int = 1, rate: float = 100.0) -> Motion:
+    """The rest pose (T-pose, feet on the floor) held for ``frames`` frames.
+
+    Its transforms equal ``figure.rest``: the static frame for rest-pose calibration.
+    """
+    _check_frames_rate(frames, rate)
+    root = np.repeat(figure.rest[None, 0, :3, 3], frames, axis=0)
+    eye = np.broadcast_to(np.eye(3), (frames, len(figure), 3, 3)).copy()
+    return _motion(figure, rate, root, eye)
+
+
+# --- the procedural walk ----------------------------------------------------------------------
+
+
+def _bump(phase, centre, kappa):
+    """A smooth periodic bump (von Mises shape), 1 at ``centre`` (gait-cycle fractions)."""
+    return np.exp(kappa * (np.cos(2 * np.pi * (phase - centre)) - 1.0))
+
+
+# Sagittal joint angles (degrees) of normal walking at key fractions of the gait cycle
+# (0 = heel strike), after Winter (2009): thigh flexion from the vertical, knee flexion,
+# ankle dorsiflexion and toe (MTP) extension. Interpolated by periodic cubic splines (C2).
+_GAIT_KEYS = {
+    "hip": ((0.0, 22), (0.1, 20), (0.2, 12), (0.3, 3), (0.4, -6), (0.5, -12), (0.55, -13),
+            (0.6, -9), (0.65, -1), (0.7, 8), (0.75, 17), (0.8, 23), (0.87, 25), (0.95, 23)),
+    "knee": ((0.0, 4), (0.06, 10), (0.15, 16), (0.25, 11), (0.35, 6), (0.42, 5), (0.5, 12),
+             (0.6, 38), (0.66, 56), (0.71, 62), (0.8, 54), (0.85, 40), (0.9, 20), (0.95, 7)),
+    "ankle": ((0.0, 0), (0.06, -6), (0.12, -1), (0.25, 5), (0.4, 9), (0.48, 6), (0.55, -5),
+              (0.62, -17), (0.67, -10), (0.72, 0), (0.78, 6), (0.85, 7), (0.92, 4),
+              (0.97, 1)),
+    "toe": ((0.0, 0), (0.3, 0), (0.45, 8), (0.55, 25), (0.62, 20), (0.7, 5), (0.8, 0)),
+}
+
+
+def _leg_angles(phase, scale):
+    """Hip (thigh), knee, ankle and toe angles in radians at gait-cycle fractions ``phase``."""
+    out = []
+    for name in ("hip", "knee", "ankle", "toe"):
+        keys = np.array(_GAIT_KEYS[name], dtype=np.float64)
+        x = np.append(keys[:, 0], 1.0)
+        y = np.append(keys[:, 1], keys[0, 1])
+        out.append(np.radians(scale * CubicSpline(x, y, bc_type="periodic")(phase)))
+    return out
+
+
+def _smoothstep5(u):
+    """C2 ramp 0 → 1 on [0, 1] (zero first and second derivatives at both ends) and its slope."""
+    u = np.clip(u, 0.0, 1.0)
+    return u**3 * (10 - 15 * u + 6 * u**2), 30 * u**2 * (1 - u) ** 2
+
+
+def _joint_rotations(figure: Figure, phase, scale):
+    """Rest-aligned joint rotations ``A`` (N, S, 3, 3) of the gait, heading excluded.
+
+    ``A_s`` rotates segment s relative to its parent, in world axes of the rest pose:
+    ``W_s = W_parent @ R_parent.T @ A_s @ R_s``, so the local rotation is ``R_s.T @ A_s @ R_s``.
+    """
+    n = len(phase)
+    a = np.broadcast_to(np.eye(3), (n, len(figure), 3, 3)).copy()
+    idx = figure.index
+    two_pi_phase = 2 * np.pi * phase
+    pelvis_rot = np.radians(-5.0 * scale) * np.cos(two_pi_phase)  # left hip forward at its strike
+    pelvis_list = np.radians(4.0 * scale) * np.sin(2 * two_pi_phase)  # swing side drops
+    pelvis_tilt = np.radians(2.0 + 1.0 * scale * np.cos(2 * two_pi_phase))
+    pelvis = _rot("z", pelvis_rot) @ _rot("y", -pelvis_list) @ _rot("x", pelvis_tilt)
+    a[:, idx("pelvis")] = pelvis
+    # the legs are sagittal in the heading frame: the hips undo the pelvis's own rotation
+    undo_pelvis = np.swapaxes(pelvis, -1, -2)
+    for side, sign, offset in (("L", 1.0, 0.0), ("R", -1.0, 0.5)):
+        hip, knee, ankle, toe = _leg_angles((phase + offset) % 1.0, scale)
+        adduction = _rot("y", sign * np.radians(2.0))
+        a[:, idx(f"thigh_{side}")] = undo_pelvis @ _rot("x", -hip) @ adduction
+        a[:, idx(f"shin_{side}")] = _rot("x", knee)
+        a[:, idx(f"foot_{side}")] = _rot("x", -ankle)
+        toe_rest = figure.rest[idx(f"toe_{side}"), :3, :3]  # toe hinge: about the local X
+        a[:, idx(f"toe_{side}")] = toe_rest @ _rot("x", toe) @ toe_rest.T
+        # the arm swings with the opposite leg; the T-pose arm is lowered by 80° first
+        opposite = np.cos(two_pi_phase + (np.pi if side == "L" else 0.0))
+        flexion = np.radians(-6.0 + 16.0 * scale * opposite)
+        elbow = np.radians(20.0 + 12.0 * scale * (0.5 + 0.5 * opposite))
+        a[:, idx(f"upper_arm_{side}")] = _rot("x", -flexion) @ _rot("y", sign * np.radians(80.0))
+        a[:, idx(f"forearm_{side}")] = _rot("z", -sign * elbow)
+        wrist = np.radians(-10.0 + 4.0 * scale * opposite)  # hinge about the hand's local Z
+        hand = figure.rest[idx(f"hand_{side}"), :3, :3]
+        a[:, idx(f"hand_{side}")] = hand @ _rot("z", wrist) @ hand.T
+    # trunk counter-rotation, split equally over the three spine segments; level head
+    spine = (_rot("z", -1.6 * pelvis_rot / 3) @ _rot("y", pelvis_list / 3)
+             @ _rot("x", (np.radians(3.0) - pelvis_tilt) / 3))
+    for name in ("spine1", "spine2", "spine3"):
+        a[:, idx(name)] = spine
+    neck = _rot("z", 0.3 * pelvis_rot) @ _rot("x", np.radians(-1.0 + 1.0 * np.cos(2 * two_pi_phase)))
+    a[:, idx("neck")] = neck
+    a[:, idx("head")] = neck
+    return a
+
+
+def _local(figure: Figure, aligned):
+    rest = figure.rest[:, :3, :3]
+    return np.swapaxes(rest, -1, -2) @ aligned @ rest
+
+
+def walk(figure: Figure, *, frames: int, rate: float = 100.0, seed: int = 0,
+         cadence: float = 108.0, turn: float = 90.0, turn_start: float = 0.4,
+         turn_end: float = 0.8, heading: float = 0.0, center: bool = True) -> Motion:
+    """A procedural walk with a turn: deterministic, smooth (C2) and with the feet planted.
+
+    Joint angles follow typical normal gait (see :func:`_leg_angles`): hip ±25°, knee 0–60°
+    with the swing peak, ankle dorsi/plantar flexion, toe extension at push-off, pelvis
+    rotation (±5°), list (±4°) and tilt, trunk counter-rotation, arm swing opposite the legs
+    with elbow flexion, and a level head. The walk starts in mid-stride.
+
+    Progression is not imposed: the figure is posed in a heading frame, its height is set
+    so that the soft minimum (τ = 2 mm) of the sole contact points is the floor (so no contact
+    point is ever below z = 0, the lowest at most 4 mm above), and its horizontal velocity is
+    the negative of the contacts' velocities weighted by a softmax of their heights
+    (τ = 1 cm), which keeps the supporting contact nearly still. The heading (+ = a left turn,
+    about +Z) changes by ``turn`` degrees with a C2 quintic ramp between ``turn_start`` and
+    ``turn_end`` (fractions of the take). Everything is computed on a grid of at least
+    400 Hz and sampled at ``rate``.
+
+    Parameters
+    ----------
+    figure : Figure
+        Must have the built-in figure's segment names.
+    frames : int
+    rate : float
+        Frames per second.
+    seed : int
+        Picks the starting gait phase and a ±5 % amplitude scale.
+    cadence : float
+        Steps per minute (two steps per gait cycle).
+    turn, heading : float
+        Heading change and initial heading (degrees; 0 faces -Y).
+    turn_start, turn_end : float
+        Turn window as fractions of the take's duration, 0 <= start < end <= 1.
+    center : bool
+        Shift the path horizontally so the pelvis path's bounding box is centred on the origin.
+
+    Returns
+    -------
+    Motion
+        Local rotations follow the marker set's rules exactly: spine1–3 share one rest-aligned
+        rotation, neck and head share one, clavicles stay at rest, and hands and toes rotate
+        about one local axis (Z and X).
+    """
+    _check_frames_rate(frames, rate)
+    if not (0.0 <= turn_start < turn_end <= 1.0):
+        raise InputError(
+            f"need 0 <= turn_start < turn_end <= 1 (fractions of the take); got "
+            f"{turn_start}, {turn_end}"
+        )
+    if not (20.0 <= cadence <= 200.0):
+        raise InputError(f"cadence is in steps per minute, 20–200; got {cadence}")
+    rng = np.random.default_rng(seed)
+    phase0, scale = rng.uniform(0.0, 1.0), 1.0 + 0.05 * rng.uniform(-1.0, 1.0)
+    sub = max(1, int(np.ceil(400.0 / rate)))
+    t = np.arange((frames - 1) * sub + 1) / (rate * sub)
+    duration = max(t[-1], 1.0 / rate)
+    phase = (phase0 + t * cadence / 120.0) % 1.0
+
+    aligned = _joint_rotations(figure, phase, scale)
+    local = _local(figure, aligned)
+    root_rest = figure.rest[0, :3, 3]
+    gait = forward_kinematics(figure, np.broadcast_to(root_rest, (len(t), 3)), local)
+    contacts = contact_points(figure, gait)  # heading frame, pelvis head fixed at rest
+
+    ramp, slope = _smoothstep5((t / duration - turn_start) / (turn_end - turn_start))
+    psi = np.radians(heading + turn * ramp)
+    dpsi = np.radians(turn) * slope / (duration * (turn_end - turn_start))
+    heading_rot = _rot("z", psi)
+
+    height = contacts[..., 2]
+    low = height.min(axis=1, keepdims=True)
+    softmin = low[:, 0] - _FLOOR_TAU * np.log(np.exp(-(height - low) / _FLOOR_TAU).sum(axis=1))
+    weights = np.exp(-(height - low) / _SUPPORT_TAU)
+    weights /= weights.sum(axis=1, keepdims=True)
+    velocity = np.gradient(contacts, t, axis=0, edge_order=2) if len(t) > 2 else 0 * contacts
+    velocity = velocity + dpsi[:, None, None] * np.cross([0.0, 0.0, 1.0], contacts)
+    world_velocity = np.einsum("nij,nkj->nki", heading_rot, velocity)
+    origin_velocity = -np.einsum("nk,nki->ni", weights, world_velocity)[:, :2]
+    origin_velocity = gaussian_filter1d(origin_velocity, _SMOOTH * rate * sub, axis=0, mode="nearest")
+    origin = np.zeros((len(t), 3))
+    if len(t) > 1:
+        steps = 0.5 * (origin_velocity[1:] + origin_velocity[:-1]) * np.diff(t)[:, None]
+        origin[1:, :2] = np.cumsum(steps, axis=0)
+    origin[:, 2] = gaussian_filter1d(-softmin, _SMOOTH * rate * sub, mode="nearest")
+    root = origin + heading_rot @ root_rest
+    if center:
+        root[:, :2] -= 0.5 * (root[:, :2].min(axis=0) + root[:, :2].max(axis=0))
+
+    idx_root = 0
+    aligned[:, idx_root] = heading_rot @ aligned[:, idx_root]
+    local[:, idx_root] = _local(figure, aligned[:, idx_root:1])[:, 0]
+    return _motion(figure, rate, root[::sub], local[::sub])
