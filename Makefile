@@ -4,7 +4,12 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast lint bench fig3 clean-venv
+.PHONY: demo test test-fast test-blender45 lint bench fig3 extension clean-venv
+
+# Blender 4.5 LTS: a second venv with bpy 4.5.4 runs the add-on tests (those marked blender)
+VENV45  := .venv45
+PY45    := $(VENV45)/bin/python
+STAMP45 := $(VENV45)/.installed
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -16,6 +21,15 @@ demo: $(STAMP)
 
 test: $(STAMP) lint
 	$(PY) -m pytest -q
+	$(MAKE) --no-print-directory test-blender45
+
+$(STAMP45): pyproject.toml
+	@test -x $(PY45) || $(PYTHON) -m venv $(VENV45)
+	$(PY45) -m pip install --quiet --disable-pip-version-check -e '.[test]' bpy==4.5.4
+	@touch $(STAMP45)
+
+test-blender45: $(STAMP45)
+	$(PY45) -m pytest -q -m blender -p no:cacheprovider
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
@@ -25,6 +39,9 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py
+
+extension: $(STAMP)
+	$(PY) .ci/build_extension.py --out dist
 
 fig3: $(STAMP)
 	$(VENV)/bin/primas fig3 --out out/fig3
