@@ -176,6 +176,7 @@ def calibrate_plate(
     intrinsics=None,
     free=DEFAULT_FREE,
     min_poses: int = 3,
+    min_views: int = 3,
     loss: str = "soft_l1",
     f_scale: float = 1.0,
     reject_k: float | None = 5.0,
@@ -203,6 +204,10 @@ def calibrate_plate(
         ``free`` are adjusted (``("extrinsics",)`` for external parameters only).
     free : iterable of str
         Parameter groups adjusted in the joint bundle adjustment (:data:`.bundle.GROUPS`).
+    min_views : int
+        A camera that saw the plate in fewer poses keeps its principal point, ``k2``,
+        ``k3`` and tangential distortion at their initial values (image centre, 0) — they
+        are not determined by so few views — and the metadata warns about it.
 
     Returns
     -------
@@ -249,6 +254,7 @@ def calibrate_plate(
     cams = [c.replace(R=cam_T[i][:3, :3], t=cam_T[i][:3, 3]) for i, c in enumerate(cams)]
     # --- joint bundle adjustment --------------------------------------------------------
     P = np.array([pose_T[p] for p in pose_labels])
+    free, held = _free_per_camera(names, views, free, min_views)
     res = _joint(cams, free, local, P, views, pidx, loss, f_scale, reject_k)
     recovered = _identify_by_prediction(res, local, pose_labels, unordered)
     if recovered:
@@ -260,9 +266,26 @@ def calibrate_plate(
     pose_of = np.array([pidx[_label(f)] for f in res.frame])
     err, center = rigid_length_errors(res.cameras, res, local, pose_of, len(P))
     md = quality_metadata(res.cameras, res, method="plate", length_err_m=err, center=center)
+    md["warnings"] = held + md["warnings"]
     md.update(units="m", reference=f"plate pose {pose_labels[0]}", plate_poses=len(P),
               skipped_views=len(skipped), views_identified_by_prediction=len(recovered))
     return CameraSet(tuple(res.cameras), md), PlateResult(res, poses, pose_labels, skipped)
+
+
+def _free_per_camera(names, views, free, min_views):
+    """Per-camera free groups: too few views hold the weakly determined intrinsics."""
+    out, held = {}, []
+    weak = ("principal_point", "k2", "k3", "tangential", "aspect")
+    for ci, name in enumerate(names):
+        n = sum(1 for c, _ in views if c == ci)
+        groups = tuple(free)
+        if n < min_views and any(g in groups for g in weak):
+            groups = tuple(g for g in groups if g not in weak)
+            held.append(f"camera {name} saw the plate in only {n} pose(s): its principal point "
+                        "and higher distortion terms were not adjusted; record at least "
+                        f"{min_views} poses, tilted differently, in view of {name}")
+        out[name] = groups
+    return out, held
 
 
 def _joint(cams, free, local, P, views, pidx, loss, f_scale, reject_k):
