@@ -9,7 +9,9 @@ File layout (metres; the reconstruction's output)::
 
 * ``frame``: integer frame number;
 * ``marker``: a label, a track id, or empty for an unidentified point;
-* ``x``, ``y``, ``z``: metres; ``residual``: RMS reprojection error in px (``nan`` where
+* ``x``, ``y``, ``z``: metres in the project's world (Blender's: Z up — a take with another
+  ``metadata["up_axis"]`` is turned by :func:`~core.take.up_axis_rotation` on writing);
+  ``residual``: RMS reprojection error in px (``nan`` where
   unknown; 0 = interpolated or filtered); ``cameras``: how many cameras saw the point.
 
 Columns are found by name (order free; ``residual`` and ``cameras`` optional on read, an
@@ -26,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError, InputError
-from ..take import Take
+from ..take import Take, up_axis_rotation
 from . import atomic_write
 from .observations_csv import (
     _categories,
@@ -102,7 +104,7 @@ def read_points_csv(path, *, rate: float | None = None) -> Take:
     )
     codes, names = _categories(col["marker"])
     first, last = int(frame.min()), int(frame.max())
-    metadata = {"source_file": where, "source_format": "csv", "source_units": "m"}
+    metadata = {"source_file": where, "source_format": "csv", "source_units": "m", "up_axis": "+Z"}
     if rate is None and "time" in col:
         time = _parse(_nan_empty(col["time"]), np.float64, "time", where, lines)
         span = time[frame == last].mean() - time[frame == first].mean()
@@ -177,14 +179,15 @@ def write_points_csv(path, take: Take) -> None:
     f_idx, k_idx = np.nonzero(valid)
     frames = take.frame_numbers()[f_idx]
     labels = np.array(_text_column(take.labels), dtype=object)[k_idx]
-    xyz = take.xyz[f_idx, k_idx]
+    to_world = up_axis_rotation(take.metadata).T  # rows @ to_world: the file's axes to Z up
+    xyz = take.xyz[f_idx, k_idx] @ to_world
     residual = take.residual[f_idx, k_idx]
     cameras = take.cameras[f_idx, k_idx]
     extra = take.metadata.get("unlabelled")
     if extra is not None and len(extra.get("frame", ())):
         frames = np.concatenate([frames, np.asarray(extra["frame"], np.int64)])
         labels = np.concatenate([labels, np.full(len(extra["frame"]), "", dtype=object)])
-        xyz = np.concatenate([xyz, np.asarray(extra["xyz"], np.float64).reshape(-1, 3)])
+        xyz = np.concatenate([xyz, np.asarray(extra["xyz"], np.float64).reshape(-1, 3) @ to_world])
         residual = np.concatenate([residual, np.asarray(extra["residual"], np.float64)])
         cameras = np.concatenate([cameras, np.asarray(extra["cameras"], np.int64)])
         order = np.argsort(frames, kind="stable")
