@@ -114,7 +114,7 @@ def projection_jacobian(prepared: PreparedCameras, X: np.ndarray):
 
 
 def forward_intersection(prepared, uv: np.ndarray, mask: np.ndarray, *, rays=None,
-                         iterations: int = 2, gate_px: float | None = None,
+                         iterations: int = 1, gate_px: float | None = None,
                          sigma_px: float | None = None):
     """Forward intersection of ``M`` points from ``N >= 2`` rays each.
 
@@ -165,59 +165,76 @@ def forward_intersection(prepared, uv: np.ndarray, mask: np.ndarray, *, rays=Non
         mask &= np.isfinite(rays).all(axis=-1)
     X = intersect_rays(prepared.centers, rays, mask)
     obs = np.where(mask[..., None], uv, 0.0)
-    rounds = 0
-    while True:
-        for _ in range(iterations):
-            X, mask = _gauss_newton_step(prepared, X, obs, mask)
-        proj, J, front = projection_jacobian(prepared, X)
-        r = obs - proj
-        d2 = np.where(mask, np.sum(r * r, axis=-1), 0.0)
-        if gate_px is None or rounds >= 2:
+    for rounds in range(3):
+        for _ in range(max(int(iterations), 1)):
+            X, mask, r, N_inv = _gauss_newton_step(prepared, X, obs, mask)
+        d2 = np.sum(r * r, axis=-1)  # linearised residual after the step (exact to O(δ²))
+        if gate_px is None or rounds == 2:
             break
         worst = np.argmax(d2, axis=1)
         hit = d2[np.arange(len(X)), worst] > gate_px * gate_px
         if not hit.any():
             break
         mask[np.flatnonzero(hit), worst[hit]] = False
-        rounds += 1
     n = mask.sum(axis=1)
     bad = (n < 2) | ~np.isfinite(X).all(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         residual = np.sqrt(d2.sum(axis=1) / np.maximum(n, 1))
-        Jm = np.where(mask[..., None, None], J, 0.0)
-        N = np.einsum("mcki,mckj->mij", Jm, Jm)
         if sigma_px is None:
             var = d2.sum(axis=1) / np.maximum(2 * n - 3, 1)
         else:
             var = np.full(len(X), float(sigma_px) ** 2)
-        cov = np.full((len(X), 3, 3), np.nan)
-        good = ~bad & (np.abs(np.linalg.det(N)) > 0)
-        cov[good] = np.linalg.inv(N[good]) * var[good, None, None]
+    cov = N_inv * var[:, None, None]
     X[bad] = np.nan
     residual[bad] = np.nan
+    cov[bad] = np.nan
     mask[bad] = False
     return X, residual, mask, cov
 
 
+def _inverse_sym3(N: np.ndarray):
+    """Inverses ``(M, 3, 3)`` of symmetric 3 × 3 matrices by cofactors (NaN if singular)."""
+    a00, a01, a02 = N[:, 0, 0], N[:, 0, 1], N[:, 0, 2]
+    a11, a12, a22 = N[:, 1, 1], N[:, 1, 2], N[:, 2, 2]
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    adj = np.stack([c00, c01, c02, c01, c11, c12, c02, c12, c22], axis=-1).reshape(-1, 3, 3)
+    scale = np.abs(a00 * a11 * a22) + 1e-300
+    ok = np.isfinite(det) & (np.abs(det) > 1e-12 * scale)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv = adj / np.where(ok, det, np.nan)[:, None, None]
+    return inv
+
+
 def _gauss_newton_step(prepared, X, obs, mask):
-    """One vectorised Gauss–Newton step; rays behind their camera are dropped."""
+    """One vectorised Gauss–Newton step; rays behind their camera are dropped.
+
+    Returns the new points, the mask, the linearised residuals ``r − J δ`` ``(M, C, 2)``
+    and ``(JᵀJ)⁻¹`` ``(M, 3, 3)``.
+    """
     proj, J, front = projection_jacobian(prepared, X)
     mask = mask & front
     r = np.where(mask[..., None], obs - proj, 0.0)
     Jm = np.where(mask[..., None, None], J, 0.0)
-    N = np.einsum("mcki,mckj->mij", Jm, Jm)
-    g = np.einsum("mcki,mck->mi", Jm, r)
-    ok = (mask.sum(axis=1) >= 2) & np.isfinite(N).all(axis=(1, 2)) & np.isfinite(g).all(axis=1)
-    ok[ok] = np.abs(np.linalg.det(N[ok])) > 1e-300
-    X = X.copy()
-    if ok.any():
-        X[ok] += np.linalg.solve(N[ok], g[ok][..., None])[..., 0]
-    return X, mask
+    M, C = mask.shape
+    Jf = Jm.reshape(M, 2 * C, 3)
+    Jt = Jf.transpose(0, 2, 1)
+    N_inv = _inverse_sym3(Jt @ Jf)
+    delta = (N_inv @ (Jt @ r.reshape(M, 2 * C, 1)))[..., 0]
+    ok = (mask.sum(axis=1) >= 2) & np.isfinite(delta).all(axis=1)
+    delta[~ok] = 0.0
+    r = r - (Jm @ delta[:, None, :, None])[..., 0]
+    return X + delta, mask, r, N_inv
 
 
 def reconstruct_frame(cameras, points_by_camera, *, matcher: str = "plane", min_rays: int = 2,
                       gate_px: float = 1.0, sigma_px: float | None = None,
-                      iterations: int = 2, **options) -> Points3D:
+                      iterations: int = 1, **options) -> Points3D:
     """Match and reconstruct the markers of one frame set.
 
     Parameters

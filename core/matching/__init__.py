@@ -325,55 +325,52 @@ def observe_frame(prepared: PreparedCameras, points_by_camera) -> FrameObservati
             f"({', '.join(prepared.cameras.names)}); pass one array per camera, empty ones "
             "for cameras without points"
         )
-    notes, uv_parts, local_parts, xy_parts, counts = [], [], [], [], []
     names = prepared.cameras.names
+    arrays = []
     for c, pts in enumerate(points):
-        if pts is None:
-            pts = np.zeros((0, 2))
-        arr = np.asarray(pts, dtype=np.float64)
+        arr = np.zeros((0, 2)) if pts is None else np.asarray(pts, dtype=np.float64)
         if arr.size == 0:
             arr = arr.reshape(0, 2)
         if arr.ndim != 2 or arr.shape[1] != 2:
             raise InputError(
                 f"points of camera {names[c]} must have shape (N, 2); got shape {arr.shape}"
             )
-        w, h = prepared.size[c]
-        finite = np.isfinite(arr).all(axis=1)
-        inside = finite.copy()
-        inside[finite] = (
-            (arr[finite, 0] >= -0.5) & (arr[finite, 0] <= w - 0.5)
-            & (arr[finite, 1] >= -0.5) & (arr[finite, 1] <= h - 0.5)
-        )
-        if not finite.all():
-            notes.append(f"camera {names[c]}: dropped {np.sum(~finite)} points with NaN/inf")
-        if (finite & ~inside).any():
-            notes.append(
-                f"camera {names[c]}: dropped {np.sum(finite & ~inside)} points outside the "
-                f"{int(w)}x{int(h)} image"
-            )
-        idx = np.flatnonzero(inside)
-        good = arr[idx]
-        if len(good):
-            xy = cv2.undistortPointsIter(
-                good.reshape(-1, 1, 2), prepared.K[c], prepared.dist[c], None, None,
-                _UNDISTORT_CRITERIA,
-            ).reshape(-1, 2)
-        else:
-            xy = np.zeros((0, 2))
-        uv_parts.append(good)
-        local_parts.append(idx)
-        xy_parts.append(xy)
-        counts.append(len(idx))
+        arrays.append(arr)
+    n_in = np.array([len(a) for a in arrays])
+    uv = np.concatenate(arrays)
+    cam_in = np.repeat(np.arange(C), n_in)
+    local = np.arange(len(uv)) - np.repeat(np.cumsum(n_in) - n_in, n_in)
+    finite = np.isfinite(uv).all(axis=1)
+    w, h = prepared.size[cam_in].T
+    with np.errstate(invalid="ignore"):
+        inside = finite & (uv[:, 0] >= -0.5) & (uv[:, 0] <= w - 0.5) & (uv[:, 1] >= -0.5) & (
+            uv[:, 1] <= h - 0.5)
+    notes = []
+    if not inside.all():
+        for c in np.unique(cam_in[~inside]):
+            nan = np.sum(~finite[cam_in == c])
+            out = np.sum(finite[cam_in == c] & ~inside[cam_in == c])
+            if nan:
+                notes.append(f"camera {names[c]}: dropped {nan} points with NaN/inf")
+            if out:
+                wc, hc = prepared.size[c]
+                notes.append(f"camera {names[c]}: dropped {out} points outside the "
+                             f"{int(wc)}x{int(hc)} image")
+        uv, cam_in, local = uv[inside], cam_in[inside], local[inside]
+    counts = np.bincount(cam_in, minlength=C)
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    camera = np.repeat(np.arange(C), counts)
-    xy = np.concatenate(xy_parts)
+    xy = np.empty_like(uv)
+    for c in np.flatnonzero(counts):
+        s_ = slice(offsets[c], offsets[c + 1])
+        xy[s_] = cv2.undistortPointsIter(
+            uv[s_].reshape(-1, 1, 2), prepared.K[c], prepared.dist[c], None, None,
+            _UNDISTORT_CRITERIA).reshape(-1, 2)
+    camera = cam_in
     d = np.column_stack([xy, np.ones(len(xy))])
     d = np.einsum("nji,nj->ni", prepared.R[camera], d)  # R^T (x, y, 1)
     rays = d / np.linalg.norm(d, axis=1, keepdims=True)
-    return FrameObservations(
-        uv=np.concatenate(uv_parts), camera=camera, local=np.concatenate(local_parts),
-        xy=xy, rays=rays, offsets=offsets, notes=notes,
-    )
+    return FrameObservations(uv=uv, camera=camera, local=local, xy=xy, rays=rays,
+                             offsets=offsets, notes=notes)
 
 
 def intersect_rays(centers: np.ndarray, rays: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -539,14 +536,14 @@ def _settle(prepared, frame, rows, gate_px, rounds=2):
     """Intersect, drop rays beyond the gate (worst first); returns ``(rows, X, rms)``."""
     rays, mask = _rays_of(frame, rows)
     X = intersect_rays(prepared.centers, rays, mask)
+    d2, _ = _reprojection(prepared, frame, rows, X)
     for _ in range(rounds):
-        d2, _ = _reprojection(prepared, frame, rows, X)
         rows, changed = _drop_worst(rows, d2, gate_px)
         if not changed:
             break
         rays, mask = _rays_of(frame, rows)
         X = intersect_rays(prepared.centers, rays, mask)
-    d2, _ = _reprojection(prepared, frame, rows, X)
+        d2, _ = _reprojection(prepared, frame, rows, X)
     used = rows >= 0
     n = used.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -638,16 +635,14 @@ def resolve(prepared: PreparedCameras, frame: FrameObservations, hypotheses: np.
 
     Returns
     -------
-    rows : (M, C) int64
+    (M, C) int64
         Global point index used in each camera per reconstructed marker (``-1`` unused).
-    X : (M, 3) float64
-        Linear intersection of each marker's rays.
     """
     C = len(prepared)
     rows = np.asarray(hypotheses, dtype=np.int64).reshape(-1, C)
     rows = rows[(rows >= 0).sum(axis=1) >= 2]
     if len(rows) == 0:
-        return np.zeros((0, C), np.int64), np.zeros((0, 3))
+        return np.zeros((0, C), np.int64)
     rows = _confirm(prepared, frame, rows, gate_px)
     rows, _ = _unique_rows(rows, frame)
     rows, X, rms = _settle(prepared, frame, rows, gate_px)
@@ -658,8 +653,7 @@ def resolve(prepared: PreparedCameras, frame: FrameObservations, hypotheses: np.
     accepted, two = _greedy(rows[order], rms[order], len(frame), min_rays)
     if min_rays <= 2:
         accepted = np.concatenate([accepted, _unambiguous(two, len(frame))])
-    rays, mask = _rays_of(frame, accepted)
-    return accepted, intersect_rays(prepared.centers, rays, mask)
+    return accepted
 
 
 def match_frame(prepared: PreparedCameras, frame: FrameObservations, matcher: str = "plane",
@@ -683,7 +677,7 @@ def match_frame(prepared: PreparedCameras, frame: FrameObservations, matcher: st
     rest = np.arange(len(frame))
     if C >= 5:
         hyp = match(prepared, frame, gate_px=gate_px, pairs=prepared.primary, **options)
-        rows, _ = resolve(prepared, frame, hyp, gate_px=gate_px, min_rays=max(min_rays, 4))
+        rows = resolve(prepared, frame, hyp, gate_px=gate_px, min_rays=max(min_rays, 4))
         accepted.append(rows)
         used = np.zeros(len(frame), bool)
         used[rows[rows >= 0]] = True
@@ -691,6 +685,6 @@ def match_frame(prepared: PreparedCameras, frame: FrameObservations, matcher: st
     sub = frame.subset(rest)
     if np.count_nonzero(sub.counts()) >= 2:
         hyp = match(prepared, sub, gate_px=gate_px, **options)
-        rows, _ = resolve(prepared, sub, hyp, gate_px=gate_px, min_rays=min_rays)
+        rows = resolve(prepared, sub, hyp, gate_px=gate_px, min_rays=min_rays)
         accepted.append(np.where(rows >= 0, rest[np.maximum(rows, 0)], -1))
     return np.concatenate(accepted).reshape(-1, C) if accepted else np.zeros((0, C), np.int64)
