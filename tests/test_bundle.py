@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from core.calibration import bundle as bundle_mod
+from core.calibration import solver as solver_mod
 from core.calibration.bundle import (
     Bundle,
     _Layout,
@@ -150,7 +150,7 @@ def test_outliers_are_rejected_and_reported():
 def test_schur_step_agrees_with_dense_step(monkeypatch):
     rig, X, obs, _, rod, robs = _points_problem(n_frames=60)
     dense = _solve_points(rig, X, obs, rod, robs, reject_k=None)
-    monkeypatch.setattr(bundle_mod, "DENSE_LIMIT", 0)
+    monkeypatch.setattr(solver_mod, "DENSE_LIMIT", 0)
     schur = _solve_points(rig, X, obs, rod, robs, reject_k=None)
     for a, b in zip(dense.cameras, schur.cameras, strict=True):
         np.testing.assert_allclose(a.t, b.t, atol=1e-7)
