@@ -226,7 +226,8 @@ def load_figure(path=None) -> Figure:
             )
         if (parent is None) != (not segments):
             raise FileFormatError(
-                f"{path}: segment {name!r} " + ("has no parent" if parent is None else "is first")
+                f"{path}: segment {name!r} "
+                + ("has no parent" if parent is None else "is first")
                 + "; the first segment must be the only one without a parent (the root)"
             )
         head, tail = _vector(seg, "head", name, path), _vector(seg, "tail", name, path)
@@ -244,20 +245,29 @@ def load_figure(path=None) -> Figure:
                 f"{path}: segment {name!r} contacts must be a list of [x, y, z]; got {contacts.shape}"
             )
         segments.append(Segment(name, parent, head, tail, np.radians(roll), radius, contacts))
-    rest = bone_matrices([s.head for s in segments], [s.tail for s in segments],
-                         [s.roll for s in segments])
+    rest = bone_matrices(
+        [s.head for s in segments], [s.tail for s in segments], [s.roll for s in segments]
+    )
     names = [s.name for s in segments]
     parents = np.array([-1 if s.parent is None else names.index(s.parent) for s in segments])
     offsets = rest.copy()
     offsets[1:] = np.linalg.inv(rest[parents[1:]]) @ rest[1:]
     # contact points are given in the world rest pose; store them in the local frame
     segments = [
-        Segment(s.name, s.parent, s.head, s.tail, s.roll, s.radius,
-                (s.contacts - s.head) @ rest[i, :3, :3])
+        Segment(
+            s.name,
+            s.parent,
+            s.head,
+            s.tail,
+            s.roll,
+            s.radius,
+            (s.contacts - s.head) @ rest[i, :3, :3],
+        )
         for i, s in enumerate(segments)
     ]
-    return Figure(str(doc.get("figure", {}).get("name", path.stem)), tuple(segments), parents,
-                  rest, offsets)
+    return Figure(
+        str(doc.get("figure", {}).get("name", path.stem)), tuple(segments), parents, rest, offsets
+    )
 
 
 # --- kinematics -------------------------------------------------------------------------------
@@ -327,7 +337,8 @@ def contact_points(figure: Figure, transforms) -> np.ndarray:
     """World positions (F, K, 3) of all floor-contact points (segment order) per frame."""
     transforms = np.asarray(transforms, dtype=np.float64)
     parts = [
-        np.einsum("fij,kj->fki", transforms[:, i, :3, :3], s.contacts) + transforms[:, i, None, :3, 3]
+        np.einsum("fij,kj->fki", transforms[:, i, :3, :3], s.contacts)
+        + transforms[:, i, None, :3, 3]
         for i, s in enumerate(figure.segments)
         if len(s.contacts)
     ]
@@ -414,13 +425,54 @@ def _bump(phase, centre, kappa):
 # (0 = heel strike), after Winter (2009): thigh flexion from the vertical, knee flexion,
 # ankle dorsiflexion and toe (MTP) extension. Interpolated by periodic cubic splines (C2).
 _GAIT_KEYS = {
-    "hip": ((0.0, 22), (0.1, 20), (0.2, 12), (0.3, 3), (0.4, -6), (0.5, -12), (0.55, -13),
-            (0.6, -9), (0.65, -1), (0.7, 8), (0.75, 17), (0.8, 23), (0.87, 25), (0.95, 23)),
-    "knee": ((0.0, 4), (0.06, 10), (0.15, 16), (0.25, 11), (0.35, 6), (0.42, 5), (0.5, 12),
-             (0.6, 38), (0.66, 56), (0.71, 62), (0.8, 54), (0.85, 40), (0.9, 20), (0.95, 7)),
-    "ankle": ((0.0, 0), (0.06, -6), (0.12, -1), (0.25, 5), (0.4, 9), (0.48, 6), (0.55, -5),
-              (0.62, -17), (0.67, -10), (0.72, 0), (0.78, 6), (0.85, 7), (0.92, 4),
-              (0.97, 1)),
+    "hip": (
+        (0.0, 22),
+        (0.1, 20),
+        (0.2, 12),
+        (0.3, 3),
+        (0.4, -6),
+        (0.5, -12),
+        (0.55, -13),
+        (0.6, -9),
+        (0.65, -1),
+        (0.7, 8),
+        (0.75, 17),
+        (0.8, 23),
+        (0.87, 25),
+        (0.95, 23),
+    ),
+    "knee": (
+        (0.0, 4),
+        (0.06, 10),
+        (0.15, 16),
+        (0.25, 11),
+        (0.35, 6),
+        (0.42, 5),
+        (0.5, 12),
+        (0.6, 38),
+        (0.66, 56),
+        (0.71, 62),
+        (0.8, 54),
+        (0.85, 40),
+        (0.9, 20),
+        (0.95, 7),
+    ),
+    "ankle": (
+        (0.0, 0),
+        (0.06, -6),
+        (0.12, -1),
+        (0.25, 5),
+        (0.4, 9),
+        (0.48, 6),
+        (0.55, -5),
+        (0.62, -17),
+        (0.67, -10),
+        (0.72, 0),
+        (0.78, 6),
+        (0.85, 7),
+        (0.92, 4),
+        (0.97, 1),
+    ),
     "toe": ((0.0, 0), (0.3, 0), (0.45, 8), (0.55, 25), (0.62, 20), (0.7, 5), (0.8, 0)),
 }
 
@@ -477,11 +529,16 @@ def _joint_rotations(figure: Figure, phase, scale):
         hand = figure.rest[idx(f"hand_{side}"), :3, :3]
         a[:, idx(f"hand_{side}")] = hand @ _rot("z", wrist) @ hand.T
     # trunk counter-rotation, split equally over the three spine segments; level head
-    spine = (_rot("z", -1.6 * pelvis_rot / 3) @ _rot("y", pelvis_list / 3)
-             @ _rot("x", (np.radians(3.0) - pelvis_tilt) / 3))
+    spine = (
+        _rot("z", -1.6 * pelvis_rot / 3)
+        @ _rot("y", pelvis_list / 3)
+        @ _rot("x", (np.radians(3.0) - pelvis_tilt) / 3)
+    )
     for name in ("spine1", "spine2", "spine3"):
         a[:, idx(name)] = spine
-    neck = _rot("z", 0.3 * pelvis_rot) @ _rot("x", np.radians(-1.0 + 1.0 * np.cos(2 * two_pi_phase)))
+    neck = _rot("z", 0.3 * pelvis_rot) @ _rot(
+        "x", np.radians(-1.0 + 1.0 * np.cos(2 * two_pi_phase))
+    )
     a[:, idx("neck")] = neck
     a[:, idx("head")] = neck
     return a
@@ -492,9 +549,19 @@ def _local(figure: Figure, aligned):
     return np.swapaxes(rest, -1, -2) @ aligned @ rest
 
 
-def walk(figure: Figure, *, frames: int, rate: float = 100.0, seed: int = 0,
-         cadence: float = 108.0, turn: float = 90.0, turn_start: float = 0.4,
-         turn_end: float = 0.8, heading: float = 0.0, center: bool = True) -> Motion:
+def walk(
+    figure: Figure,
+    *,
+    frames: int,
+    rate: float = 100.0,
+    seed: int = 0,
+    cadence: float = 108.0,
+    turn: float = 90.0,
+    turn_start: float = 0.4,
+    turn_end: float = 0.8,
+    heading: float = 0.0,
+    center: bool = True,
+) -> Motion:
     """A procedural walk with a turn: deterministic, smooth (C2) and with the feet planted.
 
     Joint angles follow typical normal gait (see :func:`_leg_angles`): hip ±25°, knee 0–60°
@@ -571,7 +638,9 @@ def walk(figure: Figure, *, frames: int, rate: float = 100.0, seed: int = 0,
     velocity = velocity + dpsi[:, None, None] * np.cross([0.0, 0.0, 1.0], contacts)
     world_velocity = np.einsum("nij,nkj->nki", heading_rot, velocity)
     origin_velocity = -np.einsum("nk,nki->ni", weights, world_velocity)[:, :2]
-    origin_velocity = gaussian_filter1d(origin_velocity, _SMOOTH * rate * sub, axis=0, mode="nearest")
+    origin_velocity = gaussian_filter1d(
+        origin_velocity, _SMOOTH * rate * sub, axis=0, mode="nearest"
+    )
     origin = np.zeros((len(t), 3))
     if len(t) > 1:
         steps = 0.5 * (origin_velocity[1:] + origin_velocity[:-1]) * np.diff(t)[:, None]

@@ -132,31 +132,44 @@ def _parse_segments(path, table):
             _fail(path, f"segments.{name} must be a table ([segments.{name}])")
         parent = seg.get("parent")
         if parent is not None and parent not in names:
-            _fail(path, f"segment {name!r} names the parent {parent!r}, which is not defined "
-                        "before it; list every parent before its children")
+            _fail(
+                path,
+                f"segment {name!r} names the parent {parent!r}, which is not defined "
+                "before it; list every parent before its children",
+            )
         mode = seg.get("solve", "rigid")
         if mode not in SOLVE_MODES:
-            _fail(path, f"segment {name!r} has solve = {mode!r}; use one of "
-                        f"{', '.join(SOLVE_MODES)}")
+            _fail(
+                path, f"segment {name!r} has solve = {mode!r}; use one of {', '.join(SOLVE_MODES)}"
+            )
         extra = {k: v for k, v in seg.items() if k not in ("parent", "solve")}
         if mode == "hinge" and extra.get("axis") not in ("X", "Y", "Z"):
-            _fail(path, f"hinge segment {name!r} needs axis = \"X\", \"Y\" or \"Z\" (local); "
-                        f"got {extra.get('axis')!r}")
+            _fail(
+                path,
+                f'hinge segment {name!r} needs axis = "X", "Y" or "Z" (local); '
+                f"got {extra.get('axis')!r}",
+            )
         names.append(name)
         parents.append(parent)
         solve.append(mode)
         options[name] = extra
-    roots = [n for n, p in zip(names, parents) if p is None]
+    roots = [n for n, p in zip(names, parents, strict=True) if p is None]
     if len(roots) != 1:
         _fail(path, f"exactly one segment must have no parent (the root); found {roots}")
-    for name, mode in zip(names, solve):
+    for name, mode in zip(names, solve, strict=True):
         if mode != "interpolate":
             continue
         between = options[name].get("between")
-        if (not isinstance(between, list) or len(between) != 2
-                or any(b not in names for b in between)):
-            _fail(path, f"interpolated segment {name!r} needs between = [ancestor, descendant] "
-                        f"naming two segments of the set; got {between!r}")
+        if (
+            not isinstance(between, list)
+            or len(between) != 2
+            or any(b not in names for b in between)
+        ):
+            _fail(
+                path,
+                f"interpolated segment {name!r} needs between = [ancestor, descendant] "
+                f"naming two segments of the set; got {between!r}",
+            )
     return names, parents, solve, options
 
 
@@ -166,12 +179,18 @@ def _parse_markers(path, table, segments):
     names, segment_of, positions = [], [], []
     for name, marker in table.items():
         if not isinstance(marker, dict):
-            _fail(path, f"markers.{name} must be a table ([markers.{name}]) with a segment; "
-                        "is the marker defined twice?")
+            _fail(
+                path,
+                f"markers.{name} must be a table ([markers.{name}]) with a segment; "
+                "is the marker defined twice?",
+            )
         seg = marker.get("segment")
         if seg not in segments:
-            _fail(path, f"marker {name!r} is on the unknown segment {seg!r}; add "
-                        f"[segments.{seg}] or use one of {', '.join(segments)}")
+            _fail(
+                path,
+                f"marker {name!r} is on the unknown segment {seg!r}; add "
+                f"[segments.{seg}] or use one of {', '.join(segments)}",
+            )
         pos = marker.get("position")
         if pos is None:
             pos = [np.nan] * 3
@@ -180,8 +199,11 @@ def _parse_markers(path, table, segments):
         except (TypeError, ValueError):
             pos = np.zeros(0)
         if pos.shape != (3,) or (not np.all(np.isnan(pos)) and not np.all(np.isfinite(pos))):
-            _fail(path, f"marker {name!r} position must be [x, y, z] in metres; "
-                        f"got {marker.get('position')!r}")
+            _fail(
+                path,
+                f"marker {name!r} position must be [x, y, z] in metres; "
+                f"got {marker.get('position')!r}",
+            )
         names.append(name)
         segment_of.append(seg)
         positions.append(pos)
@@ -200,21 +222,28 @@ def _parse_distances(path, entries, names, positions):
         i, j = names.index(a), names.index(b)
         tol = entry.get("tolerance")
         if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol >= 0:
-            _fail(path, f"{where} ({a}-{b}) needs tolerance = a distance >= 0 in metres; "
-                        f"got {tol!r}")
+            _fail(
+                path, f"{where} ({a}-{b}) needs tolerance = a distance >= 0 in metres; got {tol!r}"
+            )
         dist = entry.get("distance")
         if dist is None:
             dist = float(np.linalg.norm(positions[i] - positions[j]))
             if not np.isfinite(dist):
-                _fail(path, f"{where} ({a}-{b}) has no distance and the markers have no "
-                            "nominal positions; give distance = metres")
+                _fail(
+                    path,
+                    f"{where} ({a}-{b}) has no distance and the markers have no "
+                    "nominal positions; give distance = metres",
+                )
         if isinstance(dist, bool) or not isinstance(dist, (int, float)) or not dist > 0:
             _fail(path, f"{where} ({a}-{b}) distance must be > 0 metres; got {dist!r}")
         pairs.append((i, j))
         distances.append(float(dist))
         tolerances.append(float(tol))
-    return (np.array(pairs, dtype=int).reshape(-1, 2), np.array(distances, dtype=np.float64),
-            np.array(tolerances, dtype=np.float64))
+    return (
+        np.array(pairs, dtype=int).reshape(-1, 2),
+        np.array(distances, dtype=np.float64),
+        np.array(tolerances, dtype=np.float64),
+    )
 
 
 def load_markerset(path=None) -> MarkerSet:
@@ -239,23 +268,40 @@ def load_markerset(path=None) -> MarkerSet:
         raise FileFormatError(f"{path} is not valid TOML{hint}: {e}") from None
     segments, parents, solve, options = _parse_segments(path, doc.get("segments"))
     names, segment_of, positions = _parse_markers(path, doc.get("markers"), segments)
-    for seg, mode in zip(segments, solve):
+    for seg, mode in zip(segments, solve, strict=True):
         count = segment_of.count(seg)
         if count < SOLVE_MODES[mode]:
-            _fail(path, f"segment {seg!r} is solved as {mode!r}, which needs at least "
-                        f"{SOLVE_MODES[mode]} markers, but it has {count}; add markers or set "
-                        "solve = \"hinge\", \"interpolate\" or \"fixed\"")
+            _fail(
+                path,
+                f"segment {seg!r} is solved as {mode!r}, which needs at least "
+                f"{SOLVE_MODES[mode]} markers, but it has {count}; add markers or set "
+                'solve = "hinge", "interpolate" or "fixed"',
+            )
         if mode == "rigid" and np.isfinite(positions[[s == seg for s in segment_of]]).all():
             p = positions[[s == seg for s in segment_of]]
             if np.linalg.matrix_rank(p[1:] - p[0], tol=1e-3) < 2:
-                _fail(path, f"the markers on the rigid segment {seg!r} are (nearly) collinear; "
-                            "its rotation about that line cannot be solved: move one off it")
-    pairs, distances, tolerances = _parse_distances(path, doc.get("distances", []), names,
-                                                    positions)
+                _fail(
+                    path,
+                    f"the markers on the rigid segment {seg!r} are (nearly) collinear; "
+                    "its rotation about that line cannot be solved: move one off it",
+                )
+    pairs, distances, tolerances = _parse_distances(
+        path, doc.get("distances", []), names, positions
+    )
     meta = doc.get("markerset", {})
-    return MarkerSet(str(meta.get("name", path.stem)), tuple(names), tuple(segment_of),
-                     positions, tuple(segments), tuple(parents), tuple(solve), options, pairs,
-                     distances, tolerances)
+    return MarkerSet(
+        str(meta.get("name", path.stem)),
+        tuple(names),
+        tuple(segment_of),
+        positions,
+        tuple(segments),
+        tuple(parents),
+        tuple(solve),
+        options,
+        pairs,
+        distances,
+        tolerances,
+    )
 
 
 def markers_world(markerset: MarkerSet, figure, transforms) -> np.ndarray:
@@ -277,12 +323,20 @@ def markers_world(markerset: MarkerSet, figure, transforms) -> np.ndarray:
     """
     transforms = np.asarray(transforms, dtype=np.float64)
     if transforms.ndim != 4 or transforms.shape[1:] != (len(figure), 4, 4):
-        raise InputError(f"transforms must be (F, {len(figure)}, 4, 4) for the figure "
-                         f"{figure.name!r}; got shape {transforms.shape}")
+        raise InputError(
+            f"transforms must be (F, {len(figure)}, 4, 4) for the figure "
+            f"{figure.name!r}; got shape {transforms.shape}"
+        )
     if not np.all(np.isfinite(markerset.positions)):
-        missing = [n for n, p in zip(markerset.names, markerset.positions) if np.isnan(p).any()]
-        raise InputError(f"markers without a nominal position cannot be placed: "
-                         f"{', '.join(missing)}; give them position = [x, y, z]")
+        missing = [
+            n
+            for n, p in zip(markerset.names, markerset.positions, strict=True)
+            if np.isnan(p).any()
+        ]
+        raise InputError(
+            f"markers without a nominal position cannot be placed: "
+            f"{', '.join(missing)}; give them position = [x, y, z]"
+        )
     seg = np.array([figure.index(s) for s in markerset.segment_of], dtype=int)
     placed = transforms[:, seg]
     return np.einsum("fmij,mj->fmi", placed[..., :3, :3], markerset.positions) + placed[..., :3, 3]
