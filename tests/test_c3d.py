@@ -262,3 +262,19 @@ def test_units_are_converted_and_recorded(tmp_path):
     back = read_c3d(path)
     assert back.metadata["source_units"] == "cm"
     np.testing.assert_allclose(back.xyz, take.xyz * 10, rtol=1e-6, equal_nan=True)
+
+
+def test_more_than_255_labels_use_labels2(tmp_path):
+    n_markers = 300
+    xyz = np.random.default_rng(9).uniform(-1, 1, (3, n_markers, 3))
+    take = Take(xyz=xyz, labels=[f"marker{i:03d}" for i in range(n_markers)], rate=60)
+    path = tmp_path / "many.c3d"
+    write_c3d(path, take)
+    back = read_c3d(path)
+    assert back.labels == take.labels
+    point = back.metadata["c3d_parameters"]["POINT"]
+    assert len(point["LABELS"]) == 255 and len(point["LABELS2"]) == 45
+    ezc3d = pytest.importorskip("ezc3d")
+    point = ezc3d.c3d(str(path))["parameters"]["POINT"]
+    labels = point["LABELS"]["value"] + point["LABELS2"]["value"]
+    assert [s.strip() for s in labels] == take.labels

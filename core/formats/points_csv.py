@@ -91,9 +91,9 @@ def read_points_csv(path, *, rate: float | None = None) -> Take:
     if n == 0:
         raise FileFormatError(f"{where}: no data rows after the header")
     frame = _parse(col["frame"], np.int64, "frame", where, lines)
-    xyz = np.column_stack([_parse(_nan_empty(col[c]), np.float64, c, where, lines) for c in "xyz"])
+    xyz = np.column_stack([_floats(col[c], c, where, lines) for c in "xyz"])
     residual = (
-        _parse(_nan_empty(col["residual"]), np.float64, "residual", where, lines)
+        _floats(col["residual"], "residual", where, lines)
         if "residual" in col
         else np.full(n, np.nan)
     )
@@ -106,7 +106,7 @@ def read_points_csv(path, *, rate: float | None = None) -> Take:
     first, last = int(frame.min()), int(frame.max())
     metadata = {"source_file": where, "source_format": "csv", "source_units": "m", "up_axis": "+Z"}
     if rate is None and "time" in col:
-        time = _parse(_nan_empty(col["time"]), np.float64, "time", where, lines)
+        time = _floats(col["time"], "time", where, lines)
         span = time[frame == last].mean() - time[frame == first].mean()
         if last > first and span > 0:
             rate = (last - first) / span
@@ -155,10 +155,13 @@ def read_points_csv(path, *, rate: float | None = None) -> Take:
     )
 
 
-def _nan_empty(values: list[str]) -> list[str]:
-    if not any(not v.strip() for v in set(values)):
-        return values
-    return [v if v.strip() else "nan" for v in values]
+def _floats(values: list[str], name: str, where: str, lines) -> np.ndarray:
+    """The column as float64; empty fields are NaN; a non-number is an error with its line."""
+    try:
+        return np.array(values, dtype=np.float64)  # the common case: every field a number
+    except ValueError:
+        filled = [v if v.strip() else "nan" for v in values]
+        return _parse(filled, np.float64, name, where, lines)
 
 
 def write_points_csv(path, take: Take) -> None:
