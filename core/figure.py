@@ -416,74 +416,29 @@ def static_pose(figure: Figure, *, frames: int = 1, rate: float = 100.0) -> Moti
 # --- the procedural walk ----------------------------------------------------------------------
 
 
-def _bump(phase, centre, kappa):
-    """A smooth periodic bump (von Mises shape), 1 at ``centre`` (gait-cycle fractions)."""
-    return np.exp(kappa * (np.cos(2 * np.pi * (phase - centre)) - 1.0))
-
-
 # Sagittal joint angles (degrees) of normal walking at key fractions of the gait cycle
 # (0 = heel strike), after Winter (2009): thigh flexion from the vertical, knee flexion,
 # ankle dorsiflexion and toe (MTP) extension. Interpolated by periodic cubic splines (C2).
-_GAIT_KEYS = {
-    "hip": (
-        (0.0, 22),
-        (0.1, 20),
-        (0.2, 12),
-        (0.3, 3),
-        (0.4, -6),
-        (0.5, -12),
-        (0.55, -13),
-        (0.6, -9),
-        (0.65, -1),
-        (0.7, 8),
-        (0.75, 17),
-        (0.8, 23),
-        (0.87, 25),
-        (0.95, 23),
-    ),
-    "knee": (
-        (0.0, 4),
-        (0.06, 10),
-        (0.15, 16),
-        (0.25, 11),
-        (0.35, 6),
-        (0.42, 5),
-        (0.5, 12),
-        (0.6, 38),
-        (0.66, 56),
-        (0.71, 62),
-        (0.8, 54),
-        (0.85, 40),
-        (0.9, 20),
-        (0.95, 7),
-    ),
-    "ankle": (
-        (0.0, 0),
-        (0.06, -6),
-        (0.12, -1),
-        (0.25, 5),
-        (0.4, 9),
-        (0.48, 6),
-        (0.55, -5),
-        (0.62, -17),
-        (0.67, -10),
-        (0.72, 0),
-        (0.78, 6),
-        (0.85, 7),
-        (0.92, 4),
-        (0.97, 1),
-    ),
-    "toe": ((0.0, 0), (0.3, 0), (0.45, 8), (0.55, 25), (0.62, 20), (0.7, 5), (0.8, 0)),
+# fmt: off
+_GAIT_KEYS = {  # name: (cycle fractions, degrees)
+    "hip": ((0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.87, 0.95),
+            (22, 20, 12, 3, -6, -12, -13, -9, -1, 8, 17, 23, 25, 23)),
+    "knee": ((0.0, 0.06, 0.15, 0.25, 0.35, 0.42, 0.5, 0.6, 0.66, 0.71, 0.8, 0.85, 0.9, 0.95),
+             (4, 10, 16, 11, 6, 5, 12, 38, 56, 62, 54, 40, 20, 7)),
+    "ankle": ((0.0, 0.06, 0.12, 0.25, 0.4, 0.48, 0.55, 0.62, 0.67, 0.72, 0.78, 0.85, 0.92, 0.97),
+              (0, -6, -1, 5, 9, 6, -5, -17, -10, 0, 6, 7, 4, 1)),
+    "toe": ((0.0, 0.3, 0.45, 0.55, 0.62, 0.7, 0.8), (0, 0, 8, 25, 20, 5, 0)),
 }
+# fmt: on
 
 
 def _leg_angles(phase, scale):
     """Hip (thigh), knee, ankle and toe angles in radians at gait-cycle fractions ``phase``."""
     out = []
     for name in ("hip", "knee", "ankle", "toe"):
-        keys = np.array(_GAIT_KEYS[name], dtype=np.float64)
-        x = np.append(keys[:, 0], 1.0)
-        y = np.append(keys[:, 1], keys[0, 1])
+        fractions, degrees = _GAIT_KEYS[name]
+        x = np.append(fractions, 1.0)
+        y = np.append(degrees, degrees[0]).astype(np.float64)
         out.append(np.radians(scale * CubicSpline(x, y, bc_type="periodic")(phase)))
     return out
 
