@@ -13,6 +13,12 @@ free; ``primas`` likewise leaves k3 at 0). Times are medians of ``repeat`` runs;
 baseline of every figure is OpenCV's, measured in the same run. Accuracy: worst camera's
 focal length error (%), principal point error (px) and reprojection RMS (px).
 
+A last pair of rows times the shared bundle adjustment at the next issue's size — 8
+cameras × 3000 frames × 3 free markers (0.02 px noise; cameras' extrinsics and focal
+lengths perturbed, the first camera fixed) — beside scipy's ``least_squares`` (``trf``,
+LSMR steps, the aniposelib way) on the same problem, with the camera-centre error of both
+(after the best scale about the first camera: no known length fixes the scale here).
+
 Usage: ``.venv/bin/python benchmarks/bench_plate.py`` (or via ``run_all.py plate``).
 """
 
@@ -24,9 +30,10 @@ import time
 import cv2
 import numpy as np
 
+from core.calibration.bundle import Bundle
 from core.calibration.grid import plate_coordinates
 from core.calibration.plate import calibrate_plate
-from core.synth.rigs import express_in, plate_poses, plate_recording, ring_rig
+from core.synth.rigs import express_in, observe, plate_poses, plate_recording, ring_rig
 
 SIGMA = 0.05
 REPEAT = 3
@@ -83,6 +90,40 @@ def _accuracy(est, truth):
     return f, pp
 
 
+def _bundle_rows():
+    rig = ring_rig(8, radius=4.0, seed=1)
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1.5, 1.5, (3000, 3, 3)) * (1, 1, 0.6) + (0, 0, 1)
+    obs = observe(rig, X, sigma_px=0.02, seed=2)
+    scale = np.diag([1.003, 1.003, 1.0])  # focal lengths 0.3 % off
+    start = [rig[0]] + [c.replace(t=c.t + rng.normal(0, 0.01, 3), K=scale @ c.K)
+                        for c in list(rig)[1:]]
+    X0 = X.reshape(-1, 3) + rng.normal(0, 0.003, (X.size // 3, 3))
+    out = {}
+    for solver in ("lm", "trf"):
+        b = Bundle(start, free={c.name: ("focal", "extrinsics") if i else ("focal",)
+                                for i, c in enumerate(rig)})
+        blk = b.add_points(X0)
+        b.observe_points(blk, obs.camera, obs.frame * 3 + obs.marker, obs.xy)
+        t0 = time.perf_counter()
+        res = b.solve(solver=solver, reject_k=None)
+        # the scale is free here (no known length): compare centres after the best scale
+        # about the fixed first camera
+        d = np.array([c.center - res.cameras[0].center for c in res.cameras])
+        dt = np.array([c.center - rig[0].center for c in rig])
+        s = np.sum(d * dt) / np.sum(d * d)
+        out[solver] = (time.perf_counter() - t0,
+                       np.max(np.linalg.norm(s * d - dt, axis=1)) * 1e3)
+    (t, e), (tb, eb) = out["lm"], out["trf"]
+    stage = f"bundle 8 cams × 3000 × 3 ({len(obs)} obs)"
+    return [
+        dict(stage=stage, figure="time", value=t, baseline=tb, ratio=t / tb,
+             unit="s (baseline: scipy trf/lsmr)"),
+        dict(stage=stage, figure="worst camera centre error (scaled)", value=e, baseline=eb,
+             ratio=e / eb, unit="mm (baseline: scipy trf/lsmr)"),
+    ]
+
+
 def main(repeat=REPEAT) -> list[dict]:
     rows = []
     for label, n_mid, near in (("5 poses", 5, 0), ("12+24 poses", 12, 4)):
@@ -104,7 +145,7 @@ def main(repeat=REPEAT) -> list[dict]:
                  baseline=max(rms_cv), ratio=max(rms) / max(rms_cv),
                  unit=f"px per axis (noise {SIGMA})"),
         ]
-    return rows
+    return rows + _bundle_rows()
 
 
 if __name__ == "__main__":
