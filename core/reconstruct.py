@@ -234,7 +234,7 @@ def _gauss_newton_step(prepared, X, obs, mask):
 
 def reconstruct_frame(cameras, points_by_camera, *, matcher: str = "plane", min_rays: int = 2,
                       gate_px: float = 1.0, sigma_px: float | None = None,
-                      iterations: int = 1, **options) -> Points3D:
+                      iterations: int = 1, two_pass: bool = True, **options) -> Points3D:
     """Match and reconstruct the markers of one frame set.
 
     Parameters
@@ -254,6 +254,9 @@ def reconstruct_frame(cameras, points_by_camera, *, matcher: str = "plane", min_
         Centre noise for the covariance (default: estimated from the residuals).
     iterations : int
         Gauss–Newton steps of the image-space refinement.
+    two_pass : bool
+        Match the primary camera pairs first, then all pairs on the rest
+        (:func:`core.matching.match_frame`); False: one pass over all pairs.
     **options
         Passed to the matcher (e.g. ``tolerance_mm`` for ``rays``).
 
@@ -281,7 +284,9 @@ def reconstruct_frame(cameras, points_by_camera, *, matcher: str = "plane", min_
         return Points3D.empty(C, notes + [
             f"only {', '.join(seeing)} saw markers; at least {max(2, min_rays)} cameras "
             "must see a marker to reconstruct it"])
-    rows = match_frame(prepared, frame, matcher, gate_px=gate_px, min_rays=min_rays, **options)
+    rows = match_frame(prepared, frame, matcher, gate_px=gate_px, min_rays=min_rays,
+                       two_pass=two_pass, **options)
+    notes = list(dict.fromkeys(frame.notes))  # the matcher may have added some
     if len(rows) == 0:
         return Points3D.empty(C, notes + ["no correspondences were confirmed"])
     mask = rows >= 0

@@ -287,7 +287,7 @@ class FrameObservations:
             uv=self.uv[index], camera=self.camera[index], local=self.local[index],
             xy=self.xy[index], rays=self.rays[index],
             offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
-            notes=list(self.notes))
+            notes=self.notes)
 
     def undistorted_pixels(self, prepared: PreparedCameras) -> np.ndarray:
         """Ideal pinhole pixels ``(N, 2)`` (``K (x, y, 1)`` of :attr:`xy`)."""
@@ -657,14 +657,16 @@ def resolve(prepared: PreparedCameras, frame: FrameObservations, hypotheses: np.
 
 
 def match_frame(prepared: PreparedCameras, frame: FrameObservations, matcher: str = "plane",
-                *, gate_px: float, min_rays: int = 2, **options) -> np.ndarray:
+                *, gate_px: float, min_rays: int = 2, two_pass: bool = True,
+                **options) -> np.ndarray:
     """Match one frame set with the named matcher and the common stage, in two passes.
 
     The first pass matches only the disjoint :attr:`PreparedCameras.primary` pairs and
     keeps the markers confirmed by at least four cameras (with many cameras almost all;
     no ghost gathers four rays by chance). The second pass matches all camera pairs among
     the points left over. Both passes use :func:`resolve`, so the rules are those of a
-    single pass over all pairs — at a fraction of the cost.
+    single pass over all pairs — at a fraction of the cost. ``two_pass=False`` runs the
+    single pass over all pairs instead.
 
     Returns
     -------
@@ -675,7 +677,7 @@ def match_frame(prepared: PreparedCameras, frame: FrameObservations, matcher: st
     C = len(prepared)
     accepted = []
     rest = np.arange(len(frame))
-    if C >= 5:
+    if two_pass and C >= 5:
         hyp = match(prepared, frame, gate_px=gate_px, pairs=prepared.primary, **options)
         rows = resolve(prepared, frame, hyp, gate_px=gate_px, min_rays=max(min_rays, 4))
         accepted.append(rows)

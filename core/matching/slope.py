@@ -61,8 +61,10 @@ def pencil_maps(prepared, n_planes: int = 24) -> np.ndarray:
     e = epipoles(prepared)
     mid = 0.5 * (prepared.centers[prepared.pairs[:, 0]] + prepared.centers[prepared.pairs[:, 1]])
     phi = np.linspace(0.0, np.pi, n_planes, endpoint=False)
-    H = np.zeros((len(prepared.pairs), 2, 2))
+    H = np.full((len(prepared.pairs), 2, 2), np.nan)
     for p, (i, j) in enumerate(prepared.pairs):
+        if not np.all(_finite_epipole(e[p])):
+            continue  # parallel image planes: the pencil is a set of parallel lines
         X = mid[p] + np.outer(np.cos(phi), prepared.e1[p]) + np.outer(np.sin(phi), prepared.e2[p])
         img = []
         for c in (i, j):
@@ -76,6 +78,11 @@ def pencil_maps(prepared, n_planes: int = 24) -> np.ndarray:
         H[p] = np.linalg.svd(A)[2][-1].reshape(2, 2)
     prepared.cache["pencil_maps"] = H
     return H
+
+
+def _finite_epipole(e, far_px: float = 1e6):
+    """Whether homogeneous epipoles ``(…, 3)`` lie within ``far_px`` of the origin."""
+    return np.abs(e[..., 2]) * far_px > np.linalg.norm(e[..., :2], axis=-1)
 
 
 def _orientation(n):
@@ -107,6 +114,14 @@ def match_slope(prepared, frame, *, gate_px: float, pairs=None, **_options) -> n
     sel = np.arange(len(prepared.pairs)) if pairs is None else np.asarray(pairs)
     px = frame.undistorted_pixels(prepared)
     hom = np.column_stack([px, np.ones(len(px))])
+    usable = np.isfinite(H[sel]).all(axis=(1, 2))
+    if not usable.all():
+        names = prepared.cameras.names
+        frame.notes.append("slope matcher: skipped camera pairs with parallel image planes "
+                           "(epipole at infinity; use the plane matcher): " + ", ".join(
+                               f"{names[prepared.pairs[p][0]]}-{names[prepared.pairs[p][1]]}"
+                               for p in sel[~usable]))
+        sel = sel[usable]
     keys_a, keys_b, idx_a, idx_b, tol_a, tol_b, pair_a, pair_b = ([] for _ in range(8))
     for q, p in enumerate(sel):
         i, j = prepared.pairs[p]
