@@ -125,6 +125,82 @@ def test_dec_and_sgi_copies_of_a_real_intel_file_read_equal(shared_data, tmp_pat
         assert np.nanmax(np.abs(copies[0].xyz - original.xyz)) < 1e-6  # float32 of mm
 
 
+def _intel_float_file_as(data: bytes, processor: int) -> bytes:
+    """A byte-level copy of an Intel float-storage C3D file in the DEC (85) or SGI (86) formats.
+
+    Independent of our writer: every float (header scale and rate, float parameters, the
+    whole data section) is re-encoded — as VAX F (``ieee_to_vax``) or big-endian IEEE — and,
+    for SGI, every 16-bit integer the reader uses (header words, record offsets, int16
+    parameters) is byte-swapped.
+    """
+    out = bytearray(data)
+
+    def floats(at, n):
+        values = np.frombuffer(data, "<f4", n, at)
+        out[at : at + 4 * n] = (
+            ieee_to_vax(values) if processor == 85 else values.astype(">f4").tobytes()
+        )
+
+    def words(at, n):
+        if processor == 86:
+            out[at : at + 2 * n] = np.frombuffer(data, "<u2", n, at).astype(">u2").tobytes()
+
+    words(2, 5)
+    floats(12, 1)
+    words(16, 2)
+    floats(20, 1)
+    start = (data[0] - 1) * 512
+    out[start + 3] = processor
+    pos = start + 4
+    while True:
+        name_len, gid = np.frombuffer(data, np.int8, 2, pos)
+        if name_len == 0:
+            break
+        q = pos + 2 + abs(int(name_len))
+        offset = int(np.frombuffer(data, "<u2", 1, q)[0])
+        words(q, 1)
+        if gid > 0:
+            kind, ndim = int(np.int8(np.uint8(data[q + 2]).view(np.int8))), data[q + 3]
+            count = int(np.prod(list(data[q + 4 : q + 4 + ndim])))
+            first = q + 4 + ndim
+            if kind == 4:
+                floats(first, count)
+            elif kind == 2:
+                words(first, count)
+        if offset == 0:
+            break
+        pos = q + offset
+    data_start = int(np.frombuffer(data, "<u2", 1, 16)[0])
+    begin = (data_start - 1) * 512
+    floats(begin, (len(data) - begin) // 4)
+    return bytes(out)
+
+
+@pytest.mark.parametrize("processor", [85, 86])
+def test_dec_and_sgi_conversions_of_a_real_file_read_equal(shared_data, tmp_path, processor):
+    original_path = shared_data / "c3d" / "Eb015pr.c3d"
+    original = read_c3d(original_path)
+    path = tmp_path / f"converted-{processor}.c3d"
+    path.write_bytes(_intel_float_file_as(original_path.read_bytes(), processor))
+    copy = read_c3d(path)
+    assert copy.metadata["processor"] == {85: "DEC", 86: "SGI"}[processor]
+    assert copy.labels == original.labels and copy.rate == original.rate
+    np.testing.assert_array_equal(copy.xyz, original.xyz)
+    np.testing.assert_array_equal(copy.residual, original.residual)
+    np.testing.assert_array_equal(copy.camera_mask, original.camera_mask)
+    for group, params in original.metadata["c3d_parameters"].items():
+        for name, value in params.items():
+            np.testing.assert_array_equal(
+                np.asarray(copy.metadata["c3d_parameters"][group][name], dtype=object),
+                np.asarray(value, dtype=object),
+                err_msg=f"{group}:{name}",
+            )
+    if processor == 85:
+        ezc3d = pytest.importorskip("ezc3d")
+        points = ezc3d.c3d(str(path))["data"]["points"]
+        np.testing.assert_allclose(points[:3].transpose(2, 1, 0) / 1000, copy.xyz, atol=1e-9)
+
+
 def test_vax_f_float_encoding():
     # VAX F: sign, exponent bias 128, 0.1f mantissa; high word first: 1.0 = 0x4080 0x0000
     assert ieee_to_vax([1.0]) == bytes([0x80, 0x40, 0, 0])
