@@ -330,7 +330,10 @@ def write_c3d(
     Residuals are stored as ``round(residual / scale)``, at least 1 for a positive
     residual so a measured sample never reads back as "interpolated" (0), at most 255;
     an unknown residual (NaN) of a valid sample is stored as 0. Camera masks come from
-    ``take.camera_mask`` (only the first seven cameras fit). Written parameters: POINT
+    ``take.camera_mask`` (only the first seven cameras fit; 0 where it is None). The camera
+    count ``take.cameras`` has no place in C3D: the reader derives it from the mask, so it
+    reads back only when the mask is given and no more than seven cameras exist. The residual
+    is in px, where C3D nominally means POINT:UNITS. Written parameters: POINT
     (USED, FRAMES, DATA_START, SCALE, RATE, UNITS = "mm", LABELS/LABELS2…, DESCRIPTIONS,
     X_SCREEN, Y_SCREEN from the take's axes), ANALOG (USED = 0), TRIAL (ACTUAL_START_FIELD,
     ACTUAL_END_FIELD), MANUFACTURER (COMPANY, SOFTWARE, VERSION_LABEL), PRIMAS:PROCESSING
