@@ -65,7 +65,7 @@ def test_markers_sit_on_the_skin(figure, markerset):
     pose, 2-20 cm from its own bone axis (limbs 2-8 cm, the trunk more)."""
     world = markers_world(markerset, figure, figure.rest[None])[0]
     for name, seg, p in zip(markerset.names, markerset.segment_of, world, strict=True):
-        for k, s in enumerate(figure.segments):
+        for s in figure.segments:
             axis = s.tail - s.head
             u = np.clip((p - s.head) @ axis / (axis @ axis), 0.0, 1.0)
             gap = np.linalg.norm(p - s.head - u * axis) - (s.radius[0] + u * np.diff(s.radius)[0])
