@@ -102,7 +102,7 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def read_points_csv(path) -> tuple[list[str], np.ndarray]:
+def read_control_points(path) -> tuple[list[str], np.ndarray]:
     """Marker names and coordinates ``(M, 3)`` from a ``marker,x,y,z`` CSV (metres)."""
     try:
         with open(path, newline="", encoding="utf-8") as fh:
@@ -184,7 +184,7 @@ def calibrate_dlt_cmd(args, obs):
     if not args.control:
         raise InputError("dlt needs --control CTRL.csv (marker,x,y,z of the control points)")
     obs = _finite(obs)
-    names, ctrl = read_points_csv(args.control)
+    names, ctrl = read_control_points(args.control)
     marker = marker_indices(obs, names, "control")
     size = parse_size(args.size) if args.size else None
     cs, res = calibrate_dlt(obs.camera_names, (obs.camera, marker, obs.xy), ctrl, size=size,
@@ -210,7 +210,7 @@ def calibrate_plate_cmd(args, obs):
     free = DEFAULT_FREE if not (intr is not None and args.fix_intrinsics) else ("extrinsics",)
     free = _free(args, free)
     if args.object:
-        names, local = read_points_csv(args.object)
+        names, local = read_control_points(args.object)
         marker, grid = marker_indices(obs, names, "object"), None
     elif args.grid:
         try:
