@@ -9,10 +9,12 @@
 
 Each form is built on first use from whichever exists. The fast path reads the image only
 in OpenCV (threshold and contour tracing, the pixel-rate stages the camera hardware does
-at video rate) and then cuts one window per component; components whose windows would
-overlap another component, or that hold several comparator blobs (touching markers), are
-rare and take the general path of :mod:`core.segments` and :mod:`core.selection`, which
-gives the same result.
+at video rate) and then gathers one ``S × S`` square per component in a single indexing
+operation; everything after that works on the small stack of squares, and only on what
+the estimator asks for (binary estimators never compute the grey selection or the
+background). Components whose squares would reach another component, or that hold several
+comparator blobs (touching markers), are rare and take the general path of
+:mod:`core.segments` and :mod:`core.selection`, which gives the same result.
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ __all__ = ["Blobs", "BlobWindows", "extract_blobs", "component_boxes"]
 
 #: Largest window side (pixels) the one-pass path cuts; larger blobs take the general path.
 MAX_WINDOW = 40
+
+#: Above this many components the isolation test sweeps along x instead of comparing all pairs.
+_PAIRWISE_LIMIT = 256
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,11 +75,173 @@ class BlobWindows:
         return self.values.shape[1]
 
 
+class _Stack:
+    """Isolated components cut out of the image as one ``(K, S + 1, S)`` stack.
+
+    Window ``k`` (blob ``k``: windows are in blob order) is ``[k, :S]``, an ``S × S``
+    square of image pixels that holds the blob's whole 3 × 3 neighbourhood and no pixel
+    above the selection level of any other component (where needed, the cells outside the
+    component's grown box are zeroed); row ``[k, S]`` is a zero separator,
+    so the stack reshaped to ``(K (S + 1), S)`` is an image in which windows never touch.
+    ``index`` holds each cell's flat image index. The masks, background and plateau are
+    computed on first use.
+    """
+
+    def __init__(self, values, index, comp, edge, width, threshold, level, mode, background):
+        self.values = values
+        self.index = index
+        self.comp = comp
+        self.edge = edge  # (K,) the component's box reaches the image edge
+        self.width = width
+        self.threshold = threshold
+        self.level = level
+        self.mode = mode
+        self.given_background = background
+        self._cache = {}
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    @property
+    def size(self) -> int:
+        return self.values.shape[2]
+
+    def _get(self, name, make):
+        if name not in self._cache:
+            self._cache[name] = make()
+        return self._cache[name]
+
+    @property
+    def low(self) -> np.ndarray:
+        """Cells above the selection level (the component itself)."""
+        if self.level == self.threshold:
+            return self.comp
+        return self._get("low", lambda: self.values > self.level)
+
+    @property
+    def dilated(self) -> np.ndarray:
+        """The 3 × 3 dilation of :attr:`low` (separator rows kept False)."""
+        return self._get("dilated", lambda: _dilate(self.low))
+
+    @property
+    def selected(self) -> np.ndarray:
+        return self.dilated if self.mode == "neighbours" else self.low
+
+    @property
+    def fvalues(self) -> np.ndarray:
+        return self._get("fvalues", lambda: self.values.astype(np.float64))
+
+    @property
+    def plateau(self) -> np.ndarray:
+        # every cell above the level is the blob's own and selected: the window maximum
+        return self._get("plateau", lambda: self.values.reshape(len(self), -1).max(axis=1)
+                         .astype(np.float64))
+
+    @property
+    def background(self) -> np.ndarray:
+        if self.given_background is not None:
+            return np.full(len(self), float(self.given_background))
+        return self._get("background", lambda: _ring_background(
+            self.fvalues, self.dilated & ~self.low, self.level))
+
+    @property
+    def origin(self) -> np.ndarray:
+        """``(x, y)`` of each window's first cell, ``(K, 2)`` int64."""
+        y0, x0 = np.divmod(self.index[:, 0, 0], self.width)
+        return np.column_stack([x0, y0])
+
+    def take(self, keep: np.ndarray) -> _Stack:
+        """The windows ``keep`` (indices, increasing), caches included."""
+        out = _Stack(self.values[keep], self.index[keep], self.comp[keep], self.edge[keep],
+                     self.width, self.threshold, self.level, self.mode,
+                     self.given_background)
+        out._cache = {k: v[keep] for k, v in self._cache.items()}
+        return out
+
+    def windows(self) -> BlobWindows:
+        s = self.size
+        low = self.low[:, :s]
+        return BlobWindows(np.arange(len(self)), self.values[:, :s], self.selected[:, :s],
+                           low, self.comp[:, :s], self.origin, self.background, self.plateau)
+
+    def areas(self) -> np.ndarray:
+        flat = self.comp.reshape(len(self), -1)
+        return np.count_nonzero(flat, axis=1).astype(np.int64)
+
+    def touches_border(self, shape) -> np.ndarray:
+        h, w = shape
+        out = np.zeros(len(self), dtype=bool)
+        near = np.flatnonzero(self.edge)  # only components at the edge can reach it
+        if len(near):
+            k, cell = np.nonzero(self.comp[near].reshape(len(near), -1))
+            y, x = np.divmod(self.index[near].reshape(len(near), -1)[k, cell], w)
+            at = (y == 0) | (x == 0) | (y == h - 1) | (x == w - 1)
+            out[near[k[at]]] = True
+        return out
+
+    def segments(self, shape) -> Segments:
+        edges = np.diff(self.comp.view(np.int8), axis=2, prepend=np.int8(0),
+                        append=np.int8(0))
+        k, r, c = np.nonzero(edges == 1)
+        length = np.nonzero(edges == -1)[2] - c
+        start = self.index[k, r, c]
+        order = np.argsort(start, kind="stable")  # raster order over all windows
+        y, x1 = np.divmod(start[order], self.width)
+        length = length[order]
+        return Segments(y.astype(np.int32), (x1 + length - 1).astype(np.int32),
+                        length.astype(np.int32), k[order].astype(np.int32), len(self),
+                        tuple(shape))
+
+    def pixels(self) -> BlobPixels:
+        n = len(self)
+        flat = np.flatnonzero(self.selected)
+        image_index = self.index.ravel()[flat]
+        y = image_index // self.width
+        x = image_index - y * self.width
+        blob = flat // (self.values.shape[1] * self.size)
+        return BlobPixels(
+            y, x, self.fvalues.ravel()[flat], blob, np.searchsorted(blob, np.arange(n + 1)),
+            self.low.ravel()[flat], self.background, self.plateau,
+            np.zeros(n, dtype=bool), self.mode, self.level,
+        )
+
+    def bytes_per_frame(self, *, grey: bool, value_bytes: int) -> int:
+        mask = self.selected if grey else self.comp
+        starts = np.count_nonzero(mask[:, :, 1:] & ~mask[:, :, :-1]) + np.count_nonzero(
+            mask[:, :, 0])
+        return 6 * int(starts) + (value_bytes * int(np.count_nonzero(mask)) if grey else 0)
+
+
+def _dilate(mask: np.ndarray) -> np.ndarray:
+    """3 × 3 dilation of each ``(S + 1, S)`` window of a stack, separator rows left False."""
+    rows = mask.copy()
+    rows[:, :, 1:] |= mask[:, :, :-1]
+    rows[:, :, :-1] |= mask[:, :, 1:]
+    out = rows.copy()
+    out[:, 1:, :] |= rows[:, :-1, :]
+    out[:, :-1, :] |= rows[:, 1:, :]
+    out[:, -1, :] = False
+    return out
+
+
+def _ring_background(values, ring, level):
+    """Per-window background from the ring pixels (see :func:`core.selection.ring_background`)."""
+    n = len(values)
+    v = values.reshape(n, -1)
+    r = ring.reshape(n, -1).astype(np.float64)
+    ones = np.ones(v.shape[1])
+    count = r @ ones
+    first = np.einsum("ij,ij->i", v, r) / np.maximum(count, 1)
+    r *= v <= (first + 0.25 * (level - first))[:, None]
+    count2 = r @ ones
+    return np.where(count2 > 0, np.einsum("ij,ij->i", v, r) / np.maximum(count2, 1), first)
+
+
 class Blobs:
     """The blobs of one image (see the module docstring); forms are built lazily."""
 
     def __init__(self, shape, threshold, level, mode, background, image,
-                 segments=None, pixels=None, windows=None):
+                 segments=None, pixels=None, windows=None, stack=None):
         self.shape = tuple(shape)
         self.threshold = float(threshold)
         self.level = float(level)
@@ -84,18 +251,24 @@ class Blobs:
         self._segments = segments
         self._pixels = pixels
         self._windows = windows
+        self._stack = stack
+
+    @property
+    def one_pass(self) -> bool:
+        """True when the blobs were cut out in one pass (the fast path)."""
+        return self._stack is not None
 
     @property
     def n_blobs(self) -> int:
-        if self._windows is not None and self._segments is None:
-            return int(sum(len(w.blob) for w in self._windows))
+        if self._stack is not None:
+            return len(self._stack)
         return self.segments.n_blobs
 
     @property
     def segments(self) -> Segments:
         if self._segments is None:
-            if self._windows is not None:
-                self._segments = _segments_from_windows(self._windows, self.shape)
+            if self._stack is not None:
+                self._segments = self._stack.segments(self.shape)
             else:
                 self._segments = find_segments(self._image, self.threshold)
         return self._segments
@@ -103,9 +276,8 @@ class Blobs:
     @property
     def pixels(self) -> BlobPixels:
         if self._pixels is None:
-            if self._windows is not None:
-                self._pixels = _pixels_from_windows(self._windows, self.n_blobs, self.mode,
-                                                    self.level)
+            if self._stack is not None:
+                self._pixels = self._stack.pixels()
             else:
                 self._pixels = select_pixels(self._image, self.segments, level=self.level,
                                              mode=self.mode, background=self._background)
@@ -114,68 +286,39 @@ class Blobs:
     @property
     def windows(self) -> list[BlobWindows]:
         if self._windows is None:
-            self._windows = _windows_from_pixels(self.pixels, self.segments)
+            if self._stack is not None:
+                self._windows = [self._stack.windows()]
+            else:
+                self._windows = _windows_from_pixels(self.pixels, self.segments)
         return self._windows
 
     def areas(self) -> np.ndarray:
         """Pixels above threshold ``(n_blobs,)`` of each blob."""
-        if self._segments is not None or self._windows is None:
-            return self.segments.blob_areas()
-        out = np.zeros(self.n_blobs, dtype=np.int64)
-        for win in self._windows:
-            flat = win.comparator.reshape(len(win.blob), -1).view(np.uint8)
-            out[win.blob] = flat.astype(np.float32) @ np.ones(flat.shape[1], np.float32)
-        return out
+        if self._stack is not None:
+            return self._stack.areas()
+        return self.segments.blob_areas()
 
     def touches_border(self) -> np.ndarray:
         """Boolean ``(n_blobs,)``: the blob's comparator pixels reach the image edge."""
-        if self._segments is not None or self._windows is None:
-            return self.segments.touches_border()
-        h, w = self.shape
-        out = np.zeros(self.n_blobs, dtype=bool)
-        for win in self._windows:
-            s = win.size
-            # only windows at the image edge can hold blobs that reach it
-            near = np.flatnonzero(
-                (win.origin[:, 0] == 0) | (win.origin[:, 1] == 0)
-                | (win.origin[:, 0] + s >= w) | (win.origin[:, 1] + s >= h)
-            )
-            if len(near) == 0:
-                continue
-            comp = win.comparator[near]
-            rows = comp.any(axis=2)
-            cols = comp.any(axis=1)
-            org = win.origin[near]
-            top = org[:, 1] + rows.argmax(axis=1)
-            bottom = org[:, 1] + s - 1 - rows[:, ::-1].argmax(axis=1)
-            left = org[:, 0] + cols.argmax(axis=1)
-            right = org[:, 0] + s - 1 - cols[:, ::-1].argmax(axis=1)
-            out[win.blob[near]] = (top == 0) | (left == 0) | (bottom == h - 1) | (right == w - 1)
-        return out
+        if self._stack is not None:
+            return self._stack.touches_border(self.shape)
+        return self.segments.touches_border()
 
     def bytes_per_frame(self, *, grey: bool, value_bytes: int = 1) -> int:
         """Data volume the camera sends for this frame (see :func:`core.selection.bytes_per_frame`):
         6 bytes per comparator run for binary estimators; 6 per run of stored pixels plus
         ``value_bytes`` per stored grey value for grey ones."""
-        if self._windows is None or self._pixels is not None:
-            return bytes_per_frame(self.segments, self.pixels if grey else None,
-                                   value_bytes=value_bytes)
-        total = 0
-        for win in self._windows:
-            mask = win.selected if grey else win.comparator
-            starts = mask.copy()
-            starts[:, :, 1:] &= ~mask[:, :, :-1]
-            total += 6 * int(np.count_nonzero(starts))
-            if grey:
-                total += value_bytes * int(np.count_nonzero(mask))
-        return total
+        if self._stack is not None and self._pixels is None:
+            return self._stack.bytes_per_frame(grey=grey, value_bytes=value_bytes)
+        return bytes_per_frame(self.segments, self.pixels if grey else None,
+                               value_bytes=value_bytes)
 
     def select(self, keep_blobs) -> Blobs:
         """The blobs where ``keep_blobs`` (``(n_blobs,)`` bool) is true, renumbered."""
         keep_blobs = np.asarray(keep_blobs, dtype=bool)
         new = np.cumsum(keep_blobs) - 1
         windows = None
-        if self._windows is not None:
+        if self._windows is not None and self._stack is None:
             windows = []
             for w in self._windows:
                 m = keep_blobs[w.blob]
@@ -184,9 +327,10 @@ class Blobs:
                     w.origin[m], w.background[m], w.plateau[m]))
         return Blobs(
             self.shape, self.threshold, self.level, self.mode, self._background, self._image,
-            self.segments.select(keep_blobs),
+            None if self._segments is None else self._segments.select(keep_blobs),
             None if self._pixels is None else self._pixels.select(keep_blobs),
             windows,
+            None if self._stack is None else self._stack.take(np.flatnonzero(keep_blobs)),
         )
 
 
@@ -197,39 +341,50 @@ def component_boxes(mask: np.ndarray) -> np.ndarray:
     contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return np.zeros((0, 4), dtype=np.int64)
-    top = (hierarchy[0][:, 3] < 0).tolist()
-    rects = np.array(
-        [cv2.boundingRect(c) for c, t in zip(contours, top, strict=True) if t], dtype=np.int64
-    )
+    rects = np.array(list(map(cv2.boundingRect, contours)), dtype=np.int64)
+    outer = hierarchy[0][:, 3] < 0  # holes' contours have a parent
+    if not outer.all():
+        rects = rects[outer]
     rects[:, 2:] += rects[:, :2] - 1  # (x, y, w, h) -> inclusive corners
     return rects
 
 
-def _isolated(boxes: np.ndarray, grown: np.ndarray) -> np.ndarray:
-    """Boxes whose grown box overlaps no other component's box."""
-    k = len(boxes)
+def _isolated(outer, boxes, size) -> bool:
+    """True when no box ``outer[i]`` meets ``boxes[j]``, ``j != i`` (each ``(K, 4)``
+    ``[x_min, y_min, x_max, y_max]`` inclusive, ``boxes[i]`` inside ``outer[i]``, all at
+    most ``size`` wide)."""
+    k = len(outer)
     if k < 2:
-        return np.ones(k, dtype=bool)
-    if k > 256:  # sweep along x so memory stays linear
-        order = np.argsort(grown[:, 0], kind="stable")
-        ok = np.ones(k, dtype=bool)
-        reach = np.searchsorted(grown[order, 0], grown[order, 2], side="right")
-        for i in np.flatnonzero(reach - np.arange(k) > 1):
-            a = order[i]
-            for b in order[i + 1 : reach[i]]:
-                if _overlap(grown[a], boxes[b]) or _overlap(grown[b], boxes[a]):
-                    ok[a] = ok[b] = False
-        return ok
-    g, b = grown[:, None, :], boxes[None, :, :]
-    hit = (g[..., 0] <= b[..., 2]) & (b[..., 0] <= g[..., 2]) & (g[..., 1] <= b[..., 3]) & (
-        b[..., 1] <= g[..., 3]
-    )
-    np.fill_diagonal(hit, False)
-    return ~(hit | hit.T).any(axis=1)
+        return True
+    if k > _PAIRWISE_LIMIT:
+        return _isolated_sweep(outer, boxes, size)
+    hit = (outer[:, None, 0] <= boxes[None, :, 2]) & (boxes[None, :, 0] <= outer[:, None, 2])
+    hit &= outer[:, None, 1] <= boxes[None, :, 3]
+    hit &= boxes[None, :, 1] <= outer[:, None, 3]
+    return np.count_nonzero(hit) == k  # each box meets its own outer box only
 
 
-def _overlap(a, b) -> bool:
-    return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
+def _isolated_sweep(outer, boxes, size) -> bool:
+    """:func:`_isolated` for many components: only outer boxes less than ``size`` apart in
+    x can meet another's box, so compare those pairs."""
+    order = np.argsort(outer[:, 0], kind="stable")
+    sx = outer[order, 0]
+    reach = np.searchsorted(sx, sx + (size - 1), side="right")
+    counts = reach - np.arange(len(sx)) - 1
+    total = int(counts.sum())
+    if total == 0:
+        return True
+    if total > 4_000_000:  # a crowded frame: the general path
+        return False
+    first = np.repeat(np.arange(len(sx)), counts)
+    second = first + 1 + np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    a, b = order[first], order[second]
+
+    def meets(i, j):  # outer box i meets box j
+        return ((outer[i, 0] <= boxes[j, 2]) & (boxes[j, 0] <= outer[i, 2])
+                & (outer[i, 1] <= boxes[j, 3]) & (boxes[j, 1] <= outer[i, 3]))
+
+    return not (meets(a, b) | meets(b, a)).any()
 
 
 def extract_blobs(
@@ -264,7 +419,8 @@ def extract_blobs(
     h, w = image.shape
     level = min(float(level), float(threshold))
     general = Blobs((h, w), threshold, level, mode, background, image)
-    if mode not in ("neighbours", "above"):
+    # the one-pass path pads with zeros, which must lie at or below the selection level
+    if mode not in ("neighbours", "above") or not level >= 0:
         return general
     if image.dtype == np.uint8:
         low = cv2.threshold(image, level, 1, cv2.THRESH_BINARY)[1]
@@ -277,135 +433,66 @@ def extract_blobs(
     grown[:, :2] = np.maximum(boxes[:, :2] - 1, 0)
     grown[:, 2] = np.minimum(boxes[:, 2] + 1, w - 1)
     grown[:, 3] = np.minimum(boxes[:, 3] + 1, h - 1)
-    extent = grown[:, 2:] - grown[:, :2]
-    size = int(extent.max()) + 1
-    if size > MAX_WINDOW or not _isolated(boxes, grown).all():
+    size = int((grown[:, 2:] - grown[:, :2]).max()) + 1
+    if size > MAX_WINDOW or size > min(h, w):
         return general
-    windows = _cut_windows(image, grown, size, threshold, level, mode, background)
-    if windows is None:
+    # squares around the grown boxes, moved inside the image; where a square would reach
+    # another component, the cells outside the grown box are zeroed instead
+    ox = np.clip(grown[:, 0] - (size - 1 - grown[:, 2] + grown[:, 0]) // 2, 0, w - size)
+    oy = np.clip(grown[:, 1] - (size - 1 - grown[:, 3] + grown[:, 1]) // 2, 0, h - size)
+    squares = np.column_stack([ox, oy, ox + (size - 1), oy + (size - 1)])
+    masked = not _isolated(squares, grown, size)
+    if masked and not _isolated(grown, grown, size):
         return general
-    return Blobs((h, w), threshold, level, mode, background, image, windows=[windows])
+    edge = (boxes[:, 0] == 0) | (boxes[:, 1] == 0) | (boxes[:, 2] == w - 1) | (
+        boxes[:, 3] == h - 1)
+    stack = _cut(image, ox, oy, size, grown if masked else None, edge, float(threshold),
+                 level, mode, background)
+    if stack is None:
+        return general
+    return Blobs((h, w), threshold, level, mode, background, image, stack=stack)
 
 
-def _cut_windows(image, grown, size, threshold, level, mode, background):
-    """One window per isolated component; None where a component is not a single blob."""
+def _cut(image, ox, oy, size, grown, edge, threshold, level, mode, background):
+    """The :class:`_Stack` of the squares (zero outside ``grown`` unless it is None); None
+    where a component is not a single blob."""
     h, w = image.shape
-    ar = np.arange(size)
-    ext = grown[:, 2:] - grown[:, :2]
-    inbox = (ar[None, :, None] <= ext[:, 1, None, None]) & (ar[None, None, :] <= ext[:, 0, None, None])
-    ys = np.minimum(grown[:, 1, None] + ar, h - 1)
-    xs = np.minimum(grown[:, 0, None] + ar, w - 1)
-    values = image.ravel().take((ys * w)[:, :, None] + xs[:, None, :])
-    low = (values > level) & inbox
-    comp = (values > threshold) & inbox
-    # a component is one blob when its comparator runs chain down the rows, one run per row
-    rows = comp.any(axis=2)
-    lit = rows.any(axis=1)
-    n_lit = np.count_nonzero(lit)
+    k = len(ox)
+    rows = np.minimum(np.arange(size + 1), size - 1) * w  # the separator row re-reads row S-1
+    index = (oy * w + ox)[:, None, None] + (rows[:, None] + np.arange(size))
+    values = image.ravel().take(index)
+    if grown is None:
+        values[:, size] = 0
+    else:
+        r, c = np.arange(size + 1), np.arange(size)
+        in_rows = (r >= (grown[:, 1] - oy)[:, None]) & (r <= (grown[:, 3] - oy)[:, None])
+        in_cols = (c >= (grown[:, 0] - ox)[:, None]) & (c <= (grown[:, 2] - ox)[:, None])
+        values *= in_rows[:, :, None] & in_cols[:, None, :]
+    comp = values > threshold
+    # blobs are numbered in raster order of their first comparator pixel
+    flat = comp.reshape(k, -1)
+    first = flat.argmax(axis=1)
+    at = np.arange(k)
+    lit = flat[at, first]
+    key = index.reshape(k, -1)[at, first]
+    n_lit = int(np.count_nonzero(lit))
     if n_lit == 0:
         return None
-    if n_lit < len(lit):  # components above the selection level only: not markers
-        values, low, comp, inbox, rows, grown = (
-            a[lit] for a in (values, low, comp, inbox, rows, grown)
-        )
-    if not _single_chain(comp, rows):
+    if n_lit < k:  # components above the selection level only: not markers
+        key = np.where(lit, key, h * w)
+    order = np.argsort(key, kind="stable")[:n_lit]
+    values, index, comp, edge = values[order], index[order], comp[order], edge[order]
+    if level < threshold and not _one_blob_each(comp):
         return None
-    first_row = rows.argmax(axis=1)
-    first_col = comp[np.arange(len(comp)), first_row].argmax(axis=1)
-    # blobs are numbered in raster order of their first pixel, windows kept in blob order
-    order = np.lexsort((grown[:, 0] + first_col, grown[:, 1] + first_row))
-    values, low, comp, inbox = values[order], low[order], comp[order], inbox[order]
-    ring = low.copy()
-    ring[:, 1:, :] |= low[:, :-1, :]
-    ring[:, :-1, :] |= low[:, 1:, :]
-    rows = ring.copy()
-    ring[:, :, 1:] |= rows[:, :, :-1]
-    ring[:, :, :-1] |= rows[:, :, 1:]
-    ring &= inbox
-    selected = ring if mode == "neighbours" else low
-    n = len(order)
-    plateau = (values * selected).reshape(n, -1).max(axis=1).astype(np.float64)
-    if background is not None:
-        bg = np.full(n, float(background))
-    else:
-        bg = _ring_background(values, ring & ~low, level)
-    origin = np.column_stack([grown[order, 0], grown[order, 1]])
-    return BlobWindows(np.arange(n), values, selected, low & selected, comp, origin, bg, plateau)
+    return _Stack(values, index, comp, edge, w, threshold, level, mode, background)
 
 
-def _single_chain(comp, rows) -> bool:
-    """True when every window's comparator pixels form one run per row on consecutive rows,
-    each run touching the next (so they are one 8-connected blob). Every window must have
-    at least one comparator pixel."""
-    starts = comp.copy()
-    starts[:, :, 1:] &= ~comp[:, :, :-1]
-    row_starts = rows.copy()
-    row_starts[:, 1:] &= ~rows[:, :-1]
-    # as many runs as lit rows, and as many row blocks as windows
-    if np.count_nonzero(starts) != np.count_nonzero(rows) or np.count_nonzero(
-        row_starts
-    ) != len(comp):
-        return False
-    wide = comp.copy()
-    wide[:, :, 1:] |= comp[:, :, :-1]
-    wide[:, :, :-1] |= comp[:, :, 1:]
-    apart = (rows[:, 1:] & rows[:, :-1]) & ~(comp[:, 1:] & wide[:, :-1]).any(axis=2)
-    return np.count_nonzero(apart) == 0
-
-
-def _ring_background(values, ring, level):
-    """Per-window background from the ring pixels (see :func:`core.selection.ring_background`)."""
-    n = len(values)
-    v = values.reshape(n, -1).astype(np.float64)
-    r = ring.reshape(n, -1).astype(np.float64)
-    ones = np.ones(v.shape[1])
-    count = r @ ones
-    first = np.einsum("ij,ij->i", v, r) / np.maximum(count, 1)
-    r2 = r * (v <= (first + 0.25 * (level - first))[:, None])
-    count2 = r2 @ ones
-    return np.where(count2 > 0, np.einsum("ij,ij->i", v, r2) / np.maximum(count2, 1), first)
-
-
-def _segments_from_windows(windows: list[BlobWindows], shape) -> Segments:
-    ys, x1s, x2s, blobs = [], [], [], []
-    for win in windows:
-        edges = np.diff(win.comparator.view(np.int8), axis=2, prepend=np.int8(0),
-                        append=np.int8(0))
-        k, r, c = np.nonzero(edges == 1)
-        ec = np.nonzero(edges == -1)[2] - 1
-        ys.append(win.origin[k, 1] + r)
-        x1s.append(win.origin[k, 0] + c)
-        x2s.append(win.origin[k, 0] + ec)
-        blobs.append(win.blob[k])
-    y, x1, x2, blob = (np.concatenate(a) for a in (ys, x1s, x2s, blobs))
-    order = np.lexsort((x1, y))
-    n = int(sum(len(w.blob) for w in windows))
-    return Segments(y[order].astype(np.int32), x2[order].astype(np.int32),
-                    (x2 - x1 + 1)[order].astype(np.int32), blob[order].astype(np.int32), n,
-                    tuple(shape))
-
-
-def _pixels_from_windows(windows: list[BlobWindows], n_blobs, mode, level) -> BlobPixels:
-    parts = []
-    bg = np.zeros(n_blobs)
-    plateau = np.zeros(n_blobs)
-    for win in windows:
-        s2 = win.size * win.size
-        flat = np.flatnonzero(win.selected)
-        k = flat // s2
-        rc = flat - k * s2
-        r = rc // win.size
-        parts.append((win.blob[k], win.origin[k, 1] + r, win.origin[k, 0] + rc - r * win.size,
-                      win.values.ravel()[flat].astype(np.float64), win.above.ravel()[flat]))
-        bg[win.blob] = win.background
-        plateau[win.blob] = win.plateau
-    blob, y, x, value, above = (np.concatenate(a) for a in zip(*parts, strict=True))
-    if len(windows) > 1 or np.any(blob[1:] < blob[:-1]):
-        order = np.lexsort((x, y, blob))
-        blob, y, x, value, above = blob[order], y[order], x[order], value[order], above[order]
-    ptr = np.searchsorted(blob, np.arange(n_blobs + 1))
-    return BlobPixels(y, x, value, blob, ptr, above, bg, plateau,
-                      np.zeros(n_blobs, dtype=bool), mode, level)
+def _one_blob_each(comp) -> bool:
+    """True when every window's comparator pixels are one 8-connected blob (each window
+    has some; the separator rows keep windows apart)."""
+    mosaic = comp.reshape(-1, comp.shape[2]).view(np.uint8)
+    n_labels = cv2.connectedComponentsWithAlgorithm(mosaic, 8, cv2.CV_32S, cv2.CCL_SPAGHETTI)[0]
+    return n_labels - 1 == len(comp)
 
 
 def _windows_from_pixels(pixels: BlobPixels, segments: Segments) -> list[BlobWindows]:

@@ -38,7 +38,7 @@ def _same(a, b):
 def test_fast_path_equals_general_path(seed, mode):
     img = _scene(seed)
     fast = extract_blobs(img, threshold=110, level=35, mode=mode)
-    assert fast._windows is not None, "the scene should take the one-pass path"
+    assert fast.one_pass, "the scene should take the one-pass path"
     _same(fast, find_blobs_general(img, threshold=110, level=35, mode=mode))
 
 
@@ -46,14 +46,14 @@ def test_uint16_and_float_images_take_the_fast_path():
     img8 = _scene(1)
     for img, t, lv in ((img8.astype(np.uint16) * 16, 1760, 560), (img8 / 255.0, 110 / 255, 35 / 255)):
         fast = extract_blobs(img, threshold=t, level=lv)
-        assert fast._windows is not None
+        assert fast.one_pass
         _same(fast, find_blobs_general(img, threshold=t, level=lv))
 
 
 def test_touching_markers_fall_back_and_stay_correct():
     img = render_disks((60, 80), [(30.0, 30.0), (39.0, 30.0), (60.0, 20.0)], 4.0, bits=8)
     fast = extract_blobs(img, threshold=102, level=10)
-    assert fast._windows is None  # two comparator blobs in one low-level component
+    assert not fast.one_pass  # two comparator blobs in one low-level component
     assert fast.n_blobs == 3
     _same(fast, find_blobs_general(img, threshold=102, level=10))
 
