@@ -17,6 +17,7 @@ from .errors import (
     ReconstructionError,
 )
 from .formats.calibration_toml import load_calibration, save_calibration
+from .reconstruct import Points3D, reconstruct_frame
 
 __version__ = "0.1.0"
 
@@ -35,4 +36,6 @@ __all__ = [
     "ReconstructionError",
     "load_calibration",
     "save_calibration",
+    "Points3D",
+    "reconstruct_frame",
 ]

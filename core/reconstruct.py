@@ -134,6 +134,7 @@ def forward_intersection(prepared, uv: np.ndarray, mask: np.ndarray, *, rays=Non
     rays : (M, C, 3), optional
         Their unit world directions (computed from ``uv`` if not given).
     iterations : int
+        Gauss–Newton steps (0: the linear point, with its residuals and covariance).
     gate_px : float, optional
     sigma_px : float, optional
         Centre noise per axis for the covariance; default the residual's estimate
@@ -167,7 +168,8 @@ def forward_intersection(prepared, uv: np.ndarray, mask: np.ndarray, *, rays=Non
     obs = np.where(mask[..., None], uv, 0.0)
     for rounds in range(3):
         for _ in range(max(int(iterations), 1)):
-            X, mask, r, N_inv = _gauss_newton_step(prepared, X, obs, mask)
+            X, mask, r, N_inv = _gauss_newton_step(prepared, X, obs, mask,
+                                                   apply=iterations > 0)
         d2 = np.sum(r * r, axis=-1)  # linearised residual after the step (exact to O(δ²))
         if gate_px is None or rounds == 2:
             break
@@ -211,8 +213,10 @@ def _inverse_sym3(N: np.ndarray):
     return inv
 
 
-def _gauss_newton_step(prepared, X, obs, mask):
+def _gauss_newton_step(prepared, X, obs, mask, apply=True):
     """One vectorised Gauss–Newton step; rays behind their camera are dropped.
+
+    With ``apply=False`` the point stays (residuals and ``(JᵀJ)⁻¹`` at ``X``).
 
     Returns the new points, the mask, the linearised residuals ``r − J δ`` ``(M, C, 2)``
     and ``(JᵀJ)⁻¹`` ``(M, 3, 3)``.
@@ -227,7 +231,7 @@ def _gauss_newton_step(prepared, X, obs, mask):
     N_inv = _inverse_sym3(Jt @ Jf)
     delta = (N_inv @ (Jt @ r.reshape(M, 2 * C, 1)))[..., 0]
     ok = (mask.sum(axis=1) >= 2) & np.isfinite(delta).all(axis=1)
-    delta[~ok] = 0.0
+    delta[~ok | (not apply)] = 0.0
     r = r - (Jm @ delta[:, None, :, None])[..., 0]
     return X + delta, mask, r, N_inv
 

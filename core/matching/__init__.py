@@ -223,7 +223,7 @@ def prepare_cameras(cameras) -> PreparedCameras:
         if i not in covered and j not in covered:
             covered |= {int(i), int(j)}
             primary.append(p)
-    for c in set(range(C)) - covered:  # an odd camera out joins its best partner
+    for c in sorted(set(range(C)) - covered) if C > 1 else ():  # the odd one out: best partner
         mine = np.flatnonzero((pairs == c).any(axis=1))
         primary.append(mine[np.argmax(sin_axes[mine])])
     return PreparedCameras(
