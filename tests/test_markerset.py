@@ -207,3 +207,21 @@ def test_missing_file_and_missing_positions(tmp_path, figure):
     with pytest.raises(InputError, match="without a nominal position cannot be placed: D"):
         markers_world(ms, figure, figure.rest[None])
     assert DEFAULT_MARKERSET.is_file()
+
+
+def test_markers_stay_apart_and_outside_the_body_while_walking(figure, markerset):
+    """Over the walk no two markers come closer than 4 cm (separate blobs in the images) and
+    no marker enters any segment's occluding body (issue 7's black mesh)."""
+    motion = walk(figure, frames=300, rate=50.0)
+    x = markers_world(markerset, figure, motion.transforms)
+    d = np.linalg.norm(x[:, :, None] - x[:, None], axis=3)
+    d[:, np.arange(len(markerset)), np.arange(len(markerset))] = np.inf
+    assert d.min() > 0.04
+    for k, s in enumerate(figure.segments):
+        head = motion.transforms[:, k, :3, 3]
+        axis = motion.transforms[:, k, :3, 1] * s.length
+        u = np.einsum("fmi,fi->fm", x - head[:, None], axis) / (axis * axis).sum(1)[:, None]
+        u = np.clip(u, 0.0, 1.0)
+        radius = s.radius[0] + u * (s.radius[1] - s.radius[0])
+        gap = np.linalg.norm(x - head[:, None] - u[..., None] * axis[:, None], axis=2) - radius
+        assert gap.min() > 0.0, f"a marker enters the body of {s.name}"
