@@ -93,6 +93,7 @@ def _points_problem(seed=3, n_frames=150, sigma=0.05, outliers=0):
     # a rod with two markers 0.5 m apart fixes the scale
     Y = rng.uniform(-1, 1, (40, 3)) * (1, 1, 0.5) + (0, 0, 1)
     d = rng.normal(size=(40, 3))
+    d[:3] = [[-1, 0.05, 0.02], [-1, 0, 0.08], [1, 0.03, 0]]  # near the x axis, both ways
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     rod = np.stack([Y, Y + 0.5 * d], axis=1)
     robs = observe(rig, rod, sigma_px=sigma, seed=seed + 2)
@@ -107,6 +108,7 @@ def _solve_points(rig, X, obs, rod, robs, **kw):
     b.observe_points(pts, obs.camera, obs.frame, obs.xy, frame=obs.frame, marker=obs.marker)
     # initial rod poses: the true direction within ~6°, the position within 1 cm
     d = rod[:, 1] - rod[:, 0] + rng.normal(0, 0.05, (len(rod), 3))
+    d[:3] = [[-0.5, 0, 0], [-0.5, 0.01, 0], [0.5, 0, 0]]  # also along ∓x exactly
     rv0 = [cv2.Rodrigues(_align_x(v))[0].ravel() for v in d]
     r = b.add_rigid([[0, 0, 0], [0.5, 0, 0]], rv0, rod[:, 0] + rng.normal(0, 0.01, (len(rod), 3)))
     b.observe_rigid(r, robs.camera, robs.frame, robs.marker, robs.xy, frame=robs.frame)

@@ -205,6 +205,7 @@ class Bundle:
         self._poses: list[np.ndarray] = []
         self._poses_fixed: list[np.ndarray] = []
         self._axis_only: list[bool] = []
+        self._flip: list[np.ndarray] = []
         self._obs: list[dict] = []
 
     # --- structure ----------------------------------------------------------------------
@@ -231,10 +232,16 @@ class Bundle:
         if len(rvecs) != len(tvecs):
             raise InputError(f"rvecs {rvecs.shape} and tvecs {tvecs.shape} must have equal length")
         axis_only = bool(np.all(np.abs(local[:, 1:]) < 1e-12))
+        flip = np.zeros(len(rvecs), bool)
         if axis_only:
-            # a rod: rotation about its own axis is not observable; keep only ω_y, ω_z
-            Rm = rodrigues_batch(rvecs)
-            rvecs = np.array([_axis_rvec(R[:, 0]) for R in Rm]).reshape(-1, 3)
+            # a rod: rotation about its own axis is not observable; keep only ω_y, ω_z. Poses
+            # pointing along −x use the mirrored axis (ω_y, ω_z) = 0 is then +x again, far
+            # from the parametrisation's singularity at a half turn
+            d = rodrigues_batch(rvecs)[:, :, 0]
+            flip = d[:, 0] < 0
+            d[flip] *= -1
+            rvecs = np.array([_axis_rvec(v) for v in d]).reshape(-1, 3)
+        self._flip.append(flip)
         self._local.append(local)
         self._poses.append(np.hstack([rvecs, tvecs]))
         self._poses_fixed.append(np.broadcast_to(np.asarray(fixed, bool), (len(rvecs),)).copy())
@@ -455,6 +462,7 @@ class _Layout:
             poses.append(P)
             locs.append(local)
             pidx.append(idx)
+        self.pose_sign = np.where(np.concatenate(b._flip), -1.0, 1.0) if poses else np.ones(0)
         self.pose_full = np.vstack(poses) if poses else np.zeros((0, 6))
         self.pose_idx = np.vstack(pidx) if pidx else np.zeros((0, 6), np.int64)
         self.local_all = np.vstack(locs) if locs else np.zeros((0, 3))
@@ -521,7 +529,7 @@ class _Layout:
         X[~rigid] = pts[gi[~rigid]]
         if np.any(rigid):
             Rp = rodrigues_batch(poses[:, :3])[gp[rigid]]
-            loc = self.local_all[gi[rigid]]
+            loc = self.local_all[gi[rigid]] * self.pose_sign[gp[rigid]][:, None]
             X[rigid] = _rot(Rp, loc) + poses[gp[rigid], 3:]
         Rc = rodrigues_batch(cams[:, 9:12])[cam]
         Xc = _rot(Rc, X) + cams[cam, 12:15]
@@ -603,5 +611,10 @@ class _Layout:
         out_poses = []
         for i, o in enumerate(self.pose_off):
             end = self.pose_off[i + 1] if i + 1 < len(self.pose_off) else len(poses)
-            out_poses.append((poses[o:end, :3].copy(), poses[o:end, 3:].copy()))
+            rv = poses[o:end, :3].copy()
+            flipped = self.pose_sign[o:end] < 0
+            if np.any(flipped):  # back to the caller's axis: R = R' Rz(π)
+                R = rodrigues_batch(rv[flipped]) @ np.diag([-1.0, -1.0, 1.0])
+                rv[flipped] = [matrix_to_rodrigues(Ri) for Ri in R]
+            out_poses.append((rv, poses[o:end, 3:].copy()))
         return cameras, points, out_poses
