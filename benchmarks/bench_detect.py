@@ -124,8 +124,23 @@ def main(methods=None, repeat=REPEAT) -> list[dict]:
             dict(stage="detect", figure=f"{m} RMS error", value=rms, baseline=base_rms,
                  ratio=rms / base_rms, unit=f"px (baseline: opencv; {missed} missed)"),
         ]
+    rows += _selection_rows(frame)
     rows += _packing_rows(detect_markers(frame, threshold=THRESHOLD, method="interpolated"),
                           min(timing[m] for m in methods), repeat)
+    return rows
+
+
+def _selection_rows(frame):
+    """Bytes per frame the camera sends under each data-selector mode (paper section 3),
+    beside the 1-bit segments alone."""
+    segments_only = detect_markers(frame, threshold=THRESHOLD, method="centroid").bytes_per_frame
+    rows = [dict(stage="select", figure="1-bit segments (Y, X2, dX)", value=segments_only,
+                 baseline=None, ratio=None, unit="bytes/frame")]
+    for mode in ("above", "neighbours", "boundary"):
+        grey = detect_markers(frame, threshold=THRESHOLD, method="weighted", selection=mode)
+        rows.append(dict(stage="select", figure=f"grey values, {mode}", value=grey.bytes_per_frame,
+                         baseline=segments_only, ratio=grey.bytes_per_frame / segments_only,
+                         unit="bytes/frame (baseline: 1-bit segments)"))
     return rows
 
 
