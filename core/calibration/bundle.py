@@ -54,6 +54,7 @@ from scipy.sparse import coo_matrix
 from ..camera import Camera, distort_normalized, matrix_to_rodrigues, rodrigues_to_matrix
 from ..errors import CalibrationError, InputError
 from . import solver as _solver
+from .rotations import axis_rvec, drot, rodrigues_batch, rot
 from .solver import levenberg_marquardt
 
 __all__ = [
@@ -79,23 +80,6 @@ GROUPS: dict[str, tuple[int, ...]] = {
 }
 INTRINSIC_GROUPS = ("focal", "aspect", "principal_point", "k1", "k2", "tangential", "k3")
 N_CAM = 15
-
-
-def rodrigues_batch(r: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``(N, 3, 3)`` of Rodrigues vectors ``(N, 3)``.
-
-    ``R = I + A [r]× + B [r]ײ`` with ``A = sin θ / θ``, ``B = (1 − cos θ) / θ²``,
-    ``θ = ‖r‖`` (Taylor series below θ = 1e-4, so it is smooth for finite differences).
-    """
-    r = np.asarray(r, dtype=np.float64).reshape(-1, 3)
-    th2 = np.einsum("ij,ij->i", r, r)
-    th = np.sqrt(th2)
-    small = th < 1e-4
-    with np.errstate(invalid="ignore", divide="ignore"):
-        A = np.where(small, 1.0 - th2 / 6.0, np.sin(th) / np.where(small, 1.0, th))
-        B = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / np.where(small, 1.0, th2))
-    Kx = _skew(r)
-    return np.eye(3) + A[:, None, None] * Kx + B[:, None, None] * (Kx @ Kx)
 
 
 def camera_params(cam: Camera) -> np.ndarray:
@@ -240,7 +224,7 @@ class Bundle:
             d = rodrigues_batch(rvecs)[:, :, 0]
             flip = d[:, 0] < 0
             d[flip] *= -1
-            rvecs = np.array([_axis_rvec(v) for v in d]).reshape(-1, 3)
+            rvecs = np.array([axis_rvec(v) for v in d]).reshape(-1, 3)
         self._flip.append(flip)
         self._local.append(local)
         self._poses.append(np.hstack([rvecs, tvecs]))
@@ -352,46 +336,6 @@ class Bundle:
         ]
         return BundleResult(cams, pts, poses, res, inlier, lay.camera, lay.frame, lay.marker,
                             lay.xy, rejected, rounds, nfev, sigma, str(msg))
-
-
-def _rot(R: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """``R_n X_n`` for stacks ``(n, 3, 3)`` and ``(n, 3)``."""
-    return np.einsum("nij,nj->ni", R, X)
-
-
-def _drot(R: np.ndarray, X: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """``∂(R(ω) X)/∂ω = −R [X]× J_r(ω)`` ``(n, 3, 3)``, ``J_r`` the right Jacobian of SO(3).
-
-    ``J_r(ω) = I − B [ω]× + C [ω]ײ``, ``B = (1 − cos θ)/θ²``, ``C = (θ − sin θ)/θ³``.
-    """
-    th2 = np.einsum("ij,ij->i", w, w)
-    th = np.sqrt(th2)
-    small = th < 1e-4
-    with np.errstate(invalid="ignore", divide="ignore"):
-        B = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / np.where(small, 1.0, th2))
-        C = np.where(small, 1.0 / 6.0 - th2 / 120.0,
-                     (th - np.sin(th)) / np.where(small, 1.0, th2 * th))
-    W = _skew(w)
-    Jr = np.eye(3) - B[:, None, None] * W + C[:, None, None] * (W @ W)
-    return -R @ _skew(X) @ Jr
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    S = np.zeros((len(v), 3, 3))
-    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
-    return S
-
-
-def _axis_rvec(d: np.ndarray) -> np.ndarray:
-    """Rotation vector with zero x component that turns the x axis into unit ``d``."""
-    x = np.array([1.0, 0.0, 0.0])
-    axis = np.cross(x, d)
-    s = np.linalg.norm(axis)
-    ang = np.arctan2(s, float(d @ x))
-    if s < 1e-15:
-        return np.zeros(3) if d[0] > 0 else np.array([0.0, 0.0, np.pi])
-    return axis / s * ang
 
 
 def _labels(values, n) -> np.ndarray:
@@ -530,9 +474,9 @@ class _Layout:
         if np.any(rigid):
             Rp = rodrigues_batch(poses[:, :3])[gp[rigid]]
             loc = self.local_all[gi[rigid]] * self.pose_sign[gp[rigid]][:, None]
-            X[rigid] = _rot(Rp, loc) + poses[gp[rigid], 3:]
+            X[rigid] = rot(Rp, loc) + poses[gp[rigid], 3:]
         Rc = rodrigues_batch(cams[:, 9:12])[cam]
-        Xc = _rot(Rc, X) + cams[cam, 12:15]
+        Xc = rot(Rc, X) + cams[cam, 12:15]
         z = Xc[:, 2]
         zs = np.where(np.abs(z) < 1e-12, 1e-12, z)
         xn, yn = Xc[:, 0] / zs, Xc[:, 1] / zs
@@ -571,13 +515,13 @@ class _Layout:
             np.column_stack([r2 + 2 * xn * xn, 2 * xn * yn]),
             np.column_stack([xn * r4 * r2, yn * r4 * r2])], axis=2)  # (n, 2, 5)
         vals[:, :, 4:9] = A @ dist_d
-        vals[:, :, 9:12] = dXc @ _drot(Rc, X, cams[cam, 9:12])
+        vals[:, :, 9:12] = dXc @ drot(Rc, X, cams[cam, 9:12])
         vals[:, :, 12:15] = dXc
         dX = dXc @ Rc  # d(u, v) / d X (world)
         vals[~rigid, :, N_CAM:N_CAM + 3] = dX[~rigid]
         if np.any(rigid):
             dXr = dX[rigid]
-            vals[rigid, :, N_CAM:N_CAM + 3] = dXr @ _drot(Rp, loc, poses[gp[rigid], :3])
+            vals[rigid, :, N_CAM:N_CAM + 3] = dXr @ drot(Rp, loc, poses[gp[rigid], :3])
             vals[rigid, :, N_CAM + 3:] = dXr
         vals[behind] = 0.0
         cols = self._columns(mask)
