@@ -69,7 +69,7 @@ def test_plate_from_unidentified_blobs(files, capsys):
     _close(cal, truth)
     md = cal.metadata
     for key in ("reprojection_rms_px", "observations", "coverage", "length_rms_mm",
-                "length_bias_mm", "one_in", "method", "rejected"):
+                "length_bias_mm", "one_in", "method", "rejected", "rejected_observations"):
         assert key in md
     assert md["method"] == "plate" and md["units"] == "m"
 

@@ -10,7 +10,8 @@
   ``N = mean_c(h_c · d_c / f_y,c) / length_rms`` with ``d_c`` the distance of camera
   ``c`` to the volume centre (so the numerator is the vertical field of view at that
   distance, averaged over the cameras);
-- ``method``, ``rejected`` (count; the list is in the summary) and ``warnings``.
+- ``method``, ``rejected`` (count), ``rejected_observations`` (camera, frame, marker,
+  residual_px of the first :data:`MAX_LISTED`) and ``warnings``.
 
 Per-camera figures are dicts keyed by camera name (TOML tables).
 """
@@ -20,6 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import CameraSet
+
+MAX_LISTED = 1000  # rejected observations listed in the metadata (all are counted)
 
 __all__ = [
     "reprojection_rms",
@@ -157,6 +160,8 @@ def quality_metadata(cameras, result, *, method: str, length_err_m=None, center=
         "observations": {n: int(k) for n, k in zip(names, counts, strict=True)},
         "coverage": {n: float(v) for n, v in zip(names, cov, strict=True)},
         "rejected": len(result.rejected),
+        "rejected_observations": [dict(r, frame=_plain(r["frame"]), marker=_plain(r["marker"]))
+                                  for r in result.rejected[:MAX_LISTED]],
     }
     if length_err_m is not None and len(length_err_m):
         e = np.asarray(length_err_m, float)
@@ -167,6 +172,13 @@ def quality_metadata(cameras, result, *, method: str, length_err_m=None, center=
             md["one_in"] = one_in(cameras, center, rms_m)
     md["warnings"] = quality_warnings(md, max_rms_px=max_rms_px, min_coverage=min_coverage)
     return md
+
+
+def _plain(v):
+    """A TOML-storable label (int, float or str)."""
+    if isinstance(v, (int, float, str)):
+        return v
+    return v.item() if hasattr(v, "item") else str(v)
 
 
 def quality_warnings(md: dict, *, max_rms_px: float = 0.5, min_coverage: float = 0.3) -> list:

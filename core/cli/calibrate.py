@@ -164,11 +164,13 @@ def _free(args, default):
     return tuple(g.strip() for g in args.free.split(",")) if args.free else default
 
 
-def _named(rejected, names):
-    """Rejected observations with marker names instead of indices (when there are names)."""
+def _named(cs, rejected, names):
+    """The calibration and its rejected observations with marker names instead of indices."""
     if names is None:
-        return rejected
-    return [dict(r, marker=names[r["marker"]]) for r in rejected]
+        return cs, rejected
+    rejected = [dict(r, marker=names[r["marker"]]) for r in rejected]
+    listed = [dict(r, marker=names[r["marker"]]) for r in cs.metadata["rejected_observations"]]
+    return cs.replace(rejected_observations=listed), rejected
 
 
 def _finite(obs: Observations2D) -> Observations2D:
@@ -191,7 +193,7 @@ def calibrate_dlt_cmd(args, obs):
                             modified=not args.classical, refine=_free(args, DEFAULT_REFINE),
                             loss=args.loss, f_scale=args.f_scale,
                             reject_k=args.reject_k or None)
-    return cs, _named(res.rejected, names)
+    return _named(cs, res.rejected, names)
 
 
 def calibrate_plate_cmd(args, obs):
@@ -230,7 +232,7 @@ def calibrate_plate_cmd(args, obs):
                              reject_k=args.reject_k or None)
     for s in pr.skipped:
         print(f"skipped: camera {s['camera']} pose {s['pose']}: {s['reason']}")
-    return cs, _named(pr.bundle.rejected, names if args.object else None)
+    return _named(cs, pr.bundle.rejected, names if args.object else None)
 
 
 METHODS = {
