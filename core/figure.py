@@ -418,29 +418,39 @@ def static_pose(figure: Figure, *, frames: int = 1, rate: float = 100.0) -> Moti
 
 # Sagittal joint angles (degrees) of normal walking at key fractions of the gait cycle
 # (0 = heel strike), after Winter (2009): thigh flexion from the vertical, knee flexion,
-# ankle dorsiflexion and toe (MTP) extension. Interpolated by periodic cubic splines (C2).
+# and ankle dorsiflexion. Interpolated by periodic cubic splines (C2).
 # fmt: off
 _GAIT_KEYS = {  # name: (cycle fractions, degrees)
     "hip": ((0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.87, 0.95),
-            (22, 20, 12, 3, -6, -12, -13, -9, -1, 8, 17, 23, 25, 23)),
-    "knee": ((0.0, 0.06, 0.15, 0.25, 0.35, 0.42, 0.5, 0.6, 0.66, 0.71, 0.8, 0.85, 0.9, 0.95),
-             (4, 10, 16, 11, 6, 5, 12, 38, 56, 62, 54, 40, 20, 7)),
+            (22, 18, 9, -1, -10, -14, -14, -9, -1, 8, 17, 23, 25, 23)),
+    "knee": ((0.0, 0.06, 0.15, 0.25, 0.35, 0.42, 0.5, 0.55, 0.6, 0.66, 0.71, 0.8, 0.85, 0.9,
+              0.95),
+             (4, 10, 16, 11, 6, 5, 16, 26, 38, 56, 62, 54, 40, 20, 7)),
     "ankle": ((0.0, 0.06, 0.12, 0.25, 0.4, 0.48, 0.55, 0.62, 0.67, 0.72, 0.78, 0.85, 0.92, 0.97),
-              (0, -6, -1, 5, 9, 6, -5, -17, -10, 0, 6, 7, 4, 1)),
-    "toe": ((0.0, 0.3, 0.45, 0.55, 0.62, 0.7, 0.8), (0, 0, 8, 25, 20, 5, 0)),
+              (0, -6, -1, 5, 10, 10, 4, -12, -8, 0, 6, 7, 4, 1)),
 }
 # fmt: on
 
 
 def _leg_angles(phase, scale):
-    """Hip (thigh), knee, ankle and toe angles in radians at gait-cycle fractions ``phase``."""
+    """Hip (thigh), knee, ankle and toe angles in radians at gait-cycle fractions ``phase``.
+
+    The toe (MTP) extension keeps the toes flat on the floor from heel rise to toe-off: it
+    follows the foot's pitch ``knee - hip - ankle`` (a smooth max with 0), faded in over
+    0.30-0.38 of the cycle and out over 0.60-0.70, so the foot rolls over the ball.
+    """
     out = []
-    for name in ("hip", "knee", "ankle", "toe"):
+    for name in ("hip", "knee", "ankle"):
         fractions, degrees = _GAIT_KEYS[name]
         x = np.append(fractions, 1.0)
         y = np.append(degrees, degrees[0]).astype(np.float64)
         out.append(np.radians(scale * CubicSpline(x, y, bc_type="periodic")(phase)))
-    return out
+    hip, knee, ankle = out
+    pitch = knee - hip - ankle
+    sharp = 1.0 / np.radians(4.0)
+    heel_up = np.logaddexp(0.0, sharp * pitch) / sharp
+    window = _smoothstep5((phase - 0.30) / 0.08)[0] * (1 - _smoothstep5((phase - 0.60) / 0.1)[0])
+    return hip, knee, ankle, window * heel_up
 
 
 def _smoothstep5(u):
@@ -519,19 +529,22 @@ def walk(
 ) -> Motion:
     """A procedural walk with a turn: deterministic, smooth (C2) and with the feet planted.
 
-    Joint angles follow typical normal gait (see :func:`_leg_angles`): hip ±25°, knee 0–60°
-    with the swing peak, ankle dorsi/plantar flexion, toe extension at push-off, pelvis
-    rotation (±5°), list (±4°) and tilt, trunk counter-rotation, arm swing opposite the legs
-    with elbow flexion, and a level head. The walk starts in mid-stride.
+    Joint angles follow typical normal gait (see :data:`_GAIT_KEYS`, :func:`_leg_angles`):
+    thigh +25° to -14° from the vertical, knee 4–62° with the swing peak, ankle dorsi- and
+    plantar flexion, toes kept flat while the heel rises, pelvis rotation (±5°), list (±4°)
+    and tilt, trunk counter-rotation, arm swing (±16°) opposite the legs with elbow flexion
+    (20–32°), and a level head. The walk starts in mid-stride at about 1.2 m/s.
 
-    Progression is not imposed: the figure is posed in a heading frame, its height is set
-    so that the soft minimum (τ = 2 mm) of the sole contact points is the floor (so no contact
-    point is ever below z = 0, the lowest at most 4 mm above), and its horizontal velocity is
-    the negative of the contacts' velocities weighted by a softmax of their heights
-    (τ = 1 cm), which keeps the supporting contact nearly still. The heading (+ = a left turn,
-    about +Z) changes by ``turn`` degrees with a C2 quintic ramp between ``turn_start`` and
-    ``turn_end`` (fractions of the take). Everything is computed on a grid of at least
-    400 Hz and sampled at ``rate``.
+    Progression is not imposed. The figure is posed in a heading frame; its height is set so
+    that a soft minimum (τ = 2 mm) of the sole contact points (heels, balls, toe tips) is the
+    floor, and its horizontal velocity is minus the contacts' velocities weighted by a
+    softmax of their heights (τ = 3 mm), which holds the supporting contact still. Both are
+    smoothed by a 20 ms Gaussian (soft landings), so contacts may dip up to ~1 mm below the
+    floor and the support creeps by a few cm/s (median; more at heel strike and in the turn).
+    The heading (+ = a left turn, about +Z) changes by ``turn`` degrees on a C2 quintic ramp
+    between ``turn_start`` and ``turn_end`` (fractions of the take). Everything is computed
+    on a grid of at least 400 Hz and sampled at ``rate``, so a take at twice the rate holds
+    the same poses at the common times.
 
     Parameters
     ----------

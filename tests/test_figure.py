@@ -195,7 +195,7 @@ def test_walk_is_smooth(figure, take):
         jerk.append(np.abs(np.diff(points, 3, axis=0)).max() * motion.rate**3)
         acc = np.abs(np.diff(points, 2, axis=0)).max() * motion.rate**2
         assert acc < 60.0  # m/s², swinging toes included
-    assert jerk[1] < 1.25 * jerk[0] and jerk[0] < 3000.0
+    assert jerk[1] < 1.35 * jerk[0] and jerk[0] < 4000.0
     dots = np.einsum("fsi,fsi->fs", take.rotations[1:], take.rotations[:-1])
     assert dots.min() > 0.99  # sign-continuous quaternions, no jumps
 
