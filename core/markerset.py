@@ -118,6 +118,26 @@ class MarkerSet:
         p = self.positions[self.markers_of(segment)]
         return np.linalg.norm(p[:, None] - p[None], axis=2)
 
+    def rigid_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every pair of markers on one segment and its nominal distance.
+
+        Returns
+        -------
+        pairs : (P, 2) int
+            Marker indices ``i < j`` on the same segment, segment by segment.
+        distances : (P,) float64
+            Their constant distances (metres).
+        """
+        pairs = [
+            (i, j)
+            for seg in self.segments
+            for a, i in enumerate(self.markers_of(seg))
+            for j in self.markers_of(seg)[a + 1 :]
+        ]
+        pairs = np.array(pairs, dtype=int).reshape(-1, 2)
+        p = self.positions
+        return pairs, np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
+
 
 def _fail(path, message):
     raise FileFormatError(f"{path}: {message}")

@@ -84,6 +84,13 @@ def test_markers_are_rigid_on_their_segments_over_the_walk(markerset, trajectori
         d = np.linalg.norm(trajectories[:, idx, None] - trajectories[:, None, idx], axis=3)
         np.testing.assert_allclose(d, np.broadcast_to(markerset.rigid_distances(seg), d.shape),
                                    atol=1e-9, rtol=0)  # fmt: skip
+    pairs, nominal = markerset.rigid_pairs()
+    assert len(pairs) == sum(
+        len(markerset.markers_of(s)) * (len(markerset.markers_of(s)) - 1) // 2
+        for s in markerset.segments
+    )
+    d = np.linalg.norm(trajectories[:, pairs[:, 0]] - trajectories[:, pairs[:, 1]], axis=2)
+    np.testing.assert_allclose(d, np.broadcast_to(nominal, d.shape), atol=1e-9, rtol=0)
     # and the markers do move: a walk, not a still frame
     assert np.ptp(trajectories[..., 1], axis=0).min() > 0.5
 
