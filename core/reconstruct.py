@@ -288,20 +288,22 @@ def reconstruct_frame(cameras, points_by_camera, *, matcher: str = "plane", min_
         return Points3D.empty(C, notes + [
             f"only {', '.join(seeing)} saw markers; at least {max(2, min_rays)} cameras "
             "must see a marker to reconstruct it"])
-    rows = match_frame(prepared, frame, matcher, gate_px=gate_px, min_rays=min_rays,
-                       two_pass=two_pass, **options)
+    def refine(fr, rows):
+        mask = rows >= 0
+        safe = np.where(mask, rows, 0)
+        X, residual, mask, cov = forward_intersection(
+            prepared, fr.uv[safe], mask, rays=fr.rays[safe], iterations=iterations,
+            gate_px=gate_px, sigma_px=sigma_px)
+        return np.where(mask, rows, -1), X, residual, cov
+
+    rows, X, residual, cov = match_frame(prepared, frame, matcher, gate_px=gate_px,
+                                         min_rays=min_rays, two_pass=two_pass, refine=refine,
+                                         **options)
     notes = list(dict.fromkeys(frame.notes))  # the matcher may have added some
     if len(rows) == 0:
         return Points3D.empty(C, notes + ["no correspondences were confirmed"])
     mask = rows >= 0
-    safe = np.where(mask, rows, 0)
-    X, residual, mask, cov = forward_intersection(
-        prepared, frame.uv[safe], mask, rays=frame.rays[safe], iterations=iterations,
-        gate_px=gate_px, sigma_px=sigma_px)
     keep = mask.sum(axis=1) >= min_rays
-    if not keep.all():
-        notes.append(f"{np.sum(~keep)} matched markers lost rays in the refinement and "
-                     "were dropped")
     mask = mask[keep]
-    indices = np.where(mask, frame.local[safe[keep]], -1)
+    indices = np.where(mask, frame.local[np.maximum(rows[keep], 0)], -1)
     return Points3D(X[keep], residual[keep], mask, indices, cov[keep], notes)

@@ -479,12 +479,9 @@ def candidates_in_window(key_a: np.ndarray, key_b: np.ndarray, window: float):
 
 def _unique_rows(rows: np.ndarray, frame: FrameObservations):
     """``np.unique(rows, axis=0, return_index=True)``, fast through one integer key."""
-    C = rows.shape[1]
-    base = int(frame.counts().max(initial=0)) + 1
-    if base ** C >= 2**62:
+    key = _row_keys(rows, frame)
+    if key is None:
         return np.unique(rows, axis=0, return_index=True)
-    local = np.where(rows >= 0, rows - frame.offsets[:-1], -1) + 1
-    key = local @ (base ** np.arange(C, dtype=np.int64))
     _, first = np.unique(key, return_index=True)
     return rows[first], first
 
@@ -618,8 +615,25 @@ def _unambiguous(two: np.ndarray, n_points: int) -> np.ndarray:
     return two[(count[pts] == 1).all(axis=1)]
 
 
+def _row_keys(rows: np.ndarray, frame: FrameObservations):
+    """One integer per row (``None`` when the rows cannot be packed into int64)."""
+    C = rows.shape[1]
+    base = int(frame.counts().max(initial=0)) + 1
+    if base ** C >= 2**62:
+        return None
+    local = np.where(rows >= 0, rows - frame.offsets[:-1], -1) + 1
+    return local @ (base ** np.arange(C, dtype=np.int64))
+
+
+def linear_refine(prepared, frame, rows, gate_px):
+    """Default refinement for :func:`resolve`: linear intersection, rays beyond the gate
+    dropped. Returns ``(rows, X, rms, None)``."""
+    rows, X, rms = _settle(prepared, frame, rows, gate_px)
+    return rows, X, rms, None
+
+
 def resolve(prepared: PreparedCameras, frame: FrameObservations, hypotheses: np.ndarray, *,
-            gate_px: float, min_rays: int = 2):
+            gate_px: float, min_rays: int = 2, refine=None):
     """The common stage: confirm, drop disagreeing rays, assign greedily, accept pairs.
 
     Parameters
@@ -632,33 +646,78 @@ def resolve(prepared: PreparedCameras, frame: FrameObservations, hypotheses: np.
         Confirmation and reprojection gate (px).
     min_rays : int
         Minimum rays per point; two-ray points are accepted only where unambiguous.
+    refine : callable, optional
+        ``refine(frame, rows) -> (rows, X, rms, extra)``: intersects hypotheses ``(K, C)``,
+        drops rays beyond the gate (returning the rows without them), gives the points
+        ``(K, 3)`` (NaN: failed), their RMS reprojection error ``(K,)`` and optionally an
+        ``extra`` per-row array (e.g. covariances). Default :func:`linear_refine`;
+        :func:`core.reconstruct.reconstruct_frame` passes the image-space forward
+        intersection, whose result for the accepted rows is then returned as it is.
 
     Returns
     -------
-    (M, C) int64
+    rows : (M, C) int64
         Global point index used in each camera per reconstructed marker (``-1`` unused).
+    X : (M, 3)
+    rms : (M,)
+    extra : (M, ...) or None
     """
+    if refine is None:
+        def refine(fr, r):
+            return linear_refine(prepared, fr, r, gate_px)
     C = len(prepared)
     rows = np.asarray(hypotheses, dtype=np.int64).reshape(-1, C)
     rows = rows[(rows >= 0).sum(axis=1) >= 2]
     if len(rows) == 0:
-        return np.zeros((0, C), np.int64)
+        rows = np.zeros((0, C), np.int64)
+        _, X, rms, extra = refine(frame, rows)
+        return rows, X, rms, extra
     rows = _confirm(prepared, frame, rows, gate_px)
     rows, _ = _unique_rows(rows, frame)
-    rows, X, rms = _settle(prepared, frame, rows, gate_px)
-    rows, first = _unique_rows(rows, frame)
-    rms = rms[first]
+    rows, X, rms, extra = refine(frame, rows)
+    ok = ((rows >= 0).sum(axis=1) >= 2) & np.isfinite(X).all(axis=1)
+    rows, first = _unique_rows(rows[ok], frame)
+    sel = np.flatnonzero(ok)[first]
+    X, rms = X[sel], rms[sel]
+    extra = None if extra is None else extra[sel]
     nrays = (rows >= 0).sum(axis=1)
     order = np.lexsort((rms, -nrays))
     accepted, two = _greedy(rows[order], rms[order], len(frame), min_rays)
     if min_rays <= 2:
         accepted = np.concatenate([accepted, _unambiguous(two, len(frame))])
-    return accepted
+    # reuse the refinement of the rows accepted unchanged; refine the stripped ones again
+    where = np.full(len(accepted), -1, dtype=np.int64)
+    keys, acc_keys = _row_keys(rows, frame), _row_keys(accepted, frame)
+    if len(rows) and len(accepted) and keys is not None:
+        srt = np.argsort(keys)
+        pos = np.minimum(np.searchsorted(keys[srt], acc_keys), len(keys) - 1)
+        hit = keys[srt][pos] == acc_keys
+        where[hit] = srt[pos[hit]]
+    elif len(rows) and len(accepted):
+        lookup = {k: i for i, k in enumerate(map(tuple, rows.tolist()))}
+        where[:] = [lookup.get(tuple(r), -1) for r in accepted.tolist()]
+    again = where < 0
+    out_X = np.zeros((len(accepted), 3))
+    out_rms = np.zeros(len(accepted))
+    out_extra = None if extra is None else np.zeros((len(accepted),) + extra.shape[1:])
+    known = ~again
+    out_X[known], out_rms[known] = X[where[known]], rms[where[known]]
+    if extra is not None:
+        out_extra[known] = extra[where[known]]
+    if again.any():
+        r2, X2, rms2, extra2 = refine(frame, accepted[again])
+        accepted[again] = r2
+        out_X[again], out_rms[again] = X2, rms2
+        if extra is not None:
+            out_extra[again] = extra2
+    good = ((accepted >= 0).sum(axis=1) >= min(min_rays, 2)) & np.isfinite(out_X).all(axis=1)
+    return (accepted[good], out_X[good], out_rms[good],
+            None if out_extra is None else out_extra[good])
 
 
 def match_frame(prepared: PreparedCameras, frame: FrameObservations, matcher: str = "plane",
-                *, gate_px: float, min_rays: int = 2, two_pass: bool = True,
-                **options) -> np.ndarray:
+                *, gate_px: float, min_rays: int = 2, two_pass: bool = True, refine=None,
+                **options):
     """Match one frame set with the named matcher and the common stage, in two passes.
 
     The first pass matches only the disjoint :attr:`PreparedCameras.primary` pairs and
@@ -670,23 +729,33 @@ def match_frame(prepared: PreparedCameras, frame: FrameObservations, matcher: st
 
     Returns
     -------
-    (M, C) int64
+    rows : (M, C) int64
         Global point indices of each marker's images (``-1`` where unused).
+    X, rms, extra
+        As :func:`resolve` (``refine``'s results for the accepted rows).
     """
     match = get_matcher(matcher)
     C = len(prepared)
-    accepted = []
+    parts = []
     rest = np.arange(len(frame))
     if two_pass and C >= 5:
         hyp = match(prepared, frame, gate_px=gate_px, pairs=prepared.primary, **options)
-        rows = resolve(prepared, frame, hyp, gate_px=gate_px, min_rays=max(min_rays, 4))
-        accepted.append(rows)
+        part = resolve(prepared, frame, hyp, gate_px=gate_px, min_rays=max(min_rays, 4),
+                       refine=refine)
+        parts.append(part)
         used = np.zeros(len(frame), bool)
-        used[rows[rows >= 0]] = True
+        used[part[0][part[0] >= 0]] = True
         rest = np.flatnonzero(~used)
     sub = frame.subset(rest)
     if np.count_nonzero(sub.counts()) >= 2:
         hyp = match(prepared, sub, gate_px=gate_px, **options)
-        rows = resolve(prepared, sub, hyp, gate_px=gate_px, min_rays=min_rays)
-        accepted.append(np.where(rows >= 0, rest[np.maximum(rows, 0)], -1))
-    return np.concatenate(accepted).reshape(-1, C) if accepted else np.zeros((0, C), np.int64)
+        rows, X, rms, extra = resolve(prepared, sub, hyp, gate_px=gate_px, min_rays=min_rays,
+                                      refine=refine)
+        parts.append((np.where(rows >= 0, rest[np.maximum(rows, 0)], -1), X, rms, extra))
+    if not parts:
+        return np.zeros((0, C), np.int64), np.zeros((0, 3)), np.zeros(0), None
+    extras = [p[3] for p in parts]
+    return (np.concatenate([p[0] for p in parts]).reshape(-1, C),
+            np.concatenate([p[1] for p in parts]).reshape(-1, 3),
+            np.concatenate([p[2] for p in parts]),
+            None if any(e is None for e in extras) else np.concatenate(extras))

@@ -45,12 +45,17 @@ def plane_angles(prepared, frame, gate_px: float, pairs=None):
         Angle matching ``gate_px`` in the ray's own image, capped at :data:`MAX_WINDOW`.
     """
     sel = slice(None) if pairs is None else pairs
-    b = prepared.baseline[sel]
-    a1 = np.cross(prepared.e1[sel], b)
-    a2 = np.cross(prepared.e2[sel], b)
+    axes = prepared.cache.get("plane_axes")
+    if axes is None:  # n · e = v · (e × b): one matrix product gives both components
+        axes = prepared.cache["plane_axes"] = np.stack(
+            [np.cross(prepared.e1, prepared.baseline), np.cross(prepared.e2, prepared.baseline),
+             prepared.baseline], axis=1)  # (P, 3, 3)
+    A = axes[sel]
     v = frame.rays
-    theta = np.arctan2(a2 @ v.T, a1 @ v.T)
-    cos_ab = b @ v.T
+    proj = A.reshape(-1, 3) @ v.T  # (3P, N)
+    proj = proj.reshape(len(A), 3, -1)
+    theta = np.arctan2(proj[:, 1], proj[:, 0])
+    cos_ab = proj[:, 2]
     sin_ab = np.sqrt(np.maximum(1.0 - cos_ab * cos_ab, 1e-12))
     tol = np.minimum(gate_px / (prepared.focal[frame.camera] * sin_ab), MAX_WINDOW)
     return theta, tol
