@@ -19,6 +19,7 @@ comparator blobs (touching markers), are rare and take the general path of
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -116,7 +117,7 @@ class _Stack:
         """Cells above the selection level (the component itself)."""
         if self.level == self.threshold:
             return self.comp
-        return self._get("low", lambda: self.values > self.level)
+        return self._get("low", lambda: _above(self.values, self.level))
 
     @property
     def dilated(self) -> np.ndarray:
@@ -165,8 +166,7 @@ class _Stack:
                            low, self.comp[:, :s], self.origin, self.background, self.plateau)
 
     def areas(self) -> np.ndarray:
-        flat = self.comp.reshape(len(self), -1)
-        return np.count_nonzero(flat, axis=1).astype(np.int64)
+        return self.comp.reshape(len(self), -1).view(np.uint8).sum(axis=1, dtype=np.int64)
 
     def touches_border(self, shape) -> np.ndarray:
         h, w = shape
@@ -212,14 +212,32 @@ class _Stack:
         return 6 * int(starts) + (value_bytes * int(np.count_nonzero(mask)) if grey else 0)
 
 
+def _above(values: np.ndarray, level: float) -> np.ndarray:
+    """``values > level`` (``level >= 0``); integer values are compared with an integer of
+    their own type (``v > level`` is ``v > floor(level)`` for integers), which avoids a
+    conversion of every value to float."""
+    if values.dtype.kind == "u":
+        bound = math.floor(level)
+        if bound >= np.iinfo(values.dtype).max:
+            return np.zeros(values.shape, dtype=bool)
+        return values > values.dtype.type(bound)
+    return values > level
+
+
 def _dilate(mask: np.ndarray) -> np.ndarray:
-    """3 × 3 dilation of each ``(S + 1, S)`` window of a stack, separator rows left False."""
+    """3 × 3 dilation of each ``(S + 1, S)`` window of a stack, separator rows left False.
+
+    Along rows within each window; then along columns on the flat stack, where the
+    separator rows (False in ``mask``) keep the windows apart."""
     rows = mask.copy()
     rows[:, :, 1:] |= mask[:, :, :-1]
     rows[:, :, :-1] |= mask[:, :, 1:]
-    out = rows.copy()
-    out[:, 1:, :] |= rows[:, :-1, :]
-    out[:, :-1, :] |= rows[:, 1:, :]
+    step = mask.shape[2]
+    flat = rows.ravel()
+    out = flat.copy()
+    out[step:] |= flat[:-step]
+    out[:-step] |= flat[step:]
+    out = out.reshape(mask.shape)
     out[:, -1, :] = False
     return out
 
@@ -422,13 +440,20 @@ def extract_blobs(
     # the one-pass path pads with zeros, which must lie at or below the selection level
     if mode not in ("neighbours", "above") or not level >= 0:
         return general
-    if image.dtype == np.uint8:
-        low = cv2.threshold(image, level, 1, cv2.THRESH_BINARY)[1]
+    # contours are traced on row pairs (their maximum): half the pixels to scan; a box
+    # then spans whole row pairs, and a pair may join components, which _cut tells apart
+    pooled = h % 2 == 0 and image.strides[1] == image.itemsize
+    src = cv2.max(image[0::2], image[1::2]) if pooled else image
+    if src.dtype == np.uint8:
+        low = cv2.threshold(src, level, 1, cv2.THRESH_BINARY)[1]
     else:
-        low = cv2.compare(image, level, cv2.CMP_GT)
+        low = cv2.compare(src, level, cv2.CMP_GT)
     boxes = component_boxes(low)
     if len(boxes) == 0:
         return general
+    if pooled:
+        boxes[:, 1] *= 2
+        boxes[:, 3] = 2 * boxes[:, 3] + 1
     grown = np.empty_like(boxes)
     grown[:, :2] = np.maximum(boxes[:, :2] - 1, 0)
     grown[:, 2] = np.minimum(boxes[:, 2] + 1, w - 1)
@@ -447,15 +472,16 @@ def extract_blobs(
     edge = (boxes[:, 0] == 0) | (boxes[:, 1] == 0) | (boxes[:, 2] == w - 1) | (
         boxes[:, 3] == h - 1)
     stack = _cut(image, ox, oy, size, grown if masked else None, edge, float(threshold),
-                 level, mode, background)
+                 level, mode, background, pooled)
     if stack is None:
         return general
     return Blobs((h, w), threshold, level, mode, background, image, stack=stack)
 
 
-def _cut(image, ox, oy, size, grown, edge, threshold, level, mode, background):
+def _cut(image, ox, oy, size, grown, edge, threshold, level, mode, background, joined):
     """The :class:`_Stack` of the squares (zero outside ``grown`` unless it is None); None
-    where a component is not a single blob."""
+    where a component is not a single blob, or (``joined``: boxes may hold several
+    components) a square holds several components."""
     h, w = image.shape
     k = len(ox)
     rows = np.minimum(np.arange(size + 1), size - 1) * w  # the separator row re-reads row S-1
@@ -468,7 +494,7 @@ def _cut(image, ox, oy, size, grown, edge, threshold, level, mode, background):
         in_rows = (r >= (grown[:, 1] - oy)[:, None]) & (r <= (grown[:, 3] - oy)[:, None])
         in_cols = (c >= (grown[:, 0] - ox)[:, None]) & (c <= (grown[:, 2] - ox)[:, None])
         values *= in_rows[:, :, None] & in_cols[:, None, :]
-    comp = values > threshold
+    comp = _above(values, threshold)
     # blobs are numbered in raster order of their first comparator pixel
     flat = comp.reshape(k, -1)
     first = flat.argmax(axis=1)
@@ -482,17 +508,21 @@ def _cut(image, ox, oy, size, grown, edge, threshold, level, mode, background):
         key = np.where(lit, key, h * w)
     order = np.argsort(key, kind="stable")[:n_lit]
     values, index, comp, edge = values[order], index[order], comp[order], edge[order]
-    if level < threshold and not _one_blob_each(comp):
+    stack = _Stack(values, index, comp, edge, w, threshold, level, mode, background)
+    grey = level < threshold  # else the comparator pixels are the component itself
+    if joined and grey and not _one_blob_each(stack.low):
         return None
-    return _Stack(values, index, comp, edge, w, threshold, level, mode, background)
+    if (joined or grey) and not _one_blob_each(comp):
+        return None
+    return stack
 
 
-def _one_blob_each(comp) -> bool:
-    """True when every window's comparator pixels are one 8-connected blob (each window
-    has some; the separator rows keep windows apart)."""
-    mosaic = comp.reshape(-1, comp.shape[2]).view(np.uint8)
+def _one_blob_each(mask) -> bool:
+    """True when every window's ``mask`` (``(K, S + 1, S)``, some pixels in each window) is
+    one 8-connected blob; the separator rows keep windows apart."""
+    mosaic = mask.reshape(-1, mask.shape[2]).view(np.uint8)
     n_labels = cv2.connectedComponentsWithAlgorithm(mosaic, 8, cv2.CV_32S, cv2.CCL_SPAGHETTI)[0]
-    return n_labels - 1 == len(comp)
+    return n_labels - 1 == len(mask)
 
 
 def _windows_from_pixels(pixels: BlobPixels, segments: Segments) -> list[BlobWindows]:

@@ -90,3 +90,50 @@ def test_select_keeps_forms_consistent():
 def test_empty_image():
     blobs = extract_blobs(np.zeros((10, 10), np.uint8), threshold=5, level=2)
     assert blobs.n_blobs == 0
+
+
+def test_odd_height_and_unmasked_squares():
+    # odd height: contours traced on every row; equal radii far apart: plain squares
+    rng = np.random.default_rng(7)
+    centres = np.column_stack([np.arange(6) * 30 + 15 + rng.uniform(0, 1, 6),
+                               np.full(6, 20.0) + rng.uniform(0, 1, 6)])
+    for shape in ((41, 200), (40, 200)):
+        img = render_disks(shape, centres, 4.0, bits=8, noise=0.01, rng=1)
+        fast = extract_blobs(img, threshold=102, level=25)
+        assert fast.one_pass and fast.n_blobs == 6
+        _same(fast, find_blobs_general(img, threshold=102, level=25))
+
+
+@pytest.mark.parametrize("gap", [1, 2, 3, 4])
+def test_components_close_in_y_stay_apart(gap):
+    # two blobs `gap` empty rows apart: one component on row pairs, two in the image
+    img = np.zeros((30, 30), np.uint8)
+    img[5:9, 10:14] = 200
+    img[9 + gap:13 + gap, 11:15] = 200
+    img[9 + gap, 10] = 60  # a pixel above the selection level only
+    fast = extract_blobs(img, threshold=100, level=40)
+    assert fast.n_blobs == 2
+    _same(fast, find_blobs_general(img, threshold=100, level=40))
+
+
+def test_component_inside_another_ones_hole():
+    img = np.zeros((40, 40), np.uint8)
+    img[10:25, 10:25] = 200
+    img[13:22, 13:22] = 0  # a hole ...
+    img[16:19, 16:19] = 180  # ... with a marker inside
+    for level in (40, 100):
+        fast = extract_blobs(img, threshold=100, level=level)
+        assert fast.n_blobs == 2
+        _same(fast, find_blobs_general(img, threshold=100, level=level))
+
+
+def test_blobs_at_every_edge_and_corner():
+    shape = (60, 80)
+    centres = [(0.3, 30.0), (79.6, 25.0), (40.0, 0.2), (35.0, 59.7), (0.0, 0.0), (79.5, 59.5),
+               (40.0, 30.0)]
+    img = render_disks(shape, centres, 3.5, bits=8, noise=0.01, rng=3)
+    for mode in ("neighbours", "above"):
+        fast = extract_blobs(img, threshold=102, level=25, mode=mode)
+        assert fast.one_pass
+        _same(fast, find_blobs_general(img, threshold=102, level=25, mode=mode))
+        assert fast.touches_border().sum() == 6

@@ -18,6 +18,7 @@ of this package and one line in :data:`ESTIMATORS`.
 from __future__ import annotations
 
 import importlib
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,7 +61,8 @@ def _resolve(method: str):
             f"unknown centre estimator {method!r}; choose one of: {', '.join(ESTIMATORS)}"
         ) from None
     module_name, func_name = target.split(":")
-    module = importlib.import_module(f"{__name__}.{module_name}")
+    name = f"{__name__}.{module_name}"
+    module = sys.modules.get(name) or importlib.import_module(name)
     return getattr(module, func_name)
 
 
@@ -249,9 +251,10 @@ def detect_markers(
     if selection not in SELECTION_MODES:
         raise InputError(f"selection must be one of {SELECTION_MODES}; got {selection!r}")
     estimate = _resolve(method)
-    hi = float(data.max())
+    # (reductions over the flat image and over rows first are several times faster here)
+    hi = float(np.maximum.reduce(data.ravel()))
     # the background reference for the default selection level: a sparse sample's minimum
-    lo = float(data[::4, ::4].min())
+    lo = float(np.minimum.reduce(data[::4], axis=0)[::4].min())
     if threshold is None:
         if hi <= 0:
             return _empty(method, 0.0, data.shape, ["the image is black: no markers"])
@@ -297,7 +300,7 @@ def detect_markers(
     def volume():
         return blobs.bytes_per_frame(grey=not binary, value_bytes=value_bytes)
 
-    keep = np.all(np.isfinite(xy), axis=1)
+    keep = np.isfinite(xy[:, 0]) & np.isfinite(xy[:, 1])
     if min_circularity is not None and "circularity" in quality:
         keep &= quality["circularity"] >= min_circularity
         n_round = int(np.count_nonzero(quality["circularity"] < min_circularity))
