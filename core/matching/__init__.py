@@ -512,11 +512,35 @@ def _drop_worst(rows, d2, gate_px):
     return rows, hit.any()
 
 
+def _pair_midpoints(prepared, frame, rows):
+    """Midpoints ``(K, 3)`` of the common perpendicular of two-ray hypotheses (NaN where
+    the rays are parallel or meet behind a camera)."""
+    mask = rows >= 0
+    C = rows.shape[1]
+    k = np.arange(len(rows))
+    c1 = mask.argmax(axis=1)
+    c2 = C - 1 - mask[:, ::-1].argmax(axis=1)
+    u, w = frame.rays[rows[k, c1]], frame.rays[rows[k, c2]]
+    o1, o2 = prepared.centers[c1], prepared.centers[c2]
+    d = o2 - o1
+    a = (u * w).sum(axis=1)
+    du, dw = (u * d).sum(axis=1), (w * d).sum(axis=1)
+    den = 1.0 - a * a
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s_, t_ = (du - a * dw) / den, (a * du - dw) / den
+    X = 0.5 * (o1 + s_[:, None] * u + o2 + t_[:, None] * w)
+    X[~((s_ > 0) & (t_ > 0) & (den > 1e-12))] = np.nan
+    return X
+
+
 def _confirm(prepared, frame, rows, gate_px):
     """Check the hypotheses' own rays, then add the nearest point within the gate in every
     other camera (the projection of the hypothesis' linear intersection)."""
-    rays, mask = _rays_of(frame, rows)
-    X = intersect_rays(prepared.centers, rays, mask)
+    if np.all((rows >= 0).sum(axis=1) == 2):
+        X = _pair_midpoints(prepared, frame, rows)
+    else:
+        rays, mask = _rays_of(frame, rows)
+        X = intersect_rays(prepared.centers, rays, mask)
     d2, proj = _reprojection(prepared, frame, rows, X)
     rows, _ = _drop_worst(rows, d2, gate_px)
     keep = ((rows >= 0).sum(axis=1) >= 2) & np.isfinite(X).all(axis=1)
