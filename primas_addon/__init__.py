@@ -6,9 +6,9 @@ which never imports bpy.
 
 import bpy
 
-from . import operators, panels
+from . import importer, operators, panels
 
-_MODULES = (operators, panels)
+_MODULES = (operators, panels, importer)
 
 
 def register():
