@@ -50,6 +50,7 @@ __all__ = [
     "Figure",
     "Motion",
     "bone_matrices",
+    "roll_for_axis",
     "load_figure",
     "forward_kinematics",
     "contact_points",
@@ -181,6 +182,22 @@ def bone_matrices(heads, tails, rolls) -> np.ndarray:
     out[:, :3, 3] = heads
     out[:, 3, 3] = 1.0
     return out
+
+
+def roll_for_axis(head, tail, axis) -> float:
+    """The roll (radians) that turns a bone's local X onto ``axis`` projected ⟂ the bone.
+
+    Blender's "Recalculate Roll" with a given axis: near -Y the roll-0 frame twists quickly
+    with the bone direction, so the rolls of forward-pointing bones (feet, toes) come from
+    here. ``axis`` must not be parallel to the bone.
+    """
+    zero = bone_matrices(head, tail, 0.0)[0, :3, :3]
+    y = zero[:, 1]
+    target = np.asarray(axis, dtype=np.float64) - (np.dot(axis, y)) * y
+    if np.linalg.norm(target) < 1e-9:
+        raise InputError(f"axis {axis} is parallel to the bone; pick another axis for its X")
+    # R_y(roll) turns local X towards -local Z: X' = cos(roll) X - sin(roll) Z
+    return float(np.arctan2(-np.dot(target, zero[:, 2]), np.dot(target, zero[:, 0])))
 
 
 def _vector(table, key, where, path, *, length=3):

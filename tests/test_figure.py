@@ -10,6 +10,7 @@ from core.figure import (
     contact_points,
     forward_kinematics,
     load_figure,
+    roll_for_axis,
     static_pose,
     walk,
 )
@@ -73,8 +74,26 @@ def test_rest_frames_follow_head_tail_roll(figure):
         assert np.linalg.det(m[:3, :3]) == pytest.approx(1.0)
         np.testing.assert_allclose(m[:3, 3], s.head)
         np.testing.assert_allclose(m[:3, 3] + m[:3, 1] * s.length, s.tail, atol=1e-12)
-        # the rolls are chosen so that local Z points forward (-Y) or up (feet, toes)
-        assert m[:3, 2] @ [0, -1, 0] > 0.5 or m[:3, 2] @ [0, 0, 1] > 0.5, s.name
+        # the rolls make local Z point forward (-Y) or up (feet, toes), and local X the
+        # sagittal hinge axis: +X trunk, -X legs, down (left arm), up (right arm)
+        dorsal = s.name.startswith(("foot", "toe"))
+        assert m[:3, 2] @ ([0, 0, 1] if dorsal else [0, -1, 0]) > 0.9, s.name
+        if s.name.startswith(("clavicle", "upper_arm", "forearm", "hand")):
+            hinge = [0, 0, -1] if s.name.endswith("_L") else [0, 0, 1]
+        elif s.name.startswith(("thigh", "shin", "foot", "toe")):
+            hinge = [-1, 0, 0]
+        else:
+            hinge = [1, 0, 0]
+        assert m[:3, 0] @ hinge > np.cos(np.radians(10)), s.name
+
+
+def test_roll_for_axis_recalculates_rolls(figure):
+    for s in figure.segments:
+        hinge = figure.rest[figure.index(s.name), :3, 0]
+        difference = roll_for_axis(s.head, s.tail, hinge) - s.roll
+        assert abs((difference + np.pi) % (2 * np.pi) - np.pi) < 1e-9, s.name
+    with pytest.raises(InputError, match="parallel to the bone"):
+        roll_for_axis([0, 0, 0], [0, 0, 1], [0, 0, 2])
 
 
 def test_roll_turns_about_the_bone_axis():
