@@ -1,0 +1,559 @@
+"""Automatic labelling of tracks from the rigid geometry of a marker set.
+
+Tracks (:mod:`core.tracking`) carry identity over time but have no names. The labeller gives
+each track the marker-set label it is, at the start of a take and whenever a marker comes
+back after an occlusion, from what the marker set knows: the nominal positions of the
+markers on each segment (so their pairwise distances, which no motion of a rigid segment
+changes, :meth:`core.markerset.MarkerSet.rigid_distances`) and the ``[[distances]]``
+constraints.
+
+Per frame (:meth:`Labeller.step`, online; :func:`label_tracks` runs it over a whole take)
+----------------------------------------------------------------------------------------
+1. *Carry.* A labelled track keeps its label.
+2. *Check.* Every labelled pair on one rigid segment (and every ``[[distances]]`` pair)
+   must be within ``check`` × its tolerance of its nominal distance; a track that breaks
+   all of at least two of its pairs (e.g. after a swap or a wrong reconnection) loses its
+   label and is labelled afresh.
+3. *Predict.* On a segment with at least three of its markers labelled, the rigid
+   transform of the nominal positions onto them (:func:`rigid_fit`, Kabsch) predicts the
+   missing markers; an unlabelled track within ``tolerance`` of a prediction takes the
+   label (the Hungarian method when several markers are missing).
+4. *Search.* On a segment with fewer labelled, the labels are searched: a depth-first
+   search assigns unlabelled tracks to the segment's missing markers so that every
+   pairwise distance — to the labelled ones and among the new ones — is within tolerance
+   of its nominal value, keeps the solutions with the most markers (at least three in
+   all), and accepts the best only if the proper-rotation fit of the nominal positions has
+   an RMS within tolerance (a mirror image of four or more markers fails it; the marker
+   set's left-right asymmetry makes a left↔right labelling fail the distances already) and
+   no other solution fits nearly as well (``ambiguity``); otherwise the segment waits for
+   a later frame.
+5. *Hinges.* A marker on a one-marker ``hinge`` segment lies, in its parent's frame, on a
+   circle about the hinge axis through the joint; with the figure given, the unlabelled
+   track nearest that circle (within ``tolerance``) takes its label.
+
+:func:`label_tracks` also gives each newly labelled track its label back to the track's first
+frame, and :func:`labelled_take` turns tracks and labels into a :class:`~core.take.Take`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from .errors import InputError
+from .take import Take
+
+__all__ = ["rigid_fit", "Labeller", "label_tracks", "labelled_take", "segment_groups"]
+
+
+def rigid_fit(local, world, weights=None):
+    """Least-squares rigid transform (Kabsch) taking ``local`` points onto ``world`` points.
+
+    Parameters
+    ----------
+    local, world : (..., K, 3) array_like
+        Corresponding points; leading dimensions are a batch.
+    weights : (..., K) array_like, optional
+        Non-negative weights (0 drops a point, e.g. a missing marker). NaN points must have
+        weight 0; they are ignored.
+
+    Returns
+    -------
+    R : (..., 3, 3) float64
+        Proper rotation (det +1).
+    t : (..., 3) float64
+        Translation, ``world ≈ R @ local + t``.
+    rms : (...,) float64
+        Weighted RMS distance of the fit (metres).
+
+    Notes
+    -----
+    With centroids ``a``, ``b`` and ``H = Σ w (l - a)(x - b)ᵀ = U S Vᵀ``,
+    ``R = V diag(1, 1, det(V Uᵀ)) Uᵀ`` (Kabsch 1976, Umeyama 1991), ``t = b - R a``. At least
+    three non-collinear points with weight are needed for a unique rotation.
+    """
+    local = np.asarray(local, dtype=np.float64)
+    world = np.asarray(world, dtype=np.float64)
+    if local.shape != world.shape or local.shape[-1] != 3 or local.ndim < 2:
+        raise InputError(f"local and world must both be (..., K, 3); got shapes {local.shape} "
+                         f"and {world.shape}")
+    w = np.ones(local.shape[:-1]) if weights is None else np.asarray(weights, np.float64)
+    w = np.where(np.isfinite(world).all(-1) & np.isfinite(local).all(-1), w, 0.0)
+    lz, wz = np.nan_to_num(local), np.nan_to_num(world)
+    total = np.maximum(w.sum(-1, keepdims=True), 1e-300)
+    a = (w[..., None] * lz).sum(-2) / total
+    b = (w[..., None] * wz).sum(-2) / total
+    h = np.einsum("...k,...ki,...kj->...ij", w, lz - a[..., None, :], wz - b[..., None, :])
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.swapaxes(-1, -2) @ u.swapaxes(-1, -2)))
+    d = np.where(d == 0, 1.0, d)
+    fix = np.ones(h.shape[:-2] + (3,))
+    fix[..., 2] = d
+    r = vt.swapaxes(-1, -2) @ (fix[..., :, None] * u.swapaxes(-1, -2))
+    t = b - np.einsum("...ij,...j->...i", r, a)
+    fitted = np.einsum("...ij,...kj->...ki", r, lz) + t[..., None, :]
+    err = ((fitted - wz) ** 2).sum(-1)
+    rms = np.sqrt((w * err).sum(-1) / total[..., 0])
+    return r, t, rms
+
+
+def segment_groups(markerset) -> list[tuple[str, np.ndarray]]:
+    """Segments whose markers can be fitted rigidly: ``(name, marker indices)`` for every
+    segment with at least three markers, all with nominal positions."""
+    groups = []
+    for seg in markerset.segments:
+        idx = markerset.markers_of(seg)
+        if len(idx) >= 3 and np.isfinite(markerset.positions[idx]).all():
+            groups.append((seg, idx))
+    return groups
+
+
+class Labeller:
+    """Online labeller: one :meth:`step` per frame with the frame's tracked points.
+
+    Parameters
+    ----------
+    markerset : MarkerSet
+        Needs nominal positions on the segments to be labelled.
+    figure : core.figure.Figure, optional
+        The figure the positions are for; needed for markers on one-marker hinge segments.
+    tolerance : float
+        Distance tolerance (metres) of the nominal distances and of the predictions;
+        ``[[distances]]`` entries on one segment bring their own.
+    check : float
+        A labelled pair is broken when off by more than ``check`` × its tolerance.
+    ambiguity : float
+        A search's best solution is accepted only if the next different one has an RMS at
+        least ``ambiguity`` times larger.
+    """
+
+    def __init__(self, markerset, figure=None, *, tolerance: float = 0.006,
+                 check: float = 2.0, ambiguity: float = 2.0, joint_tolerance: float = 0.03,
+                 turn_margin: float = 60.0, max_nodes: int = 20000):
+        if not tolerance > 0 or not check >= 1 or not ambiguity >= 1:
+            raise InputError(f"need tolerance > 0, check >= 1, ambiguity >= 1; got "
+                             f"{tolerance}, {check}, {ambiguity}")
+        self.markerset, self.tolerance, self.check = markerset, tolerance, check
+        self.ambiguity, self.max_nodes = ambiguity, max_nodes
+        self.joint_tolerance, self.turn_margin = joint_tolerance, turn_margin
+        n = len(markerset)
+        pos = markerset.positions
+        self._groups = segment_groups(markerset)
+        self._group_of = np.full(n, -1)
+        tol = np.full((n, n), tolerance)
+        nominal = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+        for (a, b), d, t in zip(markerset.pairs, markerset.distances, markerset.tolerances,
+                               strict=True):
+            nominal[a, b] = nominal[b, a] = d
+            tol[a, b] = tol[b, a] = max(t, 1e-4)
+        self._nominal, self._tol = nominal, tol
+        pairs = set()
+        for g, (_, idx) in enumerate(self._groups):
+            self._group_of[idx] = g
+            pairs |= {(a, b) for a in idx for b in idx if a < b}
+        pairs |= {(min(a, b), max(a, b)) for a, b in markerset.pairs}
+        self._pairs = np.array(sorted(pairs), dtype=int).reshape(-1, 2)
+        self._hinges = self._hinge_circles(markerset, figure)
+        self._links = self._joint_links(markerset, figure)
+        self._rest = [np.eye(3) if figure is None else figure.rest[figure.index(name)][:3, :3]
+                      for name, _ in self._groups]
+        self._fits: dict = {}
+        self._label_of = np.full(0, -1, np.int64)  # by track id
+        self._holder = np.full(n, -1, np.int64)  # by marker
+        self.new_labels: list[tuple[int, int]] = []
+        """``(track id, marker)`` pairs labelled in the last step."""
+
+    def _hinge_circles(self, markerset, figure):
+        """Per hinge marker: (marker, parent group, centre, axis, h0, r0) in the parent frame."""
+        if figure is None:
+            return []
+        out = []
+        groups = {name: g for g, (name, _) in enumerate(self._groups)}
+        for seg, parent, mode in zip(markerset.segments, markerset.parents,
+                                     markerset.solve, strict=True):
+            if mode != "hinge" or parent not in groups:
+                continue
+            offset = figure.offsets[figure.index(seg)]
+            axis = offset[:3, "XYZ".index(markerset.options[seg]["axis"])]
+            centre = offset[:3, 3]
+            for m in markerset.markers_of(seg):
+                if not np.isfinite(markerset.positions[m]).all():
+                    continue
+                v = offset[:3, :3] @ markerset.positions[m]
+                h0 = v @ axis
+                out.append((int(m), groups[parent], centre, axis, h0,
+                            np.linalg.norm(v - h0 * axis)))
+        return out
+
+    def _joint_links(self, markerset, figure):
+        """Per group: ``(other group, point in own frame, point in other's frame, distance)``.
+
+        Two groups joined directly or through ``fixed`` segments share the joint point
+        (distance 0); through one moving marker-less segment (e.g. the neck) the two joint
+        points are that segment's length apart.
+        """
+        links = {g: [] for g in range(len(self._groups))}
+        if figure is None:
+            return links
+        group_of = {name: g for g, (name, _) in enumerate(self._groups)}
+        parent_of = dict(zip(markerset.segments, markerset.parents, strict=True))
+        mode_of = dict(zip(markerset.segments, markerset.solve, strict=True))
+        for h, (name, _) in enumerate(self._groups):
+            point = figure.offsets[figure.index(name)][:3, 3].copy()  # in the parent's frame
+            length, seg = 0.0, parent_of[name]
+            while seg is not None and seg not in group_of:
+                offset = figure.offsets[figure.index(seg)]
+                if mode_of[seg] == "fixed":
+                    point = offset[:3, :3] @ point + offset[:3, 3]
+                elif length == 0.0:
+                    length, point = float(np.linalg.norm(point)), offset[:3, 3].copy()
+                else:
+                    seg = None
+                    break
+                seg = parent_of[seg]
+            if seg is None:
+                continue
+            g = group_of[seg]
+            links[g].append((h, point, np.zeros(3), length))
+            links[h].append((g, np.zeros(3), point, length))
+        return links
+
+    def _fit(self, g, pos):
+        """Rigid fit ``(R, t)`` of group ``g`` from its labelled markers this frame, or None."""
+        if g not in self._fits:
+            idx = self._groups[g][1]
+            have = np.isfinite(pos[idx, 0])
+            fit = None
+            if have.sum() >= 3:
+                r, t, rms = rigid_fit(self.markerset.positions[idx[have]], pos[idx[have]])
+                fit = (r, t) if rms <= self.tolerance else None
+            self._fits[g] = fit
+        return self._fits[g]
+
+    def _joints_agree(self, g, r, t, pos):
+        """Whether the fitted neighbours' joints agree with the pose ``(r, t)`` of ``g``, and
+        the summed angle (degrees) of its rotations relative to them, from the rest pose."""
+        angle = 0.0
+        for other, own, theirs, length in self._links[g]:
+            fit = self._fit(other, pos)
+            if fit is None:
+                continue
+            gap = np.linalg.norm(r @ own + t - (fit[0] @ theirs + fit[1]))
+            if abs(gap - length) > self.joint_tolerance:
+                return False, angle
+            rel = (r @ self._rest[g].T).T @ (fit[0] @ self._rest[other].T)
+            angle += np.degrees(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1.0, 1.0)))
+        return True, angle
+
+    def labels_of(self, ids) -> np.ndarray:
+        """(N,) marker index currently given to each track id (-1: none)."""
+        ids = np.asarray(ids, np.int64)
+        out = np.full(len(ids), -1, np.int64)
+        ok = (ids >= 0) & (ids < len(self._label_of))
+        out[ok] = self._label_of[ids[ok]]
+        return out
+
+    def _give(self, track_id, marker):
+        old = self._holder[marker]
+        if old >= 0:
+            self._label_of[old] = -1
+        self._holder[marker] = track_id
+        self._label_of[track_id] = marker
+        self.new_labels.append((int(track_id), int(marker)))
+
+    def _drop(self, track_id):
+        m = self._label_of[track_id]
+        if m >= 0:
+            self._holder[m] = -1
+            self._label_of[track_id] = -1
+
+    def step(self, ids, xyz) -> np.ndarray:
+        """Label the frame's tracked points.
+
+        Parameters
+        ----------
+        ids : (N,) int
+            Track id of each point (-1: on no track; such points are not labelled).
+        xyz : (N, 3) array_like
+            Positions (metres).
+
+        Returns
+        -------
+        (N,) int64
+            Marker index (into ``markerset.names``) of each point, -1 where unlabelled.
+        """
+        ids = np.asarray(ids, np.int64)
+        xyz = np.asarray(xyz, np.float64).reshape(-1, 3)
+        if ids.shape != (len(xyz),):
+            raise InputError(f"ids must be (N,) for xyz of shape {xyz.shape}; got {ids.shape}")
+        self.new_labels = []
+        top = ids.max(initial=-1) + 1
+        if top > len(self._label_of):
+            self._label_of = np.concatenate(
+                [self._label_of, np.full(top - len(self._label_of), -1, np.int64)])
+        on = (ids >= 0) & np.isfinite(xyz).all(axis=1)
+        self._check(ids, xyz, on)
+        labels = self.labels_of(ids)
+        free = np.flatnonzero(on & (labels < 0))
+        if len(free):
+            self._label_groups(ids, xyz, on)
+            labels = self.labels_of(ids)
+            free = np.flatnonzero(on & (labels < 0))
+            if len(free) and self._hinges:
+                self._fits = {}
+                self._label_hinges(ids, xyz, self._positions(ids, xyz, on), free)
+        labels = self.labels_of(ids)
+        labels[~on] = -1
+        return labels
+
+    def _positions(self, ids, xyz, on):
+        pos = np.full((len(self.markerset), 3), np.nan)
+        lab = self.labels_of(ids)
+        ok = on & (lab >= 0)
+        pos[lab[ok]] = xyz[ok]
+        return pos
+
+    def _check(self, ids, xyz, on):
+        if not len(self._pairs):
+            return
+        pos = self._positions(ids, xyz, on)
+        a, b = self._pairs.T
+        d = np.linalg.norm(pos[a] - pos[b], axis=1)
+        seen = np.isfinite(d)
+        bad = seen & (np.abs(d - self._nominal[a, b]) > self.check * self._tol[a, b])
+        n = len(self.markerset)
+        checked = np.bincount(a[seen], minlength=n) + np.bincount(b[seen], minlength=n)
+        broken = np.bincount(a[bad], minlength=n) + np.bincount(b[bad], minlength=n)
+        for m in np.flatnonzero((broken >= 2) & (broken == checked)):
+            self._drop(self._holder[m])
+
+    def _label_groups(self, ids, xyz, on):
+        """Rounds of prediction and search until no group gains a label."""
+        while True:
+            self._fits = {}
+            pos = self._positions(ids, xyz, on)
+            free = np.flatnonzero(on & (self.labels_of(ids) < 0))
+            if not len(free):
+                return
+            proposals = []  # (rms, [(marker, point row)])
+            cand = xyz[free]
+            for g, (_, idx) in enumerate(self._groups):
+                have = np.isfinite(pos[idx, 0])
+                if have.all():
+                    continue
+                if have.sum() >= 3:
+                    proposals += self._predict(g, idx, pos, cand, free)
+                else:
+                    found = self._search(g, idx, have, pos, cand, free)
+                    if found is not None:
+                        proposals.append(found)
+            used, gained = set(), False
+            for _, pairs in sorted(proposals, key=lambda p: p[0]):
+                rows = {r for _, r in pairs}
+                if rows & used or any(self._holder_present(m, ids) for m, _ in pairs):
+                    continue
+                used |= rows
+                gained = True
+                for m, r in pairs:
+                    self._give(ids[r], m)
+            if not gained:
+                return
+
+    def _holder_present(self, marker, ids):
+        h = self._holder[marker]
+        return h >= 0 and bool(np.any(ids == h))
+
+    def _predict(self, g, idx, pos, cand, free):
+        fit = self._fit(g, pos)
+        if fit is None:
+            return []
+        r, t = fit
+        p = self.markerset.positions
+        missing = idx[~np.isfinite(pos[idx, 0])]
+        pred = p[missing] @ r.T + t
+        d = np.linalg.norm(pred[:, None] - cand[None], axis=2)
+        cost = np.where(d < self.tolerance, d, 1e9)
+        rows, cols = linear_sum_assignment(cost)
+        keep = cost[rows, cols] < 1e9
+        return [(float(cost[i, j]), [(int(missing[i]), int(free[j]))])
+                for i, j in zip(rows[keep], cols[keep], strict=True)]
+
+    def _search(self, g, idx, have, pos, cand, free):
+        anchors, missing = idx[have], idx[~have]
+        need = 3 - len(anchors)
+        nom, tol = self._nominal, self._tol
+        d_ca = np.linalg.norm(cand[:, None] - pos[anchors][None], axis=2)  # (n, a)
+        d_cc = np.linalg.norm(cand[:, None] - cand[None], axis=2)
+        allowed = [np.flatnonzero(np.all(np.abs(d_ca - nom[m, anchors]) < tol[m, anchors],
+                                          axis=1)) for m in missing]
+        solutions = []
+        nodes = 0
+
+        def dfs(level, chosen):
+            nonlocal nodes
+            nodes += 1
+            if nodes > self.max_nodes:
+                return
+            if level == len(missing):
+                if len(chosen) >= need and chosen:
+                    solutions.append(list(chosen))
+                return
+            if len(chosen) + len(missing) - level - 1 >= need:
+                dfs(level + 1, chosen)  # this marker hidden
+            m = missing[level]
+            for c in allowed[level]:
+                if any(c == cc for _, cc in chosen):
+                    continue
+                if all(abs(d_cc[c, cc] - nom[m, mm]) < tol[m, mm] for mm, cc in chosen):
+                    chosen.append((m, c))
+                    dfs(level + 1, chosen)
+                    chosen.pop()
+
+        dfs(0, [])
+        if not solutions or nodes > self.max_nodes:
+            return None
+        most = max(len(s) for s in solutions)
+        scored = []
+        p = self.markerset.positions
+        for s in solutions:
+            if len(s) < most:
+                continue
+            markers = np.concatenate([anchors, [m for m, _ in s]]).astype(int)
+            world = np.concatenate([pos[anchors], cand[[c for _, c in s]]])
+            r, t, rms = rigid_fit(p[markers], world)
+            if rms <= self.tolerance:
+                agree, angle = self._joints_agree(g, r, t, pos)
+                if agree:
+                    scored.append((float(rms), angle, s))
+        if not scored:
+            return None
+        scored.sort(key=lambda x: x[0])
+        close = [x for x in scored if x[0] < self.ambiguity * max(scored[0][0], 1e-4)]
+        if len(close) > 1:  # symmetric under a rotation: the one turned least from its neighbours
+            close.sort(key=lambda x: x[1])
+            if close[1][1] - close[0][1] < self.turn_margin:
+                return None
+        best_rms, _, best = close[0]
+        return best_rms, [(int(m), int(free[c])) for m, c in best]
+
+    def _label_hinges(self, ids, xyz, pos, free):
+        cand = xyz[free]
+        taken = set()
+        for m, g, centre, axis, h0, r0 in self._hinges:
+            if np.isfinite(pos[m, 0]) or self._holder_present(m, ids):
+                continue
+            fit = self._fit(g, pos)
+            if fit is None:
+                continue
+            r, t = fit
+            q = (cand - t) @ r - centre  # parent frame, relative to the joint
+            h = q @ axis
+            radial = np.linalg.norm(q - h[:, None] * axis, axis=1)
+            d = np.hypot(h - h0, radial - r0)
+            d[[i for i in range(len(d)) if i in taken]] = np.inf
+            order = np.argsort(d)
+            if not len(order) or d[order[0]] > self.tolerance:
+                continue
+            if len(order) > 1 and d[order[1]] < self.ambiguity * max(d[order[0]], 1e-4):
+                continue
+            taken.add(int(order[0]))
+            self._give(ids[free[order[0]]], m)
+
+
+def label_tracks(tracks, markerset, figure=None, **options) -> np.ndarray:
+    """Label every track of a take, frame by frame, with labels carried back.
+
+    Parameters
+    ----------
+    tracks : core.tracking.Tracks
+    markerset : MarkerSet
+    figure : core.figure.Figure, optional
+        For markers on one-marker hinge segments (see :class:`Labeller`).
+    **options
+        Passed to :class:`Labeller` (``tolerance``, ``check``, ``ambiguity``).
+
+    Returns
+    -------
+    (F, T) int64
+        Marker index of each track per frame, -1 where unlabelled or not seen. A track
+        labelled at frame ``f`` also gets the label at its earlier frames where no other
+        track had it.
+    """
+    labeller = Labeller(markerset, figure, **options)
+    valid = tracks.valid()
+    n_frames, n_tracks = valid.shape
+    labels = np.full((n_frames, n_tracks), -1, np.int64)
+    columns = np.arange(n_tracks)
+    first, _ = tracks.spans()
+    for f in range(n_frames):
+        on = valid[f]
+        cols = columns[on]
+        labels[f, cols] = labeller.step(cols, tracks.xyz[f, on])
+        for t, m in labeller.new_labels:
+            if first[t] >= f:
+                continue
+            span = slice(first[t], f)
+            held = (labels[span] == m).any(axis=1)
+            back = valid[span, t] & (labels[span, t] < 0) & ~held
+            labels[span, t][back] = m
+    return labels
+
+
+def labelled_take(tracks, labels, markerset, *, keep_unlabelled: bool = True,
+                  min_frames: int = 1, metadata=None) -> Take:
+    """The :class:`~core.take.Take` of labelled tracks.
+
+    Parameters
+    ----------
+    tracks : core.tracking.Tracks
+    labels : (F, T) int
+        From :func:`label_tracks`.
+    markerset : MarkerSet
+        Its markers are the take's first columns, in file order (NaN where never seen).
+    keep_unlabelled : bool
+        Add a column ``track_N`` (N the tracker's id) for every track with at least
+        ``min_frames`` unlabelled frames, holding those frames.
+    metadata : dict, optional
+        Merged into the take's metadata.
+
+    Returns
+    -------
+    Take
+        ``residual`` and ``cameras`` from the tracks; ``metadata["processing"]["labelling"]``
+        counts the labelled and unlabelled samples.
+    """
+    labels = np.asarray(labels, np.int64)
+    valid = tracks.valid()
+    if labels.shape != valid.shape:
+        raise InputError(f"labels must be (F, T) = {valid.shape} like the tracks; got "
+                         f"{labels.shape}")
+    n_frames, n = valid.shape[0], len(markerset)
+    f_idx, t_idx = np.nonzero(valid & (labels >= 0))
+    m_idx = labels[f_idx, t_idx]
+    extra = []
+    if keep_unlabelled:
+        loose = valid & (labels < 0)
+        extra = [int(t) for t in np.flatnonzero(loose.sum(axis=0) >= max(min_frames, 1))]
+    k = n + len(extra)
+    xyz = np.full((n_frames, k, 3), np.nan)
+    residual = np.full((n_frames, k), np.nan)
+    cameras = np.zeros((n_frames, k), np.int64)
+    for arr, src in ((xyz, tracks.xyz), (residual, tracks.residual), (cameras, tracks.cameras)):
+        arr[f_idx, m_idx] = src[f_idx, t_idx]
+    for j, t in enumerate(extra):
+        rows = np.flatnonzero(valid[:, t] & (labels[:, t] < 0))
+        xyz[rows, n + j] = tracks.xyz[rows, t]
+        residual[rows, n + j] = tracks.residual[rows, t]
+        cameras[rows, n + j] = tracks.cameras[rows, t]
+    names = list(markerset.names) + [f"track_{tracks.ids[t]}" for t in extra]
+    meta = dict(metadata or {})
+    processing = dict(meta.get("processing", {}))
+    processing["labelling"] = {
+        "markerset": markerset.name,
+        "labelled_samples": int(len(f_idx)),
+        "unlabelled_samples": int((valid & (labels < 0)).sum()),
+        "unlabelled_tracks": len(extra),
+    }
+    meta["processing"] = processing
+    return Take(xyz=xyz, labels=names, rate=tracks.rate, residual=residual, cameras=cameras,
+                metadata=meta)
