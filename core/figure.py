@@ -34,7 +34,7 @@ curves after D. A. Winter, *Biomechanics and Motor Control of Human Movement*, 4
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +49,7 @@ __all__ = [
     "Segment",
     "Figure",
     "Motion",
+    "blender_pose",
     "bone_matrices",
     "roll_for_axis",
     "load_figure",
@@ -235,6 +236,8 @@ def load_figure(path=None) -> Figure:
         raise FileFormatError(f"{path}: no [segments.NAME] tables; define at least the root")
     segments = []
     for name, seg in table.items():
+        if not isinstance(seg, dict):
+            raise FileFormatError(f"{path}: segments.{name} must be a table [segments.{name}]")
         parent = seg.get("parent")
         if parent is not None and parent not in [s.name for s in segments]:
             raise FileFormatError(
@@ -242,11 +245,9 @@ def load_figure(path=None) -> Figure:
                 "before it; list every parent before its children"
             )
         if (parent is None) != (not segments):
-            raise FileFormatError(
-                f"{path}: segment {name!r} "
-                + ("has no parent" if parent is None else "is first")
-                + "; the first segment must be the only one without a parent (the root)"
-            )
+            why = "has no parent" if parent is None else "is first"
+            raise FileFormatError(f"{path}: segment {name!r} {why}; the first segment must be "
+                                  "the only one without a parent (the root)")  # fmt: skip
         head, tail = _vector(seg, "head", name, path), _vector(seg, "tail", name, path)
         if np.linalg.norm(tail - head) < 1e-6:
             raise FileFormatError(f"{path}: segment {name!r} has tail == head; give it a length")
@@ -270,18 +271,8 @@ def load_figure(path=None) -> Figure:
     offsets = rest.copy()
     offsets[1:] = np.linalg.inv(rest[parents[1:]]) @ rest[1:]
     # contact points are given in the world rest pose; store them in the local frame
-    segments = [
-        Segment(
-            s.name,
-            s.parent,
-            s.head,
-            s.tail,
-            s.roll,
-            s.radius,
-            (s.contacts - s.head) @ rest[i, :3, :3],
-        )
-        for i, s in enumerate(segments)
-    ]
+    segments = [replace(s, contacts=(s.contacts - s.head) @ rest[i, :3, :3])
+                for i, s in enumerate(segments)]  # fmt: skip
     return Figure(
         str(doc.get("figure", {}).get("name", path.stem)), tuple(segments), parents, rest, offsets
     )
@@ -399,6 +390,21 @@ class Motion:
         """(F, S, 3, 3) local rotation matrices."""
         f, s = self.rotations.shape[:2]
         return Rotation.from_quat(self.rotations.reshape(-1, 4)).as_matrix().reshape(f, s, 3, 3)
+
+
+def blender_pose(figure: Figure, motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+    """A motion as Blender pose-bone channels (``location``, ``rotation_quaternion``).
+
+    Returns
+    -------
+    location : (F, 3) float64
+        The root bone's pose location, ``R_root.T @ (t - head_root)``; other bones have none.
+    quaternions : (F, S, 4) float64
+        Every bone's ``rotation_quaternion`` in Blender's ``(w, x, y, z)`` order.
+    """
+    rest = figure.rest[0]
+    location = (motion.root_translation - rest[:3, 3]) @ rest[:3, :3]
+    return location, np.roll(motion.rotations, 1, axis=-1)
 
 
 def _motion(figure, rate, root_translation, local_matrices) -> Motion:

@@ -6,6 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from core.errors import FileFormatError, InputError
 from core.figure import (
+    blender_pose,
     bone_matrices,
     contact_points,
     forward_kinematics,
@@ -354,13 +355,13 @@ def test_rest_frames_equal_blender_bone_matrices(figure, bpy_module):
     # and posing: Blender's pose matrices equal our forward kinematics
     motion = walk(figure, frames=60, rate=100.0)
     frame = 45
+    location, quaternions = blender_pose(figure, motion)
     for i, s in enumerate(figure.segments):
         pb = obj.pose.bones[s.name]
         pb.rotation_mode = "QUATERNION"
-        x, y, z, w = motion.rotations[frame, i]
-        pb.rotation_quaternion = (w, x, y, z)
+        pb.rotation_quaternion = quaternions[frame, i]
         if i == 0:
-            pb.location = figure.rest[0, :3, :3].T @ (motion.root_translation[frame] - s.head)
+            pb.location = location[frame]
     bpy.context.view_layer.update()
     posed = np.array([np.array(obj.pose.bones[s.name].matrix) for s in figure.segments])
     np.testing.assert_allclose(posed, motion.transforms[frame], atol=1e-5)
