@@ -1,0 +1,109 @@
+"""Single-marker (ball) calibration on the simulated 8-camera volume: accuracy against the
+truth, the rod's scale, a given initial estimate, and the errors for bad recordings."""
+
+import numpy as np
+import pytest
+
+from core.calibration.ball import calibrate_ball, single_blob
+from core.errors import CalibrationError, InputError
+from core.synth.rigs import observe
+from core.synth.volume import accuracy, ball_wave, volume_rig, wand_wave
+
+SIGMA = 0.02
+ROD = 0.5
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return volume_rig(seed=1)
+
+
+def _recordings(rig, n, n_rod=200, seed=2):
+    ball = observe(rig, ball_wave(n, seed=seed), sigma_px=SIGMA, seed=seed + 1)
+    rod = observe(rig, wand_wave(n_rod, positions=(0.0, ROD), seed=seed + 2), sigma_px=SIGMA,
+                  seed=seed + 3)
+    return ball, (rod.frame, rod.camera, rod.xy)
+
+
+def _check_targets(cs, res, rig, *, point_ratio):
+    inl = res.bundle.inlier
+    for ci in range(len(rig)):
+        r = res.bundle.residuals[inl & (res.bundle.camera == ci)]
+        assert np.sqrt(np.mean(r ** 2)) < 1.1 * SIGMA
+    acc = accuracy(cs, rig)
+    assert acc["one_in"] > 20_000
+    assert acc["point_ratio"] < point_ratio
+    return acc
+
+
+@pytest.fixture(scope="module")
+def calibrated(rig):
+    ball, rod = _recordings(rig, 2000, n_rod=1000, seed=5)
+    return calibrate_ball(list(rig), ball.frame, ball.camera, ball.xy, rod=rod, rod_length=ROD)
+
+
+def test_ball_with_rod_reaches_the_targets(rig, calibrated):
+    """The issue's targets: 2000 frames, 0.02 px noise, true internal parameters."""
+    cs, res = calibrated
+    acc = _check_targets(cs, res, rig, point_ratio=1.2)
+    print("ball, 2000 frames:", acc)
+    md = cs.metadata
+    assert md["method"] == "ball" and md["units"] == "m"
+    assert md["scale"].startswith("rod of 0.5 m")
+    assert md["one_in"] > 20_000 and abs(md["length_bias_mm"]) < 0.05
+    assert "camera cam0" in md["reference"] and "floor" in md["reference"]
+    assert set(md["observations"]) == set(rig.names)
+    assert md["warnings"] == []
+    R0, t0 = rig[0].R, rig[0].t
+    for c, t in zip(cs, rig, strict=True):
+        assert np.linalg.norm(c.center - (R0 @ t.center + t0)) < 0.5e-3
+
+
+def test_given_initial_estimate(rig):
+    ball, rod = _recordings(rig, 300, seed=7)
+    rng = np.random.default_rng(0)
+    start = [c.replace(t=c.t + rng.normal(0, 0.05, 3)) if i else c for i, c in enumerate(rig)]
+    cs, res = calibrate_ball(start, ball.frame, ball.camera, ball.xy, initial=True, rod=rod,
+                             rod_length=ROD)
+    assert res.initial is None
+    for c, t in zip(cs, rig, strict=True):  # the world is the initial first camera's = truth
+        assert np.linalg.norm(c.center - t.center) < 1e-3
+
+
+def test_without_rod_the_scale_is_reported_arbitrary(rig):
+    ball, _ = _recordings(rig, 200, seed=9)
+    cs, _ = calibrate_ball(list(rig), ball.frame, ball.camera, ball.xy)
+    assert cs.metadata["scale"] == "arbitrary"
+    assert any("no rod recording" in w for w in cs.metadata["warnings"])
+    assert "one_in" not in cs.metadata
+
+
+def test_images_with_several_blobs_are_dropped(rig):
+    ball, rod = _recordings(rig, 300, seed=11)
+    extra = ball.subset((ball.camera == 2) & (ball.frame < 40))
+    frame = np.concatenate([ball.frame, extra.frame])
+    camera = np.concatenate([ball.camera, extra.camera])
+    xy = np.vstack([ball.xy, extra.xy + 60.0])
+    assert np.sum(~single_blob(frame, camera)) == 80
+    cs, res = calibrate_ball(list(rig), frame, camera, xy, rod=rod, rod_length=ROD)
+    assert res.multi_blob_images == 40
+    assert any("more than one blob" in w for w in cs.metadata["warnings"])
+    assert accuracy(cs, rig)["one_in"] > 20_000
+
+
+def test_bad_recordings(rig):
+    ball, rod = _recordings(rig, 200, seed=13)
+    with pytest.raises(InputError, match="rod's length"):
+        calibrate_ball(list(rig), ball.frame, ball.camera, ball.xy, rod=rod)
+    few = ball.subset((ball.camera != 5) | (ball.frame < 12))
+    with pytest.raises(CalibrationError, match="camera cam5 saw the marker in 12 frames"):
+        calibrate_ball(list(rig), few.frame, few.camera, few.xy)
+    line = observe(rig, ball_wave(200, shape="line", seed=3), sigma_px=SIGMA, seed=4)
+    with pytest.raises(CalibrationError, match="straight line"):
+        calibrate_ball(list(rig), line.frame, line.camera, line.xy)
+    with pytest.raises(InputError, match=r"xy \(4,\)"):
+        calibrate_ball(list(rig), [0, 1], [0, 0], [1.0, 2.0, 3.0, 4.0])
+    far = observe(rig, wand_wave(50, positions=(0.0, ROD), seed=5) + (0, 0, 40.0), seed=6)
+    with pytest.raises(CalibrationError, match="rod"):
+        calibrate_ball(list(rig), ball.frame, ball.camera, ball.xy, rod=(far.frame, far.camera,
+                       far.xy), rod_length=ROD)
