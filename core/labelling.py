@@ -341,9 +341,9 @@ class Labeller:
                 have = np.isfinite(pos[idx, 0])
                 if have.all():
                     continue
-                if have.sum() >= 3:
-                    proposals += self._predict(g, idx, pos, cand, free)
-                else:
+                found = self._predict(g, idx, pos, cand, free)
+                proposals += found
+                if not found and have.sum() < 3:
                     found = self._search(g, idx, have, pos, cand, free)
                     if found is not None:
                         proposals.append(found)
@@ -363,8 +363,23 @@ class Labeller:
         h = self._holder[marker]
         return h >= 0 and bool(np.any(ids == h))
 
+    def _fit_with_joints(self, g, pos):
+        """Rigid fit of group ``g`` from its labelled markers and the joint points its fitted
+        neighbours give (shared joints only), or None with fewer than three points or a fit
+        worse than the tolerance."""
+        idx = self._groups[g][1]
+        have = np.isfinite(pos[idx, 0])
+        joint_local, joint_world = self._joint_anchors(g, pos)
+        local = np.concatenate([self.markerset.positions[idx[have]], joint_local])
+        world = np.concatenate([pos[idx[have]], joint_world])
+        if len(local) < 3 or not have.any():
+            return None
+        r, t, rms = rigid_fit(local, world)
+        return (r, t) if rms <= self.tolerance else None
+
     def _predict(self, g, idx, pos, cand, free):
-        fit = self._fit(g, pos)
+        fit = self._fit(g, pos) if np.isfinite(pos[idx, 0]).sum() >= 3 else \
+            self._fit_with_joints(g, pos)
         if fit is None:
             return []
         r, t = fit
@@ -378,14 +393,32 @@ class Labeller:
         return [(float(cost[i, j]), [(int(missing[i]), int(free[j]))])
                 for i, j in zip(rows[keep], cols[keep], strict=True)]
 
+    def _joint_anchors(self, g, pos):
+        """Shared joint points of group ``g`` given by its fitted neighbours: local (J, 3)
+        and world (J, 3)."""
+        local, world = [], []
+        for other, own, theirs, length in self._links[g]:
+            fit = self._fit(other, pos) if length == 0.0 else None
+            if fit is not None:
+                local.append(own)
+                world.append(fit[0] @ theirs + fit[1])
+        return np.array(local).reshape(-1, 3), np.array(world).reshape(-1, 3)
+
     def _search(self, g, idx, have, pos, cand, free):
         anchors, missing = idx[have], idx[~have]
-        need = 3 - len(anchors)
+        p = self.markerset.positions
+        joint_local, joint_world = self._joint_anchors(g, pos)
+        need = 3 - len(anchors) - len(joint_local)
         nom, tol = self._nominal, self._tol
         d_ca = np.linalg.norm(cand[:, None] - pos[anchors][None], axis=2)  # (n, a)
+        d_cj = np.linalg.norm(cand[:, None] - joint_world[None], axis=2)  # (n, j)
         d_cc = np.linalg.norm(cand[:, None] - cand[None], axis=2)
-        allowed = [np.flatnonzero(np.all(np.abs(d_ca - nom[m, anchors]) < tol[m, anchors],
-                                          axis=1)) for m in missing]
+        allowed = []
+        for m in missing:
+            ok = np.all(np.abs(d_ca - nom[m, anchors]) < tol[m, anchors], axis=1)
+            d_mj = np.linalg.norm(joint_local - p[m], axis=1)
+            allowed.append(np.flatnonzero(ok & np.all(np.abs(d_cj - d_mj) < self.tolerance,
+                                                      axis=1)))
         solutions = []
         nodes = 0
 
@@ -395,7 +428,7 @@ class Labeller:
             if nodes > self.max_nodes:
                 return
             if level == len(missing):
-                if len(chosen) >= need and chosen:
+                if len(chosen) >= max(need, 1):
                     solutions.append(list(chosen))
                 return
             if len(chosen) + len(missing) - level - 1 >= need:
@@ -414,13 +447,12 @@ class Labeller:
             return None
         most = max(len(s) for s in solutions)
         scored = []
-        p = self.markerset.positions
         for s in solutions:
             if len(s) < most:
                 continue
             markers = np.concatenate([anchors, [m for m, _ in s]]).astype(int)
-            world = np.concatenate([pos[anchors], cand[[c for _, c in s]]])
-            r, t, rms = rigid_fit(p[markers], world)
+            world = np.concatenate([pos[anchors], cand[[c for _, c in s]], joint_world])
+            r, t, rms = rigid_fit(np.concatenate([p[markers], joint_local]), world)
             if rms <= self.tolerance:
                 agree, angle = self._joints_agree(g, r, t, pos)
                 if agree:
