@@ -6,9 +6,9 @@ which never imports bpy.
 
 import bpy
 
-from . import importer, operators, panels
+from . import importer, operators, panels, rig
 
-_MODULES = (operators, panels, importer)
+_MODULES = (operators, panels, importer, rig)
 
 
 def register():
