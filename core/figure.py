@@ -441,16 +441,18 @@ def static_pose(figure: Figure, *, frames: int = 1, rate: float = 100.0) -> Moti
 
 # Sagittal joint angles (degrees) of normal walking at key fractions of the gait cycle
 # (0 = heel strike), after Winter (2009): thigh flexion from the vertical, knee flexion,
-# and ankle dorsiflexion. Interpolated by periodic cubic splines (C2).
+# and ankle dorsiflexion, interpolated by periodic cubic splines (C2). The stance values
+# were then adjusted (by < 6°, Powell's method) to minimise the pelvis's speed fluctuation
+# and the supporting contact's creep under this module's contact model.
 # fmt: off
 _GAIT_KEYS = {  # name: (cycle fractions, degrees)
     "hip": ((0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.87, 0.95),
-            (22, 18, 9, -1, -10, -14, -14, -9, -1, 8, 17, 23, 25, 23)),
+            (22, 18.9, 10.5, -0.5, -9.9, -13.7, -12.9, -9.9, -1, 8, 17, 23, 25, 23)),
     "knee": ((0.0, 0.06, 0.15, 0.25, 0.35, 0.42, 0.5, 0.55, 0.6, 0.66, 0.71, 0.8, 0.85, 0.9,
               0.95),
-             (4, 10, 16, 11, 6, 5, 16, 26, 38, 56, 62, 54, 40, 20, 7)),
+             (4, 9.3, 14.1, 10.8, 5.6, 6.2, 15.2, 25.1, 35.7, 56, 62, 54, 40, 20, 7)),
     "ankle": ((0.0, 0.06, 0.12, 0.25, 0.4, 0.48, 0.55, 0.62, 0.67, 0.72, 0.78, 0.85, 0.92, 0.97),
-              (0, -6, -1, 5, 10, 10, 4, -12, -8, 0, 6, 7, 4, 1)),
+              (0, -1.2, 1.8, 7.9, 6.7, 10.1, 5.5, -15, -10, 0, 6, 7, 4, 1)),
 }
 # fmt: on
 

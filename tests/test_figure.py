@@ -207,15 +207,16 @@ def test_walk_is_deterministic_and_rate_consistent(figure, take):
 
 
 def test_walk_is_smooth(figure, take):
-    """C2: jerk stays bounded as the rate doubles (a jump in acceleration would double it)."""
-    fast = walk(figure, frames=1199, rate=200.0)
+    """C2: the discrete jerk converges as the rate doubles (a jump in acceleration would
+    double it with every doubling of the rate)."""
     jerk = []
-    for motion in (take, fast):
+    for rate in (200.0, 400.0):
+        motion = walk(figure, frames=int(6 * rate) - 1, rate=rate)
         points = motion.transforms[..., :3, 3]
-        jerk.append(np.abs(np.diff(points, 3, axis=0)).max() * motion.rate**3)
-        acc = np.abs(np.diff(points, 2, axis=0)).max() * motion.rate**2
+        jerk.append(np.abs(np.diff(points, 3, axis=0)).max() * rate**3)
+        acc = np.abs(np.diff(points, 2, axis=0)).max() * rate**2
         assert acc < 60.0  # m/s², swinging toes included
-    assert jerk[1] < 1.35 * jerk[0] and jerk[0] < 4000.0
+    assert jerk[1] < 1.2 * jerk[0] and jerk[0] < 4000.0
     dots = np.einsum("fsi,fsi->fs", take.rotations[1:], take.rotations[:-1])
     assert dots.min() > 0.99  # sign-continuous quaternions, no jumps
 
