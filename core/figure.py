@@ -565,7 +565,8 @@ def walk(
     floor, and its horizontal velocity is minus the contacts' velocities weighted by a
     softmax of their heights (τ = 3 mm), which holds the supporting contact still. Both are
     smoothed by a 20 ms Gaussian (soft landings), so contacts may dip up to ~1 mm below the
-    floor and the support creeps by a few cm/s (median; more at heel strike and in the turn).
+    floor and the support creeps (straight walk: median 5 mm/s, 90th percentile 3 cm/s;
+    more at heel strike and in the turn).
     The heading (+ = a left turn, about +Z) changes by ``turn`` degrees on a C2 quintic ramp
     between ``turn_start`` and ``turn_end`` (fractions of the take). Everything is computed
     on a grid of at least 400 Hz and sampled at ``rate``, so a take at twice the rate holds
