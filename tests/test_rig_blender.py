@@ -1,0 +1,200 @@
+"""The rig path in headless Blender: the built-in figure armature and its walk, markers solved
+and baked back onto it, bad mappings refused, the live preview, and the exports."""
+
+import sys
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from core.figure import load_figure, walk
+from core.formats.markers3d import read_markers
+from core.markerset import load_markerset, markers_world
+from core.rig import BoneMapping, Mapping, load_mapping, save_mapping
+
+pytestmark = pytest.mark.blender
+
+FRAMES, RATE, SEED = 240, 100.0, 2
+NAME = "PRIMAS figure"
+MARKERS = f"{NAME} markers"
+
+
+@pytest.fixture(scope="module")
+def truth():
+    figure = load_figure()
+    return figure, walk(figure, frames=FRAMES, rate=RATE, seed=SEED)
+
+
+@pytest.fixture
+def built(addon, bpy_module, empty_scene):
+    bpy = bpy_module
+    result = bpy.ops.primas.build_figure(name=NAME, frames=FRAMES, rate=RATE, seed=SEED,
+                                         with_markers=True)
+    assert result == {"FINISHED"}
+    return bpy.data.objects[NAME]
+
+
+def _poses(bpy, obj, names, frames):
+    out = []
+    for frame in frames:
+        bpy.context.scene.frame_set(int(frame))
+        out.append([np.array(obj.pose.bones[n].matrix) for n in names])
+    return np.array(out)
+
+
+def _angle_deg(a, b):
+    rel = np.swapaxes(a[..., :3, :3], -1, -2) @ b[..., :3, :3]
+    return np.degrees(Rotation.from_matrix(rel.reshape(-1, 3, 3)).magnitude()).reshape(
+        rel.shape[:-2])
+
+
+def test_the_figure_armature_and_its_walk(bpy_module, built, truth, addon):
+    bpy = bpy_module
+    figure, motion = truth
+    rest = np.array([np.array(built.data.bones[n].matrix_local) for n in figure.names])
+    np.testing.assert_allclose(rest, figure.rest, atol=1e-6)  # float32 bone matrices
+    frames = [1, 37, 120, FRAMES]
+    poses = _poses(bpy, built, figure.names, frames)
+    np.testing.assert_allclose(poses, motion.transforms[np.array(frames) - 1], atol=1e-5)
+    bake = sys.modules[f"{addon}.primas_addon.bake"]
+    bag = bake.channelbag_of(built)
+    assert len(bag.fcurves) == 4 * len(figure) + 3
+    assert {len(fc.keyframe_points) for fc in bag.fcurves} == {FRAMES}
+    assert [g.name for g in bag.groups] == list(figure.names)
+    scene = bpy.context.scene
+    assert scene.render.fps / scene.render.fps_base == RATE
+    assert len(bpy.data.collections[MARKERS].objects) == len(load_markerset())
+
+
+@pytest.mark.parametrize("mapping", ["primas_body", "plugin_gait"])
+def test_solved_bones_follow_the_walk(bpy_module, built, truth, mapping):
+    bpy = bpy_module
+    figure, motion = truth
+    old_action = built.animation_data.action
+    result = bpy.ops.primas.solve_markers(armature=NAME, markers=MARKERS, mapping=mapping,
+                                          static_frame=50)
+    assert result == {"FINISHED"}
+    assert built.animation_data.action != old_action  # the solve is a new action
+    frames = np.arange(1, FRAMES + 1, 7)
+    poses = _poses(bpy, built, figure.names, frames)
+    expected = motion.transforms[frames - 1]
+    angle = _angle_deg(expected, poses).max(axis=0)
+    dist = np.linalg.norm(poses[..., :3, 3] - expected[..., :3, 3], axis=-1).max(axis=0)
+    skip = {"toe_L", "toe_R"} if mapping == "plugin_gait" else set()  # PiG has no toe marker
+    keep = [i for i, n in enumerate(figure.names) if n not in skip]
+    assert angle[keep].max() < 0.5 and dist[keep].max() < 1e-3
+    # in practice the only error left is float32 keyframes
+    assert angle[keep].max() < 0.01 and dist[keep].max() < 2e-5
+
+
+def test_a_mapping_with_absent_markers_or_bones_changes_nothing(bpy_module, built, tmp_path):
+    bpy = bpy_module
+    base = load_mapping("primas_body")
+    bad = Mapping("bad", base.bones + (BoneMapping("tail", "hinge", ("TAIL1",), axis="X"),))
+    path = tmp_path / "bad.toml"
+    save_mapping(path, bad)
+    action = built.animation_data.action
+    curves = len(action.layers[0].strips[0].channelbag(built.animation_data.action_slot).fcurves)
+    count = len(bpy.data.actions)
+    with pytest.raises(RuntimeError, match="no bones \\['tail'\\].*no markers \\['TAIL1'\\]"):
+        bpy.ops.primas.solve_markers(armature=NAME, markers=MARKERS, mapping=str(path))
+    with pytest.raises(RuntimeError, match="no imported marker collection 'nope'"):
+        bpy.ops.primas.solve_markers(armature=NAME, markers="nope")
+    with pytest.raises(RuntimeError, match="static frame 9999 is outside the take"):
+        bpy.ops.primas.solve_markers(armature=NAME, markers=MARKERS, static_frame=9999)
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[bones.pelvis]\nsolve = 'rigid'\nmarkers = ['LASI']\n")
+    with pytest.raises(RuntimeError, match="takes at least 3 marker"):
+        bpy.ops.primas.solve_markers(armature=NAME, markers=MARKERS, mapping=str(broken))
+    assert built.animation_data.action == action and len(bpy.data.actions) == count
+    assert len(action.layers[0].strips[0].channelbag(built.animation_data.action_slot)
+               .fcurves) == curves
+
+
+def test_gaps_leave_unkeyed_frames(bpy_module, built, addon, truth):
+    bpy = bpy_module
+    figure, _ = truth
+    bake = sys.modules[f"{addon}.primas_addon.bake"]
+    collection = bpy.data.collections[MARKERS]
+    for label in ("LASI", "RPSI"):  # two of four pelvis markers gone on frames 101–110
+        obj = next(o for o in collection.objects if o["primas_label"] == label)
+        for fc in bake.channelbag_of(obj).fcurves:
+            if fc.data_path == "location":
+                for point in [p for p in fc.keyframe_points if 101 <= p.co[0] <= 110][::-1]:
+                    fc.keyframe_points.remove(point)
+    assert bpy.ops.primas.solve_markers(armature=NAME, markers=MARKERS, static_frame=1) == {
+        "FINISHED"}
+    bag = bake.channelbag_of(built)
+    pelvis = bag.fcurves.find('pose.bones["pelvis"].rotation_quaternion', index=0)
+    frames, _ = bake.read_fcurve(pelvis)
+    assert len(frames) == FRAMES - 10 and not np.isin(np.arange(101, 111), frames).any()
+    thigh = bag.fcurves.find('pose.bones["thigh_L"].rotation_quaternion', index=0)
+    assert len(thigh.keyframe_points) == FRAMES - 10  # relative to the lost pelvis
+    shin = bag.fcurves.find('pose.bones["shin_L"].rotation_quaternion', index=0)
+    assert len(shin.keyframe_points) == FRAMES
+
+
+def test_live_preview_tracks_the_markers(bpy_module, built, truth):
+    bpy = bpy_module
+    figure, motion = truth
+    scene = bpy.context.scene
+    scene.frame_set(1)
+    assert bpy.ops.primas.preview_markers(armature=NAME, markers=MARKERS) == {"FINISHED"}
+    thigh = built.pose.bones["thigh_L"]
+    assert [c.type for c in thigh.constraints] == ["DAMPED_TRACK"]
+    assert thigh.constraints[0].target["primas_label"] == "LKNE"
+    errors = []
+    for frame in (1, 80, 160):
+        scene.frame_set(frame)
+        pose = built.matrix_world @ thigh.matrix
+        knee = np.array(thigh.constraints[0].target.matrix_world.translation)
+        direction = (knee - np.array(pose.translation))
+        assert np.degrees(np.arccos(np.clip(
+            direction @ np.array(pose.col[1][:3]) / np.linalg.norm(direction), -1, 1))) < 1e-3
+        true = motion.transforms[frame - 1, figure.index("thigh_L")]
+        errors.append(_angle_deg(true[None], np.array(thigh.matrix)[None])[0])
+    # approximate by design: the roll about the thigh and the parent's error are not solved
+    assert max(errors) < 20.0
+    assert bpy.ops.primas.clear_preview(armature=NAME) == {"FINISHED"}
+    assert not thigh.constraints and not [o for o in bpy.data.objects if "preview" in o.name]
+
+
+def test_exports(bpy_module, built, truth, tmp_path):
+    bpy = bpy_module
+    figure, motion = truth
+    markerset = load_markerset()
+    for ext in ("c3d", "trc"):
+        path = tmp_path / f"walk.{ext}"
+        assert bpy.ops.primas.export_markers(markers=MARKERS, filepath=str(path)) == {
+            "FINISHED"}
+        take = read_markers(path).select_markers(markerset.names)
+        expected = markers_world(markerset, figure, motion.transforms)
+        if ext == "trc":
+            expected = expected @ np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]]).T  # Z-up → Y-up
+        np.testing.assert_allclose(take.xyz, expected, atol=2e-6)
+    bvh = tmp_path / "walk.bvh"
+    assert bpy.ops.primas.export_animation(armature=NAME, filepath=str(bvh)) == {"FINISHED"}
+    text = bvh.read_text()
+    assert text.count("JOINT") + text.count("ROOT") == len(figure)
+    assert f"Frames: {FRAMES}" in text
+    # Blender's BVH importer reads it back to the same bone positions (the exporter writes
+    # Blender's Z-up axes as they are; the importer assumes Y-up unless told)
+    bpy.ops.import_anim.bvh(filepath=str(bvh), rotate_mode="NATIVE", axis_forward="Y",
+                            axis_up="Z")
+    back = bpy.context.active_object
+    assert back.type == "ARMATURE" and back != built
+    heads = []
+    for frame in (1, 100, FRAMES):
+        bpy.context.scene.frame_set(frame)
+        heads.append([np.array((back.matrix_world @ back.pose.bones[n].matrix).translation)
+                      for n in figure.names])
+    expected = motion.transforms[np.array([0, 99, FRAMES - 1])][..., :3, 3]
+    assert np.abs(np.array(heads) - expected).max() < 1e-3
+    fbx = tmp_path / "walk.fbx"
+    assert bpy.ops.primas.export_animation(armature=NAME, filepath=str(fbx)) == {"FINISHED"}
+    bpy.ops.import_scene.fbx(filepath=str(fbx))
+    imported = [o for o in bpy.context.selected_objects if o.type == "ARMATURE"]
+    assert len(imported) == 1 and len(imported[0].data.bones) == len(figure)
+    assert imported[0].animation_data.action.frame_range[1] >= FRAMES
+    with pytest.raises(RuntimeError, match="use .bvh or .fbx"):
+        bpy.ops.primas.export_animation(armature=NAME, filepath=str(tmp_path / "x.obj"))
