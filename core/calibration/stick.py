@@ -92,14 +92,15 @@ def _normalized(cameras, camera, xy):
 
 
 def identify_wand_images(cameras, frame, camera, xy, positions, *, line_tol_px: float = 2.0,
-                         min_margin: float = 0.15) -> np.ndarray:
+                         min_margin: float = 0.15, max_misfit: float = 0.3) -> np.ndarray:
     """Marker index ``(N,)`` along the rod of each blob (−1: its image is not identified).
 
     Only images (camera, frame) with exactly ``M = len(positions) ≥ 3`` blobs are
     identified: their undistorted positions must lie on a line (largest distance below
     ``line_tol_px`` + 1 % of their extent); ordered along the line, the order is chosen
-    whose log gap ratios differ least from the rod's, if by ``min_margin`` less than the
-    reverse order's.
+    whose log gap fractions ``log(g_i / Σg)`` differ least (Euclidean norm) from the rod's,
+    if that misfit is below ``max_misfit`` (perspective changes the fractions a little) and
+    by ``min_margin`` less than the reverse order's.
     """
     pos = np.asarray(positions, float)
     M = len(pos)
@@ -134,6 +135,7 @@ def identify_wand_images(cameras, frame, camera, xy, positions, *, line_tol_px: 
     fwd = np.sum((lg - np.log(true_gaps / true_gaps.sum())) ** 2, axis=1)
     bwd = np.sum((lg - np.log(true_gaps[::-1] / true_gaps.sum())) ** 2, axis=1)
     ok &= np.abs(np.sqrt(fwd) - np.sqrt(bwd)) > min_margin
+    ok &= np.sqrt(np.minimum(fwd, bwd)) < max_misfit
     rank = np.where((fwd <= bwd)[:, None], np.arange(M), np.arange(M)[::-1])
     marker = np.empty_like(order)
     np.put_along_axis(marker, order, rank, axis=1)
@@ -271,7 +273,8 @@ def _check_frames(cameras, frame, camera, ok_obs, min_frames, what):
         if n < min_frames:
             seen = len(np.unique(frame[camera == ci]))
             extra = "" if seen == n else (f" ({seen} frames had blobs, but only {n} showed the "
-                                          "whole rod on one line)")
+                                          "whole rod, its markers on one line at the given "
+                                          "spacing)")
             raise CalibrationError(
                 f"camera {cam.name} saw {what} in {n} frames{extra}; at least {min_frames} "
                 f"are needed: wave it in front of {cam.name}")
