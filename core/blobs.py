@@ -28,7 +28,7 @@ import numpy as np
 from .segments import Segments, find_segments, segment_pixels
 from .selection import BlobPixels, bytes_per_frame, select_pixels
 
-__all__ = ["Blobs", "BlobWindows", "extract_blobs", "component_boxes"]
+__all__ = ["Blobs", "BlobWindows", "extract_blobs", "component_boxes", "row_pair_max"]
 
 #: Largest window side (pixels) the one-pass path cuts; larger blobs take the general path.
 MAX_WINDOW = 40
@@ -77,13 +77,14 @@ class BlobWindows:
 
 
 class _Stack:
-    """Isolated components cut out of the image as one ``(K, S + 1, S)`` stack.
+    """Isolated components cut out of the image as one ``(K, S + 1, S + 1)`` stack.
 
-    Window ``k`` (blob ``k``: windows are in blob order) is ``[k, :S]``, an ``S × S``
-    square of image pixels that holds the blob's whole 3 × 3 neighbourhood and no pixel
-    above the selection level of any other component (where needed, the cells outside the
-    component's grown box are zeroed); row ``[k, S]`` is a zero separator,
-    so the stack reshaped to ``(K (S + 1), S)`` is an image in which windows never touch.
+    Window ``k`` (blob ``k``: windows are in blob order) is ``[k, :S, :S]``, an ``S × S``
+    square of image pixels that holds the blob's whole 3 × 3 neighbourhood; its cells
+    outside the component's grown box are zeroed, and so are the separator row ``[k, S]``
+    and column ``[:, S]``. So on the flat stack a cell's row neighbours are at ``± 1`` and
+    its column neighbours at ``± (S + 1)`` without ever reaching another window, and the
+    stack reshaped to ``(K (S + 1), S + 1)`` is an image in which windows never touch.
     ``index`` holds each cell's flat image index. The masks, background and plateau are
     computed on first use.
     """
@@ -105,7 +106,7 @@ class _Stack:
 
     @property
     def size(self) -> int:
-        return self.values.shape[2]
+        return self.values.shape[2] - 1
 
     def _get(self, name, make):
         if name not in self._cache:
@@ -121,7 +122,7 @@ class _Stack:
 
     @property
     def dilated(self) -> np.ndarray:
-        """The 3 × 3 dilation of :attr:`low` (separator rows kept False)."""
+        """The 3 × 3 dilation of :attr:`low` (separators kept False)."""
         return self._get("dilated", lambda: _dilate(self.low))
 
     @property
@@ -143,7 +144,7 @@ class _Stack:
         if self.given_background is not None:
             return np.full(len(self), float(self.given_background))
         return self._get("background", lambda: _ring_background(
-            self.fvalues, self.dilated & ~self.low, self.level))
+            self.fvalues, self.dilated ^ self.low, self.level))
 
     @property
     def origin(self) -> np.ndarray:
@@ -161,9 +162,9 @@ class _Stack:
 
     def windows(self) -> BlobWindows:
         s = self.size
-        low = self.low[:, :s]
-        return BlobWindows(np.arange(len(self)), self.values[:, :s], self.selected[:, :s],
-                           low, self.comp[:, :s], self.origin, self.background, self.plateau)
+        return BlobWindows(np.arange(len(self)), self.values[:, :s, :s],
+                           self.selected[:, :s, :s], self.low[:, :s, :s],
+                           self.comp[:, :s, :s], self.origin, self.background, self.plateau)
 
     def areas(self) -> np.ndarray:
         return self.comp.reshape(len(self), -1).view(np.uint8).sum(axis=1, dtype=np.int64)
@@ -179,17 +180,22 @@ class _Stack:
             out[near[k[at]]] = True
         return out
 
+    def _runs(self, mask):
+        """Flat positions of the first cell of each run of ``mask`` along rows, and the
+        runs' lengths (every row ends in a separator cell, so runs never wrap)."""
+        step = np.diff(mask.ravel().view(np.int8), prepend=np.int8(0))
+        starts = np.flatnonzero(step == 1)
+        return starts, np.flatnonzero(step == -1) - starts
+
     def segments(self, shape) -> Segments:
-        edges = np.diff(self.comp.view(np.int8), axis=2, prepend=np.int8(0),
-                        append=np.int8(0))
-        k, r, c = np.nonzero(edges == 1)
-        length = np.nonzero(edges == -1)[2] - c
-        start = self.index[k, r, c]
-        order = np.argsort(start, kind="stable")  # raster order over all windows
-        y, x1 = np.divmod(start[order], self.width)
+        starts, length = self._runs(self.comp)
+        first = self.index.ravel()[starts]
+        order = np.argsort(first, kind="stable")  # raster order over all windows
+        y, x1 = np.divmod(first[order], self.width)
         length = length[order]
+        blob = starts[order] // self.values[0].size
         return Segments(y.astype(np.int32), (x1 + length - 1).astype(np.int32),
-                        length.astype(np.int32), k[order].astype(np.int32), len(self),
+                        length.astype(np.int32), blob.astype(np.int32), len(self),
                         tuple(shape))
 
     def pixels(self) -> BlobPixels:
@@ -198,7 +204,7 @@ class _Stack:
         image_index = self.index.ravel()[flat]
         y = image_index // self.width
         x = image_index - y * self.width
-        blob = flat // (self.values.shape[1] * self.size)
+        blob = flat // self.values[0].size
         return BlobPixels(
             y, x, self.fvalues.ravel()[flat], blob, np.searchsorted(blob, np.arange(n + 1)),
             self.low.ravel()[flat], self.background, self.plateau,
@@ -207,9 +213,8 @@ class _Stack:
 
     def bytes_per_frame(self, *, grey: bool, value_bytes: int) -> int:
         mask = self.selected if grey else self.comp
-        starts = np.count_nonzero(mask[:, :, 1:] & ~mask[:, :, :-1]) + np.count_nonzero(
-            mask[:, :, 0])
-        return 6 * int(starts) + (value_bytes * int(np.count_nonzero(mask)) if grey else 0)
+        total = 6 * len(self._runs(mask)[0])
+        return total + (value_bytes * int(np.count_nonzero(mask)) if grey else 0)
 
 
 def _above(values: np.ndarray, level: float) -> np.ndarray:
@@ -218,28 +223,35 @@ def _above(values: np.ndarray, level: float) -> np.ndarray:
     conversion of every value to float."""
     if values.dtype.kind == "u":
         bound = math.floor(level)
-        if bound >= np.iinfo(values.dtype).max:
+        if bound >= (1 << (8 * values.itemsize)) - 1:
             return np.zeros(values.shape, dtype=bool)
         return values > values.dtype.type(bound)
     return values > level
 
 
 def _dilate(mask: np.ndarray) -> np.ndarray:
-    """3 × 3 dilation of each ``(S + 1, S)`` window of a stack, separator rows left False.
+    """3 × 3 dilation of each window of a :class:`_Stack` mask, separators left False.
 
-    Along rows within each window; then along columns on the flat stack, where the
-    separator rows (False in ``mask``) keep the windows apart."""
-    rows = mask.copy()
-    rows[:, :, 1:] |= mask[:, :, :-1]
-    rows[:, :, :-1] |= mask[:, :, 1:]
-    step = mask.shape[2]
-    flat = rows.ravel()
-    out = flat.copy()
-    out[step:] |= flat[:-step]
-    out[:-step] |= flat[step:]
-    out = out.reshape(mask.shape)
-    out[:, -1, :] = False
+    On the flat stack: along rows (``± 1``), then along columns (``± (S + 1)``); the
+    separator cells (False in ``mask``) keep the windows apart."""
+    k, rows, cols = mask.shape
+    flat = mask.ravel()
+    along = flat.copy()
+    along[1:] |= flat[:-1]
+    along[:-1] |= flat[1:]
+    out = along.copy()
+    out[cols:] |= along[:-cols]
+    out[:-cols] |= along[cols:]
+    out = out.reshape(k, rows, cols)
+    out.reshape(k, -1)[:] &= _inner_cells(rows - 1)
     return out
+
+
+def _inner_cells(size: int) -> np.ndarray:
+    """``((S + 1)²,)`` bool: the cells of a stack window that are not separators."""
+    inner = np.zeros((size + 1, size + 1), dtype=bool)
+    inner[:size, :size] = True
+    return inner.ravel()
 
 
 def _ring_background(values, ring, level):
@@ -248,11 +260,10 @@ def _ring_background(values, ring, level):
     v = values.reshape(n, -1)
     r = ring.reshape(n, -1).astype(np.float64)
     ones = np.ones(v.shape[1])
+    first = np.einsum("ij,ij->i", v, r) / np.maximum(r @ ones, 1)
+    r *= v <= (first + 0.25 * (level - first))[:, None]  # as ring_background
     count = r @ ones
-    first = np.einsum("ij,ij->i", v, r) / np.maximum(count, 1)
-    r *= v <= (first + 0.25 * (level - first))[:, None]
-    count2 = r @ ones
-    return np.where(count2 > 0, np.einsum("ij,ij->i", v, r) / np.maximum(count2, 1), first)
+    return np.divide(np.einsum("ij,ij->i", v, r), count, out=first, where=count > 0)
 
 
 class Blobs:
@@ -367,26 +378,25 @@ def component_boxes(mask: np.ndarray) -> np.ndarray:
     return rects
 
 
-def _isolated(outer, boxes, size) -> bool:
-    """True when no box ``outer[i]`` meets ``boxes[j]``, ``j != i`` (each ``(K, 4)``
-    ``[x_min, y_min, x_max, y_max]`` inclusive, ``boxes[i]`` inside ``outer[i]``, all at
-    most ``size`` wide)."""
-    k = len(outer)
+def _isolated(boxes, size) -> bool:
+    """True when no two boxes (``(K, 4)`` ``[x_min, y_min, x_max, y_max]`` inclusive, at
+    most ``size`` wide) meet."""
+    k = len(boxes)
     if k < 2:
         return True
     if k > _PAIRWISE_LIMIT:
-        return _isolated_sweep(outer, boxes, size)
-    hit = (outer[:, None, 0] <= boxes[None, :, 2]) & (boxes[None, :, 0] <= outer[:, None, 2])
-    hit &= outer[:, None, 1] <= boxes[None, :, 3]
-    hit &= boxes[None, :, 1] <= outer[:, None, 3]
-    return np.count_nonzero(hit) == k  # each box meets its own outer box only
+        return _isolated_sweep(boxes, size)
+    hit = (boxes[:, None, 0] <= boxes[None, :, 2]) & (boxes[None, :, 0] <= boxes[:, None, 2])
+    hit &= boxes[:, None, 1] <= boxes[None, :, 3]
+    hit &= boxes[None, :, 1] <= boxes[:, None, 3]
+    return np.count_nonzero(hit) == k  # each box meets itself only
 
 
-def _isolated_sweep(outer, boxes, size) -> bool:
-    """:func:`_isolated` for many components: only outer boxes less than ``size`` apart in
-    x can meet another's box, so compare those pairs."""
-    order = np.argsort(outer[:, 0], kind="stable")
-    sx = outer[order, 0]
+def _isolated_sweep(boxes, size) -> bool:
+    """:func:`_isolated` for many boxes: only boxes starting less than ``size`` apart in x
+    can meet, so compare those pairs."""
+    order = np.argsort(boxes[:, 0], kind="stable")
+    sx = boxes[order, 0]
     reach = np.searchsorted(sx, sx + (size - 1), side="right")
     counts = reach - np.arange(len(sx)) - 1
     total = int(counts.sum())
@@ -396,13 +406,17 @@ def _isolated_sweep(outer, boxes, size) -> bool:
         return False
     first = np.repeat(np.arange(len(sx)), counts)
     second = first + 1 + np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
-    a, b = order[first], order[second]
+    a, b = boxes[order[first]], boxes[order[second]]
+    return not ((a[:, 0] <= b[:, 2]) & (b[:, 0] <= a[:, 2]) & (a[:, 1] <= b[:, 3])
+                & (b[:, 1] <= a[:, 3])).any()
 
-    def meets(i, j):  # outer box i meets box j
-        return ((outer[i, 0] <= boxes[j, 2]) & (boxes[j, 0] <= outer[i, 2])
-                & (outer[i, 1] <= boxes[j, 3]) & (boxes[j, 1] <= outer[i, 3]))
 
-    return not (meets(a, b) | meets(b, a)).any()
+def row_pair_max(image: np.ndarray) -> np.ndarray | None:
+    """``(H / 2, W)`` maximum of each pair of rows ``2i, 2i + 1`` of an ``(H, W)`` image
+    (None where ``H`` is odd or the rows are not contiguous)."""
+    if image.shape[0] % 2 or image.strides[1] != image.itemsize:
+        return None
+    return cv2.max(image[0::2], image[1::2])
 
 
 def extract_blobs(
@@ -412,6 +426,7 @@ def extract_blobs(
     level: float,
     mode: str = "neighbours",
     background: float | None = None,
+    row_pairs: np.ndarray | None = None,
 ) -> Blobs:
     """Find the blobs of ``image > threshold`` and the grey pixels selected around them.
 
@@ -429,6 +444,8 @@ def extract_blobs(
     background : float, optional
         Known background; default per blob: the trimmed mean of the below-level pixels of
         its 3 × 3 ring (see :func:`core.selection.ring_background`).
+    row_pairs : (H / 2, W) ndarray, optional
+        :func:`row_pair_max` of ``image``, if the caller has it already.
 
     Returns
     -------
@@ -442,8 +459,10 @@ def extract_blobs(
         return general
     # contours are traced on row pairs (their maximum): half the pixels to scan; a box
     # then spans whole row pairs, and a pair may join components, which _cut tells apart
-    pooled = h % 2 == 0 and image.strides[1] == image.itemsize
-    src = cv2.max(image[0::2], image[1::2]) if pooled else image
+    if row_pairs is None:
+        row_pairs = row_pair_max(image)
+    pooled = row_pairs is not None
+    src = row_pairs if pooled else image
     if src.dtype == np.uint8:
         low = cv2.threshold(src, level, 1, cv2.THRESH_BINARY)[1]
     else:
@@ -458,49 +477,54 @@ def extract_blobs(
     grown[:, :2] = np.maximum(boxes[:, :2] - 1, 0)
     grown[:, 2] = np.minimum(boxes[:, 2] + 1, w - 1)
     grown[:, 3] = np.minimum(boxes[:, 3] + 1, h - 1)
-    size = int((grown[:, 2:] - grown[:, :2]).max()) + 1
-    if size > MAX_WINDOW or size > min(h, w):
+    extent = grown[:, 2:] - grown[:, :2]
+    size = int(extent.max()) + 1
+    if size > MAX_WINDOW or size > min(h, w) or not _isolated(grown, size):
         return general
-    # squares around the grown boxes, moved inside the image; where a square would reach
-    # another component, the cells outside the grown box are zeroed instead
-    ox = np.clip(grown[:, 0] - (size - 1 - grown[:, 2] + grown[:, 0]) // 2, 0, w - size)
-    oy = np.clip(grown[:, 1] - (size - 1 - grown[:, 3] + grown[:, 1]) // 2, 0, h - size)
-    squares = np.column_stack([ox, oy, ox + (size - 1), oy + (size - 1)])
-    masked = not _isolated(squares, grown, size)
-    if masked and not _isolated(grown, grown, size):
-        return general
+    # squares around the grown boxes, moved inside the image
+    corner = np.minimum(np.maximum(grown[:, :2] - (size - 1 - extent) // 2, 0),
+                        [w - size, h - size])
     edge = (boxes[:, 0] == 0) | (boxes[:, 1] == 0) | (boxes[:, 2] == w - 1) | (
         boxes[:, 3] == h - 1)
-    stack = _cut(image, ox, oy, size, grown if masked else None, edge, float(threshold),
-                 level, mode, background, pooled)
+    args = (image, corner, size, edge, float(threshold), level, mode, background, pooled)
+    # whole squares; where one reaches another component, only the grown boxes
+    stack = _cut(*args, None)
+    if stack is None:
+        stack = _cut(*args, grown)
     if stack is None:
         return general
     return Blobs((h, w), threshold, level, mode, background, image, stack=stack)
 
 
-def _cut(image, ox, oy, size, grown, edge, threshold, level, mode, background, joined):
-    """The :class:`_Stack` of the squares (zero outside ``grown`` unless it is None); None
-    where a component is not a single blob, or (``joined``: boxes may hold several
-    components) a square holds several components."""
+def _cut(image, corner, size, edge, threshold, level, mode, background, joined, grown):
+    """The :class:`_Stack` of the squares at ``corner`` (``(K, 2)`` x, y), with the cells
+    outside ``grown`` zeroed unless it is None; None where a component is not a single
+    blob, or a square holds several components (they may: whole squares reach beyond the
+    grown boxes, and ``joined`` boxes may hold several components)."""
     h, w = image.shape
-    k = len(ox)
-    rows = np.minimum(np.arange(size + 1), size - 1) * w  # the separator row re-reads row S-1
-    index = (oy * w + ox)[:, None, None] + (rows[:, None] + np.arange(size))
+    k = len(corner)
+    # the separator row and column re-read the last ones (and are zeroed below)
+    at = np.minimum(np.arange(size + 1), size - 1)
+    index = (corner[:, 1] * w + corner[:, 0])[:, None] + ((at * w)[:, None] + at).ravel()
+    index = index.reshape(k, size + 1, size + 1)
     values = image.ravel().take(index)
     if grown is None:
-        values[:, size] = 0
-    else:
-        r, c = np.arange(size + 1), np.arange(size)
-        in_rows = (r >= (grown[:, 1] - oy)[:, None]) & (r <= (grown[:, 3] - oy)[:, None])
-        in_cols = (c >= (grown[:, 0] - ox)[:, None]) & (c <= (grown[:, 2] - ox)[:, None])
-        values *= in_rows[:, :, None] & in_cols[:, None, :]
+        values.reshape(k, -1)[:] *= _inner_cells(size)  # the separators
+    else:  # the cells outside each grown box, separators included
+        cells = np.arange(size + 1)
+        inside = []
+        for axis in (1, 0):
+            start = grown[:, axis] - corner[:, axis]
+            stop = grown[:, axis + 2] - corner[:, axis]
+            inside.append((cells >= start[:, None]) & (cells <= stop[:, None]))
+        values *= inside[0][:, :, None] & inside[1][:, None, :]
     comp = _above(values, threshold)
     # blobs are numbered in raster order of their first comparator pixel
     flat = comp.reshape(k, -1)
     first = flat.argmax(axis=1)
-    at = np.arange(k)
-    lit = flat[at, first]
-    key = index.reshape(k, -1)[at, first]
+    window = np.arange(k)
+    lit = flat[window, first]
+    key = index.reshape(k, -1)[window, first]
     n_lit = int(np.count_nonzero(lit))
     if n_lit == 0:
         return None
@@ -509,20 +533,23 @@ def _cut(image, ox, oy, size, grown, edge, threshold, level, mode, background, j
     order = np.argsort(key, kind="stable")[:n_lit]
     values, index, comp, edge = values[order], index[order], comp[order], edge[order]
     stack = _Stack(values, index, comp, edge, w, threshold, level, mode, background)
-    grey = level < threshold  # else the comparator pixels are the component itself
-    if joined and grey and not _one_blob_each(stack.low):
-        return None
-    if (joined or grey) and not _one_blob_each(comp):
+    # one component above the selection level per window (unless the boxes guarantee
+    # it), and one comparator blob in it (unless the two are the same)
+    masks = [stack.low] if grown is None or joined else []
+    if level < threshold:
+        masks.append(comp)
+    if masks and not _one_blob_each(masks):
         return None
     return stack
 
 
-def _one_blob_each(mask) -> bool:
-    """True when every window's ``mask`` (``(K, S + 1, S)``, some pixels in each window) is
-    one 8-connected blob; the separator rows keep windows apart."""
-    mosaic = mask.reshape(-1, mask.shape[2]).view(np.uint8)
+def _one_blob_each(masks) -> bool:
+    """True when every window of each :class:`_Stack` mask in ``masks`` (some pixels in
+    each window) is one 8-connected blob; the separators keep windows apart."""
+    mosaic = masks[0] if len(masks) == 1 else np.concatenate(masks)
+    mosaic = mosaic.reshape(-1, mosaic.shape[2]).view(np.uint8)
     n_labels = cv2.connectedComponentsWithAlgorithm(mosaic, 8, cv2.CV_32S, cv2.CCL_SPAGHETTI)[0]
-    return n_labels - 1 == len(mask)
+    return n_labels - 1 == sum(len(m) for m in masks)
 
 
 def _windows_from_pixels(pixels: BlobPixels, segments: Segments) -> list[BlobWindows]:

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..blobs import Blobs, BlobWindows, extract_blobs
+from ..blobs import Blobs, BlobWindows, extract_blobs, row_pair_max
 from ..errors import InputError
 from ..image import GreyImage, as_grey
 from ..segments import Segments
@@ -251,8 +251,10 @@ def detect_markers(
     if selection not in SELECTION_MODES:
         raise InputError(f"selection must be one of {SELECTION_MODES}; got {selection!r}")
     estimate = _resolve(method)
-    # (reductions over the flat image and over rows first are several times faster here)
-    hi = float(np.maximum.reduce(data.ravel()))
+    # the row-pair maximum, which extract_blobs traces contours on, halves the search
+    # (reductions over flat data and over rows first are several times faster here)
+    pairs = row_pair_max(data)
+    hi = float(np.maximum.reduce((data if pairs is None else pairs).ravel()))
     # the background reference for the default selection level: a sparse sample's minimum
     lo = float(np.minimum.reduce(data[::4], axis=0)[::4].min())
     if threshold is None:
@@ -280,6 +282,7 @@ def detect_markers(
         level=threshold if binary else selection_level,
         mode="above" if binary else selection,
         background=background,
+        row_pairs=pairs,
     )
     blobs = _filter_blobs(blobs, min_area, max_area, mask, drop_border, notes)
     if blobs.n_blobs == 0:
