@@ -12,8 +12,8 @@ camera pair (fundamental matrix, both images), ``cv2.triangulatePoints`` of ever
 candidate pair, confirmation by reprojection (``cv2.projectPoints`` with the distortion)
 within 2 px in at least 3 cameras, then greedy by support so each 2-D point is used once.
 
-Figures: frame sets per second at 6 cameras × 40 markers for every matcher (median over
-interleaved rounds), the cost per frame set from 10 to 300 markers with the growth exponent
+Figures: frame sets per second at 6 cameras × 40 markers for every matcher (minimum time over
+interleaved rounds, the least disturbed), the cost per frame set from 10 to 300 markers with the growth exponent
 fitted on it (log–log least squares; ``n log n`` fits ≈ 1.1–1.2 over this range), and the
 ghosts / recall of each method on the timed frames.
 
@@ -131,7 +131,11 @@ def quality(scene, outputs):
 
 
 def time_per_frame(funcs, frames, rounds):
-    """Seconds per frame set of each function: median over interleaved rounds."""
+    """Seconds per frame set of each function: minimum over interleaved rounds.
+
+    The functions take turns in every round, so load from other processes on the machine
+    hits them alike; the minimum is the least disturbed figure.
+    """
     times = {k: [] for k in funcs}
     for _ in range(rounds):
         for name, fn in funcs.items():
@@ -139,7 +143,7 @@ def time_per_frame(funcs, frames, rounds):
             for pts in frames:
                 fn(pts)
             times[name].append((time.perf_counter() - start) / len(frames))
-    return {k: float(np.median(v)) for k, v in times.items()}
+    return {k: float(np.min(v)) for k, v in times.items()}
 
 
 def growth_exponent(sizes, seconds):
@@ -199,13 +203,16 @@ def main(quick: bool = False) -> list[dict]:
                          value=1e3 * tt["plane"], baseline=1e3 * tt["baseline"],
                          ratio=tt["plane"] / tt["baseline"],
                          unit=f"ms (baseline: cv2); ghosts {q[0]}/{q[1]} vs {qb[0]}/{qb[1]}"))
-    for k in scale:
-        rows.append(dict(stage="matching", figure=f"{k} growth exponent {sizes[0]}-{sizes[-1]}",
-                         value=growth_exponent(sizes, scale[k]),
-                         baseline=growth_exponent(sizes, np.array(sizes) * np.log(sizes)),
-                         ratio=growth_exponent(sizes, scale[k])
-                         / growth_exponent(sizes, np.array(sizes) * np.log(sizes)),
-                         unit="time ~ n^value (baseline column: n log n)"))
+    sizes = np.array(sizes)
+    for lo in (sizes[0], 40):
+        sel = sizes >= lo
+        ref = growth_exponent(sizes[sel], sizes[sel] * np.log(sizes[sel]))
+        for k in scale:
+            e = growth_exponent(sizes[sel], np.array(scale[k])[sel])
+            rows.append(dict(stage="matching",
+                             figure=f"{k} growth exponent {lo}-{sizes[-1]} markers",
+                             value=e, baseline=ref, ratio=e / ref,
+                             unit="time ~ n^value (baseline column: n log n over the range)"))
     return rows
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import points_within
+from .geometry import points_within
 
 __all__ = ["fundamental_matrices", "match_epipolar"]
 

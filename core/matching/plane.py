@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import candidates_in_window
+from .geometry import candidates_in_window
 
 __all__ = ["plane_angles", "match_plane"]
 

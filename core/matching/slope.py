@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import candidates_in_window
+from .geometry import candidates_in_window
 
 __all__ = ["epipoles", "pencil_maps", "match_slope"]
 
