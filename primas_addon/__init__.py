@@ -6,9 +6,9 @@ which never imports bpy.
 
 import bpy
 
-from . import importer, operators, panels, rig
+from . import importer, operators, panels, rig, rig_panel
 
-_MODULES = (operators, panels, importer, rig)
+_MODULES = (operators, panels, importer, rig, rig_panel)
 
 
 def register():

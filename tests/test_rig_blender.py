@@ -198,3 +198,48 @@ def test_exports(bpy_module, built, truth, tmp_path):
     assert imported[0].animation_data.action.frame_range[1] >= FRAMES
     with pytest.raises(RuntimeError, match="use .bvh or .fbx"):
         bpy.ops.primas.export_animation(armature=NAME, filepath=str(tmp_path / "x.obj"))
+
+
+def _rows(mapping, *, drop_fixed=False):
+    # field tuples: the add-on's core is another module object than the tests' core
+    return [(b.bone, b.solve, b.markers, b.roll, b.axis, b.between) for b in mapping.bones
+            if not (drop_fixed and b.solve == "fixed")]
+
+
+def test_rig_panel_list_assigns_markers_and_saves_a_mapping(bpy_module, built, tmp_path):
+    bpy = bpy_module
+    scene = bpy.context.scene
+    props = scene.primas_rig
+    props.armature = built
+    props.markers = bpy.data.collections[MARKERS]
+    assert bpy.ops.primas.mapping_from_armature() == {"FINISHED"}
+    assert [row.bone for row in props.bones] == list(load_figure().names)
+    assert bpy.ops.primas.load_mapping() == {"FINISHED"}  # the built-in primas_body
+    # (rows left fixed without markers are dropped: unnamed bones are fixed anyway)
+    assert _rows(props.to_mapping()) == _rows(load_mapping("primas_body"), drop_fixed=True)
+    # the list assigns the selected marker empties to the active bone
+    pelvis = next(i for i, row in enumerate(props.bones) if row.bone == "pelvis")
+    props.active = pelvis
+    props.bones[pelvis].markers, props.bones[pelvis].solve = "", "fixed"
+    for obj in props.markers.objects:
+        obj.select_set(obj["primas_label"] in ("LASI", "RASI", "LPSI", "RPSI"))
+    assert bpy.ops.primas.assign_markers() == {"FINISHED"}
+    assert props.bones[pelvis].solve == "rigid"
+    assert set(props.bones[pelvis].markers.split(", ")) == {"LASI", "RASI", "LPSI", "RPSI"}
+    props.mapping_path = str(tmp_path / "mine.toml")
+    props.mapping_name = "mine"
+    assert bpy.ops.primas.save_mapping() == {"FINISHED"}
+    saved = load_mapping(tmp_path / "mine.toml")
+    assert saved.name == "mine" and saved.rig == NAME
+    assert {b.bone: set(b.all_markers()) for b in saved.bones} == {
+        b.bone: set(b.all_markers()) for b in load_mapping("primas_body").bones
+        if b.solve != "fixed"}
+    # the saved file drives the solve (the mapping path is the panel's)
+    assert bpy.ops.primas.solve_markers(armature=NAME, markers=MARKERS, static_frame=1) == {
+        "FINISHED"}
+    # a row naming an absent marker is refused, and the file is left as it was
+    props.bones[pelvis].markers = "LASI, RASI, XYZ1"
+    before = (tmp_path / "mine.toml").read_text()
+    with pytest.raises(RuntimeError, match="no markers \\['XYZ1'\\]"):
+        bpy.ops.primas.save_mapping()
+    assert (tmp_path / "mine.toml").read_text() == before
