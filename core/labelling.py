@@ -27,7 +27,9 @@ Per frame (:meth:`Labeller.step`, online; :func:`label_tracks` runs it over a wh
    set's left-right asymmetry makes a left↔right labelling fail the distances already) and
    no other solution fits nearly as well (``ambiguity``); otherwise the segment waits for
    a later frame.
-5. *Hinges.* A marker on a one-marker ``hinge`` segment lies, in its parent's frame, on a
+5. *Retries.* A track left unlabelled (a reflection, or a marker whose segment is too
+   hidden to tell) is tried again after 1, 2, 4, 8 and then every 16 frames.
+6. *Hinges.* A marker on a one-marker ``hinge`` segment lies, in its parent's frame, on a
    circle about the hinge axis through the joint; with the figure given, the unlabelled
    track nearest that circle (within ``tolerance``) takes its label.
 
@@ -159,6 +161,9 @@ class Labeller:
                       for name, _ in self._groups]
         self._fits: dict = {}
         self._label_of = np.full(0, -1, np.int64)  # by track id
+        self._retry = np.zeros(0, np.int64)  # by track id: frame of the next try
+        self._tries = np.zeros(0, np.int64)  # by track id: failed tries so far
+        self._frame = -1
         self._holder = np.full(n, -1, np.int64)  # by marker
         self.new_labels: list[tuple[int, int]] = []
         """``(track id, marker)`` pairs labelled in the last step."""
@@ -257,6 +262,7 @@ class Labeller:
         old = self._holder[marker]
         if old >= 0:
             self._label_of[old] = -1
+            self._retry[old], self._tries[old] = self._frame, 0
         self._holder[marker] = track_id
         self._label_of[track_id] = marker
         self.new_labels.append((int(track_id), int(marker)))
@@ -266,6 +272,7 @@ class Labeller:
         if m >= 0:
             self._holder[m] = -1
             self._label_of[track_id] = -1
+            self._retry[track_id], self._tries[track_id] = self._frame, 0
 
     def step(self, ids, xyz) -> np.ndarray:
         """Label the frame's tracked points.
@@ -287,21 +294,27 @@ class Labeller:
         if ids.shape != (len(xyz),):
             raise InputError(f"ids must be (N,) for xyz of shape {xyz.shape}; got {ids.shape}")
         self.new_labels = []
-        top = ids.max(initial=-1) + 1
-        if top > len(self._label_of):
-            self._label_of = np.concatenate(
-                [self._label_of, np.full(top - len(self._label_of), -1, np.int64)])
+        self._frame += 1
+        grow = ids.max(initial=-1) + 1 - len(self._label_of)
+        if grow > 0:
+            self._label_of = np.concatenate([self._label_of, np.full(grow, -1, np.int64)])
+            self._retry = np.concatenate([self._retry, np.full(grow, self._frame)])
+            self._tries = np.concatenate([self._tries, np.zeros(grow, np.int64)])
         on = (ids >= 0) & np.isfinite(xyz).all(axis=1)
         self._check(ids, xyz, on)
         labels = self.labels_of(ids)
-        free = np.flatnonzero(on & (labels < 0))
-        if len(free):
-            self._label_groups(ids, xyz, on)
-            labels = self.labels_of(ids)
-            free = np.flatnonzero(on & (labels < 0))
+        # unlabelled tracks are tried when new, then after 1, 2, 4, ... 16 frames
+        eligible = on & (labels < 0)
+        eligible[eligible] = self._retry[ids[eligible]] <= self._frame
+        if eligible.any():
+            self._label_groups(ids, xyz, on, eligible)
+            free = np.flatnonzero(eligible & (self.labels_of(ids) < 0))
             if len(free) and self._hinges:
                 self._fits = {}
                 self._label_hinges(ids, xyz, self._positions(ids, xyz, on), free)
+            failed = ids[eligible & (self.labels_of(ids) < 0)]
+            self._tries[failed] += 1
+            self._retry[failed] = self._frame + np.minimum(2 ** (self._tries[failed] - 1), 16)
         labels = self.labels_of(ids)
         labels[~on] = -1
         return labels
@@ -327,12 +340,12 @@ class Labeller:
         for m in np.flatnonzero((broken >= 2) & (broken == checked)):
             self._drop(self._holder[m])
 
-    def _label_groups(self, ids, xyz, on):
+    def _label_groups(self, ids, xyz, on, eligible):
         """Rounds of prediction and search until no group gains a label."""
         while True:
             self._fits = {}
             pos = self._positions(ids, xyz, on)
-            free = np.flatnonzero(on & (self.labels_of(ids) < 0))
+            free = np.flatnonzero(eligible & (self.labels_of(ids) < 0))
             if not len(free):
                 return
             proposals = []  # (rms, [(marker, point row)])

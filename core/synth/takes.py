@@ -23,7 +23,8 @@ from ..errors import InputError
 from ..figure import load_figure, walk
 from ..markerset import load_markerset, markers_world
 
-__all__ = ["PointStream", "walking_stream", "crossing_stream", "hide_runs"]
+__all__ = ["PointStream", "walking_stream", "crossing_stream", "hide_runs", "label_score",
+           "track_sources"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,3 +195,52 @@ def crossing_stream(frames: int = 200, *, pairs: int = 4, rate: float = 100.0,
     return _assemble(truth, visible, noise=noise, ghost_frames=0.0, ghosts_near=0,
                      ghost_distance=(0.0, 0.0), rng=rng, volume=(np.zeros(3), np.ones(3)),
                      rate=rate, labels=labels)
+
+
+def label_score(stream: PointStream, xyz, *, within: float = 0.005) -> np.ndarray:
+    """Which labelled marker-frames of an output are right.
+
+    Parameters
+    ----------
+    stream : PointStream
+    xyz : (F, M, 3) array_like
+        The output's positions for the stream's M markers, in ``stream.labels`` order
+        (NaN where it has none), e.g. ``take.select_markers(stream.labels).xyz``.
+    within : float
+        A visible marker-frame is right when the output is the frame's point nearest the
+        true marker and that point is within ``within`` metres of it.
+
+    Returns
+    -------
+    (F, M) bool
+        Right samples; where the marker was hidden, right only if the output has nothing.
+    """
+    xyz = np.asarray(xyz, np.float64)
+    if xyz.shape != stream.truth.shape:
+        raise InputError(f"xyz must be (F, M, 3) = {stream.truth.shape}; got {xyz.shape}")
+    out = np.zeros(stream.visible.shape, bool)
+    for f, pts in enumerate(stream.xyz):
+        has = np.isfinite(xyz[f, :, 0])
+        if not len(pts):
+            out[f] = ~has
+            continue
+        d = np.linalg.norm(pts[None] - stream.truth[f][:, None], axis=2)
+        near = np.argmin(d, axis=1)
+        ok = d[np.arange(len(near)), near] < within
+        same = np.all(xyz[f] == pts[near], axis=1)
+        out[f] = np.where(stream.visible[f], has & same & ok, ~has)
+    return out
+
+
+def track_sources(stream: PointStream, point) -> np.ndarray:
+    """``(F, T)`` source marker of each track's point (-1 ghost, -2 where not seen).
+
+    ``point`` is :attr:`core.tracking.Tracks.point`, the row of each track's point in the
+    frame's input.
+    """
+    point = np.asarray(point)
+    out = np.full(point.shape, -2, np.int64)
+    for f, src in enumerate(stream.source):
+        on = point[f] >= 0
+        out[f, on] = src[point[f, on]]
+    return out
