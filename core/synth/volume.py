@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..calibration.floor import DEFAULT_LFRAME
+from ..calibration.stick import DEFAULT_WAND
 from ..camera import Camera, CameraSet
 from ..errors import InputError
 from .rigs import SimObservations, look_at, observe, ring_rig
@@ -39,11 +41,6 @@ __all__ = [
     "accuracy",
 ]
 
-DEFAULT_WAND = (0.0, 0.2, 0.5)
-"""Marker positions along the default wand (metres from its first marker)."""
-DEFAULT_LFRAME = {"origin": (0.0, 0.0, 0.0), "x_mid": (0.15, 0.0, 0.0),
-                  "x_end": (0.4, 0.0, 0.0), "y_end": (0.0, 0.3, 0.0)}
-"""The default L-frame: arms of 0.4 m (X) and 0.3 m (Y), a third marker at 0.15 m on X."""
 
 ROTOR_WAND = (-5.0, 1.5, 5.0)
 """Markers along a 10 m rotor (metres from the hub along the blades)."""
