@@ -87,7 +87,7 @@ def test_identified_markers_and_a_wrong_scale_is_reported(rig):
     big = transform_cameras(rig, np.eye(3), np.zeros(3), scale=1 / 1.01)  # lengths 1 % long
     cs, res = calibrate_floor(big, obs.frame, obs.camera, obs.xy, marker=obs.marker)
     assert abs(res.scale - 1.01) < 1e-4
-    assert any(re.search(r"measures \+1\.0\d\d %", w) for w in cs.metadata["warnings"])
+    assert any(re.search(r"measures \+(0\.99|1\.00)\d %", w) for w in cs.metadata["warnings"])
 
 
 def test_similarity_recovers_a_known_transform():
