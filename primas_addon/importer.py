@@ -74,6 +74,8 @@ def build_take(context, take, *, name: str, use_file_rate: bool = True,
     frames = offset + step * np.arange(take.n_frames)
     created = []
     collection = bpy.data.collections.new(name)
+    progress = context.window_manager
+    progress.progress_begin(0, len(take.labels))
     try:
         action = bake.new_action(f"{name} markers")
         created.append(action)
@@ -90,6 +92,7 @@ def build_take(context, take, *, name: str, use_file_rate: bool = True,
                 obj.location = xyz[np.argmax(keep), k]
                 bake.add_vector(bag, "location", frames[keep], xyz[keep, k])
             bake.add_visibility(bag, frames, keep)
+            progress.progress_update(k + 1)
         collection["primas_source"] = str(take.metadata.get("source_file", name))
         collection["primas_rate"] = take.rate
         collection["primas_first_frame"] = take.first_frame
@@ -104,20 +107,25 @@ def build_take(context, take, *, name: str, use_file_rate: bool = True,
             (bpy.data.actions if block is action else bpy.data.objects).remove(block)
         bpy.data.collections.remove(collection)
         raise
+    finally:
+        progress.progress_end()
     if use_file_rate:
         scene.frame_start = int(frames[0])
         scene.frame_end = int(frames[-1])
     return collection
 
 
-def collection_take(collection):
-    """The take held by an imported collection, in the file's axes and metres.
+def collection_positions(collection):
+    """Keyed marker positions of an imported collection, in Blender units and axes.
 
-    Undoes :func:`build_take`'s conversions (reads the empties' location F-curves back);
-    samples without a key are missing (NaN).
+    Returns
+    -------
+    frames : (F,) float64
+        The scene frame of every sample.
+    labels : list of str
+    xyz : (F, K, 3) float64
+        The empties' keyed locations; NaN where a sample has no key (a gap).
     """
-    rotation = np.asarray(collection["primas_rotation"], dtype=np.float64).reshape(3, 3)
-    scale = float(collection["primas_scale"])
     offset = float(collection["primas_frame_offset"])
     step = float(collection["primas_frame_step"])
     count = int(collection["primas_frames"])
@@ -134,13 +142,27 @@ def collection_take(collection):
             frames, values = bake.read_fcurve(fcurve)
             rows = np.rint((frames - offset) / step).astype(np.int64)
             xyz[rows, k, axis] = values
-    xyz = (xyz / scale) @ rotation  # inverse of scale * R @ p
-    return Take(
-        xyz=xyz, labels=[o["primas_label"] for o in empties],
-        rate=float(collection["primas_rate"]),
-        first_frame=int(collection["primas_first_frame"]),
-        metadata={"source_file": collection.get("primas_source", collection.name)},
-    )
+    return offset + step * np.arange(count), [o["primas_label"] for o in empties], xyz
+
+
+def collection_take(collection, *, axes: str = "file"):
+    """The take held by an imported collection, in metres.
+
+    ``axes="file"`` undoes :func:`build_take`'s rotation (the file's own axes, as read);
+    ``axes="blender"`` keeps Blender's Z-up axes (``metadata["up_axis"] = "+Z"``).
+    """
+    _, labels, xyz = collection_positions(collection)
+    xyz = xyz / float(collection["primas_scale"])
+    meta = {"source_file": collection.get("primas_source", collection.name)}
+    if axes == "file":
+        rotation = np.asarray(collection["primas_rotation"], dtype=np.float64).reshape(3, 3)
+        xyz = xyz @ rotation  # inverse of R @ p
+    elif axes == "blender":
+        meta["up_axis"] = "+Z"
+    else:
+        raise core.InputError(f"axes must be 'file' or 'blender'; got {axes!r}")
+    return Take(xyz=xyz, labels=labels, rate=float(collection["primas_rate"]),
+                first_frame=int(collection["primas_first_frame"]), metadata=meta)
 
 
 class PRIMAS_OT_import_markers(bpy.types.Operator, ImportHelper):
@@ -180,6 +202,19 @@ class PRIMAS_OT_import_markers(bpy.types.Operator, ImportHelper):
                               f"{take.rate:g} Hz into {collection.name!r} ({gaps} missing "
                               f"samples left as gaps{note})")
         return {"FINISHED"}
+
+    @classmethod
+    def register(cls):
+        bpy.types.TOPBAR_MT_file_import.append(_menu_import)
+
+    @classmethod
+    def unregister(cls):
+        bpy.types.TOPBAR_MT_file_import.remove(_menu_import)
+
+
+def _menu_import(self, _context):
+    self.layout.operator(PRIMAS_OT_import_markers.bl_idname,
+                         text="PRIMAS Markers (.c3d, .trc, .csv)")
 
 
 CLASSES = (PRIMAS_OT_import_markers,)

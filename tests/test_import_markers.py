@@ -162,3 +162,8 @@ def test_malformed_files_are_refused_and_nothing_changes(addon, bpy_module, empt
         with pytest.raises(RuntimeError, match=message):
             bpy.ops.primas.import_markers(filepath=str(path))
     assert (len(bpy.data.objects), len(bpy.data.collections), len(bpy.data.actions)) == before
+
+
+def test_the_operator_is_in_the_file_import_menu(addon, bpy_module, importer):
+    menu = bpy_module.types.TOPBAR_MT_file_import
+    assert importer._menu_import in menu._dyn_ui_initialize()
