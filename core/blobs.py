@@ -33,6 +33,9 @@ __all__ = ["Blobs", "BlobWindows", "extract_blobs", "component_boxes", "row_pair
 #: Largest window side (pixels) the one-pass path cuts; larger blobs take the general path.
 MAX_WINDOW = 40
 
+#: Empty rows and columns after each window (see :class:`BlobWindows`).
+MARGIN = 2
+
 #: Above this many components the isolation test sweeps along x instead of comparing all pairs.
 _PAIRWISE_LIMIT = 256
 
@@ -43,14 +46,18 @@ class BlobWindows:
 
     Window ``i`` holds blob ``blob[i]``; its pixel ``[r, c]`` is the image pixel
     ``(x, y) = origin[i] + (c, r)``. Pixels of a window that do not belong to its blob are
-    False in every mask (their values are meaningless).
+    False in every mask (their values are meaningless). The last :data:`MARGIN` (2) rows
+    and columns of every window are such pixels, with value 0: so on the flattened
+    ``(K S S,)`` arrays a selected pixel's neighbours up to two steps along its row
+    (``± 1, ± 2``) or column (``± S, ± 2 S``) are its own window's pixels or unselected
+    zeros, and never another window's (indices below 0 wrap to the last window's margin).
 
     Attributes
     ----------
     blob : (K,) int64
         Blob index of each window.
     values : (K, S, S) ndarray
-        Raw grey values.
+        Raw grey values (0 in the margin).
     selected : (K, S, S) bool
         The pixels the data selector stores for the blob.
     above : (K, S, S) bool
@@ -77,14 +84,15 @@ class BlobWindows:
 
 
 class _Stack:
-    """Isolated components cut out of the image as one ``(K, S + 1, S + 1)`` stack.
+    """Isolated components cut out of the image as one ``(K, S + M, S + M)`` stack.
 
     Window ``k`` (blob ``k``: windows are in blob order) is ``[k, :S, :S]``, an ``S × S``
     square of image pixels that holds the blob's whole 3 × 3 neighbourhood; its cells
-    outside the component's grown box are zeroed, and so are the separator row ``[k, S]``
-    and column ``[:, S]``. So on the flat stack a cell's row neighbours are at ``± 1`` and
-    its column neighbours at ``± (S + 1)`` without ever reaching another window, and the
-    stack reshaped to ``(K (S + 1), S + 1)`` is an image in which windows never touch.
+    outside the component's grown box are zeroed, and so are the ``M`` (:data:`MARGIN`)
+    separator rows ``[k, S:]`` and columns ``[:, S:]``. So on the flat stack a cell's
+    row neighbours up to ``± M`` and its column neighbours up to ``± M (S + M)`` never
+    belong to another window, and the stack reshaped to ``(K (S + M), S + M)`` is an image
+    in which windows never touch.
     ``index`` holds each cell's flat image index. The masks, background and plateau are
     computed on first use.
     """
@@ -106,7 +114,7 @@ class _Stack:
 
     @property
     def size(self) -> int:
-        return self.values.shape[2] - 1
+        return self.values.shape[2] - MARGIN
 
     def _get(self, name, make):
         if name not in self._cache:
@@ -161,10 +169,8 @@ class _Stack:
         return out
 
     def windows(self) -> BlobWindows:
-        s = self.size
-        return BlobWindows(np.arange(len(self)), self.values[:, :s, :s],
-                           self.selected[:, :s, :s], self.low[:, :s, :s],
-                           self.comp[:, :s, :s], self.origin, self.background, self.plateau)
+        return BlobWindows(np.arange(len(self)), self.values, self.selected, self.low,
+                           self.comp, self.origin, self.background, self.plateau)
 
     def areas(self) -> np.ndarray:
         return self.comp.reshape(len(self), -1).view(np.uint8).sum(axis=1, dtype=np.int64)
@@ -232,7 +238,7 @@ def _above(values: np.ndarray, level: float) -> np.ndarray:
 def _dilate(mask: np.ndarray) -> np.ndarray:
     """3 × 3 dilation of each window of a :class:`_Stack` mask, separators left False.
 
-    On the flat stack: along rows (``± 1``), then along columns (``± (S + 1)``); the
+    On the flat stack: along rows (``± 1``), then along columns (``± (S + M)``); the
     separator cells (False in ``mask``) keep the windows apart."""
     k, rows, cols = mask.shape
     flat = mask.ravel()
@@ -243,26 +249,28 @@ def _dilate(mask: np.ndarray) -> np.ndarray:
     out[cols:] |= along[:-cols]
     out[:-cols] |= along[cols:]
     out = out.reshape(k, rows, cols)
-    out.reshape(k, -1)[:] &= _inner_cells(rows - 1)
+    out.reshape(k, -1)[:] &= _inner_cells(rows - MARGIN)
     return out
 
 
 def _inner_cells(size: int) -> np.ndarray:
-    """``((S + 1)²,)`` bool: the cells of a stack window that are not separators."""
-    inner = np.zeros((size + 1, size + 1), dtype=bool)
+    """``((S + M)²,)`` bool: the cells of a stack window that are not separators."""
+    inner = np.zeros((size + MARGIN, size + MARGIN), dtype=bool)
     inner[:size, :size] = True
     return inner.ravel()
 
 
 def _ring_background(values, ring, level):
-    """Per-window background from the ring pixels (see :func:`core.selection.ring_background`)."""
+    """Per-window background from the ring pixels (see :func:`core.selection.ring_background`).
+
+    Row sums by ``np.add.reduce`` (not a BLAS product, whose threads stall on a busy
+    machine)."""
     n = len(values)
     v = values.reshape(n, -1)
     r = ring.reshape(n, -1).astype(np.float64)
-    ones = np.ones(v.shape[1])
-    first = np.einsum("ij,ij->i", v, r) / np.maximum(r @ ones, 1)
+    first = np.einsum("ij,ij->i", v, r) / np.maximum(np.add.reduce(r, axis=1), 1)
     r *= v <= (first + 0.25 * (level - first))[:, None]  # as ring_background
-    count = r @ ones
+    count = np.add.reduce(r, axis=1)
     return np.divide(np.einsum("ij,ij->i", v, r), count, out=first, where=count > 0)
 
 
@@ -504,14 +512,14 @@ def _cut(image, corner, size, edge, threshold, level, mode, background, joined, 
     h, w = image.shape
     k = len(corner)
     # the separator row and column re-read the last ones (and are zeroed below)
-    at = np.minimum(np.arange(size + 1), size - 1)
+    at = np.minimum(np.arange(size + MARGIN), size - 1)
     index = (corner[:, 1] * w + corner[:, 0])[:, None] + ((at * w)[:, None] + at).ravel()
-    index = index.reshape(k, size + 1, size + 1)
+    index = index.reshape(k, size + MARGIN, size + MARGIN)
     values = image.ravel().take(index)
     if grown is None:
         values.reshape(k, -1)[:] *= _inner_cells(size)  # the separators
     else:  # the cells outside each grown box, separators included
-        cells = np.arange(size + 1)
+        cells = np.arange(size + MARGIN)
         inside = []
         for axis in (1, 0):
             start = grown[:, axis] - corner[:, axis]
@@ -567,7 +575,7 @@ def _windows_from_pixels(pixels: BlobPixels, segments: Segments) -> list[BlobWin
     out = []
     for b in np.unique(bucket):
         blobs = np.flatnonzero(bucket == b)
-        size = int(side[blobs].max())
+        size = int(side[blobs].max()) + MARGIN
         slot = np.full(n, -1)
         slot[blobs] = np.arange(len(blobs))
         m = slot[pixels.blob] >= 0
