@@ -35,6 +35,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from .errors import InputError
 
@@ -61,13 +64,49 @@ def _points(xyz, residual, cameras):
     return xyz, residual, cameras.astype(np.int64), good
 
 
-def _assign(cost, limit):
-    """Rows and columns of the optimal assignment with every chosen cost below ``limit``."""
-    if cost.size == 0:
-        return np.zeros(0, int), np.zeros(0, int)
-    rows, cols = linear_sum_assignment(cost)
-    keep = cost[rows, cols] < limit
-    return rows[keep], cols[keep]
+def _gated_edges(pred, pts, radius):
+    """``(rows, cols, cost)`` of the pairs with ``|pred[row] - pts[col]| <= radius[row]``,
+    ``cost = d² / radius²``; dense for small problems, k-d trees for large ones."""
+    if len(pred) * len(pts) <= 4096:
+        norm = ((pred[:, None, :] - pts[None, :, :]) ** 2).sum(axis=2) / radius[:, None] ** 2
+        rows, cols = np.nonzero(norm <= 1.0)
+        return rows, cols, norm[rows, cols]
+    pairs = cKDTree(pred).sparse_distance_matrix(cKDTree(pts), float(radius.max()),
+                                                 output_type="ndarray")
+    rows, cols = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+    norm = pairs["v"] ** 2 / radius[rows] ** 2
+    keep = norm <= 1.0
+    return rows[keep], cols[keep], norm[keep]
+
+
+def _assign(rows, cols, cost, n_rows, n_cols):
+    """Most pairs, then least total cost, on a gated (sparse) bipartite graph.
+
+    Pairs alone in their row and column are taken as they are; every other connected
+    component is solved by the Hungarian method (forbidden pairs at a prohibitive cost).
+    """
+    deg_r = np.bincount(rows, minlength=n_rows)
+    deg_c = np.bincount(cols, minlength=n_cols)
+    simple = (deg_r[rows] == 1) & (deg_c[cols] == 1)
+    out_r, out_c = [rows[simple]], [cols[simple]]
+    hard = ~simple
+    if hard.any():
+        r, c, w = rows[hard], cols[hard], cost[hard]
+        n = n_rows + n_cols
+        graph = coo_matrix((np.ones(len(r)), (r, n_rows + c)), shape=(n, n))
+        _, component = connected_components(graph, directed=False)
+        edge_component = component[r]
+        for k in np.unique(edge_component):
+            e = edge_component == k
+            ur, ir = np.unique(r[e], return_inverse=True)
+            uc, ic = np.unique(c[e], return_inverse=True)
+            m = np.full((len(ur), len(uc)), _FORBIDDEN)
+            m[ir, ic] = w[e]
+            a, b = linear_sum_assignment(m)
+            ok = m[a, b] < _FORBIDDEN
+            out_r.append(ur[a[ok]])
+            out_c.append(uc[b[ok]])
+    return np.concatenate(out_r), np.concatenate(out_c)
 
 
 class Tracker:
@@ -92,8 +131,10 @@ class Tracker:
 
     Notes
     -----
-    State lives in arrays over the active tracks; a step costs two Hungarian solutions on
-    (tracks × points) cost matrices, about 0.1 ms for 40 markers.
+    State lives in arrays over the active tracks. Gated pairs come from dense distances
+    (small frames) or k-d trees (large ones); a pair alone in its row and column is taken
+    directly, and only the connected groups of competing pairs go to the Hungarian method,
+    so the cost grows about as ``n log n`` with the markers, not ``n³``.
     """
 
     def __init__(self, *, rate: float, gate: float = 0.02, max_gap: int = 5, confirm: int = 3,
@@ -166,15 +207,15 @@ class Tracker:
         free = good.copy()
         dt = 1.0 / self.rate
 
-        if n_tracks and n_points:
-            d2 = ((pred[:, None, :] - xyz[None, :, :]) ** 2).sum(axis=2)
-            d2[:, ~good] = _FORBIDDEN
+        if n_tracks and good.any():
+            points = np.flatnonzero(good)
             first = np.flatnonzero((gap == 1) & (self._hits >= 2))
             if len(first):
-                cost = np.where(d2[first] <= self.gate ** 2, d2[first], _FORBIDDEN)
-                r, c = _assign(cost, _FORBIDDEN)
-                point_track[c] = first[r]
-                free[c] = False
+                r, c, w = _gated_edges(pred[first], xyz[points],
+                                       np.full(len(first), self.gate))
+                r, c = _assign(r, c, w, len(first), len(points))
+                point_track[points[c]] = first[r]
+                free[points[c]] = False
             rest = np.setdiff1d(np.flatnonzero(gap <= self.max_gap + 1), first,
                                 assume_unique=True)
             cols = np.flatnonzero(free)
@@ -183,8 +224,8 @@ class Tracker:
                     self._hits[rest] >= 2,
                     self.gate + 0.5 * self.max_accel * ((gap[rest] - 1) * dt) ** 2,
                     self.max_speed * dt * gap[rest])
-                norm = d2[np.ix_(rest, cols)] / radius[:, None] ** 2
-                r, c = _assign(np.where(norm <= 1.0, norm, _FORBIDDEN), _FORBIDDEN)
+                r, c, w = _gated_edges(pred[rest], xyz[cols], radius)
+                r, c = _assign(r, c, w, len(rest), len(cols))
                 point_track[cols[c]] = rest[r]
                 free[cols[c]] = False
 
