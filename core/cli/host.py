@@ -1,0 +1,99 @@
+"""``primas host --calibration CAL.toml --listen 127.0.0.1:PORT [--markerset MS.toml]
+[--record TAKE] [--osc HOST:PORT]``: the live reconstruction host.
+
+Receives the camera nodes' packets, groups them by frame with a deadline, reconstructs,
+tracks and labels each frame (:class:`core.live.host.Host`), sends it as an OSC bundle and
+records it. Prints statistics every second and on exit (SIGINT/SIGTERM stop it cleanly);
+the last line is ``received=N malformed=N frames=N incomplete=N lost=N``.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+
+NAME = "host"
+HELP = "receive camera nodes and reconstruct, track and label live"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--calibration", required=True, metavar="CAL.toml")
+    parser.add_argument("--listen", default="127.0.0.1:9870", metavar="HOST:PORT",
+                        help="address to receive on (default 127.0.0.1:9870; a bare PORT "
+                             "binds 127.0.0.1)")
+    parser.add_argument("--markerset", default=None, metavar="MS.toml",
+                        help="label the markers with this marker set")
+    parser.add_argument("--record", default=None, metavar="TAKE",
+                        help="record to TAKE.c3d (journal flushed every second; a crashed "
+                             "take's journal is recovered when run again)")
+    parser.add_argument("--osc", default=None, metavar="HOST:PORT",
+                        help="send one OSC bundle per frame to this address")
+    parser.add_argument("--rate", type=float, default=100.0, help="capture rate, Hz")
+    parser.add_argument("--deadline", type=float, default=None, metavar="MS",
+                        help="publish a frame at most MS ms after its first packet "
+                             "(default one frame period)")
+    parser.add_argument("--camera-timeout", type=float, default=0.5, metavar="S",
+                        help="stop waiting for a camera silent for S seconds")
+    parser.add_argument("--lead", type=float, default=1.0, metavar="S",
+                        help="frame 0 is S seconds after the first node joins")
+    parser.add_argument("--matcher", default="plane", help="matcher of the reconstruction")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="stop after S seconds")
+    parser.add_argument("--quiet", action="store_true", help="no line every second")
+
+
+def run(args) -> int:
+    from ..formats.calibration_toml import load_calibration
+    from ..live.host import Host, bind_udp, parse_address
+    from ..live.osc import OscPublisher
+    from ..live.recorder import Recorder
+    from ..markerset import load_markerset
+
+    cameras = load_calibration(args.calibration)
+    markerset = load_markerset(args.markerset) if args.markerset else None
+    host = Host(cameras, markerset=markerset, rate=args.rate,
+                deadline=None if args.deadline is None else args.deadline / 1e3,
+                camera_timeout=args.camera_timeout, lead=args.lead, matcher=args.matcher)
+    listen = parse_address(args.listen)
+    sock = bind_udp(*listen)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    publisher = recorder = None
+    if args.osc:
+        publisher = host.subscribe(OscPublisher(parse_address(args.osc)))
+    if args.record:
+        recorder = Recorder(args.record, rate=args.rate, labels=host.names,
+                            cameras=list(cameras.names),
+                            metadata={"source": "primas host", "calibration": args.calibration})
+        if recorder.recovered is not None:
+            print(f"recovered the crashed take into {recorder.recovered}; recording to "
+                  f"{recorder.path}", file=sys.stderr, flush=True)
+        host.subscribe(recorder)
+    print(f"listening on {listen[0]}:{sock.getsockname()[1]} for {host.n_cameras} cameras",
+          file=sys.stderr, flush=True)
+    report = None if args.quiet else (lambda line: print(line, flush=True))
+    try:
+        host.serve(sock, stop=stop, duration=args.duration, report=report)
+    finally:
+        sock.close()
+        if publisher is not None:
+            publisher.close()
+        if recorder is not None:
+            path = recorder.close()
+            print(f"recorded {recorder.frames} frames to {path}", file=sys.stderr, flush=True)
+    s = host.summary()
+    print(f"latency_ms complete p50={s['complete_p50_ms']:.3f} p99={s['complete_p99_ms']:.3f}"
+          f" incomplete p50={s['incomplete_p50_ms']:.3f} p99={s['incomplete_p99_ms']:.3f} "
+          f"late={s['late']} duplicate={s['duplicate']} errors={s['errors']}", flush=True)
+    for i, cam in enumerate(s["cameras"]):
+        print(f"camera {i} {cameras.names[i]}: packets={cam['packets']} lost={cam['lost']} "
+              f"late={cam['late']} restarts={cam['restarts']}", flush=True)
+    if s["last_error"]:
+        print(f"last error: {s['last_error']}", flush=True)
+    if s["reasons"]:
+        print("malformed: " + "; ".join(f"{k}: {v}" for k, v in s["reasons"].items()),
+              flush=True)
+    print(host.stats.line(), flush=True)
+    return 0

@@ -1,0 +1,538 @@
+"""The live host: receive the nodes' packets, group them by frame, reconstruct, track,
+label and publish each 3-D frame (paper sections 2.1, 3 and 6).
+
+:class:`Host` is a library object; ``primas host`` (:mod:`core.cli.host`) and the Blender
+add-on drive it. One thread owns it: :meth:`Host.serve` receives datagrams on a UDP socket
+and calls :meth:`Host.handle` for each and :meth:`Host.poll` between them; tests and other
+drivers may call those two directly.
+
+Grouping
+--------
+Packets are grouped by frame number (nodes number frames from their source, or by the
+host's time window when they stamp with the host clock, :mod:`core.live.protocol`). A frame
+is published as soon as every *live* camera — one that sent a frame packet within
+``camera_timeout`` seconds — has delivered it, or at its deadline, ``deadline`` seconds
+after its first packet arrived, with whatever cameras it has: a late or dead camera never
+stalls the others. Frames are published in order: when a newer frame is ready, older pending
+ones go out first; a packet for an already published frame is *late* and dropped. A frame
+without all calibrated cameras counts as *incomplete* (its latency is kept apart); frame
+numbers skipped between published frames count as *lost*.
+
+Validation
+----------
+Every datagram is decoded with :func:`core.live.protocol.decode_packet` (size, magic,
+version, counts, flags, CRC) and checked against the calibration: camera index in range,
+every centre inside that camera's image, frame number within ``max_ahead`` frames of the
+newest published one. Anything else is counted as malformed (by reason) and dropped.
+
+Latency is ``published − capture stamp`` of the frame's earliest camera when the nodes stamp
+with the host clock, else ``published − arrival`` of its first packet (microseconds).
+"""
+
+from __future__ import annotations
+
+import collections
+import re
+import socket
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError, PrimasError, ProtocolError
+from ..labelling import Labeller
+from ..matching import prepare_cameras
+from ..packing import FRAME_HOST_CLOCK, MAX_PACKET
+from ..reconstruct import reconstruct_frame
+from ..tracking import Tracker
+from .protocol import (
+    BYE,
+    HELLO,
+    SYNC,
+    SYNC_REPLY,
+    WELCOME,
+    Control,
+    Sequence,
+    clock_us,
+    decode_packet,
+    pack_control,
+)
+
+__all__ = ["LiveFrame", "Host", "HostStats", "CameraStats", "bind_udp", "parse_address"]
+
+
+@dataclass(eq=False)
+class LiveFrame:
+    """One published 3-D frame.
+
+    Attributes
+    ----------
+    frame : int
+        Frame number.
+    timestamp_us : int
+        Capture stamp of the earliest camera (µs; host clock if ``host_clock``).
+    published_us : int
+        Host clock when published.
+    latency_us : int
+        See the module docstring.
+    xyz : (M, 3) float64
+        Reconstructed points (metres, world).
+    residual : (M,) float64
+        RMS reprojection error (px).
+    cameras : (M, C) bool
+        Cameras that saw each point.
+    track_ids : (M,) int64
+        Track id per point (-1: not on a confirmed track).
+    labels : (M,) int64
+        Marker index into ``names`` per point (-1: unlabelled).
+    names : tuple of str
+        The marker set's labels (empty without a marker set).
+    present : (C,) bool
+        Cameras whose packet is in the frame.
+    counts : (C,) int64
+        Markers each camera sent (0 for absent cameras).
+    notes : list of str
+    """
+
+    frame: int
+    timestamp_us: int
+    published_us: int
+    latency_us: int
+    xyz: np.ndarray
+    residual: np.ndarray
+    cameras: np.ndarray
+    track_ids: np.ndarray
+    labels: np.ndarray
+    names: tuple
+    present: np.ndarray
+    counts: np.ndarray
+    host_clock: bool = True
+    notes: list = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.present.all())
+
+    def labelled(self) -> np.ndarray:
+        """``(K, 3)`` positions of the ``K = len(names)`` markers, NaN where not seen."""
+        out = np.full((len(self.names), 3), np.nan)
+        on = self.labels >= 0
+        out[self.labels[on]] = self.xyz[on]
+        return out
+
+
+@dataclass
+class CameraStats:
+    """Per-camera reception figures (``rate`` and ``markers`` over the last second)."""
+
+    packets: int = 0
+    markers: int = 0
+    rate: float = 0.0
+    lost: int = 0
+    late: int = 0
+    restarts: int = 0
+    last_us: int | None = None
+    window: int = 0
+
+
+@dataclass
+class HostStats:
+    received: int = 0
+    malformed: int = 0
+    frames: int = 0
+    incomplete: int = 0
+    lost: int = 0
+    late: int = 0
+    duplicate: int = 0
+    control: int = 0
+    errors: int = 0
+    last_error: str = ""
+    reasons: collections.Counter = field(default_factory=collections.Counter)
+
+    def line(self) -> str:
+        """``received=N malformed=N frames=N incomplete=N lost=N``."""
+        return (f"received={self.received} malformed={self.malformed} frames={self.frames} "
+                f"incomplete={self.incomplete} lost={self.lost}")
+
+
+class _Pending:
+    __slots__ = ("frame", "first_us", "points", "stamps", "host_clock")
+
+    def __init__(self, frame, n_cameras, now):
+        self.frame, self.first_us = frame, now
+        self.points = [None] * n_cameras
+        self.stamps = np.full(n_cameras, -1, np.int64)
+        self.host_clock = True
+
+
+def _reason(exc) -> str:
+    """A short category of a ProtocolError's message (numbers and quoted bytes removed)."""
+    text = re.sub(r"b'.*?'|b\".*?\"|\(.*?\)|[0-9]+", "N", str(exc).split(";")[0])
+    return text[:48]
+
+
+def _percentiles(values) -> tuple[float, float]:
+    if len(values) == 0:
+        return float("nan"), float("nan")
+    p50, p99 = np.percentile(np.asarray(values, np.float64), [50, 99])
+    return float(p50), float(p99)
+
+
+class Host:
+    """Live reconstruction host.
+
+    Parameters
+    ----------
+    cameras : CameraSet
+        The calibration; packets name cameras by their index in it.
+    markerset : MarkerSet, optional
+        Labels the tracked points (:class:`core.labelling.Labeller`).
+    figure : Figure, optional
+        For the labeller's hinge markers.
+    rate : float
+        Capture rate announced to the nodes (Hz); also the tracker's rate.
+    deadline : float, optional
+        Seconds after a frame's first packet at which it is published regardless
+        (default one frame period).
+    camera_timeout : float
+        A camera silent for longer is not waited for.
+    lead : float
+        Seconds from the first node's HELLO to frame 0 of the capture (time for the other
+        nodes to join), unless :meth:`start_capture` set the epoch.
+    max_ahead : int
+        Frame packets more than this many frames ahead of the newest published frame are
+        rejected (a garbled or foreign stream cannot push the host's window away).
+    matcher : str
+        Passed to :func:`core.reconstruct_frame`, with ``reconstruct_options``.
+    tracker_options, labeller_options : dict, optional
+    clock : callable
+        Host clock in µs (default :func:`core.live.protocol.clock_us`).
+    """
+
+    def __init__(self, cameras, *, markerset=None, figure=None, rate: float = 100.0,
+                 deadline: float | None = None, camera_timeout: float = 0.5,
+                 lead: float = 1.0, max_ahead: int = 10_000, matcher: str = "plane",
+                 reconstruct_options=None, tracker_options=None, labeller_options=None,
+                 clock=clock_us, history: int = 100_000):
+        if not (np.isfinite(rate) and 0 < rate <= 10_000):
+            raise InputError(f"rate must be a positive number of Hz up to 10000; got {rate}")
+        self.cameras = cameras
+        self.prepared = prepare_cameras(cameras)
+        self.n_cameras = len(self.prepared)
+        self.rate = float(rate)
+        self.deadline_us = int(round(1e6 * (1.0 / rate if deadline is None else deadline)))
+        if self.deadline_us <= 0:
+            raise InputError(f"deadline must be positive seconds; got {deadline}")
+        self.timeout_us = int(camera_timeout * 1e6)
+        self.lead_us = int(lead * 1e6)
+        self.max_ahead = int(max_ahead)
+        self.matcher, self.reconstruct_options = matcher, dict(reconstruct_options or {})
+        self.tracker = Tracker(rate=self.rate, **(tracker_options or {}))
+        self.markerset = markerset
+        self.labeller = (Labeller(markerset, figure, **(labeller_options or {}))
+                         if markerset is not None else None)
+        self.names = tuple(markerset.names) if markerset is not None else ()
+        self.clock = clock
+        self.epoch_us: int | None = None
+        self.stats = HostStats()
+        self.camera_stats = [CameraStats() for _ in range(self.n_cameras)]
+        self._sequences = [Sequence() for _ in range(self.n_cameras)]
+        self._sizes = np.array([cam.size for cam in self.prepared.cameras], np.float64)
+        self._pending: dict[int, _Pending] = {}
+        self._last_published: int | None = None
+        self._subscribers: list = []
+        self._lock = threading.Lock()
+        self.latency_complete = collections.deque(maxlen=history)
+        self.latency_incomplete = collections.deque(maxlen=history)
+        self._window_complete: list[int] = []
+        self._window_incomplete: list[int] = []
+
+    # ---------------------------------------------------------------- subscribers
+    def subscribe(self, callback):
+        """Call ``callback(frame: LiveFrame)`` for every published frame; returns it.
+
+        Callbacks run on the host's thread; an exception in one is counted in
+        ``stats.errors`` and does not stop the host.
+        """
+        with self._lock:
+            self._subscribers.append(callback)
+        return callback
+
+    def unsubscribe(self, callback) -> None:
+        with self._lock:
+            if callback in self._subscribers:
+                self._subscribers.remove(callback)
+
+    # ---------------------------------------------------------------- capture clock
+    def start_capture(self, now_us: int | None = None) -> int:
+        """Set frame 0 of the capture at host time ``now_us`` (default now); returns it."""
+        self.epoch_us = int(self.clock() if now_us is None else now_us)
+        return self.epoch_us
+
+    def _reply(self, msg: Control, kind: int, now: int) -> bytes:
+        return pack_control(Control(kind, msg.camera, msg.seq, msg.session, msg.t_node, now,
+                                    self.epoch_us or 0, self.rate))
+
+    def _control(self, msg: Control, now: int):
+        self.stats.control += 1
+        if msg.kind not in (HELLO, SYNC, BYE):
+            self._malformed("control message a host does not accept")
+            return None
+        if msg.camera >= self.n_cameras:
+            self._malformed("camera index out of range")
+            return None
+        if msg.kind == BYE:
+            self.camera_stats[msg.camera].last_us = None  # stop waiting for it
+            return None
+        if msg.kind == HELLO:
+            if self._sequences[msg.camera].new_session(msg.session):
+                self.camera_stats[msg.camera].restarts += 1
+            if self.epoch_us is None:
+                self.epoch_us = now + self.lead_us
+            return self._reply(msg, WELCOME, now)
+        return self._reply(msg, SYNC_REPLY, now)
+
+    # ---------------------------------------------------------------- packets
+    def _malformed(self, reason: str) -> None:
+        self.stats.malformed += 1
+        reasons = self.stats.reasons
+        reasons[reason if reason in reasons or len(reasons) < 32 else "other"] += 1
+
+    def handle(self, data, now_us: int | None = None):
+        """Validate and take one datagram; returns the reply to send back, or None.
+
+        Never raises for bad input: malformed datagrams are counted and dropped.
+        """
+        now = self.clock() if now_us is None else int(now_us)
+        self.stats.received += 1
+        try:
+            kind, content = decode_packet(data)
+        except ProtocolError as exc:
+            self._malformed(_reason(exc))
+            return None
+        if kind == "control":
+            return self._control(content, now)
+        header, xy, _quality = content
+        c = header.camera
+        if c >= self.n_cameras:
+            self._malformed("camera index out of range")
+            return None
+        if len(xy) and (xy.min() < -0.5 or np.any(xy.max(axis=0) > self._sizes[c] - 0.5)):
+            self._malformed("centre outside the camera image")
+            return None
+        last = self._last_published
+        if last is not None and header.frame > last + self.max_ahead:
+            self._malformed("frame number too far ahead")
+            return None
+        cs = self.camera_stats[c]
+        seq = self._sequences[c]
+        before = seq.lost
+        seq.observe(header.frame)
+        cs.lost += seq.lost - before
+        cs.packets += 1
+        cs.window += 1
+        cs.markers = len(xy)
+        cs.last_us = now
+        if last is not None and header.frame <= last:
+            self.stats.late += 1
+            cs.late += 1
+            return None
+        pending = self._pending.get(header.frame)
+        if pending is None:
+            pending = self._pending[header.frame] = _Pending(header.frame, self.n_cameras, now)
+        if pending.points[c] is not None:
+            self.stats.duplicate += 1
+            return None
+        pending.points[c] = xy
+        pending.stamps[c] = header.timestamp_us
+        pending.host_clock &= bool(header.flags & FRAME_HOST_CLOCK)
+        if self._ready(pending, now):
+            self._publish_through(header.frame, now)
+        return None
+
+    def _live(self, now: int) -> np.ndarray:
+        return np.array([cs.last_us is not None and now - cs.last_us <= self.timeout_us
+                         for cs in self.camera_stats])
+
+    def _ready(self, pending: _Pending, now: int) -> bool:
+        have = pending.stamps >= 0
+        return bool(np.all(have | ~self._live(now)))
+
+    def _publish_through(self, frame: int, now: int) -> None:
+        for f in sorted(k for k in self._pending if k <= frame):
+            self._publish(self._pending.pop(f), now)
+
+    def next_deadline_us(self) -> int | None:
+        """Host time of the earliest pending frame's deadline (None when nothing waits)."""
+        if not self._pending:
+            return None
+        return min(p.first_us for p in self._pending.values()) + self.deadline_us
+
+    def poll(self, now_us: int | None = None) -> int:
+        """Publish the frames whose deadline has passed (and those before them); returns
+        how many were published."""
+        now = self.clock() if now_us is None else int(now_us)
+        due = [f for f, p in self._pending.items() if now >= p.first_us + self.deadline_us]
+        if not due:
+            return 0
+        n = len(self._pending)
+        self._publish_through(max(due), now)
+        return n - len(self._pending)
+
+    # ---------------------------------------------------------------- processing
+    def _advance_tracker(self, frame: int) -> None:
+        if self._last_published is None:
+            return
+        gap = frame - self._last_published - 1
+        self.stats.lost += max(gap, 0)
+        for _ in range(min(max(gap, 0), self.tracker.max_gap + 2)):
+            self.tracker.step(np.zeros((0, 3)))
+
+    def _publish(self, pending: _Pending, now: int) -> None:
+        present = pending.stamps >= 0
+        self._advance_tracker(pending.frame)
+        self._last_published = pending.frame
+        notes = []
+        try:
+            points = reconstruct_frame(self.prepared, pending.points, matcher=self.matcher,
+                                       **self.reconstruct_options)
+            xyz, residual, cams = points.xyz, points.residual, points.cameras
+            notes = points.notes
+            ids = self.tracker.step(xyz, residual, cams)
+            labels = (self.labeller.step(ids, xyz) if self.labeller is not None
+                      else np.full(len(xyz), -1, np.int64))
+        except PrimasError as exc:
+            self.stats.errors += 1
+            self.stats.last_error = f"frame {pending.frame}: {exc}"
+            xyz, residual = np.zeros((0, 3)), np.zeros(0)
+            cams = np.zeros((0, self.n_cameras), bool)
+            ids = labels = np.zeros(0, np.int64)
+            notes = [str(exc)]
+        published = self.clock()
+        stamp = int(pending.stamps[present].min())
+        start = stamp if pending.host_clock else pending.first_us
+        latency = published - start
+        counts = np.array([0 if p is None else len(p) for p in pending.points], np.int64)
+        live = LiveFrame(pending.frame, stamp, published, latency, xyz, residual, cams, ids,
+                         labels, self.names, present, counts, pending.host_clock, notes)
+        self.stats.frames += 1
+        if live.complete:
+            self.latency_complete.append(latency)
+            self._window_complete.append(latency)
+        else:
+            self.stats.incomplete += 1
+            self.latency_incomplete.append(latency)
+            self._window_incomplete.append(latency)
+        with self._lock:
+            subscribers = list(self._subscribers)
+        for callback in subscribers:
+            try:
+                callback(live)
+            except Exception as exc:  # noqa: BLE001 - a subscriber must never stop the host
+                self.stats.errors += 1
+                self.stats.last_error = f"subscriber {callback!r}: {exc!r}"
+
+    # ---------------------------------------------------------------- reports
+    def summary(self) -> dict:
+        """Counters, latency p50/p99 (ms) of complete and incomplete frames, per camera."""
+        c50, c99 = _percentiles(self.latency_complete)
+        i50, i99 = _percentiles(self.latency_incomplete)
+        s = self.stats
+        return dict(received=s.received, malformed=s.malformed, frames=s.frames,
+                    incomplete=s.incomplete, lost=s.lost, late=s.late, duplicate=s.duplicate,
+                    errors=s.errors, last_error=s.last_error, complete_p50_ms=c50 / 1e3, complete_p99_ms=c99 / 1e3,
+                    incomplete_p50_ms=i50 / 1e3, incomplete_p99_ms=i99 / 1e3,
+                    reasons=dict(s.reasons),
+                    cameras=[dict(packets=cs.packets, rate=cs.rate, markers=cs.markers,
+                                  lost=cs.lost, late=cs.late, restarts=cs.restarts)
+                             for cs in self.camera_stats])
+
+    def second_report(self, elapsed: float) -> str:
+        """One line of figures for the last ``elapsed`` seconds (and resets that window)."""
+        for cs in self.camera_stats:
+            cs.rate, cs.window = cs.window / max(elapsed, 1e-9), 0
+        c50, c99 = _percentiles(self._window_complete)
+        i50, i99 = _percentiles(self._window_incomplete)
+        self._window_complete, self._window_incomplete = [], []
+        rates = " ".join(f"{cs.rate:.0f}" for cs in self.camera_stats)
+        counts = " ".join(str(cs.markers) for cs in self.camera_stats)
+        return (f"{self.stats.line()} late={self.stats.late} "
+                f"latency_ms complete p50={c50 / 1e3:.2f} p99={c99 / 1e3:.2f} incomplete "
+                f"p50={i50 / 1e3:.2f} p99={i99 / 1e3:.2f} rate_hz=[{rates}] "
+                f"markers=[{counts}]")
+
+    # ---------------------------------------------------------------- the loop
+    def serve(self, sock, *, stop=None, duration: float | None = None, report=None,
+              report_every: float = 1.0, max_packets: int | None = None) -> HostStats:
+        """Receive on ``sock`` until ``stop`` is set, ``duration`` seconds passed or
+        ``max_packets`` datagrams arrived; ``report(line)`` every ``report_every`` s.
+
+        Pending frames are published before returning.
+        """
+        stop = stop if stop is not None else threading.Event()
+        start = self.clock()
+        end = None if duration is None else start + int(duration * 1e6)
+        next_report = start + int(report_every * 1e6)
+        last_report = start
+        count = 0
+        while not stop.is_set() and (max_packets is None or count < max_packets):
+            now = self.clock()
+            if end is not None and now >= end:
+                break
+            wake = min(x for x in (self.next_deadline_us(), next_report, end, now + 100_000)
+                       if x is not None)
+            sock.settimeout(max(wake - now, 50) / 1e6)
+            try:
+                data, addr = sock.recvfrom(MAX_PACKET + 1)
+            except (TimeoutError, socket.timeout):
+                data = None
+            except OSError:
+                if stop.is_set():
+                    break
+                raise
+            now = self.clock()
+            if data is not None:
+                count += 1
+                reply = self.handle(data, now)
+                if reply is not None:
+                    try:
+                        sock.sendto(reply, addr)
+                    except OSError:
+                        self.stats.errors += 1
+            self.poll()
+            if now >= next_report:
+                line = self.second_report((now - last_report) / 1e6)
+                if report is not None:
+                    report(line)
+                last_report, next_report = now, now + int(report_every * 1e6)
+        self._publish_through(max(self._pending, default=-1), self.clock())
+        return self.stats
+
+
+def parse_address(text: str, *, default_host: str = "127.0.0.1") -> tuple[str, int]:
+    """``"HOST:PORT"`` or ``"PORT"`` → ``(host, port)``."""
+    host, _, port = str(text).rpartition(":")
+    try:
+        number = int(port)
+    except ValueError:
+        raise InputError(f"address {text!r} must be HOST:PORT (e.g. 127.0.0.1:9000)") from None
+    if not 0 <= number <= 65535:
+        raise InputError(f"port {number} in {text!r} must be between 0 and 65535")
+    return host or default_host, number
+
+
+def bind_udp(host: str = "127.0.0.1", port: int = 0, *, buffer: int = 4 << 20):
+    """A UDP socket bound to ``host:port`` (port 0: any free one) with a large receive
+    buffer."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, buffer)
+    except OSError:
+        pass
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        raise InputError(f"cannot listen on {host}:{port} ({exc.strerror}); choose a free "
+                         "port") from None
+    return sock
