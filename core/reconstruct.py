@@ -73,9 +73,7 @@ class Points3D:
 def projection_jacobian(prepared: PreparedCameras, X: np.ndarray):
     """Raw-pixel projections and their derivatives for every point in every camera.
 
-    ``u = K · distort(x, y)`` with ``(x, y) = (R X + t)[:2] / z``;
-    ``∂(x, y)/∂X = (R_{0,1} − (x, y) R_2) / z`` and the distortion Jacobian of
-    :func:`core.camera.distort_normalized`.
+    See :meth:`core.matching.PreparedCameras.project`.
 
     Parameters
     ----------
@@ -87,30 +85,9 @@ def projection_jacobian(prepared: PreparedCameras, X: np.ndarray):
     J : (M, C, 2, 3)
         ``∂uv/∂X``.
     front : (M, C) bool
-        Point in front of the camera (``z > 0``); elsewhere ``uv``, ``J`` are meaningless.
+        Point in front of the camera (``z > 0``); elsewhere ``uv`` and ``J`` are NaN.
     """
-    R, t, K, dist = prepared.R, prepared.t, prepared.K, prepared.dist
-    Xc = np.einsum("cij,mj->mci", R, X) + t
-    z = Xc[..., 2]
-    front = z > 1e-9
-    zs = np.where(front, z, 1.0)
-    x, y = Xc[..., 0] / zs, Xc[..., 1] / zs
-    k1, k2, p1, p2, k3 = dist.T
-    r2 = x * x + y * y
-    q = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    dq = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-    xd = x * q + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y * q + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-    cross = 2.0 * x * y * dq + 2.0 * p1 * x + 2.0 * p2 * y
-    a11 = q + 2.0 * x * x * dq + 2.0 * p1 * y + 6.0 * p2 * x
-    a22 = q + 2.0 * y * y * dq + 6.0 * p1 * y + 2.0 * p2 * x
-    fx, s, cx, fy, cy = K[:, 0, 0], K[:, 0, 1], K[:, 0, 2], K[:, 1, 1], K[:, 1, 2]
-    uv = np.stack([fx * xd + s * yd + cx, fy * yd + cy], axis=-1)
-    A = np.stack([np.stack([fx * a11 + s * cross, fx * cross + s * a22], -1),
-                  np.stack([fy * cross, fy * a22], -1)], -2)  # (M, C, 2, 2)
-    dxy = (R[None, :, :2, :] - np.stack([x, y], -1)[..., None] * R[None, :, 2:3, :])
-    J = A @ (dxy / zs[..., None, None])
-    return uv, J, front
+    return prepare_cameras(prepared).project(np.asarray(X, dtype=np.float64), jacobian=True)
 
 
 def forward_intersection(prepared, uv: np.ndarray, mask: np.ndarray, *, rays=None,
@@ -170,7 +147,7 @@ def forward_intersection(prepared, uv: np.ndarray, mask: np.ndarray, *, rays=Non
         for _ in range(max(int(iterations), 1)):
             X, mask, r, N_inv = _gauss_newton_step(prepared, X, obs, mask,
                                                    apply=iterations > 0)
-        d2 = np.sum(r * r, axis=-1)  # linearised residual after the step (exact to O(δ²))
+        d2 = np.einsum("...i,...i->...", r, r)  # linearised residual after the step (exact to O(δ²))
         if gate_px is None or rounds == 2:
             break
         worst = np.argmax(d2, axis=1)
@@ -179,7 +156,7 @@ def forward_intersection(prepared, uv: np.ndarray, mask: np.ndarray, *, rays=Non
             break
         mask[np.flatnonzero(hit), worst[hit]] = False
     n = mask.sum(axis=1)
-    bad = (n < 2) | ~np.isfinite(X).all(axis=1)
+    bad = (n < 2) | ~np.isfinite(X @ np.ones(3))
     with np.errstate(invalid="ignore", divide="ignore"):
         residual = np.sqrt(d2.sum(axis=1) / np.maximum(n, 1))
         if sigma_px is None:
@@ -230,7 +207,7 @@ def _gauss_newton_step(prepared, X, obs, mask, apply=True):
     Jt = Jf.transpose(0, 2, 1)
     N_inv = _inverse_sym3(Jt @ Jf)
     delta = (N_inv @ (Jt @ r.reshape(M, 2 * C, 1)))[..., 0]
-    ok = (mask.sum(axis=1) >= 2) & np.isfinite(delta).all(axis=1)
+    ok = (mask.sum(axis=1) >= 2) & np.isfinite(delta @ np.ones(3))
     delta[~ok | (not apply)] = 0.0
     r = r - (Jm @ delta[:, None, :, None])[..., 0]
     return X + delta, mask, r, N_inv

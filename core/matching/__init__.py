@@ -120,7 +120,8 @@ def _reprojection(prepared, frame, rows, X):
     proj = prepared.project(X)
     mask = rows >= 0
     obs = frame.uv[np.where(mask, rows, 0)]
-    d2 = np.sum((proj - obs) ** 2, axis=-1)
+    diff = proj - obs
+    d2 = np.einsum("...i,...i->...", diff, diff)
     return np.where(mask, np.nan_to_num(d2, nan=np.inf), np.inf), proj
 
 
@@ -166,7 +167,7 @@ def _confirm(prepared, frame, rows, gate_px):
         X = intersect_rays(prepared.centers, rays, mask)
     d2, proj = _reprojection(prepared, frame, rows, X)
     rows, _ = _drop_worst(rows, d2, gate_px)
-    keep = ((rows >= 0).sum(axis=1) >= 2) & np.isfinite(X).all(axis=1)
+    keep = ((rows >= 0).sum(axis=1) >= 2) & np.isfinite(X @ np.ones(3))
     rows, proj = rows[keep], proj[keep]
     free = rows < 0
     cams = np.broadcast_to(np.arange(rows.shape[1]), rows.shape)
@@ -192,7 +193,7 @@ def _settle(prepared, frame, rows, gate_px, rounds=2):
     n = used.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         rms = np.sqrt(np.where(used, d2, 0.0).sum(axis=1) / np.maximum(n, 1))
-    ok = (n >= 2) & np.isfinite(X).all(axis=1) & np.all(~used | (d2 <= gate_px * gate_px), axis=1)
+    ok = (n >= 2) & np.isfinite(X @ np.ones(3)) & np.all(~used | (d2 <= gate_px * gate_px), axis=1)
     return rows[ok], X[ok], rms[ok]
 
 
@@ -322,7 +323,7 @@ def resolve(prepared: PreparedCameras, frame: FrameObservations, hypotheses: np.
     rows = _confirm(prepared, frame, rows, gate_px)
     rows, _ = _unique_rows(rows, frame)
     rows, X, rms, extra = refine(frame, rows)
-    ok = ((rows >= 0).sum(axis=1) >= 2) & np.isfinite(X).all(axis=1)
+    ok = ((rows >= 0).sum(axis=1) >= 2) & np.isfinite(X @ np.ones(3))
     rows, first = _unique_rows(rows[ok], frame)
     sel = np.flatnonzero(ok)[first]
     X, rms = X[sel], rms[sel]
@@ -357,7 +358,7 @@ def resolve(prepared: PreparedCameras, frame: FrameObservations, hypotheses: np.
         out_X[again], out_rms[again] = X2, rms2
         if extra is not None:
             out_extra[again] = extra2
-    good = ((accepted >= 0).sum(axis=1) >= min(min_rays, 2)) & np.isfinite(out_X).all(axis=1)
+    good = ((accepted >= 0).sum(axis=1) >= min(min_rays, 2)) & np.isfinite(out_X @ np.ones(3))
     return (accepted[good], out_X[good], out_rms[good],
             None if out_extra is None else out_extra[good])
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ..camera import Camera, CameraSet, distort_normalized
+from ..camera import Camera, CameraSet
 from ..errors import InputError
 
 __all__ = [
@@ -90,31 +90,54 @@ class PreparedCameras:
     def __len__(self) -> int:
         return len(self.K)
 
-    def project(self, X: np.ndarray) -> np.ndarray:
+    def project(self, X: np.ndarray, *, jacobian: bool = False):
         """Raw pixels of world points in every camera, as :meth:`Camera.project`.
+
+        The Brown–Conrady model of :func:`core.camera.distort_normalized`, written out with
+        per-camera ``(C,)`` coefficients broadcast over ``(M, C)`` (one pass for all
+        cameras), and optionally its derivatives: ``u = K · distort(x, y)`` with
+        ``(x, y) = (R X + t)[:2] / z`` and ``∂(x, y)/∂X = (R_{0,1} − (x, y) R_2) / z``.
 
         Parameters
         ----------
         X : (M, 3) float64
+        jacobian : bool
+            Also return ``∂uv/∂X`` and the in-front mask.
 
         Returns
         -------
-        (M, C, 2) float64
+        uv : (M, C, 2) float64
             NaN where a point is at or behind a camera.
+        J : (M, C, 2, 3) float64, only with ``jacobian``
+        front : (M, C) bool, only with ``jacobian``
+            ``z > 0``.
         """
-        C = len(self.R)
-        Xc = (X @ self.R.reshape(3 * C, 3).T).reshape(-1, C, 3) + self.t
+        R, K = self.R, self.K
+        C = len(R)
+        Xc = (X @ R.reshape(3 * C, 3).T).reshape(-1, C, 3) + self.t
         z = Xc[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xy = Xc[..., :2] / z[..., None]
-        xy[z <= 0] = np.nan
-        M = len(z)
-        dist = np.broadcast_to(self.dist.T[:, None, :], (5, M, C)).reshape(5, M * C)
-        xyd = distort_normalized(xy.reshape(M * C, 2), dist).reshape(M, C, 2)
-        K = self.K
-        u = K[:, 0, 0] * xyd[..., 0] + K[:, 0, 1] * xyd[..., 1] + K[:, 0, 2]
-        v = K[:, 1, 1] * xyd[..., 1] + K[:, 1, 2]
-        return np.stack([u, v], axis=-1)
+        front = z > 0
+        zs = np.where(front, z, np.nan)
+        x, y = Xc[..., 0] / zs, Xc[..., 1] / zs
+        k1, k2, p1, p2, k3 = self.dist.T
+        r2 = x * x + y * y
+        q = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * q + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * q + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        fx, s, cx, fy, cy = K[:, 0, 0], K[:, 0, 1], K[:, 0, 2], K[:, 1, 1], K[:, 1, 2]
+        uv = np.stack([fx * xd + s * yd + cx, fy * yd + cy], axis=-1)
+        if not jacobian:
+            return uv
+        dq = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+        cross = 2.0 * x * y * dq + 2.0 * p1 * x + 2.0 * p2 * y
+        a11 = q + 2.0 * x * x * dq + 2.0 * p1 * y + 6.0 * p2 * x
+        a22 = q + 2.0 * y * y * dq + 6.0 * p1 * y + 2.0 * p2 * x
+        # rows of ∂(x, y)/∂X, then the 2 × 2 distortion-and-K Jacobian applied to them
+        dx = (R[:, 0] - x[..., None] * R[:, 2]) / zs[..., None]
+        dy = (R[:, 1] - y[..., None] * R[:, 2]) / zs[..., None]
+        ju = (fx * a11 + s * cross)[..., None] * dx + (fx * cross + s * a22)[..., None] * dy
+        jv = (fy * cross)[..., None] * dx + (fy * a22)[..., None] * dy
+        return uv, np.stack([ju, jv], axis=-2), front
 
 
 def prepare_cameras(cameras) -> PreparedCameras:
@@ -285,7 +308,7 @@ def observe_frame(prepared: PreparedCameras, points_by_camera) -> FrameObservati
     uv = np.concatenate(arrays)
     cam_in = np.repeat(np.arange(C), n_in)
     local = np.arange(len(uv)) - np.repeat(np.cumsum(n_in) - n_in, n_in)
-    finite = np.isfinite(uv).all(axis=1)
+    finite = np.isfinite(uv @ np.ones(2))
     w, h = prepared.size[cam_in].T
     with np.errstate(invalid="ignore"):
         inside = finite & (uv[:, 0] >= -0.5) & (uv[:, 0] <= w - 0.5) & (uv[:, 1] >= -0.5) & (
@@ -311,9 +334,9 @@ def observe_frame(prepared: PreparedCameras, points_by_camera) -> FrameObservati
             uv[s_].reshape(-1, 1, 2), prepared.K[c], prepared.dist[c], None, None,
             _UNDISTORT_CRITERIA).reshape(-1, 2)
     camera = cam_in
-    d = np.column_stack([xy, np.ones(len(xy))])
-    d = np.einsum("nji,nj->ni", prepared.R[camera], d)  # R^T (x, y, 1)
-    rays = d / np.linalg.norm(d, axis=1, keepdims=True)
+    Rg = prepared.R[camera]  # rows: the camera axes in world coordinates
+    d = xy[:, :1] * Rg[:, 0] + xy[:, 1:] * Rg[:, 1] + Rg[:, 2]  # R^T (x, y, 1)
+    rays = d / np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
     return FrameObservations(uv=uv, camera=camera, local=local, xy=xy, rays=rays,
                              offsets=offsets, notes=notes)
 
@@ -340,19 +363,20 @@ def intersect_rays(centers: np.ndarray, rays: np.ndarray, mask: np.ndarray) -> n
         NaN where the rays are (nearly) parallel.
     """
     w = mask.astype(np.float64)
+    one = np.ones(mask.shape[1])
     vx, vy, vz = (np.where(mask, rays[..., k], 0.0) for k in range(3))
-    n = w.sum(axis=1)
-    a00 = n - (vx * vx).sum(axis=1)
-    a11 = n - (vy * vy).sum(axis=1)
-    a22 = n - (vz * vz).sum(axis=1)
-    a01 = -(vx * vy).sum(axis=1)
-    a02 = -(vx * vz).sum(axis=1)
-    a12 = -(vy * vz).sum(axis=1)
+    n = w @ one
+    a00 = n - (vx * vx) @ one
+    a11 = n - (vy * vy) @ one
+    a22 = n - (vz * vz) @ one
+    a01 = -(vx * vy) @ one
+    a02 = -(vx * vz) @ one
+    a12 = -(vy * vz) @ one
     cx, cy, cz = centers[:, 0], centers[:, 1], centers[:, 2]
     vc = vx * cx + vy * cy + vz * cz
-    r0 = w @ cx - (vc * vx).sum(axis=1)
-    r1 = w @ cy - (vc * vy).sum(axis=1)
-    r2 = w @ cz - (vc * vz).sum(axis=1)
+    r0 = w @ cx - (vc * vx) @ one
+    r1 = w @ cy - (vc * vy) @ one
+    r2 = w @ cz - (vc * vz) @ one
     c00 = a11 * a22 - a12 * a12
     c01 = a02 * a12 - a01 * a22
     c02 = a01 * a12 - a02 * a11
@@ -393,7 +417,8 @@ def points_within(frame: FrameObservations, cams: np.ndarray, uv: np.ndarray,
     key_pts = frame.uv[:, 0] + frame.camera * _CAMERA_SPACING
     key_q = np.where(np.isfinite(uv[:, 0]), uv[:, 0], -_CAMERA_SPACING) + cams * _CAMERA_SPACING
     iq, ip = candidates_in_window(key_q, key_pts, radius)
-    d2 = np.sum((uv[iq] - frame.uv[ip]) ** 2, axis=1)
+    diff = uv[iq] - frame.uv[ip]
+    d2 = np.einsum("ij,ij->i", diff, diff)
     ok = d2 <= radius * radius
     iq, ip, d2 = iq[ok], ip[ok], d2[ok]
     order = np.lexsort((d2, iq))
