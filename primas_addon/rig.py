@@ -200,7 +200,8 @@ class PRIMAS_OT_solve_markers(bpy.types.Operator):
 
 
 class PRIMAS_OT_preview_markers(bpy.types.Operator):
-    """Drive the armature live from the markers with constraints (an approximate preview)"""
+    """Drive the armature live from the markers with constraints (calibrated on the current
+    frame, where the armature's pose must match the markers)"""
 
     bl_idname = "primas.preview_markers"
     bl_label = "Live Preview"
@@ -224,57 +225,117 @@ class PRIMAS_OT_preview_markers(bpy.types.Operator):
             return {"CANCELLED"}
         _clear_preview(obj)
         context.view_layer.update()
-        world = np.array(obj.matrix_world)
-        pose = world @ pose_matrices(obj, skeleton.names)  # bones now, in world space
-        driven = 0
+        pose = np.array(obj.matrix_world) @ pose_matrices(obj, skeleton.names)
+        helpers = bpy.data.collections.new(f"{PREVIEW} {obj.name}")
+        context.scene.collection.children.link(helpers)
+        driven, targets = [], {}
         for s, name in enumerate(skeleton.names):
             entry = mapping.get(name)
             if not entry.markers:
+                continue  # fixed bones follow their parents; interpolated ones below
+            parent = skeleton.names[skeleton.parents[s]] if skeleton.parents[s] >= 0 else None
+            markers = [empties[m] for m in entry.all_markers()]
+            frame = _preview_frame(helpers, obj, skeleton, s, entry, markers, parent)
+            if frame is None:
                 continue
-            pose_bone = obj.pose.bones[name]
-            if skeleton.parents[s] < 0:
-                target = _centroid_empty(context, collection, name,
-                                         [empties[m] for m in entry.markers], pose[s, :3, 3])
-                con = pose_bone.constraints.new("COPY_LOCATION")
-                con.name, con.target = PREVIEW, target
-            # aim at the marker furthest along the bone (its direction in the current pose)
-            points = np.array([np.array(empties[m].matrix_world.translation)
-                               for m in entry.markers]) - pose[s, :3, 3]
-            along = points @ pose[s, :3, 1] / np.maximum(np.linalg.norm(points, axis=1), 1e-9)
-            best = int(np.argmax(along))
-            if along[best] > np.cos(np.radians(35.0)):
-                con = pose_bone.constraints.new("DAMPED_TRACK")
-                con.name, con.target = PREVIEW, empties[entry.markers[best]]
-                con.track_axis = "TRACK_Y"
-                driven += 1
-        self.report({"INFO"}, f"previewing {obj.name!r}: {driven} bones track markers "
-                              "(approximate; Solve and Bake for the exact pose)")
+            context.view_layer.update()
+            offset = _helper(helpers, f"{name} bone", parent=frame)
+            offset.matrix_basis = _matrix(np.linalg.inv(np.array(frame.matrix_world)) @ pose[s])
+            con = obj.pose.bones[name].constraints.new("COPY_TRANSFORMS")
+            con.name, con.target = PREVIEW, offset
+            driven.append(name)
+            targets[name] = offset
+        for entry in mapping.bones:
+            if entry.solve == "interpolate" and entry.between[1] in targets:
+                _interpolate_preview(obj, skeleton, entry, targets[entry.between[1]])
+                driven.append(entry.bone)
+        context.view_layer.update()
+        self.report({"INFO"}, f"previewing {obj.name!r}: {len(driven)} bones follow the markers "
+                              "(bones without markers follow their parents)")
         return {"FINISHED"}
 
 
-def _centroid_empty(context, collection, bone, markers, head):
-    """A helper empty at the markers' centroid (stacked Copy Location, influence 1/k) with a
-    child offset to the bone's current head (in world axes: it does not turn with the bone)."""
-    centroid = bpy.data.objects.new(f"{PREVIEW} {bone} centroid", None)
-    collection.objects.link(centroid)
-    for k, marker in enumerate(markers):
-        con = centroid.constraints.new("COPY_LOCATION")
-        con.name, con.target, con.influence = PREVIEW, marker, 1.0 / (k + 1)
-    child = bpy.data.objects.new(f"{PREVIEW} {bone} head", None)
-    collection.objects.link(child)
-    child.parent = centroid
-    mean = np.mean([np.array(m.matrix_world.translation) for m in markers], axis=0)
-    child.location = head - mean
-    context.view_layer.update()
-    return child
+def _matrix(array):
+    from mathutils import Matrix
+
+    return Matrix([list(row) for row in array])
+
+
+def _helper(helpers, name, *, parent=None):
+    obj = bpy.data.objects.new(f"{PREVIEW} {name}", None)
+    obj.empty_display_size = 0.05
+    helpers.objects.link(obj)
+    if parent is not None:
+        obj.parent = parent
+    return obj
+
+
+def _constrain(obj, kind, target, **settings):
+    con = obj.constraints.new(kind)
+    con.name, con.target = PREVIEW, target
+    for key, value in settings.items():
+        setattr(con, key, value)
+    return con
+
+
+def _preview_frame(helpers, armature, skeleton, s, entry, markers, parent):
+    """An empty whose frame the markers carry: Copy Location + Damped Track + Locked Track on
+    three points (rigid bones: the three spanning the largest triangle), or for a one-marker
+    bone the bone's unrotated place under its parent, aimed (aim) or hinged (hinge)."""
+    name = skeleton.names[s]
+    if entry.solve == "rigid" or (entry.solve == "aim" and len(entry.markers) == 2):
+        if entry.solve == "rigid":
+            points = np.array([np.array(m.matrix_world.translation) for m in markers])
+            triples = [(i, j, k) for i in range(len(points)) for j in range(i + 1, len(points))
+                       for k in range(j + 1, len(points))]
+            area = [np.linalg.norm(np.cross(points[j] - points[i], points[k] - points[i]))
+                    for i, j, k in triples]
+            markers = [markers[i] for i in triples[int(np.argmax(area))]]
+        frame = _helper(helpers, f"{name} markers")
+        _constrain(frame, "COPY_LOCATION", markers[0])
+        _constrain(frame, "DAMPED_TRACK", markers[1], track_axis="TRACK_Y")
+        _constrain(frame, "LOCKED_TRACK", markers[2], lock_axis="LOCK_Y", track_axis="TRACK_X")
+        return frame
+    if parent is None:
+        return None
+    base = _helper(helpers, f"{name} parent")
+    _constrain(base, "COPY_TRANSFORMS", armature, subtarget=parent)
+    frame = _helper(helpers, f"{name} joint", parent=base)
+    frame.matrix_basis = _matrix(skeleton.offsets()[s])
+    if entry.solve == "aim":
+        _constrain(frame, "DAMPED_TRACK", markers[0], track_axis="TRACK_Y")
+        _constrain(frame, "LOCKED_TRACK", markers[1], lock_axis="LOCK_Y", track_axis="TRACK_X")
+    else:  # hinge: turn about the axis so that a perpendicular axis faces the marker
+        track = "Y" if entry.axis != "Y" else "Z"
+        _constrain(frame, "LOCKED_TRACK", markers[0], lock_axis=f"LOCK_{entry.axis}",
+                   track_axis=f"TRACK_{track}")
+    return frame
+
+
+def _interpolate_preview(armature, skeleton, entry, target):
+    """Bone ``i`` (1-based) of an interpolated chain of ``n`` bones below ``between[0]`` turns
+    toward ``between[1]``'s target with influence ``1 / (n + 2 - i)``: for rest frames that
+    agree along the chain that slerp is exactly ``G_parent @ A``."""
+    first, node = skeleton.names.index(entry.between[0]), skeleton.names.index(entry.between[1])
+    chain = []
+    while skeleton.parents[node] != first:
+        node = skeleton.parents[node]
+        chain.append(skeleton.names[node])
+    chain.reverse()
+    i = chain.index(entry.bone) + 1
+    con = armature.pose.bones[entry.bone].constraints.new("COPY_ROTATION")
+    con.name, con.target, con.influence = PREVIEW, target, 1.0 / (len(chain) + 2 - i)
 
 
 def _clear_preview(armature):
     for pose_bone in armature.pose.bones:
         for con in [c for c in pose_bone.constraints if c.name.startswith(PREVIEW)]:
             pose_bone.constraints.remove(con)
-    for obj in [o for o in bpy.data.objects if o.name.startswith(PREVIEW)]:
-        bpy.data.objects.remove(obj)
+    helpers = bpy.data.collections.get(f"{PREVIEW} {armature.name}")
+    if helpers is not None:
+        for obj in list(helpers.objects):
+            bpy.data.objects.remove(obj)
+        bpy.data.collections.remove(helpers)
 
 
 class PRIMAS_OT_clear_preview(bpy.types.Operator):

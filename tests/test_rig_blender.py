@@ -134,27 +134,33 @@ def test_gaps_leave_unkeyed_frames(bpy_module, built, addon, truth):
     assert len(shin.keyframe_points) == FRAMES
 
 
-def test_live_preview_tracks_the_markers(bpy_module, built, truth):
+def test_live_preview_follows_the_markers(bpy_module, built, truth):
     bpy = bpy_module
     figure, motion = truth
     scene = bpy.context.scene
-    scene.frame_set(1)
+    scene.frame_set(30)  # calibrated where the armature's pose matches the markers
     assert bpy.ops.primas.preview_markers(armature=NAME, markers=MARKERS) == {"FINISHED"}
+    built.animation_data.action = None  # from now on only the constraints move it
     thigh = built.pose.bones["thigh_L"]
-    assert [c.type for c in thigh.constraints] == ["DAMPED_TRACK"]
-    assert thigh.constraints[0].target["primas_label"] == "LKNE"
-    errors = []
-    for frame in (1, 80, 160):
-        scene.frame_set(frame)
-        pose = built.matrix_world @ thigh.matrix
-        knee = np.array(thigh.constraints[0].target.matrix_world.translation)
-        direction = (knee - np.array(pose.translation))
-        assert np.degrees(np.arccos(np.clip(
-            direction @ np.array(pose.col[1][:3]) / np.linalg.norm(direction), -1, 1))) < 1e-3
-        true = motion.transforms[frame - 1, figure.index("thigh_L")]
-        errors.append(_angle_deg(true[None], np.array(thigh.matrix)[None])[0])
-    # approximate by design: the roll about the thigh and the parent's error are not solved
-    assert max(errors) < 20.0
+    assert [c.type for c in thigh.constraints] == ["COPY_TRANSFORMS"]
+    frames = np.arange(1, FRAMES + 1, 11)
+    poses = _poses(bpy, built, figure.names, frames)
+    expected = motion.transforms[frames - 1]
+    angle = dict(zip(figure.names, _angle_deg(expected, poses).max(axis=0), strict=True))
+    dist = dict(zip(figure.names, np.linalg.norm(poses[..., :3, 3] - expected[..., :3, 3],
+                                                 axis=-1).max(axis=0), strict=True))
+    # bones with markers (rigid, hinge) follow exactly; the interpolated spine and neck
+    # only approximately (Copy Rotation slerps; the chain's rest frames differ), and the
+    # bones connected above them inherit that position error
+    interpolated = {"spine1", "spine2", "neck"}
+    above = {"spine3", "head", "clavicle_L", "clavicle_R"}
+    for bone in figure.names:
+        if bone in interpolated:
+            assert angle[bone] < 6.0 and dist[bone] < 0.02, bone
+        elif bone in above:
+            assert angle[bone] < 0.01 and dist[bone] < 0.02, bone
+        else:
+            assert angle[bone] < 0.01 and dist[bone] < 1e-4, bone
     assert bpy.ops.primas.clear_preview(armature=NAME) == {"FINISHED"}
     assert not thigh.constraints and not [o for o in bpy.data.objects if "preview" in o.name]
 
