@@ -167,3 +167,15 @@ def test_malformed_files_are_refused_and_nothing_changes(addon, bpy_module, empt
 def test_the_operator_is_in_the_file_import_menu(addon, bpy_module, importer):
     menu = bpy_module.types.TOPBAR_MT_file_import
     assert importer._menu_import in menu._dyn_ui_initialize()
+
+
+def test_points_csv_imports(addon, bpy_module, empty_scene, importer, tmp_path):
+    bpy = bpy_module
+    path = tmp_path / "points.csv"
+    take = _synthetic(rate=120.0)
+    write_markers(path, take)
+    collection = _import(bpy, path)
+    scene = bpy.context.scene
+    assert scene.render.fps / scene.render.fps_base == pytest.approx(read_markers(path).rate)
+    back = importer.collection_take(collection)
+    np.testing.assert_allclose(back.xyz, take.xyz, atol=1e-6, equal_nan=True)
