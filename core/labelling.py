@@ -28,7 +28,8 @@ Per frame (:meth:`Labeller.step`, online; :func:`label_tracks` runs it over a wh
    no other solution fits nearly as well (``ambiguity``); otherwise the segment waits for
    a later frame.
 5. *Retries.* A track left unlabelled (a reflection, or a marker whose segment is too
-   hidden to tell) is tried again after 1, 2, 4, 8 and then every 16 frames.
+   hidden to tell) is tried again after 1, 2, 4, 8 and then every 16 frames; a frame is
+   tried when one of its unlabelled tracks is due, with all of them as candidates.
 6. *Hinges.* A marker on a one-marker ``hinge`` segment lies, in its parent's frame, on a
    circle about the hinge axis through the joint; with the figure given, the unlabelled
    track nearest that circle (within ``tolerance``) takes its label.
@@ -303,10 +304,10 @@ class Labeller:
         on = (ids >= 0) & np.isfinite(xyz).all(axis=1)
         self._check(ids, xyz, on)
         labels = self.labels_of(ids)
-        # unlabelled tracks are tried when new, then after 1, 2, 4, ... 16 frames
+        # unlabelled tracks are tried when new, then after 1, 2, 4, ... 16 frames; a try
+        # uses every unlabelled track of the frame
         eligible = on & (labels < 0)
-        eligible[eligible] = self._retry[ids[eligible]] <= self._frame
-        if eligible.any():
+        if np.any(self._retry[ids[eligible]] <= self._frame):
             self._label_groups(ids, xyz, on, eligible)
             free = np.flatnonzero(eligible & (self.labels_of(ids) < 0))
             if len(free) and self._hinges:
@@ -487,7 +488,7 @@ class Labeller:
         for m, g, centre, axis, h0, r0 in self._hinges:
             if np.isfinite(pos[m, 0]) or self._holder_present(m, ids):
                 continue
-            fit = self._fit(g, pos)
+            fit = self._fit(g, pos) or self._fit_with_joints(g, pos)
             if fit is None:
                 continue
             r, t = fit
