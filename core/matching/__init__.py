@@ -309,6 +309,7 @@ def resolve(prepared: PreparedCameras, frame: FrameObservations, hypotheses: np.
     X : (M, 3)
     rms : (M,)
     extra : (M, ...) or None
+        ``None`` also when there is nothing to refine.
     """
     if refine is None:
         def refine(fr, r):
@@ -317,9 +318,7 @@ def resolve(prepared: PreparedCameras, frame: FrameObservations, hypotheses: np.
     rows = np.asarray(hypotheses, dtype=np.int64).reshape(-1, C)
     rows = rows[(rows >= 0).sum(axis=1) >= 2]
     if len(rows) == 0:
-        rows = np.zeros((0, C), np.int64)
-        _, X, rms, extra = refine(frame, rows)
-        return rows, X, rms, extra
+        return np.zeros((0, C), np.int64), np.zeros((0, 3)), np.zeros(0), None
     rows = _confirm(prepared, frame, rows, gate_px)
     rows, _ = _unique_rows(rows, frame)
     rows, X, rms, extra = refine(frame, rows)
@@ -400,6 +399,7 @@ def match_frame(prepared: PreparedCameras, frame: FrameObservations, matcher: st
         rows, X, rms, extra = resolve(prepared, sub, hyp, gate_px=gate_px, min_rays=min_rays,
                                       refine=refine)
         parts.append((np.where(rows >= 0, rest[np.maximum(rows, 0)], -1), X, rms, extra))
+    parts = [p for p in parts if len(p[0])]
     if not parts:
         return np.zeros((0, C), np.int64), np.zeros((0, 3)), np.zeros(0), None
     extras = [p[3] for p in parts]
