@@ -565,7 +565,8 @@ def labelled_take(tracks, labels, markerset, *, keep_unlabelled: bool = True,
     Returns
     -------
     Take
-        ``residual`` and ``cameras`` from the tracks; ``metadata["processing"]["labelling"]``
+        ``residual``, ``cameras`` and ``camera_mask`` from the tracks;
+        ``metadata["processing"]["labelling"]``
         counts the labelled and unlabelled samples.
     """
     labels = np.asarray(labels, np.int64)
@@ -584,13 +585,15 @@ def labelled_take(tracks, labels, markerset, *, keep_unlabelled: bool = True,
     xyz = np.full((n_frames, k, 3), np.nan)
     residual = np.full((n_frames, k), np.nan)
     cameras = np.zeros((n_frames, k), np.int64)
-    for arr, src in ((xyz, tracks.xyz), (residual, tracks.residual), (cameras, tracks.cameras)):
+    mask = None if tracks.camera_mask is None else np.zeros((n_frames, k), np.uint8)
+    pairs = [(xyz, tracks.xyz), (residual, tracks.residual), (cameras, tracks.cameras)]
+    if mask is not None:
+        pairs.append((mask, tracks.camera_mask))
+    for arr, src in pairs:
         arr[f_idx, m_idx] = src[f_idx, t_idx]
-    for j, t in enumerate(extra):
-        rows = np.flatnonzero(valid[:, t] & (labels[:, t] < 0))
-        xyz[rows, n + j] = tracks.xyz[rows, t]
-        residual[rows, n + j] = tracks.residual[rows, t]
-        cameras[rows, n + j] = tracks.cameras[rows, t]
+        for j, t in enumerate(extra):
+            rows = np.flatnonzero(valid[:, t] & (labels[:, t] < 0))
+            arr[rows, n + j] = src[rows, t]
     names = list(markerset.names) + [f"track_{tracks.ids[t]}" for t in extra]
     meta = dict(metadata or {})
     processing = dict(meta.get("processing", {}))
@@ -602,4 +605,4 @@ def labelled_take(tracks, labels, markerset, *, keep_unlabelled: bool = True,
     }
     meta["processing"] = processing
     return Take(xyz=xyz, labels=names, rate=tracks.rate, residual=residual, cameras=cameras,
-                metadata=meta)
+                camera_mask=mask, metadata=meta)

@@ -55,13 +55,16 @@ def _points(xyz, residual, cameras):
     n = len(xyz)
     residual = np.full(n, np.nan) if residual is None else np.asarray(residual, np.float64)
     cameras = np.zeros(n, np.int64) if cameras is None else np.asarray(cameras)
-    if cameras.ndim == 2:  # (N, C) bool masks of the reconstruction
-        cameras = cameras.sum(axis=1)
+    mask = None
+    if cameras.ndim == 2 and len(cameras) == n:  # (N, C) bool: which cameras saw each point
+        used = cameras[:, :7].astype(bool)
+        mask = (used * (1 << np.arange(used.shape[1]))).sum(axis=1).astype(np.uint8)
+        cameras = cameras.astype(bool).sum(axis=1)
     if residual.shape != (n,) or cameras.shape != (n,):
         raise InputError(f"residual and cameras must have one entry per point ({n}); got "
                          f"shapes {residual.shape} and {cameras.shape}")
     good = np.isfinite(xyz).all(axis=1)
-    return xyz, residual, cameras.astype(np.int64), good
+    return xyz, residual, cameras.astype(np.int64), mask, good
 
 
 def _gated_edges(pred, pts, radius):
@@ -197,7 +200,7 @@ class Tracker:
         (N,) int64
             Track id per point, -1 for points on no (confirmed) track.
         """
-        xyz, _, _, good = _points(xyz, residual, cameras)
+        xyz, _, _, _, good = _points(xyz, residual, cameras)
         self.frame += 1
         frame = self.frame
         ids, pred = self.predict(frame)
@@ -287,6 +290,9 @@ class Tracks:
         Residual of the point (px), NaN where not seen.
     cameras : (F, T) int64
         Camera count of the point, 0 where not seen.
+    camera_mask : (F, T) uint8 or None
+        Bit ``i`` set when camera ``i + 1`` (of the first seven) saw the point, as C3D
+        stores it; None unless the input gave ``(N, C)`` camera masks.
     point : (F, T) int64
         Row of the point in the frame's input, -1 where not seen.
     ids : (T,) int64
@@ -300,6 +306,7 @@ class Tracks:
     point: np.ndarray
     ids: np.ndarray
     rate: float
+    camera_mask: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -328,7 +335,8 @@ def track(frames, residual=None, cameras=None, *, rate: float, **options) -> Tra
     frames : sequence of (N_f, 3) array_like
         Each frame's points (metres), e.g. ``[p.xyz for p in points3d]``.
     residual, cameras : sequence of (N_f,) array_like, optional
-        Per-point residuals (px) and camera counts (or ``(N_f, C)`` camera masks).
+        Per-point residuals (px) and camera counts, or ``(N_f, C)`` bool arrays of the
+        cameras used (``Points3D.cameras``), which also give :attr:`Tracks.camera_mask`.
     rate : float
         Frames per second.
     **options
@@ -343,15 +351,16 @@ def track(frames, residual=None, cameras=None, *, rate: float, **options) -> Tra
     n = len(frames)
     if residual is not None and len(residual) != n or cameras is not None and len(cameras) != n:
         raise InputError(f"residual and cameras need one entry per frame ({n})")
-    rows, pts, res, cam = [], [], [], []
+    rows, pts, res, cam, masks = [], [], [], [], []
     for f in range(n):
-        xyz, r, c, _ = _points(frames[f], None if residual is None else residual[f],
-                               None if cameras is None else cameras[f])
+        xyz, r, c, m, _ = _points(frames[f], None if residual is None else residual[f],
+                                  None if cameras is None else cameras[f])
         tracker.step(xyz)
         rows.append(tracker.last_ids)
         pts.append(xyz)
         res.append(r)
         cam.append(c)
+        masks.append(m)
     counts = np.bincount(np.concatenate(rows + [np.zeros(0, np.int64)]) + 1,
                          minlength=tracker._next_id + 1)[1:]
     confirmed = np.flatnonzero(counts >= tracker.confirm)
@@ -362,6 +371,8 @@ def track(frames, residual=None, cameras=None, *, rate: float, **options) -> Tra
     out_res = np.full((n, n_tracks), np.nan)
     out_cam = np.zeros((n, n_tracks), np.int64)
     out_pt = np.full((n, n_tracks), -1, np.int64)
+    has_mask = any(m is not None for m in masks)
+    out_mask = np.zeros((n, n_tracks), np.uint8) if has_mask else None
     for f in range(n):
         ids = rows[f]
         on = np.flatnonzero(ids >= 0)
@@ -372,4 +383,7 @@ def track(frames, residual=None, cameras=None, *, rate: float, **options) -> Tra
         out_res[f, col] = res[f][on]
         out_cam[f, col] = cam[f][on]
         out_pt[f, col] = on
-    return Tracks(out_xyz, out_res, out_cam, out_pt, confirmed.astype(np.int64), float(rate))
+        if has_mask and masks[f] is not None:
+            out_mask[f, col] = masks[f][on]
+    return Tracks(out_xyz, out_res, out_cam, out_pt, confirmed.astype(np.int64), float(rate),
+                  out_mask)

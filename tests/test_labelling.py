@@ -135,3 +135,38 @@ def test_online_labeller_checks_its_input(markerset):
     with pytest.raises(InputError, match="tolerance"):
         Labeller(markerset, tolerance=0.0)
     assert labeller.step(np.zeros(0, int), np.zeros((0, 3))).shape == (0,)
+
+
+def test_heavy_occlusion_noise_and_ghosts(markerset, figure):
+    """1 mm noise, 10 % hidden, ghosts in 5 % of frames: whole segments drop out and come
+    back on new tracks at different times, and still no marker gets another's label."""
+    stream = walking_stream(1000, seed=2, noise=0.001, hidden=0.10, ghost_frames=0.05)
+    _, _, take = _run(stream, markerset, figure)
+    xyz = take.select_markers(stream.labels).xyz
+    assert label_score(stream, xyz).mean() >= 0.995
+    for f, pts in enumerate(stream.xyz):
+        for m in np.flatnonzero(np.isfinite(xyz[f, :, 0])):
+            row = np.flatnonzero(np.all(pts == xyz[f, m], axis=1))[0]
+            assert stream.source[f][row] in (m, -1)
+
+
+def test_camera_masks_travel_to_the_take_and_a_c3d_file(markerset, figure, tmp_path):
+    from core.formats.markers3d import read_markers, write_markers
+
+    stream = walking_stream(120, seed=12, hidden=0.02, ghost_frames=0.0)
+    rng = np.random.default_rng(0)
+    used = [rng.random((len(p), 8)) < 0.6 for p in stream.xyz]  # (N, C) as Points3D has
+    tracks = track(stream.xyz, stream.residual, used, rate=stream.rate)
+    f, k = np.argwhere(tracks.valid())[5]
+    seen = used[f][tracks.point[f, k]]
+    assert tracks.cameras[f, k] == seen.sum()
+    assert tracks.camera_mask[f, k] == sum(1 << i for i in range(7) if seen[i])
+    take = labelled_take(tracks, label_tracks(tracks, markerset, figure), markerset)
+    assert take.camera_mask is not None
+    write_markers(tmp_path / "walk.c3d", take)
+    back = read_markers(tmp_path / "walk.c3d")
+    assert back.labels[:len(markerset)] == list(markerset.names)
+    valid = take.valid()
+    assert np.array_equal(back.valid(), valid)
+    assert np.allclose(back.xyz[valid], take.xyz[valid], atol=1e-5)
+    assert np.array_equal(back.camera_mask[valid], take.camera_mask[valid])
