@@ -374,12 +374,13 @@ class Blobs:
 def component_boxes(mask: np.ndarray) -> np.ndarray:
     """Bounding boxes ``(K, 4)`` int64 ``[x_min, y_min, x_max, y_max]`` (inclusive) of the
     8-connected components of a uint8 binary image (including components nested in
-    another's hole)."""
+    another's hole), usually in raster order of their first pixels (OpenCV lists contours
+    in reverse order of discovery)."""
     contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return np.zeros((0, 4), dtype=np.int64)
-    rects = np.array(list(map(cv2.boundingRect, contours)), dtype=np.int64)
-    outer = hierarchy[0][:, 3] < 0  # holes' contours have a parent
+    rects = np.array(list(map(cv2.boundingRect, reversed(contours))), dtype=np.int64)
+    outer = hierarchy[0][::-1, 3] < 0  # holes' contours have a parent
     if not outer.all():
         rects = rects[outer]
     rects[:, 2:] += rects[:, :2] - 1  # (x, y, w, h) -> inclusive corners
@@ -536,10 +537,11 @@ def _cut(image, corner, size, edge, threshold, level, mode, background, joined, 
     n_lit = int(np.count_nonzero(lit))
     if n_lit == 0:
         return None
-    if n_lit < k:  # components above the selection level only: not markers
-        key = np.where(lit, key, h * w)
-    order = np.argsort(key, kind="stable")[:n_lit]
-    values, index, comp, edge = values[order], index[order], comp[order], edge[order]
+    if n_lit < k or np.any(key[1:] < key[:-1]):  # (the boxes are usually in order)
+        if n_lit < k:  # components above the selection level only: not markers
+            key = np.where(lit, key, h * w)
+        order = np.argsort(key, kind="stable")[:n_lit]
+        values, index, comp, edge = values[order], index[order], comp[order], edge[order]
     stack = _Stack(values, index, comp, edge, w, threshold, level, mode, background)
     # one component above the selection level per window (unless the boxes guarantee
     # it), and one comparator blob in it (unless the two are the same)

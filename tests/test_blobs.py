@@ -137,3 +137,16 @@ def test_blobs_at_every_edge_and_corner():
         assert fast.one_pass
         _same(fast, find_blobs_general(img, threshold=102, level=25, mode=mode))
         assert fast.touches_border().sum() == 6
+
+
+def test_blob_order_follows_the_comparator_not_the_selection_level():
+    # blob A's faint halo starts rows above blob B, its comparator pixels rows below B's
+    img = np.zeros((40, 60), np.uint8)
+    img[4:16, 5:17] = 60  # A: halo above the selection level ...
+    img[12:15, 9:12] = 200  # ... around a core above the threshold
+    img[8:11, 40:43] = 200  # B
+    img[25:28, 30:33] = 60  # above the selection level only: no blob
+    fast = extract_blobs(img, threshold=100, level=40)
+    assert fast.one_pass and fast.n_blobs == 2
+    assert fast.segments.y[fast.segments.blob == 0].min() == 8  # B comes first
+    _same(fast, find_blobs_general(img, threshold=100, level=40))
