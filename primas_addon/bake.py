@@ -133,7 +133,9 @@ def bake_pose(armature, names, frames, rotations_wxyz, valid, root_location=None
     Returns
     -------
     bpy.types.Action
-        A new action assigned to the armature (replacing its previous action).
+        A new action assigned to the armature (replacing its previous action). The keyed
+        bones' unkeyed channels are reset (location of all but the first bone to 0, scale
+        to 1), so a previous action's values do not linger.
     """
     frames = np.asarray(frames, dtype=np.float64)
     rotations_wxyz = np.asarray(rotations_wxyz, dtype=np.float64)
@@ -143,6 +145,9 @@ def bake_pose(armature, names, frames, rotations_wxyz, valid, root_location=None
     for s, name in enumerate(names):
         pose_bone = armature.pose.bones[name]
         pose_bone.rotation_mode = "QUATERNION"
+        pose_bone.scale = (1.0, 1.0, 1.0)
+        if s > 0 or root_location is None:
+            pose_bone.location = (0.0, 0.0, 0.0)
         group = bag.groups.new(name)
         keep = valid[:, s]
         path = f'pose.bones["{bpy.utils.escape_identifier(name)}"]'

@@ -11,6 +11,7 @@ from core.figure import load_figure, walk
 from core.formats.markers3d import read_markers
 from core.markerset import load_markerset, markers_world
 from core.rig import BoneMapping, Mapping, load_mapping, save_mapping
+from core.take import Take
 
 pytestmark = pytest.mark.blender
 
@@ -249,3 +250,45 @@ def test_rig_panel_list_assigns_markers_and_saves_a_mapping(bpy_module, built, t
     with pytest.raises(RuntimeError, match="no markers \\['XYZ1'\\]"):
         bpy.ops.primas.save_mapping()
     assert (tmp_path / "mine.toml").read_text() == before
+
+
+def test_solve_onto_a_user_rig(addon, bpy_module, empty_scene, shared_data, tmp_path):
+    """Any rig: the CMU BVH's 31-bone armature (its own names and bone frames), three markers
+    fixed on every bone, mapped with the panel's mapping type and solved back onto it."""
+    bpy = bpy_module
+    rig = sys.modules[f"{addon}.primas_addon.rig"]
+    importer = sys.modules[f"{addon}.primas_addon.importer"]
+    bpy.ops.import_anim.bvh(filepath=str(shared_data / "bvh" / "131_03.bvh"),
+                            global_scale=0.0564, frame_start=1)
+    obj = bpy.context.active_object
+    skeleton = rig.armature_skeleton(obj)
+    assert len(skeleton.names) == 31 and "LeftKnee" in skeleton.names
+    frames = 48
+    truth = []
+    for frame in range(1, frames + 1):
+        bpy.context.scene.frame_set(frame)
+        truth.append(np.array(obj.matrix_world) @ rig.pose_matrices(obj, skeleton.names))
+    truth = np.array(truth)
+    labels, columns = [], []
+    for s, name in enumerate(skeleton.names):
+        length = max(obj.data.bones[name].length, 0.02)  # the BVH has zero-length end bones
+        for k, offset in enumerate(([0.04, 0, 0], [0, 0.6 * length, 0],
+                                    [0, 0.3 * length, 0.04])):
+            labels.append(f"{name}_{k}")
+            columns.append(truth[:, s, :3, :3] @ offset + truth[:, s, :3, 3])
+    take = Take(xyz=np.stack(columns, axis=1), labels=labels, rate=120.0,
+                metadata={"up_axis": "+Z"})
+    importer.build_take(bpy.context, take, name="cmu markers")
+    mapping = Mapping("cmu", tuple(BoneMapping(n, "rigid", tuple(f"{n}_{k}" for k in range(3)))
+                                   for n in skeleton.names))
+    save_mapping(tmp_path / "cmu.toml", mapping)
+    assert bpy.ops.primas.solve_markers(armature=obj.name, markers="cmu markers",
+                                        mapping=str(tmp_path / "cmu.toml"),
+                                        static_frame=1) == {"FINISHED"}
+    solved = []
+    for frame in range(1, frames + 1):
+        bpy.context.scene.frame_set(frame)
+        solved.append(np.array(obj.matrix_world) @ rig.pose_matrices(obj, skeleton.names))
+    solved = np.array(solved)
+    assert _angle_deg(truth, solved).max() < 0.01
+    assert np.abs(solved[..., :3, 3] - truth[..., :3, 3]).max() < 1e-5
