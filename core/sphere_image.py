@@ -46,7 +46,7 @@ import numpy as np
 from .camera import Camera, distort_normalized
 from .errors import InputError
 
-__all__ = ["sphere_image_centers", "sphere_image_axes", "sphere_image_offset"]
+__all__ = ["sphere_image_centers", "sphere_image_axes", "sphere_image_offset", "isolated_images"]
 
 
 def _camera_points(camera: Camera, centers, radius):
@@ -119,3 +119,32 @@ def sphere_image_axes(camera: Camera, centers, radius) -> np.ndarray:
         axes = np.column_stack([r * np.sqrt(d * d - r * r) / den, r / np.sqrt(den)]) * f
     axes[Z <= r] = np.nan
     return axes
+
+
+def isolated_images(xy, radius_px, *, gap: float = 2.0, size=None) -> np.ndarray:
+    """Mask ``(N,)`` of sphere images no other image comes within ``gap`` px of (and, with
+    ``size = (w, h)``, at least ``radius + gap`` px inside the image): the ones a blob
+    detector sees whole and alone.
+
+    Parameters
+    ----------
+    xy : (N, 2) array_like
+        Image centres (NaN for spheres not imaged).
+    radius_px : (N,) array_like
+        Their (largest) radii in pixels.
+    """
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    r = np.broadcast_to(np.asarray(radius_px, dtype=np.float64), (len(xy),))
+    ok = np.all(np.isfinite(xy), axis=1) & np.isfinite(r)
+    if size is not None:
+        w, h = size
+        m = r + gap + 0.5
+        ok &= (xy[:, 0] >= m - 0.5) & (xy[:, 0] <= w - 0.5 - m)
+        ok &= (xy[:, 1] >= m - 0.5) & (xy[:, 1] <= h - 0.5 - m)
+    good = np.flatnonzero(np.all(np.isfinite(xy), axis=1))
+    if len(good) > 1:
+        d = np.linalg.norm(xy[good, None] - xy[None, good], axis=2)
+        np.fill_diagonal(d, np.inf)
+        reach = r[good, None] + r[None, good] + gap
+        ok[good] &= ~np.any(d < reach, axis=1)
+    return ok

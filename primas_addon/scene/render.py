@@ -1,0 +1,173 @@
+"""Render a synthetic capture scene like a mocap sensor, with its ground truth.
+
+Settings (:func:`sensor_settings`; measured in ``docs/render-settings.md``): Cycles on the
+CPU, ``samples`` per pixel with adaptive sampling, denoising and light bounces off, the
+sampling seed ``seed + frame`` (a new noise pattern every frame), a box pixel filter 1 px
+wide (a pixel's value is the fraction of its area the markers cover, quantised to
+``1/samples``), view transform ``Raw`` with no dither (linear, no tone curve), persistent
+data, 16-bit grey PNG. Markers emit ``brightness`` (< 1) so full coverage stays below
+clipping.
+
+Output of :func:`render_scene` in ``DIR``:
+
+* ``scene.toml`` — the description (defaults and object frame runs written out);
+* ``calibration.toml`` — the cameras read back from Blender (the ground truth, with the
+  distortion applied to the images);
+* ``markers.csv`` — ``frame,marker,x,y,z`` (metres): every marker centre at every frame of
+  its object's run;
+* ``CAMERA/NNNNNN.png`` — the images (frame number, 6 digits);
+* ``render.json`` — written last: frames, cameras, seconds per camera-frame. A directory
+  without it is an interrupted render (each image is renamed into place only when complete).
+"""
+
+import json
+import os
+import time
+from pathlib import Path
+
+import bpy
+import cv2
+import numpy as np
+
+from ...core import scene as core_scene
+from ...core.errors import InputError
+from ...core.formats import atomic_write
+from ...core.formats.calibration_toml import save_calibration
+from ...core.synth.lens import apply_distortion, distortion_maps
+from .build import blender_calibration, build_scene
+
+
+def sensor_settings(bscene, *, samples: int, seed: int = 0) -> None:
+    """Cycles CPU, sensor-like: see the module docstring."""
+    bscene.render.engine = "CYCLES"
+    cyc = bscene.cycles
+    cyc.device = "CPU"
+    cyc.samples = int(samples)
+    cyc.use_adaptive_sampling = False
+    cyc.use_denoising = False
+    cyc.use_animated_seed = False
+    cyc.seed = int(seed)
+    cyc.pixel_filter_type = "BOX"
+    cyc.filter_width = 1.0
+    cyc.max_bounces = 0
+    cyc.caustics_reflective = cyc.caustics_refractive = False
+    bscene.render.use_motion_blur = False
+    bscene.render.film_transparent = False
+    bscene.render.use_persistent_data = True
+    bscene.render.dither_intensity = 0.0
+    bscene.display_settings.display_device = "sRGB"
+    bscene.view_settings.view_transform = "Raw"
+    bscene.view_settings.look = "None"
+    bscene.view_settings.exposure = 0.0
+    bscene.view_settings.gamma = 1.0
+    bscene.render.use_compositing = False
+    bscene.render.use_sequencer = False
+    img = bscene.render.image_settings
+    img.file_format = "PNG"
+    img.color_mode = "BW"
+    img.color_depth = "16"
+
+
+def _render_one(bscene, path: Path, maps) -> None:
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    bscene.render.filepath = str(tmp)
+    bpy.ops.render.render(write_still=True, scene=bscene.name)
+    if maps is not None:
+        raw = cv2.imread(str(tmp), cv2.IMREAD_UNCHANGED)
+        if raw is None:
+            raise InputError(f"Blender wrote no readable image at {tmp}")
+        out = apply_distortion(raw, maps)
+        if not cv2.imwrite(str(tmp), np.clip(np.rint(out), 0, 65535).astype(np.uint16)):
+            raise InputError(f"could not write {tmp}")
+    os.replace(tmp, path)
+
+
+def _render_frames(bs, desc, frame_list, wanted, objects, out, maps, times, progress):
+    done, total = 0, len(frame_list) * len(wanted)
+    for frame in frame_list:
+        bs.frame_set(frame)
+        bs.cycles.seed = desc.seed + frame
+        for name in wanted:
+            bs.camera = objects[name]
+            t0 = time.perf_counter()
+            _render_one(bs, out / name / f"{frame:06d}.png", maps[name])
+            times.append(time.perf_counter() - t0)
+            done += 1
+            if progress is not None:
+                progress(done, total)
+
+
+def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, progress=None,
+                 bscene=None) -> dict:
+    """Build ``desc`` (a ``core.scene.Scene`` or a path to its TOML) and render it.
+
+    Parameters
+    ----------
+    desc : core.scene.Scene or path
+    out_dir : path
+        Created if needed; existing images of the same names are replaced.
+    cameras : sequence of str, optional
+        Render only these cameras (default all).
+    frames : iterable of int, optional
+        Render only these frames (default ``frame_start .. frame_end``).
+    samples : int, optional
+        Override the description's samples per pixel.
+    progress : callable, optional
+        ``progress(done, total)`` after every image.
+    bscene : bpy.types.Scene, optional
+        Build into this (empty) scene instead of a new one.
+
+    Returns
+    -------
+    dict
+        The ``render.json`` summary plus ``"blender_scene"`` (the scene's name).
+    """
+    if isinstance(desc, (str, os.PathLike)):
+        desc = core_scene.load_scene(desc)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    built = build_scene(desc, bscene)
+    bs = built["scene"]
+    oversample = built["oversample"]
+    samples = samples or desc.samples
+    sensor_settings(bs, samples=max(1, round(samples / oversample**2)), seed=desc.seed)
+    names = [c.name for c in built["truth"]]
+    wanted = names if cameras is None else list(cameras)
+    missing = [c for c in wanted if c not in names]
+    if missing:
+        raise InputError(f"no camera(s) {', '.join(missing)} in scene {desc.name!r}; it has "
+                         f"{', '.join(names)}")
+    frame_list = list(range(desc.frame_start, desc.frame_end + 1) if frames is None else frames)
+    bad = [f for f in frame_list if not desc.frame_start <= f <= desc.frame_end]
+    if bad:
+        raise InputError(f"frames {bad[:5]} are outside the scene's {desc.frame_start}.."
+                         f"{desc.frame_end}")
+    core_scene.save_scene(out / "scene.toml", desc)
+    calibration = blender_calibration(bs, built["cameras"], built["truth"])
+    save_calibration(out / "calibration.toml", calibration)
+    core_scene.write_markers_csv(out / "markers.csv", built["motions"])
+
+    padding = built["padding"]
+    maps = {c.name: (distortion_maps(c, padding, oversample) if any(padding) else None)
+            for c in built["truth"] if c.name in wanted}
+    objects = {o.name: o for o in built["cameras"]}
+    for name in wanted:
+        (out / name).mkdir(exist_ok=True)
+    times: list = []
+    window = bpy.context.window
+    shown = window.scene if window is not None else None
+    if window is not None:  # animation is evaluated for the window's scene only
+        window.scene = bs
+    try:
+        _render_frames(bs, desc, frame_list, wanted, objects, out, maps, times, progress)
+    finally:
+        if window is not None and shown is not None and shown != bs:
+            window.scene = shown
+    summary = dict(scene=desc.name, cameras=wanted, frames=frame_list,
+                   samples=int(samples), render_samples=int(bs.cycles.samples),
+                   oversample=int(oversample), padding=list(padding),
+                   seconds_per_image=float(np.median(times)) if times else 0.0,
+                   seconds=float(np.sum(times)), blender=bpy.app.version_string)
+    with atomic_write(out / "render.json") as f:
+        json.dump(summary, f, indent=1)
+    return dict(summary, blender_scene=bs.name)
