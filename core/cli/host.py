@@ -82,7 +82,8 @@ def run(args) -> int:
             publisher.close()
         if recorder is not None:
             path = recorder.close()
-            print(f"recorded {recorder.frames} frames to {path}", file=sys.stderr, flush=True)
+            print(f"recorded {recorder.frames} frames" + (f" to {path}" if path else
+                  "; no C3D written"), file=sys.stderr, flush=True)
     s = host.summary()
     print(f"latency_ms complete p50={s['complete_p50_ms']:.3f} p99={s['complete_p99_ms']:.3f}"
           f" incomplete p50={s['incomplete_p50_ms']:.3f} p99={s['incomplete_p99_ms']:.3f} "

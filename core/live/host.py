@@ -11,7 +11,8 @@ Grouping
 Packets are grouped by frame number (nodes number frames from their source, or by the
 host's time window when they stamp with the host clock, :mod:`core.live.protocol`). A frame
 is published as soon as every *live* camera — one that sent a frame packet within
-``camera_timeout`` seconds — has delivered it, or at its deadline, ``deadline`` seconds
+``camera_timeout`` seconds, or joined (HELLO) and the capture has not been running that long
+— has delivered it, or at its deadline, ``deadline`` seconds
 after its first packet arrived, with whatever cameras it has: a late or dead camera never
 stalls the others. Frames are published in order: when a newer frame is ready, older pending
 ones go out first; a packet for an already published frame is *late* and dropped. A frame
@@ -289,6 +290,9 @@ class Host:
                 self.camera_stats[msg.camera].restarts += 1
             if self.epoch_us is None:
                 self.epoch_us = now + self.lead_us
+            # expect its frames from now on (until it has been silent for camera_timeout
+            # after the capture starts)
+            self.camera_stats[msg.camera].last_us = max(now, self.epoch_us)
             return self._reply(msg, WELCOME, now)
         return self._reply(msg, SYNC_REPLY, now)
 

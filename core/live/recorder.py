@@ -117,15 +117,16 @@ def journal_to_take(header: dict, records, *, keep_unlabelled: bool = True) -> T
 
 def recover(path) -> Path | None:
     """Convert a left-over journal of take ``path`` to its C3D; returns the C3D path, or
-    None when there is no journal."""
+    None when there is no journal or it holds no frame (then it is just removed)."""
     journal = journal_path(path)
     if not journal.exists():
         return None
     header, records = read_journal(journal)
     target = _target(path)
-    write_markers(target, journal_to_take(header, records))
+    if records:  # a C3D needs at least one frame
+        write_markers(target, journal_to_take(header, records))
     journal.unlink()
-    return target
+    return target if records else None
 
 
 def _next_free(target: Path) -> Path:
@@ -210,12 +211,12 @@ class Recorder:
             self._buffer = []
         self._sync()
 
-    def close(self) -> Path:
-        """Flush, convert the journal to the C3D, remove the journal; returns the C3D."""
+    def close(self) -> Path | None:
+        """Flush, convert the journal to the C3D, remove the journal; returns the C3D (None
+        when no frame was recorded)."""
         with self._lock:
             if self._file is not None:
                 self.flush()
                 self._file.close()
                 self._file = None
-        recover(self.path)
-        return self.path
+        return recover(self.path)
