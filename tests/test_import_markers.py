@@ -32,6 +32,7 @@ def test_every_c3d_file_agrees_with_the_ezc3d_reference(addon, bpy_module, impor
                                                          shared_data):
     bpy = bpy_module
     reference = json.loads((shared_data / "c3d" / "reference-ezc3d.json").read_text())
+    assert {r["file"] for r in reference} == {p.name for p in (shared_data / "c3d").glob("*.c3d")}
     for ref in reference:
         bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
         collection = _import(bpy, shared_data / "c3d" / ref["file"])
