@@ -73,7 +73,7 @@ def _impurity_of_tracks(stream, tracks):
     for f in range(len(stream)):
         out = np.full(len(stream.xyz[f]), -1)
         on = tracks.point[f] >= 0
-        out[tracks.point[f, on]] = np.flatnonzero(on)
+        out[tracks.point[f, on]] = tracks.track[f, on]
         ids.append(out)
     return _impurity_of_ids(stream, ids)
 

@@ -516,32 +516,30 @@ def label_tracks(tracks, markerset, figure=None, **options) -> np.ndarray:
     figure : core.figure.Figure, optional
         For markers on one-marker hinge segments (see :class:`Labeller`).
     **options
-        Passed to :class:`Labeller` (``tolerance``, ``check``, ``ambiguity``).
+        Passed to :class:`Labeller` (``tolerance``, ``check``, ``ambiguity``, ...).
 
     Returns
     -------
-    (F, T) int64
-        Marker index of each track per frame, -1 where unlabelled or not seen. A track
-        labelled at frame ``f`` also gets the label at its earlier frames where no other
-        track had it.
+    (F, L) int64
+        Marker index of the point in each lane of ``tracks`` per frame, -1 where unlabelled
+        or not seen. A track labelled at frame ``f`` also gets the label at its earlier
+        frames where no other track had it.
     """
     labeller = Labeller(markerset, figure, **options)
     valid = tracks.valid()
-    n_frames, n_tracks = valid.shape
-    labels = np.full((n_frames, n_tracks), -1, np.int64)
-    columns = np.arange(n_tracks)
-    first, _ = tracks.spans()
-    for f in range(n_frames):
+    labels = np.full(valid.shape, -1, np.int64)
+    for f in range(len(valid)):
         on = valid[f]
-        cols = columns[on]
-        labels[f, cols] = labeller.step(cols, tracks.xyz[f, on])
-        for t, m in labeller.new_labels:
-            if first[t] >= f:
+        labels[f, on] = labeller.step(tracks.track[f, on], tracks.xyz[f, on])
+        for tid, m in labeller.new_labels:
+            t = int(np.searchsorted(tracks.ids, tid))
+            start, lane = int(tracks.first[t]), int(tracks.lane[t])
+            if start >= f:
                 continue
-            span = slice(first[t], f)
+            span = slice(start, f)
             held = (labels[span] == m).any(axis=1)
-            back = valid[span, t] & (labels[span, t] < 0) & ~held
-            labels[span, t][back] = m
+            back = valid[span, lane] & (labels[span, lane] < 0) & ~held
+            labels[span, lane][back] = m
     return labels
 
 
@@ -552,7 +550,7 @@ def labelled_take(tracks, labels, markerset, *, keep_unlabelled: bool = True,
     Parameters
     ----------
     tracks : core.tracking.Tracks
-    labels : (F, T) int
+    labels : (F, L) int
         From :func:`label_tracks`.
     markerset : MarkerSet
         Its markers are the take's first columns, in file order (NaN where never seen).
@@ -566,21 +564,28 @@ def labelled_take(tracks, labels, markerset, *, keep_unlabelled: bool = True,
     -------
     Take
         ``residual``, ``cameras`` and ``camera_mask`` from the tracks;
-        ``metadata["processing"]["labelling"]``
-        counts the labelled and unlabelled samples.
+        ``metadata["processing"]["labelling"]`` counts the labelled and unlabelled samples.
     """
     labels = np.asarray(labels, np.int64)
     valid = tracks.valid()
     if labels.shape != valid.shape:
-        raise InputError(f"labels must be (F, T) = {valid.shape} like the tracks; got "
+        raise InputError(f"labels must be (F, L) = {valid.shape} like the tracks' lanes; got "
                          f"{labels.shape}")
     n_frames, n = valid.shape[0], len(markerset)
-    f_idx, t_idx = np.nonzero(valid & (labels >= 0))
-    m_idx = labels[f_idx, t_idx]
-    extra = []
-    if keep_unlabelled:
-        loose = valid & (labels < 0)
-        extra = [int(t) for t in np.flatnonzero(loose.sum(axis=0) >= max(min_frames, 1))]
+    f_idx, l_idx = np.nonzero(valid & (labels >= 0))
+    column = labels[f_idx, l_idx]
+    loose_f, loose_l = np.nonzero(valid & (labels < 0))
+    extra = np.zeros(0, np.int64)
+    if keep_unlabelled and len(loose_f):
+        tid = tracks.track[loose_f, loose_l]
+        ids, counts = np.unique(tid, return_counts=True)
+        extra = ids[counts >= max(min_frames, 1)]
+        where = np.searchsorted(extra, tid)
+        keep = (where < len(extra)) & (extra[np.minimum(where, len(extra) - 1)] == tid) \
+            if len(extra) else np.zeros(len(tid), bool)
+        f_idx = np.concatenate([f_idx, loose_f[keep]])
+        l_idx = np.concatenate([l_idx, loose_l[keep]])
+        column = np.concatenate([column, n + where[keep]])
     k = n + len(extra)
     xyz = np.full((n_frames, k, 3), np.nan)
     residual = np.full((n_frames, k), np.nan)
@@ -590,17 +595,14 @@ def labelled_take(tracks, labels, markerset, *, keep_unlabelled: bool = True,
     if mask is not None:
         pairs.append((mask, tracks.camera_mask))
     for arr, src in pairs:
-        arr[f_idx, m_idx] = src[f_idx, t_idx]
-        for j, t in enumerate(extra):
-            rows = np.flatnonzero(valid[:, t] & (labels[:, t] < 0))
-            arr[rows, n + j] = src[rows, t]
-    names = list(markerset.names) + [f"track_{tracks.ids[t]}" for t in extra]
+        arr[f_idx, column] = src[f_idx, l_idx]
+    names = list(markerset.names) + [f"track_{t}" for t in extra]
     meta = dict(metadata or {})
     processing = dict(meta.get("processing", {}))
     processing["labelling"] = {
         "markerset": markerset.name,
-        "labelled_samples": int(len(f_idx)),
-        "unlabelled_samples": int((valid & (labels < 0)).sum()),
+        "labelled_samples": int((valid & (labels >= 0)).sum()),
+        "unlabelled_samples": int(len(loose_f)),
         "unlabelled_tracks": len(extra),
     }
     meta["processing"] = processing

@@ -31,6 +31,7 @@ Per frame
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 
 import numpy as np
@@ -280,31 +281,44 @@ class Tracker:
 
 @dataclass(frozen=True, eq=False)
 class Tracks:
-    """Confirmed tracks of a whole recording, as dense arrays.
+    """Confirmed tracks of a whole recording, packed into lanes.
+
+    A lane (column) holds one track after another: tracks that never overlap in time share
+    one, so there are about as many lanes as markers at any one time however many tracks
+    the take has (every reappearance after a long occlusion is a new track).
 
     Attributes
     ----------
-    xyz : (F, T, 3) float64
-        Position of each track per frame (metres), NaN where it was not seen.
-    residual : (F, T) float64
+    xyz : (F, L, 3) float64
+        Position of the lane's track per frame (metres), NaN where none was seen.
+    residual : (F, L) float64
         Residual of the point (px), NaN where not seen.
-    cameras : (F, T) int64
+    cameras : (F, L) int64
         Camera count of the point, 0 where not seen.
-    camera_mask : (F, T) uint8 or None
+    point : (F, L) int64
+        Row of the point in the frame's input, -1 where not seen.
+    track : (F, L) int64
+        Tracker id of the track in the lane at each frame from its first to its last frame
+        (also where it was briefly unseen), -1 between tracks.
+    ids : (T,) int64
+        Tracker ids of the confirmed tracks, in order of birth.
+    first, last, lane : (T,) int64
+        First and last frame of each track and its lane.
+    rate : float
+    camera_mask : (F, L) uint8 or None
         Bit ``i`` set when camera ``i + 1`` (of the first seven) saw the point, as C3D
         stores it; None unless the input gave ``(N, C)`` camera masks.
-    point : (F, T) int64
-        Row of the point in the frame's input, -1 where not seen.
-    ids : (T,) int64
-        The tracker's ids, in order of birth.
-    rate : float
     """
 
     xyz: np.ndarray
     residual: np.ndarray
     cameras: np.ndarray
     point: np.ndarray
+    track: np.ndarray
     ids: np.ndarray
+    first: np.ndarray
+    last: np.ndarray
+    lane: np.ndarray
     rate: float
     camera_mask: np.ndarray | None = None
 
@@ -312,19 +326,31 @@ class Tracks:
     def n_frames(self) -> int:
         return self.xyz.shape[0]
 
+    @property
+    def n_lanes(self) -> int:
+        return self.xyz.shape[1]
+
     def __len__(self) -> int:
         return len(self.ids)
 
     def valid(self) -> np.ndarray:
-        """(F, T) bool: True where the track was seen."""
+        """(F, L) bool: True where the lane's track was seen."""
         return self.point >= 0
 
-    def spans(self) -> tuple[np.ndarray, np.ndarray]:
-        """(T,) first and last frame of every track."""
-        v = self.valid()
-        first = np.argmax(v, axis=0)
-        last = len(v) - 1 - np.argmax(v[::-1], axis=0)
-        return first, last
+
+def _lanes(first, last):
+    """Greedy interval packing: the lane of each track (sorted by first frame)."""
+    lane = np.zeros(len(first), np.int64)
+    free: list[tuple[int, int]] = []  # (last frame, lane) heap
+    count = 0
+    for t in np.argsort(first, kind="stable"):
+        if free and free[0][0] < first[t]:
+            _, lane[t] = heapq.heappop(free)
+        else:
+            lane[t] = count
+            count += 1
+        heapq.heappush(free, (int(last[t]), int(lane[t])))
+    return lane, count
 
 
 def track(frames, residual=None, cameras=None, *, rate: float, **options) -> Tracks:
@@ -361,29 +387,40 @@ def track(frames, residual=None, cameras=None, *, rate: float, **options) -> Tra
         res.append(r)
         cam.append(c)
         masks.append(m)
-    counts = np.bincount(np.concatenate(rows + [np.zeros(0, np.int64)]) + 1,
-                         minlength=tracker._next_id + 1)[1:]
+    every = np.concatenate(rows + [np.zeros(0, np.int64)])
+    frame_of = np.repeat(np.arange(n), [len(r) for r in rows])
+    on = every >= 0
+    counts = np.bincount(every[on], minlength=tracker._next_id)
     confirmed = np.flatnonzero(counts >= tracker.confirm)
-    column = np.full(tracker._next_id, -1, np.int64)
-    column[confirmed] = np.arange(len(confirmed))
-    n_tracks = len(confirmed)
-    out_xyz = np.full((n, n_tracks, 3), np.nan)
-    out_res = np.full((n, n_tracks), np.nan)
-    out_cam = np.zeros((n, n_tracks), np.int64)
-    out_pt = np.full((n, n_tracks), -1, np.int64)
+    index = np.full(tracker._next_id, -1, np.int64)
+    index[confirmed] = np.arange(len(confirmed))
+    first = np.full(len(confirmed), n, np.int64)
+    last = np.full(len(confirmed), -1, np.int64)
+    k = index[every[on]]
+    keep = k >= 0
+    np.minimum.at(first, k[keep], frame_of[on][keep])
+    np.maximum.at(last, k[keep], frame_of[on][keep])
+    lane, n_lanes = _lanes(first, last)
+    out_xyz = np.full((n, n_lanes, 3), np.nan)
+    out_res = np.full((n, n_lanes), np.nan)
+    out_cam = np.zeros((n, n_lanes), np.int64)
+    out_pt = np.full((n, n_lanes), -1, np.int64)
+    out_track = np.full((n, n_lanes), -1, np.int64)
+    for t in range(len(confirmed)):
+        out_track[first[t]:last[t] + 1, lane[t]] = confirmed[t]
     has_mask = any(m is not None for m in masks)
-    out_mask = np.zeros((n, n_tracks), np.uint8) if has_mask else None
+    out_mask = np.zeros((n, n_lanes), np.uint8) if has_mask else None
     for f in range(n):
         ids = rows[f]
-        on = np.flatnonzero(ids >= 0)
-        col = column[ids[on]]
-        ok = col >= 0
-        on, col = on[ok], col[ok]
-        out_xyz[f, col] = pts[f][on]
-        out_res[f, col] = res[f][on]
-        out_cam[f, col] = cam[f][on]
-        out_pt[f, col] = on
+        sel = np.flatnonzero(ids >= 0)
+        t = index[ids[sel]]
+        ok = t >= 0
+        sel, col = sel[ok], lane[t[ok]]
+        out_xyz[f, col] = pts[f][sel]
+        out_res[f, col] = res[f][sel]
+        out_cam[f, col] = cam[f][sel]
+        out_pt[f, col] = sel
         if has_mask and masks[f] is not None:
-            out_mask[f, col] = masks[f][on]
-    return Tracks(out_xyz, out_res, out_cam, out_pt, confirmed.astype(np.int64), float(rate),
-                  out_mask)
+            out_mask[f, col] = masks[f][sel]
+    return Tracks(out_xyz, out_res, out_cam, out_pt, out_track, confirmed.astype(np.int64),
+                  first, last, lane, float(rate), out_mask)

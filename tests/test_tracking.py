@@ -8,15 +8,12 @@ from core.synth.takes import crossing_stream, track_sources, walking_stream
 from core.tracking import Tracker, track
 
 
-def _majority_purity(sources):
+def _majority_purity(sources, tracks):
     """Fraction of track samples that come from each track's majority marker."""
-    good = total = 0
-    for k in range(sources.shape[1]):
-        s = sources[:, k][sources[:, k] > -2]
-        if len(s):
-            good += np.bincount(s + 1).max()
-            total += len(s)
-    return good / total
+    seen = sources > -2
+    ids, src = tracks.track[seen], sources[seen]
+    good = sum(np.bincount(src[ids == t] + 1).max() for t in np.unique(ids))
+    return good / len(src)
 
 
 @pytest.mark.parametrize("model", ["velocity", "acceleration"])
@@ -35,7 +32,11 @@ def test_walking_tracks_are_pure_and_ghosts_stay_off():
     stream = walking_stream(1000, seed=11, ghost_frames=0.03)
     tracks = track(stream.xyz, stream.residual, stream.cameras, rate=stream.rate)
     sources = track_sources(stream, tracks.point)
-    assert _majority_purity(sources) > 0.9999
+    assert _majority_purity(sources, tracks) > 0.9999
+    assert tracks.n_lanes < 0.5 * len(tracks)  # tracks after occlusions share lanes
+    for t in range(len(tracks)):  # each track in its lane from its first to its last frame
+        span = tracks.track[tracks.first[t]:tracks.last[t] + 1, tracks.lane[t]]
+        assert np.all(span == tracks.ids[t])
     on_tracks = np.count_nonzero(sources == -1)
     assert stream.n_ghosts > 50
     assert on_tracks <= 0.02 * stream.n_ghosts
@@ -82,9 +83,9 @@ def test_online_steps_match_offline_tracks():
     tracker = Tracker(rate=stream.rate)
     for f, pts in enumerate(stream.xyz):
         ids = tracker.step(pts)
-        col = {int(i): k for k, i in enumerate(tracks.ids)}
         for row in np.flatnonzero(ids >= 0):
-            assert tracks.point[f, col[int(ids[row])]] == row
+            lane = tracks.lane[np.searchsorted(tracks.ids, ids[row])]
+            assert tracks.track[f, lane] == ids[row] and tracks.point[f, lane] == row
 
 
 def test_bad_input_and_empty_frames():
