@@ -55,6 +55,17 @@ def test_registry():
         get_matcher("nearest")
 
 
+def test_observe_frame_rays_match_camera_rays():
+    scene = marker_scene(1, 60, seed=8)
+    prepared = prepare_cameras(scene.rig)
+    frame = observe_frame(prepared, scene.points[0])
+    for c, cam in enumerate(scene.rig):
+        sel = frame.camera == c
+        np.testing.assert_array_equal(frame.uv[sel], scene.points[0][c][frame.local[sel]])
+        np.testing.assert_allclose(frame.rays[sel], cam.rays(frame.uv[sel]), atol=1e-9)
+        np.testing.assert_allclose(frame.xy[sel], cam.normalize(frame.uv[sel]), atol=1e-9)
+
+
 def test_bait_pairs_lie_in_epipolar_planes():
     scene = marker_scene(1, 40, bait=0.5, sigma_px=0.0, occlusion=0.0, seed=3)
     centers = np.array([c.center for c in scene.rig])

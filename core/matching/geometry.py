@@ -31,8 +31,11 @@ __all__ = [
     "candidates_in_window",
 ]
 
-#: Iterations of :func:`cv2.undistortPointsIter` (converges to ~1e-13 px for real lenses).
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-15)
+#: Fixed-point iterations of :func:`cv2.undistortPointsIter`: 12 leave < 1e-5 px for the
+#: lenses of :func:`core.synth.rigs.ring_rig` (k1 down to −0.2, image corners). Only the
+#: rays (matching, the linear start) use them; the image-space refinement works on the raw
+#: pixels with the exact forward model.
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT, 12, 0.0)
 #: Offset between cameras in the stacked 2-D search tree (px); far beyond any image.
 _CAMERA_SPACING = 1.0e7
 
