@@ -168,6 +168,10 @@ def test_structural_errors(performance):
                for b in base.bones]
     with pytest.raises(InputError, match="'spine3' is not an ancestor of 'head' with 'spine1'"):
         calibrate(Mapping("m", tuple(entries)), skel, markerset.names, static)
+    entries = [replace(b, between=("spine1", "spine3")) if b.bone == "spine2" else b
+               for b in base.bones]
+    with pytest.raises(InputError, match="'spine2' lies between \\['pelvis', 'spine3'\\]"):
+        calibrate(Mapping("m", tuple(entries)), skel, markerset.names, static)
     with pytest.raises(InputError, match="takes at least 3"):
         BoneMapping("x", "rigid", ("A", "B"))
     with pytest.raises(InputError, match="needs roll"):

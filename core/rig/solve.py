@@ -229,10 +229,20 @@ def _plan(mapping: Mapping, skeleton: Skeleton):
                              f"{mapping.get(name).solve!r}; a root needs its own markers: "
                              "solve = \"rigid\" (3+) or \"aim\" with two markers and a roll")
     for b in mapping.bones:
-        if b.solve == "interpolate" and b.between[1] not in world:
+        if b.solve != "interpolate":
+            continue
+        if b.between[1] not in world:
             raise InputError(f"bone {b.bone!r} interpolates up to {b.between[1]!r}, which is "
                              f"solved as {mapping.get(b.between[1]).solve!r}; the far end must "
                              "be rigid or a two-marker aim")
+        first, node = (skeleton.names.index(n) for n in b.between)
+        while skeleton.parents[node] != first:
+            node = skeleton.parents[node]
+            inner = mapping.get(skeleton.names[node])
+            if inner.solve != "interpolate" or inner.between != b.between:
+                raise InputError(f"bone {inner.bone!r} lies between {list(b.between)} but is "
+                                 f"solved as {inner.solve!r}; every bone of an interpolated "
+                                 f"chain must be interpolate with between = {list(b.between)}")
     return world
 
 
