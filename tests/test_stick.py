@@ -114,7 +114,7 @@ def test_without_intrinsics_from_a_nominal_focal_length(rig):
         assert np.max(np.abs(c.K[:2, 2] - t.K[:2, 2])) < 2.0
     acc = accuracy(cs, rig)
     assert acc["one_in"] > 10_000
-    _rms_ok(res, len(rig), factor=1.15)
+    _rms_ok(res, len(rig))
 
 
 @pytest.mark.slow
@@ -127,7 +127,7 @@ def test_without_intrinsics_2000_frames(rig):
     acc = accuracy(cs, rig)
     print("stick without intrinsics, 2000 frames: max focal error", max(df), acc)
     assert max(df) < 1e-3 and acc["one_in"] > 10_000
-    _rms_ok(res, len(rig), factor=1.15)  # the tangential terms are not adjusted
+    _rms_ok(res, len(rig))
 
 
 def test_rotor_seen_from_30_to_60_m():

@@ -20,8 +20,9 @@ The known distances give the scale ("inherent scaling"). Steps of :func:`calibra
    (position, direction; no roll);
 4. the bundle adjustment (:class:`.bundle.Bundle`): external parameters of all cameras but
    the first (the gauge: the world is the first camera's frame), optionally focal length,
-   principal point, k1 and k2 from nominal values (first with the focal length and k1
-   alone, then all), and the rod poses; outlier rejection;
+   principal point, k1, k2 and the tangential terms from nominal values (first a coarse
+   pass with the focal length and k1 alone on at most 400 rod poses, then all), and the
+   rod poses; outlier rejection;
 5. the quality figures (:mod:`.report`) with the rod's distances re-measured by
    triangulation (length RMS, bias, 1 : N).
 
@@ -46,7 +47,7 @@ __all__ = ["DEFAULT_WAND", "INTRINSIC_FREE", "StickResult", "identify_wand_image
            "rescaled"]
 
 DEFAULT_WAND = (0.0, 0.2, 0.5)
-INTRINSIC_FREE = ("focal", "principal_point", "k1", "k2")
+INTRINSIC_FREE = ("focal", "principal_point", "k1", "k2", "tangential")
 
 
 @dataclass
@@ -353,10 +354,10 @@ def calibrate_stick(cameras, frame, camera, xy, *, positions=DEFAULT_WAND,
     free = {c.name: (() if i == 0 else ("extrinsics",)) + (() if intrinsics else
             tuple(free_intrinsics)) for i, c in enumerate(cams)}
     stages = [dict(reject_k=reject_k)]
-    if not intrinsics:
-        coarse = ("focal", "k1")
-        stages.insert(0, dict(reject_k=reject_k, reject_min_px=1.0,
-                              free={n: tuple(g for g in gs if g in coarse + ("extrinsics",))
+    if not intrinsics:  # a coarse pass (no rejection: the model is still far off) first
+        coarse = ("focal", "k1", "extrinsics")
+        stages.insert(0, dict(reject_k=None, max_nfev=30, poses=400,
+                              free={n: tuple(g for g in gs if g in coarse)
                                     for n, gs in free.items()}))
     for _ in range(2 if M == 2 else 1):
         use = marker >= 0
@@ -364,9 +365,10 @@ def calibrate_stick(cameras, frame, camera, xy, *, positions=DEFAULT_WAND,
         cams = rescaled(cams, _scale_to_length(cams, pose, camera[use], marker[use], xy[use],
                                                len(frames), pos))
         for st in stages:
-            res, kept = _adjust(cams, st.get("free", free), pose, camera[use], marker[use],
-                                xy[use], len(frames), pos, loss, f_scale, st["reject_k"],
-                                st.get("reject_min_px", 0.0))
+            sub = pose % max(1, len(frames) // st.get("poses", len(frames))) == 0
+            res, kept = _adjust(cams, st.get("free", free), pose[sub], camera[use][sub],
+                                marker[use][sub], xy[use][sub], len(frames), pos, loss,
+                                f_scale, st["reject_k"], st.get("max_nfev"))
             cams = res.cameras
         if M == 2:  # re-pair the ends with the adjusted cameras (a tighter gate)
             new = pair_rod_markers(cams, frame, camera, xy, gate_px=2.0)
@@ -404,7 +406,7 @@ def _initial_from_midpoints(cameras, frame, camera, xy, min_frames, intrinsics, 
 
 
 def _adjust(cams, free, pose, camera, marker, xy, n_poses, pos, loss, f_scale, reject_k,
-            reject_min_px):
+            max_nfev):
     """One bundle adjustment of cameras + rigid rod poses; returns (result, kept poses)."""
     local = np.column_stack([pos - pos[0], np.zeros((len(pos), 2))])
     rv, tv, ok = rod_poses(cams, pose, camera, marker, xy, n_poses, pos)
@@ -419,5 +421,5 @@ def _adjust(cams, free, pose, camera, marker, xy, n_poses, pos, loss, f_scale, r
     blk = b.add_rigid(local, rv[ok], tv[ok])
     b.observe_rigid(blk, camera[keep], new_index[pose[keep]], marker[keep], xy[keep],
                     frame=new_index[pose[keep]], marker=marker[keep])
-    res = b.solve(loss=loss, f_scale=f_scale, reject_k=reject_k, reject_min_px=reject_min_px)
+    res = b.solve(loss=loss, f_scale=f_scale, reject_k=reject_k, max_nfev=max_nfev)
     return res, ok

@@ -64,7 +64,7 @@ def _inside(n, extent, center, rng):
     return center + rng.uniform(-0.5, 0.5, (n, 3)) * np.asarray(extent, float)
 
 
-def ball_wave(n_frames: int, *, extent=(3.6, 3.6, 1.8), center=VOLUME_CENTER,
+def ball_wave(n_frames: int, *, extent=(4.0, 4.0, 2.0), center=VOLUME_CENTER,
               shape: str = "volume", seed: int = 0) -> np.ndarray:
     """One marker's positions ``(F, 1, 3)`` waved through the volume.
 
@@ -94,7 +94,7 @@ def ball_wave(n_frames: int, *, extent=(3.6, 3.6, 1.8), center=VOLUME_CENTER,
     return (c + path)[:, None, :]
 
 
-def wand_wave(n_frames: int, *, positions=DEFAULT_WAND, extent=(3.2, 3.2, 1.6),
+def wand_wave(n_frames: int, *, positions=DEFAULT_WAND, extent=(3.6, 3.6, 1.8),
               center=VOLUME_CENTER, seed: int = 0) -> np.ndarray:
     """Marker positions ``(F, M, 3)`` of a wand with markers at ``positions`` (m) along it.
 
