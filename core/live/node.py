@@ -221,33 +221,38 @@ def join(sock, address, camera: int, session: int, *, tries: int = 10, wait: flo
     Returns an unsynchronised :class:`ClockSync` when the host does not answer.
     """
     clock = ClockSync()
-    seq = replies = 0
-    kind = HELLO
-    for _ in range(tries + syncs):
-        if replies > syncs:
+    seq = 0
+    for kind, count in ((HELLO, tries), (SYNC, syncs)):
+        if kind == SYNC and not clock.synced:
             break
-        seq += 1
-        sock.sendto(pack_control(Control(kind, camera, seq, session, clock_us())), address)
-        deadline = time.monotonic() + wait
-        while time.monotonic() < deadline:
-            sock.settimeout(max(deadline - time.monotonic(), 1e-3))
-            try:
-                data, _ = sock.recvfrom(2048)
-            except (TimeoutError, socket.timeout):
-                break
-            except OSError:  # e.g. ICMP port unreachable while the host starts
-                time.sleep(wait / 4)
-                break
-            try:
-                reply = unpack_control(data)
-            except ProtocolError:
-                continue
-            if reply.kind in (WELCOME, SYNC_REPLY) and reply.session == session:
-                clock.add(reply, clock_us())
-                replies += 1
-                kind = SYNC
+        for _ in range(count):
+            seq += 1
+            sock.sendto(pack_control(Control(kind, camera, seq, session, clock_us())), address)
+            if _await_reply(sock, clock, session, seq, wait) and kind == HELLO:
                 break
     return clock
+
+
+def _await_reply(sock, clock: ClockSync, session: int, seq: int, wait: float) -> bool:
+    deadline = time.monotonic() + wait
+    while (left := deadline - time.monotonic()) > 0:
+        sock.settimeout(max(left, 1e-3))
+        try:
+            data, _ = sock.recvfrom(2048)
+        except (TimeoutError, socket.timeout):
+            return False
+        except OSError:  # e.g. ICMP port unreachable while the host starts
+            time.sleep(min(left, wait / 4))
+            return False
+        try:
+            reply = unpack_control(data)
+        except ProtocolError:
+            continue
+        if reply.kind in (WELCOME, SYNC_REPLY) and reply.session == session and \
+                reply.seq == seq:
+            clock.add(reply, clock_us())
+            return True
+    return False
 
 
 def _markers(image, detect):
@@ -269,7 +274,8 @@ def _markers(image, detect):
 
 def run_node(source, camera: int, address, *, fps: float | None = None,
              frames: int | None = None, duration: float | None = None, loss: float = 0.0,
-             seed: int | None = None, stop=None, detect=None, log=None) -> NodeStats:
+             seed: int | None = None, stop=None, detect=None, log=None,
+             join_tries: int = 10) -> NodeStats:
     """Stream ``source`` to the host at ``address`` as camera ``camera``.
 
     Parameters
@@ -289,6 +295,8 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
         ``image -> MarkerImages`` (default :func:`core.centres.detect_markers`).
     log : callable, optional
         Gets one status line per second.
+    join_tries : int
+        HELLOs (0.2 s apart) before running unsynchronised on the node's own clock.
     """
     from ..centres import detect_markers
 
@@ -303,7 +311,7 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.connect(address)  # only the host's datagrams reach this socket
-        clock = join(sock, address, camera, session)
+        clock = join(sock, address, camera, session, tries=join_tries)
         stats.synced = clock.synced
         rate = float(fps or (clock.rate if clock.synced and clock.rate else None)
                      or source.fps or 100.0)
