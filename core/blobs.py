@@ -263,8 +263,8 @@ def _inner_cells(size: int) -> np.ndarray:
 def _ring_background(values, ring, level):
     """Per-window background from the ring pixels (see :func:`core.selection.ring_background`).
 
-    Row sums by ``np.add.reduce`` (not a BLAS product, whose threads stall on a busy
-    machine)."""
+    Row sums by ``np.add.reduce``, not a BLAS product, whose threads stall on a busy
+    machine."""
     n = len(values)
     v = values.reshape(n, -1)
     r = ring.reshape(n, -1).astype(np.float64)
