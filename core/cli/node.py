@@ -36,6 +36,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--simulate-loss", type=float, default=0.0, metavar="P",
                         help="drop this fraction of packets on purpose (testing)")
     parser.add_argument("--seed", type=int, default=None, help="seed of the simulated loss")
+    parser.add_argument("--no-skip", action="store_true",
+                        help="send every frame of a file even when behind schedule")
     parser.add_argument("--quiet", action="store_true", help="no status line every second")
 
 
@@ -58,6 +60,7 @@ def run(args) -> int:
     log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     stats = run_node(args.source, args.camera, address, fps=args.fps, frames=args.frames,
                      duration=args.duration, loss=args.simulate_loss, seed=args.seed,
-                     stop=stop, detect=detect, log=log)
+                     stop=stop, detect=detect, log=log,
+                     skip_late=not args.no_skip)
     print(stats.line(), flush=True)
     return 0

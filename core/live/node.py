@@ -275,7 +275,7 @@ def _markers(image, detect):
 def run_node(source, camera: int, address, *, fps: float | None = None,
              frames: int | None = None, duration: float | None = None, loss: float = 0.0,
              seed: int | None = None, stop=None, detect=None, log=None,
-             join_tries: int = 10) -> NodeStats:
+             join_tries: int = 10, skip_late: bool = True) -> NodeStats:
     """Stream ``source`` to the host at ``address`` as camera ``camera``.
 
     Parameters
@@ -297,6 +297,9 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
         Gets one status line per second.
     join_tries : int
         HELLOs (0.2 s apart) before running unsynchronised on the node's own clock.
+    skip_late : bool
+        An indexed source more than a frame behind its schedule skips to the current frame
+        (live behaviour); False sends every frame, late ones as fast as it can.
     """
     from ..centres import detect_markers
 
@@ -336,7 +339,9 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
                     if wait > 0.5:
                         continue
                 late = frame_slot(clock.host_now(), epoch, rate) - k
-                if late > 1:
+                if late > 1 and skip_late:
+                    if source.n_frames is not None:
+                        late = min(late, source.n_frames - k)
                     stats.skipped += late
                     k += late
                     continue
