@@ -42,7 +42,8 @@ Objects and their motions (world = Blender's, metres, Z up; volume centre (0, 0,
   (:func:`core.synth.volume.wand_wave`);
 * ``plate`` — the 48-marker plate with its orientation marker
   (:func:`core.calibration.grid.plate_coordinates`) on a black board, in ``poses`` poses facing
-  the cameras (:func:`core.synth.rigs.plate_poses`; ``near`` extra close poses per camera);
+  the cameras, then ``near`` close poses per camera filling its view
+  (:func:`core.synth.rigs.plate_poses`), each held ``frames_per_pose`` frames;
 * ``lframe`` — the L-frame (arms 0.4 and 0.3 m, third marker at 0.15 m;
   :data:`core.synth.volume.DEFAULT_LFRAME`) lying on the floor at ``position``, turned by
   ``yaw`` degrees about Z;
@@ -257,7 +258,7 @@ def _cameras(doc, where="cameras") -> dict:
     return cams
 
 
-def _object(doc, i: int, start: int, scene: dict) -> SceneObject:
+def _object(doc, i: int, start: int, scene: dict, n_cameras: int) -> SceneObject:
     where = f"objects[{i}]"
     if not isinstance(doc, dict) or doc.get("type") not in OBJECT_KEYS:
         got = doc.get("type") if isinstance(doc, dict) else doc
@@ -269,7 +270,10 @@ def _object(doc, i: int, start: int, scene: dict) -> SceneObject:
     name = p.pop("name") or kind
     radius = p.pop("radius") or scene["marker_radius"]
     _positive(f"{where}.radius", radius)
-    frames = p["poses"] * p["frames_per_pose"] if kind == "plate" else p["frames"]
+    if kind == "plate":  # near poses: that many more for each camera
+        frames = (p["poses"] + p["near"] * n_cameras) * p["frames_per_pose"]
+    else:
+        frames = p["frames"]
     if frames < 1:
         _fail(where, f"must record at least one frame; got {frames}")
     for key in ("extent", "rod_radius", "bar_radius", "spacing"):
@@ -298,18 +302,20 @@ def scene_from_dict(doc: dict) -> Scene:
         _fail("scene.samples", f"must be 1 to 65536; got {scene['samples']}")
     if not 0 < scene["brightness"] <= 1:
         _fail("scene.brightness", f"must be in (0, 1] (1 is full scale); got {scene['brightness']}")
+    cameras = _cameras(doc.get("cameras"))
+    n_cameras = len(cameras["list"]) if "list" in cameras else cameras["ring"]["count"]
     objects, start = [], scene["frame_start"]
     entries = doc.get("objects", [])
     if not isinstance(entries, list):
         _fail("objects", "must be an array of tables [[objects]]")
     for i, entry in enumerate(entries):
-        obj = _object(entry, i, start, scene)
+        obj = _object(entry, i, start, scene, n_cameras)
         objects.append(obj)
         start = obj.start + obj.frames
     names = [o.name for o in objects]
     if len(set(names)) != len(names):
         _fail("objects", f"object names must be unique (set name = ...); got {names}")
-    return Scene(**scene, cameras=_cameras(doc.get("cameras")), objects=tuple(objects))
+    return Scene(**scene, cameras=cameras, objects=tuple(objects))
 
 
 def load_scene(path) -> Scene:
@@ -459,7 +465,7 @@ def _plate(scene, obj, cameras):
     rig = cameras if cameras is not None else scene_cameras(scene)
     local = plate_coordinates(p["rows"], p["cols"], p["spacing"], offset=p["offset"])
     poses = plate_poses(rig, p["poses"], spread=p["spread"], tilt_deg=tuple(p["tilt"]),
-                        near=p["near"], seed=obj.seed)[: p["poses"]]
+                        near=p["near"], seed=obj.seed)
     _, X, _ = plate_recording(rig, local, poses, sigma_px=0.0)
     reps = p["frames_per_pose"]
     X = np.repeat(X, reps, axis=0)
