@@ -11,9 +11,9 @@ Per frame (:meth:`Labeller.step`, online; :func:`label_tracks` runs it over a wh
 ----------------------------------------------------------------------------------------
 1. *Carry.* A labelled track keeps its label.
 2. *Check.* Every labelled pair on one rigid segment (and every ``[[distances]]`` pair)
-   must be within ``check`` × its tolerance of its nominal distance; a track that breaks
-   all of at least two of its pairs (e.g. after a swap or a wrong reconnection) loses its
-   label and is labelled afresh.
+   must be within ``check`` × its tolerance of its nominal distance; where one is broken
+   (after a swap or a wrong reconnection) the whole segment loses its labels and is
+   labelled afresh in the same frame.
 3. *Predict.* On a segment with at least three of its markers labelled, the rigid
    transform of the nominal positions onto them (:func:`rigid_fit`, Kabsch) predicts the
    missing markers; an unlabelled track within ``tolerance`` of a prediction takes the
@@ -328,18 +328,23 @@ class Labeller:
         return pos
 
     def _check(self, ids, xyz, on):
+        """Drop every label of a segment with a broken pair (distances alone cannot always
+        tell which marker is wrong: a swap of two of three breaks the third's pairs)."""
         if not len(self._pairs):
             return
         pos = self._positions(ids, xyz, on)
         a, b = self._pairs.T
         d = np.linalg.norm(pos[a] - pos[b], axis=1)
-        seen = np.isfinite(d)
-        bad = seen & (np.abs(d - self._nominal[a, b]) > self.check * self._tol[a, b])
-        n = len(self.markerset)
-        checked = np.bincount(a[seen], minlength=n) + np.bincount(b[seen], minlength=n)
-        broken = np.bincount(a[bad], minlength=n) + np.bincount(b[bad], minlength=n)
-        for m in np.flatnonzero((broken >= 2) & (broken == checked)):
-            self._drop(self._holder[m])
+        bad = np.isfinite(d) & (np.abs(d - self._nominal[a, b]) > self.check * self._tol[a, b])
+        if not bad.any():
+            return
+        suspects = np.concatenate([a[bad], b[bad]])
+        groups = np.unique(self._group_of[suspects])
+        members = [self._groups[g][1] for g in groups if g >= 0]
+        loose = suspects[self._group_of[suspects] < 0]
+        for m in np.unique(np.concatenate(members + [loose])):
+            if self._holder[m] >= 0:
+                self._drop(self._holder[m])
 
     def _label_groups(self, ids, xyz, on, eligible):
         """Rounds of prediction and search until no group gains a label."""

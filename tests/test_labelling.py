@@ -170,3 +170,20 @@ def test_camera_masks_travel_to_the_take_and_a_c3d_file(markerset, figure, tmp_p
     assert np.array_equal(back.valid(), valid)
     assert np.allclose(back.xyz[valid], take.xyz[valid], atol=1e-5)
     assert np.array_equal(back.camera_mask[valid], take.camera_mask[valid])
+
+
+@pytest.mark.parametrize("pair", [("LTHI", "LKNE"), ("LASI", "RASI"), ("LTHA", "RTHA")])
+def test_swapped_tracks_are_caught_and_relabelled(markerset, figure, pair):
+    """The tracker swaps two markers (within a segment, or across the body): the broken
+    segment distances drop the labels and the search gives them back right."""
+    truth = markers_world(markerset, figure, static_pose(figure, frames=3).transforms)
+    labeller = Labeller(markerset, figure)
+    ids = np.arange(len(markerset))
+    assert list(labeller.step(ids, truth[0])) == list(ids)
+    a, b = (markerset.index(name) for name in pair)
+    swapped = truth[1].copy()
+    swapped[[a, b]] = swapped[[b, a]]  # track a now holds marker b's point and vice versa
+    labels = labeller.step(ids, swapped)
+    assert labels[a] == b and labels[b] == a
+    others = np.setdiff1d(ids, [a, b])
+    assert np.array_equal(labels[others], others)
