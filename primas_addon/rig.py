@@ -162,6 +162,10 @@ class PRIMAS_OT_solve_markers(bpy.types.Operator):
         name="Static Frame", default=-1,
         description="Frame on which the armature's pose matches the markers (-1: current)",
     )
+    static_markers: StringProperty(
+        name="Static Trial",
+        description="Collection of a separate static trial to calibrate on (empty: the take)",
+    )
 
     def execute(self, context):
         scene = context.scene
@@ -174,17 +178,24 @@ class PRIMAS_OT_solve_markers(bpy.types.Operator):
             check_mapping(mapping, bones=skeleton.names, parents=skeleton.parent_names,
                           labels=labels)
             static = scene.frame_current if self.static_frame < 0 else self.static_frame
-            row = int(np.argmin(np.abs(frames - static)))
-            if abs(frames[row] - static) > 0.5:
-                raise core.InputError(f"the static frame {static} is outside the take "
-                                      f"(frames {frames[0]:g}–{frames[-1]:g})")
+            trial = _markers(self.static_markers) if self.static_markers else collection
+            static_frames, static_labels, static_xyz = collection_positions(trial)
+            row = int(np.argmin(np.abs(static_frames - static)))
+            if abs(static_frames[row] - static) > 0.5:
+                raise core.InputError(
+                    f"the static frame {static} is outside {trial.name!r} (frames "
+                    f"{static_frames[0]:g}–{static_frames[-1]:g})")
+            column = {label: k for k, label in enumerate(static_labels)}
+            static_row = np.array([static_xyz[row, column[label]] if label in column
+                                   else np.full(3, np.nan) for label in labels])
             inverse = np.linalg.inv(np.array(obj.matrix_world))
             local = xyz @ inverse[:3, :3].T + inverse[:3, 3]  # armature space
             current = scene.frame_current
-            scene.frame_set(int(round(frames[row])))
+            scene.frame_set(int(round(static_frames[row])))
             static_pose = pose_matrices(obj, skeleton.names)
             scene.frame_set(current)
-            cal = calibrate(mapping, skeleton, labels, local[row], static_transforms=static_pose)
+            cal = calibrate(mapping, skeleton, labels, static_row @ inverse[:3, :3].T
+                            + inverse[:3, 3], static_transforms=static_pose)
             solution = solve(cal, local)
         except core.PrimasError as exc:
             self.report({"ERROR"}, str(exc))

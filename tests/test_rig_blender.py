@@ -101,7 +101,7 @@ def test_a_mapping_with_absent_markers_or_bones_changes_nothing(bpy_module, buil
         bpy.ops.primas.solve_markers(armature=NAME, markers=MARKERS, mapping=str(path))
     with pytest.raises(RuntimeError, match="no imported marker collection 'nope'"):
         bpy.ops.primas.solve_markers(armature=NAME, markers="nope")
-    with pytest.raises(RuntimeError, match="static frame 9999 is outside the take"):
+    with pytest.raises(RuntimeError, match="static frame 9999 is outside .PRIMAS figure markers."):
         bpy.ops.primas.solve_markers(armature=NAME, markers=MARKERS, static_frame=9999)
     broken = tmp_path / "broken.toml"
     broken.write_text("[bones.pelvis]\nsolve = 'rigid'\nmarkers = ['LASI']\n")
@@ -292,3 +292,37 @@ def test_solve_onto_a_user_rig(addon, bpy_module, empty_scene, shared_data, tmp_
     solved = np.array(solved)
     assert _angle_deg(truth, solved).max() < 0.01
     assert np.abs(solved[..., :3, 3] - truth[..., :3, 3]).max() < 1e-5
+
+
+def test_rest_pose_armature_calibrated_on_a_static_trial(addon, bpy_module, empty_scene, truth):
+    """A second armature in the rest pose, moved and turned in the scene, calibrated on a
+    separate static trial (the subject standing in that rest pose at that place)."""
+    bpy = bpy_module
+    figure, motion = truth
+    importer = sys.modules[f"{addon}.primas_addon.importer"]
+    assert bpy.ops.primas.build_figure(name=NAME, frames=FRAMES, rate=RATE, seed=SEED,
+                                       with_markers=True) == {"FINISHED"}
+    assert bpy.ops.primas.build_figure(name="rest", animate=False) == {"FINISHED"}
+    rest = bpy.data.objects["rest"]
+    placed = np.eye(4)
+    placed[:3, :3] = Rotation.from_euler("z", 30, degrees=True).as_matrix()
+    placed[:3, 3] = [0.4, -0.2, 0.0]
+    from mathutils import Matrix
+
+    rest.matrix_world = Matrix([list(r) for r in placed])  # (a bare sequence is column-major)
+    markerset = load_markerset()
+    standing = markers_world(markerset, figure, np.repeat(figure.rest[None], 3, axis=0))
+    standing = standing @ placed[:3, :3].T + placed[:3, 3]
+    importer.build_take(bpy.context, Take(xyz=standing, labels=markerset.names, rate=RATE,
+                                          metadata={"up_axis": "+Z"}), name="static trial")
+    assert bpy.ops.primas.solve_markers(armature="rest", markers=MARKERS,
+                                        static_markers="static trial", static_frame=2) == {
+        "FINISHED"}
+    frames = np.arange(1, FRAMES + 1, 9)
+    poses = _poses(bpy, rest, figure.names, frames)  # armature space
+    expected = np.linalg.inv(placed) @ motion.transforms[frames - 1]  # the walk, seen from it
+    assert _angle_deg(expected, poses).max() < 0.01
+    assert np.abs(poses[..., :3, 3] - expected[..., :3, 3]).max() < 2e-5
+    with pytest.raises(RuntimeError, match="static frame 7 is outside 'static trial'"):
+        bpy.ops.primas.solve_markers(armature="rest", markers=MARKERS,
+                                     static_markers="static trial", static_frame=7)
