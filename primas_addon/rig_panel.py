@@ -66,6 +66,12 @@ class PRIMAS_PG_rig(bpy.types.PropertyGroup):
     armature: PointerProperty(name="Armature", type=bpy.types.Object, poll=_is_armature)
     markers: PointerProperty(name="Markers", type=bpy.types.Collection,
                              description="Collection of imported markers")
+    static_trial: PointerProperty(name="Static Trial", type=bpy.types.Collection,
+                                  description="Separate static trial to calibrate on "
+                                              "(empty: the markers' own take)")
+    static_frame: IntProperty(name="Static Frame", default=-1,
+                              description="Frame where the armature's pose matches the "
+                                          "markers (-1: the current frame)")
     mapping_path: StringProperty(name="Mapping File", subtype="FILE_PATH",
                                  description="Empty: the built-in primas_body mapping")
     mapping_name: StringProperty(name="Name", default="my_rig")
@@ -217,6 +223,9 @@ class PRIMAS_PT_rig(bpy.types.Panel):
         col.operator("primas.import_markers", icon="IMPORT")
         layout.prop(props, "armature")
         layout.prop(props, "markers")
+        row = layout.row(align=True)
+        row.prop(props, "static_trial", text="Static")
+        row.prop(props, "static_frame", text="Frame")
         layout.prop(props, "mapping_path")
         row = layout.row(align=True)
         row.operator("primas.load_mapping")
@@ -244,6 +253,9 @@ class PRIMAS_PT_rig(bpy.types.Panel):
                               ("primas.preview_markers", "PLAY")):
             op = col.operator(op_name, icon=icon)
             op.armature, op.markers = names["armature"], names["markers"]
+            if op_name == "primas.solve_markers":
+                op.static_frame = props.static_frame
+                op.static_markers = props.static_trial.name if props.static_trial else ""
         col.operator("primas.clear_preview").armature = names["armature"]
         row = layout.row(align=True)
         row.operator("primas.export_markers").markers = names["markers"]
