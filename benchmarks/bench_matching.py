@@ -13,7 +13,7 @@ candidate pair, confirmation by reprojection (``cv2.projectPoints`` with the dis
 within 2 px in at least 3 cameras, then greedy by support so each 2-D point is used once.
 
 Figures: frame sets per second at 6 cameras × 40 markers for every matcher (minimum time over
-interleaved rounds, the least disturbed), the cost per frame set from 10 to 300 markers with the growth exponent
+interleaved rounds per frame, the least disturbed), the cost per frame set from 10 to 300 markers with the growth exponent
 fitted on it (log–log least squares; ``n log n`` fits ≈ 1.1–1.2 over this range), and the
 ghosts / recall of each method on the timed frames.
 
@@ -131,19 +131,17 @@ def quality(scene, outputs):
 
 
 def time_per_frame(funcs, frames, rounds):
-    """Seconds per frame set of each function: minimum over interleaved rounds.
-
-    The functions take turns in every round, so load from other processes on the machine
-    hits them alike; the minimum is the least disturbed figure.
+    """Seconds per frame set of each function: per frame the minimum over interleaved
+    rounds (the least disturbed by other processes on the machine), averaged over frames.
     """
-    times = {k: [] for k in funcs}
-    for _ in range(rounds):
+    times = {k: np.full((rounds, len(frames)), np.inf) for k in funcs}
+    for r in range(rounds):
         for name, fn in funcs.items():
-            start = time.perf_counter()
-            for pts in frames:
+            for f, pts in enumerate(frames):
+                start = time.perf_counter()
                 fn(pts)
-            times[name].append((time.perf_counter() - start) / len(frames))
-    return {k: float(np.min(v)) for k, v in times.items()}
+                times[name][r, f] = time.perf_counter() - start
+    return {k: float(v.min(axis=0).mean()) for k, v in times.items()}
 
 
 def growth_exponent(sizes, seconds):
@@ -194,7 +192,7 @@ def main(quick: bool = False) -> list[dict]:
         fs = {"baseline": bl, "plane": lambda pts, p=prep: reconstruct_frame(p, pts)}
         for fn in fs.values():
             fn(sc.points[0])
-        tt = time_per_frame(fs, sc.points, 3 if quick else 5)
+        tt = time_per_frame(fs, sc.points, 3 if quick else 9)
         for k in scale:
             scale[k].append(tt[k])
         q = quality(sc, [reconstruct_frame(prep, p).xyz for p in sc.points])
