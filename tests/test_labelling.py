@@ -187,3 +187,25 @@ def test_swapped_tracks_are_caught_and_relabelled(markerset, figure, pair):
     assert labels[a] == b and labels[b] == a
     others = np.setdiff1d(ids, [a, b])
     assert np.array_equal(labels[others], others)
+
+
+def test_points_to_filled_filtered_take(markerset, figure):
+    from core.gaps import fill_gaps
+    from core.labelling import take_from_points
+    from core.smoothing import lowpass
+
+    stream = walking_stream(300, seed=13, hidden=0.03, run=(3, 8), ghost_frames=0.0)
+    take = take_from_points(stream.xyz, stream.residual, stream.cameras, rate=stream.rate,
+                            markerset=markerset, figure=figure, tracking={"max_gap": 4})
+    processing = take.metadata["processing"]
+    assert processing["tracking"]["options"] == {"max_gap": 4}
+    assert processing["labelling"]["figure"] == figure.name
+    done = lowpass(fill_gaps(take, markerset), 10.0)
+    assert set(done.metadata["processing"]) == {"tracking", "labelling", "gap_fill", "filter"}
+    xyz = done.select_markers(stream.labels).xyz
+    inner = slice(10, -10)
+    err = np.linalg.norm(xyz[inner] - stream.truth[inner], axis=2)
+    assert np.all(np.isfinite(err)) and np.sqrt(np.mean(err ** 2)) < 0.001
+    bare = take_from_points(stream.xyz, rate=stream.rate)
+    assert all(label.startswith("track_") for label in bare.labels)
+    assert bare.metadata["processing"]["labelling"]["markerset"] is None
