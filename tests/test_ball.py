@@ -107,3 +107,24 @@ def test_bad_recordings(rig):
     with pytest.raises(CalibrationError, match="rod"):
         calibrate_ball(list(rig), ball.frame, ball.camera, ball.xy, rod=(far.frame, far.camera,
                        far.xy), rod_length=ROD)
+
+
+def test_occlusion_false_blobs_and_a_noisy_camera(rig):
+    """A wider wave (the ball leaves some views), 30 % occlusion, stray single blobs, and
+    one camera 15 times noisier: still better than 1 : 20 000, and that camera is named."""
+    ball = observe(rig, ball_wave(800, extent=(5, 5, 2.4), seed=2), sigma_px=SIGMA,
+                   occlusion=0.3, seed=3)
+    rng = np.random.default_rng(0)
+    fr, cm = rng.integers(0, 800, 100), rng.integers(0, 8, 100)
+    seen = set(zip(ball.frame.tolist(), ball.camera.tolist(), strict=True))
+    stray = np.array([(f, c) not in seen for f, c in zip(fr, cm, strict=True)])
+    frame = np.concatenate([ball.frame, fr[stray]])
+    camera = np.concatenate([ball.camera, cm[stray]])
+    xy = np.vstack([ball.xy, rng.uniform((0, 0), (1280, 1024), (stray.sum(), 2))])
+    xy[camera == 2] += rng.normal(0, 0.3, (np.sum(camera == 2), 2))
+    _, rod = _recordings(rig, 10, n_rod=400, seed=17)
+    cs, res = calibrate_ball(list(rig), frame, camera, xy, rod=rod, rod_length=ROD)
+    assert accuracy(cs, rig)["one_in"] > 20_000
+    assert any(w.startswith("camera cam2:") and "rejected as outliers" in w
+               for w in cs.metadata["warnings"])
+    assert not any(w.startswith("camera cam5:") for w in cs.metadata["warnings"])

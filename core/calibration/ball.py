@@ -33,7 +33,7 @@ from ..errors import CalibrationError, InputError
 from .bundle import Bundle, BundleResult
 from .initial import InitialResult, check_spread, initial_extrinsics
 from .report import quality_metadata, rigid_length_errors, triangulate
-from .stick import image_groups, pair_rod_markers, rescaled, rod_poses
+from .stick import image_groups, pair_rod_markers, rejection_warnings, rescaled, rod_poses
 
 __all__ = ["BallResult", "single_blob", "calibrate_ball"]
 
@@ -178,7 +178,7 @@ def calibrate_ball(cameras, frame, camera, xy, *, initial: bool = False, rod=Non
     points = res.points[0]
     center = np.mean(points, axis=0)
     md = quality_metadata(res.cameras, res, method="ball", length_err_m=err, center=center)
-    md["warnings"] = notes + md["warnings"]
+    md["warnings"] = notes + md["warnings"] + rejection_warnings(res, res.cameras)
     if n_multi:
         md["warnings"].append(f"{n_multi} images showed more than one blob and were not used; "
                               "remove reflections and other markers from the volume")

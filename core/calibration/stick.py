@@ -44,7 +44,7 @@ from .report import quality_metadata, rigid_length_errors, triangulate
 
 __all__ = ["DEFAULT_WAND", "INTRINSIC_FREE", "StickResult", "identify_wand_images",
            "pair_rod_markers", "rod_poses", "axis_rvecs", "calibrate_stick", "image_groups",
-           "rescaled"]
+           "rescaled", "rejection_warnings"]
 
 DEFAULT_WAND = (0.0, 0.2, 0.5)
 INTRINSIC_FREE = ("focal", "principal_point", "k1", "k2", "tangential")
@@ -243,6 +243,21 @@ def rod_poses(cameras, pose, camera, marker, xy, n_poses: int, positions):
     return axis_rvecs(d), tau, ok
 
 
+def rejection_warnings(result: BundleResult, cameras, *, max_fraction: float = 0.1) -> list:
+    """Warnings for cameras that lost more than ``max_fraction`` of their observations to
+    the outlier rejection (a camera noisier than the others, moved, or out of focus)."""
+    out = []
+    n = np.bincount(result.camera, minlength=len(cameras))
+    bad = np.bincount(result.camera[~result.inlier], minlength=len(cameras))
+    for ci, cam in enumerate(cameras):
+        if n[ci] and bad[ci] > max_fraction * n[ci]:
+            out.append(f"camera {cam.name}: {bad[ci]} of its {n[ci]} observations "
+                       f"({bad[ci] / n[ci]:.0%}) were rejected as outliers; check its focus and "
+                       "marker centres, whether it moved during the recording, and reflections"
+                       " in its view")
+    return out
+
+
 def rescaled(cameras, s: float):
     """Cameras with the world scaled by ``s`` about the first camera's centre ``c0``.
 
@@ -380,6 +395,7 @@ def calibrate_stick(cameras, frame, camera, xy, *, positions=DEFAULT_WAND,
     err, center = rigid_length_errors(res.cameras, res, local, np.asarray(res.frame, np.int64),
                                       len(frames))
     md = quality_metadata(res.cameras, res, method="stick", length_err_m=err, center=center)
+    md["warnings"] += rejection_warnings(res, res.cameras)
     n_img = len(np.unique(image_groups(frame, camera)[0]))
     n_id = len(np.unique(image_groups(frame[marker >= 0], camera[marker >= 0])[0]))
     if n_img > n_id:
