@@ -157,12 +157,12 @@ def forward_intersection(prepared, uv: np.ndarray, mask: np.ndarray, *, rays=Non
         mask[np.flatnonzero(hit), worst[hit]] = False
     n = mask.sum(axis=1)
     bad = (n < 2) | ~np.isfinite(X @ np.ones(3))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        residual = np.sqrt(d2.sum(axis=1) / np.maximum(n, 1))
-        if sigma_px is None:
-            var = d2.sum(axis=1) / np.maximum(2 * n - 3, 1)
-        else:
-            var = np.full(len(X), float(sigma_px) ** 2)
+    sq = d2 @ np.ones(d2.shape[1])
+    residual = np.sqrt(sq / np.maximum(n, 1))
+    if sigma_px is None:
+        var = sq / np.maximum(2 * n - 3, 1)
+    else:
+        var = np.full(len(X), float(sigma_px) ** 2)
     cov = N_inv * var[:, None, None]
     X[bad] = np.nan
     residual[bad] = np.nan
@@ -185,9 +185,7 @@ def _inverse_sym3(N: np.ndarray):
     adj = np.stack([c00, c01, c02, c01, c11, c12, c02, c12, c22], axis=-1).reshape(-1, 3, 3)
     scale = np.abs(a00 * a11 * a22) + 1e-300
     ok = np.isfinite(det) & (np.abs(det) > 1e-12 * scale)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        inv = adj / np.where(ok, det, np.nan)[:, None, None]
-    return inv
+    return adj / np.where(ok, det, np.nan)[:, None, None]  # NaN: no warning
 
 
 def _gauss_newton_step(prepared, X, obs, mask, apply=True):

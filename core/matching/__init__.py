@@ -150,10 +150,11 @@ def _pair_midpoints(prepared, frame, rows):
     a = (u * w).sum(axis=1)
     du, dw = (u * d).sum(axis=1), (w * d).sum(axis=1)
     den = 1.0 - a * a
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s_, t_ = (du - a * dw) / den, (a * du - dw) / den
+    ok = den > 1e-12
+    den = np.where(ok, den, np.nan)  # NaN propagates without floating-point warnings
+    s_, t_ = (du - a * dw) / den, (a * du - dw) / den
     X = 0.5 * (o1 + s_[:, None] * u + o2 + t_[:, None] * w)
-    X[~((s_ > 0) & (t_ > 0) & (den > 1e-12))] = np.nan
+    X[~((s_ > 0) & (t_ > 0) & ok)] = np.nan
     return X
 
 

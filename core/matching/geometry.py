@@ -313,9 +313,8 @@ def observe_frame(prepared: PreparedCameras, points_by_camera) -> FrameObservati
     local = np.arange(len(uv)) - np.repeat(np.cumsum(n_in) - n_in, n_in)
     finite = np.isfinite(uv @ np.ones(2))
     w, h = prepared.size[cam_in].T
-    with np.errstate(invalid="ignore"):
-        inside = finite & (uv[:, 0] >= -0.5) & (uv[:, 0] <= w - 0.5) & (uv[:, 1] >= -0.5) & (
-            uv[:, 1] <= h - 0.5)
+    inside = finite & (uv[:, 0] >= -0.5) & (uv[:, 0] <= w - 0.5) & (uv[:, 1] >= -0.5) & (
+        uv[:, 1] <= h - 0.5)
     notes = []
     if not inside.all():
         for c in np.unique(cam_in[~inside]):
@@ -388,10 +387,8 @@ def intersect_rays(centers: np.ndarray, rays: np.ndarray, mask: np.ndarray) -> n
     c22 = a00 * a11 - a01 * a01
     det = a00 * c00 + a01 * c01 + a02 * c02
     ok = det > 1e-10 * np.maximum(n, 1.0) ** 3
-    with np.errstate(invalid="ignore", divide="ignore"):
-        X = np.column_stack([c00 * r0 + c01 * r1 + c02 * r2, c01 * r0 + c11 * r1 + c12 * r2,
-                             c02 * r0 + c12 * r1 + c22 * r2]) / det[:, None]
-    X[~ok] = np.nan
+    X = np.column_stack([c00 * r0 + c01 * r1 + c02 * r2, c01 * r0 + c11 * r1 + c12 * r2,
+                         c02 * r0 + c12 * r1 + c22 * r2]) / np.where(ok, det, np.nan)[:, None]
     return X
 
 
