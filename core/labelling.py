@@ -121,7 +121,10 @@ class Labeller:
     markerset : MarkerSet
         Needs nominal positions on the segments to be labelled.
     figure : core.figure.Figure, optional
-        The figure the positions are for; needed for markers on one-marker hinge segments.
+        The figure the positions are for. Without it there are no joint points and no hinge
+        circles: one-marker hinge segments, and segments whose markers map onto themselves
+        under a half-turn (the four of the pelvis and of the head in ``primas_body``), stay
+        unlabelled.
     tolerance : float
         Distance tolerance (metres) of the nominal distances and of the predictions;
         ``[[distances]]`` entries on one segment bring their own.
@@ -129,7 +132,23 @@ class Labeller:
         A labelled pair is broken when off by more than ``check`` × its tolerance.
     ambiguity : float
         A search's best solution is accepted only if the next different one has an RMS at
-        least ``ambiguity`` times larger.
+        least ``ambiguity`` times larger, or (solutions of a set symmetric under a
+        rotation) is turned from the fitted neighbours by ``turn_margin`` degrees less.
+    joint_tolerance : float
+        How far (metres) a solution may put a joint from where a fitted neighbour has it
+        (for neighbours joined through one moving marker-less segment, like the head
+        through the neck: how far off that segment's length the joints may be).
+    turn_margin : float
+        Degrees; see ``ambiguity``.
+    max_nodes : int
+        Cap on one search's depth-first nodes (a search beyond it gives up for the frame).
+
+    Notes
+    -----
+    Joint points need the figure: the joint of two segments joined directly or through
+    ``fixed`` segments is one point, the child's head, known in both frames
+    (``figure.offsets``), so two markers and the joint place a segment, and a mirror or
+    upside-down labelling of a symmetric set puts its joints far off.
     """
 
     def __init__(self, markerset, figure=None, *, tolerance: float = 0.006,
