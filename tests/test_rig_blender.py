@@ -326,3 +326,50 @@ def test_rest_pose_armature_calibrated_on_a_static_trial(addon, bpy_module, empt
     with pytest.raises(RuntimeError, match="static frame 7 is outside 'static trial'"):
         bpy.ops.primas.solve_markers(armature="rest", markers=MARKERS,
                                      static_markers="static trial", static_frame=7)
+
+
+class _Layout:
+    """Stands in for a UI layout: checks every property and operator the panel names."""
+
+    def __init__(self, bpy):
+        self.bpy, self.ops = bpy, []
+
+    def _self(self, *_args, **_kwargs):
+        return self
+
+    row = column = box = _self
+
+    def label(self, **_kwargs):
+        pass
+
+    def prop(self, data, name, **_kwargs):
+        assert name in data.bl_rna.properties, name
+
+    def template_list(self, list_type, _id, data, name, active_data, active, **_kwargs):
+        assert hasattr(self.bpy.types, list_type)
+        assert name in data.bl_rna.properties and active in active_data.bl_rna.properties
+
+    def operator(self, idname, **_kwargs):
+        module, name = idname.split(".")
+        known = getattr(self.bpy.ops, module).__getattr__(name).get_rna_type().properties.keys()
+        self.ops.append(idname)
+
+        class Props:
+            def __setattr__(self, key, value):
+                assert key in known, (idname, key)
+
+        return Props()
+
+
+def test_rig_panel_draws_real_properties_and_operators(bpy_module, built):
+    bpy = bpy_module
+    props = bpy.context.scene.primas_rig
+    props.armature = built
+    props.markers = bpy.data.collections[MARKERS]
+    bpy.ops.primas.load_mapping()
+    panel = bpy.types.PRIMAS_PT_rig
+    layout = _Layout(bpy)
+    panel.draw(type("P", (), {"layout": layout})(), bpy.context)
+    assert {"primas.solve_markers", "primas.preview_markers", "primas.export_animation",
+            "primas.import_markers", "primas.build_figure", "primas.save_mapping"} <= set(
+        layout.ops)
