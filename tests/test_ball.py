@@ -128,3 +128,10 @@ def test_occlusion_false_blobs_and_a_noisy_camera(rig):
     assert any(w.startswith("camera cam2:") and "rejected as outliers" in w
                for w in cs.metadata["warnings"])
     assert not any(w.startswith("camera cam5:") for w in cs.metadata["warnings"])
+
+
+def test_a_camera_without_observations_is_named_also_with_an_initial_estimate(rig):
+    ball, _ = _recordings(rig, 200, seed=19)
+    ball = ball.subset(ball.camera != 6)
+    with pytest.raises(CalibrationError, match="camera cam6 never saw the marker"):
+        calibrate_ball(list(rig), ball.frame, ball.camera, ball.xy, initial=True)

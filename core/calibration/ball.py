@@ -31,7 +31,7 @@ import numpy as np
 from ..camera import CameraSet
 from ..errors import CalibrationError, InputError
 from .bundle import Bundle, BundleResult
-from .initial import InitialResult, check_spread, initial_extrinsics
+from .initial import InitialResult, check_spread, check_views, initial_extrinsics
 from .report import quality_metadata, rigid_length_errors, triangulate
 from .stick import image_groups, pair_rod_markers, rejection_warnings, rescaled, rod_poses
 
@@ -119,6 +119,7 @@ def calibrate_ball(cameras, frame, camera, xy, *, initial: bool = False, rod=Non
     frames, point = np.unique(frame, return_inverse=True)
     init = None
     if initial:
+        check_views(cameras, camera, frame, xy, min_frames=min_frames, what="the marker")
         cams = cameras
     else:
         init = initial_extrinsics(cameras, camera, point, xy, frame=frame,

@@ -46,7 +46,7 @@ from ..errors import CalibrationError, InputError
 from .report import triangulate
 
 __all__ = ["InitialResult", "camera_graph", "spanning_tree", "initial_extrinsics",
-           "check_spread"]
+           "check_spread", "check_views"]
 
 
 @dataclass
@@ -142,6 +142,24 @@ def check_spread(points: np.ndarray, *, what: str = "the marker", min_ratio: flo
     if s[2] < min_ratio * s[0]:
         raise CalibrationError(f"{what} stayed in one plane; wave it through the whole volume, "
                                "also up and down, not only at one height")
+
+
+def check_views(cameras, camera, frame, xy, *, min_frames: int = 30,
+                what: str = "the marker") -> None:
+    """Raise :class:`CalibrationError` naming a camera that saw ``what`` in fewer than
+    ``min_frames`` frames (or never), or only along one line of its image.
+
+    ``camera``, ``frame`` ``(N,)`` and raw pixels ``xy (N, 2)`` of the observations.
+    """
+    camera = np.asarray(camera, np.int64)
+    xy = np.asarray(xy, float)
+    norm = np.full_like(xy, np.nan)
+    for ci, cam in enumerate(cameras):
+        m = camera == ci
+        if np.any(m):
+            norm[m] = cam.normalize(xy[m])
+    ok = np.all(np.isfinite(norm), axis=1)
+    _check_cameras(cameras, camera[ok], np.asarray(frame)[ok], norm[ok], min_frames, what)
 
 
 def _check_cameras(cameras, camera, frame, norm, min_frames, what):
