@@ -6,10 +6,10 @@ which never imports bpy.
 
 import bpy
 
-from . import importer, operators, panels, rig, rig_panel
+from . import importer, live, operators, panels, rig, rig_panel
 from .scene import operators as scene_operators
 
-_MODULES = (operators, panels, importer, rig, rig_panel, scene_operators)
+_MODULES = (operators, panels, importer, rig, rig_panel, scene_operators, live)
 
 
 def register():
