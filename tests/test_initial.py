@@ -96,3 +96,21 @@ def test_check_spread_accepts_a_volume():
     check_spread(rng.uniform(-1, 1, (50, 3)))
     with pytest.raises(CalibrationError, match="fewer than 4"):
         check_spread(np.full((10, 3), np.nan))
+
+
+def test_a_ring_of_cameras_that_see_only_their_neighbours(rig):
+    """A one-sided marker turning slowly: each frame is seen from one side of the ring, so
+    the tree is a chain and the scale is carried over several edges."""
+    n = 1200
+    a = np.linspace(0, 6 * np.pi, n)
+    normals = np.column_stack([np.cos(a), np.sin(a), np.zeros(n)])
+    obs = observe(rig, ball_wave(n, seed=2), sigma_px=SIGMA, normals=normals,
+                  max_angle_deg=60, seed=3)
+    res = initial_extrinsics(list(rig), obs.camera, obs.frame, obs.xy)
+    parents = {p for p, _, _ in res.tree}
+    assert len(parents) > 3  # not a star around cam0
+    truth = _in_first_camera(rig)
+    est = np.array([c.center for c in res.cameras])
+    first = res.tree[0][1]
+    s = np.linalg.norm(truth[first]) / np.linalg.norm(est[first])
+    assert np.max(np.linalg.norm(s * est - truth, axis=1)) < 0.2
