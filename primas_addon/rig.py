@@ -15,7 +15,7 @@ from ..core.markerset import load_markerset, markers_world
 from ..core.rig import Skeleton, calibrate, check_mapping, load_mapping, solve
 from ..core.take import Take
 from . import bake
-from .importer import build_take, collection_positions, collection_take
+from .importer import build_take, collection_positions, collection_take, set_scene_rate
 
 PREVIEW = "PRIMAS preview"
 """Name of every constraint (and prefix of every helper empty) the preview adds."""
@@ -107,7 +107,7 @@ class PRIMAS_OT_build_figure(bpy.types.Operator):
         bake.bake_pose(obj, figure.names, frames, _wxyz(motion.rotations), valid, location,
                        action_name=f"{self.name} walk")
         scene = context.scene
-        scene.render.fps, scene.render.fps_base = round(self.rate), round(self.rate) / self.rate
+        set_scene_rate(scene, self.rate)
         scene.frame_start, scene.frame_end = 1, motion.frames
         note = ""
         if self.with_markers:
