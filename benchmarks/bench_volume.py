@@ -12,8 +12,8 @@ The issue's rig: 8 cameras around a 4 m volume (:func:`core.synth.volume.volume_
 
 Baseline, on the same observations: the OpenCV pipeline of pairwise stereo calibration,
 chained over the same maximum spanning tree of the camera graph — per edge
-``findEssentialMat`` + ``recoverPose`` (RANSAC, normalised coordinates), the shared points
-triangulated (``triangulatePoints``) and scaled by the known lengths seen by that pair (the
+``findEssentialMat`` + ``recoverPose`` (``USAC_ACCURATE``, normalised coordinates), the
+shared points triangulated (``triangulatePoints``) and scaled by the known lengths seen by that pair (the
 wand's distances, or the rod's), then ``stereoCalibrate`` (``CALIB_FIX_INTRINSIC``) on
 those points as one view, raw pixels with the true distortion. The baseline is handed the
 true marker identities (``stick``) and rod identities (``ball``), which ``primas`` works
@@ -72,7 +72,8 @@ def opencv_chain(cams, camera, point, xy, lengths):
         both = np.flatnonzero((table[p] >= 0) & (table[c] >= 0))
         a, b = norm[table[p, both]], norm[table[c, both]]
         f = 0.5 * (cams[p].K[0, 0] + cams[c].K[0, 0])
-        E, mask = cv2.findEssentialMat(a, b, np.eye(3), method=cv2.RANSAC, prob=0.9999,
+        E, mask = cv2.findEssentialMat(a, b, np.eye(3), method=cv2.USAC_ACCURATE,
+                                       prob=0.9999,
                                        threshold=1.0 / f)
         _, Rr, tr, mask = cv2.recoverPose(E, a, b, np.eye(3), mask=mask)
         Xh = cv2.triangulatePoints(np.hstack([np.eye(3), np.zeros((3, 1))]),

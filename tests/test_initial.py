@@ -35,8 +35,8 @@ def test_recovers_the_rig_up_to_scale(rig):
     first = res.tree[0][1]
     s = np.linalg.norm(truth[first]) / np.linalg.norm(est[first])
     assert np.allclose(res.cameras[0].R, np.eye(3)) and np.allclose(res.cameras[0].t, 0)
-    # a few cm over ~7 m baselines: enough for the bundle adjustment to start from
-    assert np.max(np.linalg.norm(s * est - truth, axis=1)) < 0.1
+    # a fraction of a mm over ~7 m baselines (RANSAC with local optimisation)
+    assert np.max(np.linalg.norm(s * est - truth, axis=1)) < 2e-3
     for c, t in zip(res.cameras, rig, strict=True):
         dR = c.R @ (t.R @ rig[0].R.T).T
         assert np.degrees(np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))) < 1.0
@@ -113,4 +113,4 @@ def test_a_ring_of_cameras_that_see_only_their_neighbours(rig):
     est = np.array([c.center for c in res.cameras])
     first = res.tree[0][1]
     s = np.linalg.norm(truth[first]) / np.linalg.norm(est[first])
-    assert np.max(np.linalg.norm(s * est - truth, axis=1)) < 0.2
+    assert np.max(np.linalg.norm(s * est - truth, axis=1)) < 0.03

@@ -16,9 +16,9 @@ Steps of :func:`initial_extrinsics`:
    through the pair with the most shared points;
 5. per tree edge a check that no homography maps most of the pair's points (the points
    would lie in a plane, which leaves the essential matrix ambiguous), then the essential
-   matrix (``cv2.findEssentialMat``, RANSAC, on normalised
-   coordinates, so ``K = I``) and the relative pose (``cv2.recoverPose``):
-   ``X_c = R_rel X_p + s t_rel`` with ``‖t_rel‖ = 1``;
+   matrix (``cv2.findEssentialMat``, ``USAC_ACCURATE``: RANSAC with local optimisation on
+   the inliers, on normalised coordinates, so ``K = I``) and the relative pose
+   (``cv2.recoverPose``): ``X_c = R_rel X_p + s t_rel`` with ``‖t_rel‖ = 1``;
 6. the relative scale ``s`` of each edge after the first (whose baseline is 1 by
    definition) from the depths, in the parent's frame, of the points shared by the pair
    and already triangulated with the cameras placed so far:
@@ -245,7 +245,7 @@ def initial_extrinsics(cameras, camera, point, xy, *, frame=None, min_frames: in
         a, b = norm[table[p, both]], norm[table[c, both]]
         f = 0.5 * (cameras[p].K[0, 0] + cameras[c].K[0, 0])
         _check_not_planar(a, b, ransac_px / f, what)
-        E, mask = cv2.findEssentialMat(a, b, np.eye(3), method=cv2.RANSAC, prob=0.9999,
+        E, mask = cv2.findEssentialMat(a, b, np.eye(3), method=cv2.USAC_ACCURATE, prob=0.9999,
                                        threshold=ransac_px / f)
         if E is None or E.shape != (3, 3):
             raise CalibrationError(
