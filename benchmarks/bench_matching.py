@@ -186,13 +186,13 @@ def main(quick: bool = False) -> list[dict]:
     sizes = SIZES[:4] if quick else SIZES
     scale = {"plane": [], "baseline": []}
     for n in sizes:
-        sc = marker_scene(max(4, int(400 / n)) if not quick else 3, n, seed=200 + n)
+        sc = marker_scene(max(8, 600 // n) if not quick else 3, n, seed=200 + n)
         prep = prepare_cameras(sc.rig)
         bl = Baseline(sc.rig)
         fs = {"baseline": bl, "plane": lambda pts, p=prep: reconstruct_frame(p, pts)}
         for fn in fs.values():
             fn(sc.points[0])
-        tt = time_per_frame(fs, sc.points, 3 if quick else 9)
+        tt = time_per_frame(fs, sc.points, 3 if quick else 7)
         for k in scale:
             scale[k].append(tt[k])
         q = quality(sc, [reconstruct_frame(prep, p).xyz for p in sc.points])
