@@ -5,7 +5,9 @@ both sides of the gap. A longer gap is filled from the other markers of its segm
 at least three of them are seen, the rigid transform (Kabsch, :func:`core.labelling.rigid_fit`)
 of the segment's marker template onto them places the missing marker. The template is
 learnt from the take (the mean shape, after rigid alignment, of the frames where all of the
-segment's markers are seen) or, failing that, the marker set's nominal positions.
+segment's markers are seen) or, failing that, the marker set's nominal positions. With the
+figure, the joints a segment shares with its neighbours (placed by the neighbours' own
+markers) count as points too, so segments of three markers can be filled as well.
 
 Filled samples get ``residual = 0`` and no cameras (C3D's convention for "interpolated")
 and ``metadata["processing"]["gap_fill"]`` records what was done.
@@ -19,7 +21,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from .errors import InputError
-from .labelling import rigid_fit
+from .labelling import joint_links, rigid_fit
 
 __all__ = ["gap_runs", "spline_fill", "segment_template", "rigid_fill", "fill_gaps"]
 
@@ -110,7 +112,8 @@ def segment_template(xyz, nominal=None) -> np.ndarray | None:
     return template
 
 
-def rigid_fill(xyz, template, *, frames=None, marker: int) -> tuple[np.ndarray, np.ndarray]:
+def rigid_fill(xyz, template, *, frames=None, marker: int, joints=None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """Place ``marker`` from the segment's other markers where at least three are seen.
 
     Parameters
@@ -123,11 +126,15 @@ def rigid_fill(xyz, template, *, frames=None, marker: int) -> tuple[np.ndarray, 
         The frames to fill (default: every frame where ``marker`` is missing).
     marker : int
         Column of the marker to fill.
+    joints : tuple of (J, 3) and (F, J, 3) array_like, optional
+        Joint points in the template's frame and in the world per frame (NaN where
+        unknown), which count like markers; then one other marker and two joints, or two
+        and one, are enough.
 
     Returns
     -------
     (G, 3) float64
-        Positions, NaN where fewer than three other markers are seen.
+        Positions, NaN where fewer than three points (at least one a marker) are seen.
     (G,) int
         The frames.
     """
@@ -139,19 +146,84 @@ def rigid_fill(xyz, template, *, frames=None, marker: int) -> tuple[np.ndarray, 
     if frames is None:
         frames = np.flatnonzero(~np.isfinite(xyz[:, marker]).all(axis=1))
     frames = np.asarray(frames, dtype=int)
-    seen = np.isfinite(xyz[frames]).all(axis=2)
+    local, world = template, xyz[frames]
+    seen = np.isfinite(world).all(axis=2)
     seen[:, marker] = False
+    markers_seen = seen.sum(axis=1)
+    if joints is not None:
+        joint_local = np.asarray(joints[0], np.float64).reshape(-1, 3)
+        joint_world = np.asarray(joints[1], np.float64)[frames]
+        local = np.concatenate([template, joint_local])
+        world = np.concatenate([world, joint_world], axis=1)
+        seen = np.concatenate([seen, np.isfinite(joint_world).all(axis=2)], axis=1)
     out = np.full((len(frames), 3), np.nan)
-    ok = seen.sum(axis=1) >= 3
+    ok = (seen.sum(axis=1) >= 3) & (markers_seen >= 1)
     if ok.any():
-        world = xyz[frames[ok]]
-        r, t, _ = rigid_fit(np.broadcast_to(template, world.shape), world, seen[ok])
+        r, t, _ = rigid_fit(np.broadcast_to(local, world[ok].shape), world[ok], seen[ok])
         out[ok] = r @ template[marker] + t
     return out, frames
 
 
-def fill_gaps(take, markerset=None, *, max_spline_gap: int = 10, rigid: bool = True,
-              context: int = 3):
+def _segment_poses(xyz, template):
+    """Per frame ``(R, t, ok)`` of a segment from its own markers (three or more seen)."""
+    seen = np.isfinite(xyz).all(axis=2)
+    r, t, _ = rigid_fit(np.broadcast_to(template, xyz.shape), xyz, seen)
+    return r, t, seen.sum(axis=1) >= 3
+
+
+def _fill_rigid(take, markerset, figure, xyz, filled, report):
+    """Rigid fills in place (``xyz``, ``filled``, ``report``); returns the samples filled."""
+    column = {label: k for k, label in enumerate(take.labels)}
+    groups, templates, framed = [], [], []
+    for seg in markerset.segments:
+        members = [m for m in markerset.markers_of(seg) if markerset.names[m] in column]
+        if len(members) < 3:
+            continue
+        cols = [column[markerset.names[m]] for m in members]
+        nominal = markerset.positions[members]
+        template = segment_template(take.xyz[:, cols], nominal)
+        if template is None:
+            continue
+        framed.append(bool(np.isfinite(nominal).all()))
+        if framed[-1]:  # express the learnt shape in the segment's frame
+            r, t, _ = rigid_fit(template, nominal)
+            template = template @ r.T + t
+        groups.append((seg, np.array(members), cols))
+        templates.append(template)
+    links = joint_links(markerset, figure, [(seg, m) for seg, m, _ in groups])
+    poses = {}
+    count = 0
+    for g, (_, _, cols) in enumerate(groups):
+        shared = [(o, own, theirs) for o, own, theirs, length in links[g]
+                  if length == 0.0 and framed[g] and framed[o]]
+        if len(cols) < 4 and not shared:
+            continue  # three markers and no joints: two are left when one is missing
+        joints = None
+        if shared:
+            world = []
+            for o, _, theirs in shared:
+                if o not in poses:
+                    poses[o] = _segment_poses(take.xyz[:, groups[o][2]], templates[o])
+                r, t, ok = poses[o]
+                world.append(np.where(ok[:, None], r @ theirs + t, np.nan))
+            joints = (np.array([own for _, own, _ in shared]), np.stack(world, axis=1))
+        for j, col in enumerate(cols):
+            gaps = np.flatnonzero(~np.isfinite(xyz[:, col]).all(axis=1))
+            if not len(gaps):
+                continue
+            pos, frames = rigid_fill(take.xyz[:, cols], templates[g], frames=gaps, marker=j,
+                                     joints=joints)
+            ok = np.isfinite(pos).all(axis=1)
+            xyz[frames[ok], col] = pos[ok]
+            filled[frames[ok], col] = True
+            if ok.any():
+                report.setdefault(take.labels[col], {})["rigid"] = int(ok.sum())
+                count += int(ok.sum())
+    return count
+
+
+def fill_gaps(take, markerset=None, *, figure=None, max_spline_gap: int = 10,
+              rigid: bool = True, context: int = 3):
     """Fill the gaps of a take: splines for short ones, the segment's rigid body for the rest.
 
     Parameters
@@ -161,6 +233,11 @@ def fill_gaps(take, markerset=None, *, max_spline_gap: int = 10, rigid: bool = T
         Needed for rigid filling: which labels share a segment (segments with at least
         four markers in the take, so that three remain when one is missing) and, where no
         frame shows a whole segment, the nominal positions.
+    figure : core.figure.Figure, optional
+        The figure of the marker set: the joints a segment shares with its neighbours
+        (:func:`core.labelling.joint_links`), placed by the neighbours' own markers, count
+        as points of the rigid fit, so three-marker segments are filled too (two markers
+        and a joint, or one marker and two joints).
     max_spline_gap : int
         Interior gaps up to this many frames are filled by :func:`spline_fill`.
     rigid : bool
@@ -188,27 +265,7 @@ def fill_gaps(take, markerset=None, *, max_spline_gap: int = 10, rigid: bool = T
             report.setdefault(label, {})["spline"] = int(done.sum())
     rigid_count = 0
     if rigid and markerset is not None:
-        column = {label: k for k, label in enumerate(take.labels)}
-        for seg in markerset.segments:
-            members = [m for m in markerset.markers_of(seg) if markerset.names[m] in column]
-            if len(members) < 4:
-                continue
-            cols = [column[markerset.names[m]] for m in members]
-            template = segment_template(take.xyz[:, cols], markerset.positions[members])
-            if template is None:
-                continue
-            for j, col in enumerate(cols):
-                gaps = ~np.isfinite(xyz[:, col]).all(axis=1)
-                if not gaps.any():
-                    continue
-                pos, frames = rigid_fill(take.xyz[:, cols], template, frames=np.flatnonzero(gaps),
-                                         marker=j)
-                ok = np.isfinite(pos).all(axis=1)
-                xyz[frames[ok], col] = pos[ok]
-                filled[frames[ok], col] = True
-                if ok.any():
-                    report.setdefault(take.labels[col], {})["rigid"] = int(ok.sum())
-                    rigid_count += int(ok.sum())
+        rigid_count = _fill_rigid(take, markerset, figure, xyz, filled, report)
     residual = np.where(filled, 0.0, take.residual)
     cameras = np.where(filled, 0, take.cameras)
     mask = None if take.camera_mask is None else np.where(filled, 0, take.camera_mask)
@@ -217,6 +274,7 @@ def fill_gaps(take, markerset=None, *, max_spline_gap: int = 10, rigid: bool = T
     processing["gap_fill"] = {
         "max_spline_gap": int(max_spline_gap),
         "rigid": bool(rigid and markerset is not None),
+        "figure": None if figure is None else figure.name,
         "context": int(context),
         "spline_samples": int(filled.sum() - rigid_count),
         "rigid_samples": rigid_count,

@@ -48,7 +48,7 @@ from .take import Take
 from .tracking import track
 
 __all__ = ["rigid_fit", "Labeller", "label_tracks", "labelled_take", "segment_groups",
-           "take_from_points"]
+           "joint_links", "take_from_points"]
 
 
 def rigid_fit(local, world, weights=None):
@@ -111,6 +111,45 @@ def segment_groups(markerset) -> list[tuple[str, np.ndarray]]:
         if len(idx) >= 3 and np.isfinite(markerset.positions[idx]).all():
             groups.append((seg, idx))
     return groups
+
+
+def joint_links(markerset, figure, groups=None) -> dict:
+    """Joints between the rigid groups of a marker set on a figure.
+
+    Returns, per group index of ``groups`` (default :func:`segment_groups`), a list of
+    ``(other group, point in own frame, point in other's frame, distance)``, the points in
+    the segments' rest frames (those of the nominal positions).
+
+    Two groups joined directly or through ``fixed`` segments share the joint point
+    (distance 0); through one moving marker-less segment (e.g. the neck) the two joint
+    points are that segment's length apart.
+    """
+    groups = segment_groups(markerset) if groups is None else groups
+    links = {g: [] for g in range(len(groups))}
+    if figure is None:
+        return links
+    group_of = {name: g for g, (name, _) in enumerate(groups)}
+    parent_of = dict(zip(markerset.segments, markerset.parents, strict=True))
+    mode_of = dict(zip(markerset.segments, markerset.solve, strict=True))
+    for h, (name, _) in enumerate(groups):
+        point = figure.offsets[figure.index(name)][:3, 3].copy()  # in the parent's frame
+        length, seg = 0.0, parent_of[name]
+        while seg is not None and seg not in group_of:
+            offset = figure.offsets[figure.index(seg)]
+            if mode_of[seg] == "fixed":
+                point = offset[:3, :3] @ point + offset[:3, 3]
+            elif length == 0.0:
+                length, point = float(np.linalg.norm(point)), offset[:3, 3].copy()
+            else:
+                seg = None
+                break
+            seg = parent_of[seg]
+        if seg is None:
+            continue
+        g = group_of[seg]
+        links[g].append((h, point, np.zeros(3), length))
+        links[h].append((g, np.zeros(3), point, length))
+    return links
 
 
 class Labeller:
@@ -178,7 +217,7 @@ class Labeller:
         pairs |= {(min(a, b), max(a, b)) for a, b in markerset.pairs}
         self._pairs = np.array(sorted(pairs), dtype=int).reshape(-1, 2)
         self._hinges = self._hinge_circles(markerset, figure)
-        self._links = self._joint_links(markerset, figure)
+        self._links = joint_links(markerset, figure, self._groups)
         self._rest = [np.eye(3) if figure is None else figure.rest[figure.index(name)][:3, :3]
                       for name, _ in self._groups]
         self._fits: dict = {}
@@ -211,39 +250,6 @@ class Labeller:
                 out.append((int(m), groups[parent], centre, axis, h0,
                             np.linalg.norm(v - h0 * axis)))
         return out
-
-    def _joint_links(self, markerset, figure):
-        """Per group: ``(other group, point in own frame, point in other's frame, distance)``.
-
-        Two groups joined directly or through ``fixed`` segments share the joint point
-        (distance 0); through one moving marker-less segment (e.g. the neck) the two joint
-        points are that segment's length apart.
-        """
-        links = {g: [] for g in range(len(self._groups))}
-        if figure is None:
-            return links
-        group_of = {name: g for g, (name, _) in enumerate(self._groups)}
-        parent_of = dict(zip(markerset.segments, markerset.parents, strict=True))
-        mode_of = dict(zip(markerset.segments, markerset.solve, strict=True))
-        for h, (name, _) in enumerate(self._groups):
-            point = figure.offsets[figure.index(name)][:3, 3].copy()  # in the parent's frame
-            length, seg = 0.0, parent_of[name]
-            while seg is not None and seg not in group_of:
-                offset = figure.offsets[figure.index(seg)]
-                if mode_of[seg] == "fixed":
-                    point = offset[:3, :3] @ point + offset[:3, 3]
-                elif length == 0.0:
-                    length, point = float(np.linalg.norm(point)), offset[:3, 3].copy()
-                else:
-                    seg = None
-                    break
-                seg = parent_of[seg]
-            if seg is None:
-                continue
-            g = group_of[seg]
-            links[g].append((h, point, np.zeros(3), length))
-            links[h].append((g, np.zeros(3), point, length))
-        return links
 
     def _fit(self, g, pos):
         """Rigid fit ``(R, t)`` of group ``g`` from its labelled markers this frame, or None."""

@@ -100,3 +100,21 @@ def test_rigid_fill_from_the_nominal_shape(walking):
     assert np.sqrt(np.mean(np.sum((pos - truth[:500, idx[0]]) ** 2, axis=1))) < 0.003
     with pytest.raises(InputError, match="template"):
         rigid_fill(seg, template[:3], marker=0)
+
+
+def test_three_marker_segments_filled_with_joints_within_3mm_rms(walking):
+    markerset, truth, noisy = walking
+    figure = load_figure()
+    hidden = hide_runs(truth.shape[:2], 0.05, (15, 40), rng=np.random.default_rng(4))
+    xyz = noisy.copy()
+    xyz[hidden] = np.nan
+    take = _take(xyz, markerset)
+    plain = fill_gaps(take, markerset)
+    out = fill_gaps(take, markerset, figure=figure)
+    three = np.array([len(markerset.markers_of(s)) == 3 for s in markerset.segment_of])
+    gained = hidden & out.valid() & ~plain.valid()
+    assert not (hidden & plain.valid())[:, three].any()
+    assert gained[:, three].sum() >= 0.5 * hidden[:, three].sum()
+    err = np.linalg.norm(out.xyz - truth, axis=2)[hidden & out.valid()]
+    assert np.sqrt(np.mean(err ** 2)) < 0.003
+    assert out.metadata["processing"]["gap_fill"]["figure"] == figure.name
