@@ -387,33 +387,35 @@ def component_boxes(mask: np.ndarray) -> np.ndarray:
     return rects
 
 
-def _isolated(boxes, size) -> bool:
-    """True when no two boxes (``(K, 4)`` ``[x_min, y_min, x_max, y_max]`` inclusive, at
-    most ``size`` wide) meet."""
+def _isolated(boxes) -> bool:
+    """True when no two boxes (``(K, 4)`` ``[x_min, y_min, x_max, y_max]`` inclusive)
+    meet."""
     k = len(boxes)
     if k < 2:
         return True
+    if np.all(boxes[1:, 1] >= boxes[:-1, 1]):  # in raster order, as component_boxes gives
+        return _isolated_sorted(boxes, np.arange(k), axis=1)
     if k > _PAIRWISE_LIMIT:
-        return _isolated_sweep(boxes, size)
+        return _isolated_sorted(boxes, np.argsort(boxes[:, 0], kind="stable"), axis=0)
     hit = (boxes[:, None, 0] <= boxes[None, :, 2]) & (boxes[None, :, 0] <= boxes[:, None, 2])
     hit &= boxes[:, None, 1] <= boxes[None, :, 3]
     hit &= boxes[None, :, 1] <= boxes[:, None, 3]
     return np.count_nonzero(hit) == k  # each box meets itself only
 
 
-def _isolated_sweep(boxes, size) -> bool:
-    """:func:`_isolated` for many boxes: only boxes starting less than ``size`` apart in x
-    can meet, so compare those pairs."""
-    order = np.argsort(boxes[:, 0], kind="stable")
-    sx = boxes[order, 0]
-    reach = np.searchsorted(sx, sx + (size - 1), side="right")
-    counts = reach - np.arange(len(sx)) - 1
+def _isolated_sorted(boxes, order, axis) -> bool:
+    """:func:`_isolated` by a sweep: with the boxes in ``order`` of their start along
+    ``axis`` (0: x, 1: y), a box can only meet the following ones that start before it
+    ends, so only those pairs are compared."""
+    start = boxes[order, axis]
+    reach = np.searchsorted(start, boxes[order, axis + 2], side="right")
+    counts = reach - np.arange(len(start)) - 1
     total = int(counts.sum())
     if total == 0:
         return True
     if total > 4_000_000:  # a crowded frame: the general path
         return False
-    first = np.repeat(np.arange(len(sx)), counts)
+    first = np.repeat(np.arange(len(start)), counts)
     second = first + 1 + np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
     a, b = boxes[order[first]], boxes[order[second]]
     return not ((a[:, 0] <= b[:, 2]) & (b[:, 0] <= a[:, 2]) & (a[:, 1] <= b[:, 3])
@@ -488,7 +490,7 @@ def extract_blobs(
     grown[:, 3] = np.minimum(boxes[:, 3] + 1, h - 1)
     extent = grown[:, 2:] - grown[:, :2]
     size = int(extent.max()) + 1
-    if size > MAX_WINDOW or size > min(h, w) or not _isolated(grown, size):
+    if size > MAX_WINDOW or size > min(h, w) or not _isolated(grown):
         return general
     # squares around the grown boxes, moved inside the image
     corner = np.minimum(np.maximum(grown[:, :2] - (size - 1 - extent) // 2, 0),

@@ -150,3 +150,20 @@ def test_blob_order_follows_the_comparator_not_the_selection_level():
     assert fast.one_pass and fast.n_blobs == 2
     assert fast.segments.y[fast.segments.blob == 0].min() == 8  # B comes first
     _same(fast, find_blobs_general(img, threshold=100, level=40))
+
+
+@pytest.mark.parametrize("n", [2, 30, 300])
+def test_isolation_test_matches_brute_force(n):
+    from core.blobs import _isolated
+
+    rng = np.random.default_rng(n)
+    for trial in range(40):
+        x0 = rng.integers(0, 40 * n, n)
+        y0 = rng.integers(0, 40 * n if trial % 2 else 30, n)
+        boxes = np.column_stack([x0, y0, x0 + rng.integers(0, 12, n), y0 + rng.integers(0, 12, n)])
+        if trial % 3 == 0:
+            boxes = boxes[np.argsort(boxes[:, 1], kind="stable")]  # raster order: the sweep
+        a, b = boxes[:, None], boxes[None, :]
+        meet = (a[..., 0] <= b[..., 2]) & (b[..., 0] <= a[..., 2]) & (a[..., 1] <= b[..., 3]) & (
+            b[..., 1] <= a[..., 3])
+        assert _isolated(boxes) == (np.count_nonzero(meet) == n)

@@ -125,6 +125,13 @@ class BlobContext:
         """The blobs as dense windows (for the selection mode of the context)."""
         return self.blobs.windows
 
+    @property
+    def windows_native(self) -> bool:
+        """True when the blobs were cut out as windows in one pass: :meth:`windows` is
+        then the cheapest form (:meth:`pixels` is derived from it; on the general path it
+        is the other way round)."""
+        return self.blobs.one_pass
+
 
 @dataclass(frozen=True, eq=False)
 class MarkerImages:
