@@ -11,10 +11,14 @@ import pytest
 
 from conftest import ROOT
 from core.centres import detect_markers
-from core.fig3 import match_centres
 from core.formats.calibration_toml import load_calibration
-from core.scene import load_scene, read_markers_csv, scene_cameras, scene_markers
-from core.sphere_image import isolated_images, sphere_image_axes, sphere_image_centers
+from core.scene import (
+    load_scene,
+    read_markers_csv,
+    rendered_centre_errors,
+    scene_cameras,
+    scene_markers,
+)
 
 pytestmark = pytest.mark.blender
 
@@ -47,30 +51,6 @@ extent = [0.5, 0.5, 0.5]
 
 def _render_module(addon):
     return importlib.import_module(f"{addon}.primas_addon.scene.render")
-
-
-def centre_errors(out, *, method, min_radius_px=0.0, gap=3.0):
-    """Detected minus true centres ``(K, 2)`` of every whole, isolated sphere image in a
-    rendered directory, and the number of such images not detected."""
-    scene = load_scene(out / "scene.toml")
-    truth = read_markers_csv(out / "markers.csv")
-    radius = {o.name: o.radius for o in scene.objects}
-    errors, missed = [], 0
-    for cam in load_calibration(out / "calibration.toml"):
-        for frame, (names, X) in truth.items():
-            path = out / cam.name / f"{frame:06d}.png"
-            if not path.exists():
-                continue
-            r = np.array([radius[n.split(".")[0]] for n in names])
-            xy = sphere_image_centers(cam, X, r)
-            axes = sphere_image_axes(cam, X, r)
-            ok = isolated_images(xy, axes.max(axis=1), gap=gap, size=cam.size)
-            ok &= axes.min(axis=1) >= min_radius_px
-            found = detect_markers(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), method=method)
-            idx = match_centres(found.xy, xy[ok], max_distance=1.0)
-            missed += int(np.sum(idx < 0))
-            errors.append(found.xy[idx[idx >= 0]] - xy[ok][idx >= 0])
-    return np.concatenate(errors), missed
 
 
 @pytest.fixture(scope="module")
@@ -120,7 +100,7 @@ def test_markers_csv_is_the_scene_truth_and_objects_show_only_in_their_run(small
 
 def test_detected_centres_agree_with_the_sphere_images(small_render):
     _, out, _ = small_render
-    err, missed = centre_errors(out, method="weighted")
+    err, missed = rendered_centre_errors(out, method="weighted")
     assert missed == 0 and len(err) >= 10
     assert np.abs(err).max() < 0.08  # 16 samples, 3 px blobs: noise of a few hundredths
 
@@ -194,7 +174,7 @@ def test_centre_accuracy_at_three_pixels(addon, tmp_path, samples, distortion, l
     (tmp_path / "a.toml").write_text(ACCURACY.format(samples=samples, distortion=distortion))
     _render_module(addon).render_scene(tmp_path / "a.toml", tmp_path / "r")
     for method in ("weighted", "interpolated"):
-        err, missed = centre_errors(tmp_path / "r", method=method, min_radius_px=3.0)
+        err, missed = rendered_centre_errors(tmp_path / "r", method=method, min_radius_px=3.0)
         rms = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
         print(f"{samples} spp, distortion {distortion}, {method}: {len(err)} blobs, "
               f"rms {rms:.4f} px, max {np.abs(err).max():.4f}, bias {err.mean(axis=0)}")

@@ -111,6 +111,7 @@ def _key_run(bag, obj, frames, first, last, scene_first, scene_last):
 def _keyed_object(name, data, collection, action, frames, locations, run,
                   quaternions=None, scale=None):
     obj = bpy.data.objects.new(name, data)
+    obj["primas_name"] = name  # the truth's name, whatever Blender renamed the object to
     collection.objects.link(obj)
     if scale is not None:
         obj.scale = (scale,) * 3

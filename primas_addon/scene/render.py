@@ -20,8 +20,10 @@ Output of :func:`render_scene` in ``DIR``:
   without it is an interrupted render (each image is renamed into place only when complete).
 """
 
+import contextlib
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -68,10 +70,25 @@ def sensor_settings(bscene, *, samples: int, seed: int = 0) -> None:
     img.color_depth = "16"
 
 
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence Blender's own "Saved: ..." line (written by C code to file descriptor 1)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def _render_one(bscene, path: Path, maps) -> None:
     tmp = path.with_name(f".{path.stem}.tmp.png")
     bscene.render.filepath = str(tmp)
-    bpy.ops.render.render(write_still=True, scene=bscene.name)
+    with _quiet_stdout():
+        bpy.ops.render.render(write_still=True, scene=bscene.name)
     if maps is not None:
         raw = cv2.imread(str(tmp), cv2.IMREAD_UNCHANGED)
         if raw is None:
@@ -150,7 +167,7 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
     padding = built["padding"]
     maps = {c.name: (distortion_maps(c, padding, oversample) if any(padding) else None)
             for c in built["truth"] if c.name in wanted}
-    objects = {o.name: o for o in built["cameras"]}
+    objects = dict(zip(names, built["cameras"], strict=True))  # Blender may rename objects
     for name in wanted:
         (out / name).mkdir(exist_ok=True)
     times: list = []
