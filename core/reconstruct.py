@@ -250,7 +250,7 @@ def reconstruct_frame(cameras, points_by_camera, *, matcher: str = "plane", min_
                          f"got {min_rays!r}")
     if not np.isfinite(gate_px) or gate_px <= 0:
         raise InputError(f"gate_px must be a positive number of pixels; got {gate_px!r}")
-    get_matcher(matcher)  # an unknown name fails before any work
+    match = get_matcher(matcher)  # an unknown name fails before any work
     prepared = prepare_cameras(cameras)
     C = len(prepared)
     frame = observe_frame(prepared, points_by_camera)
@@ -271,7 +271,7 @@ def reconstruct_frame(cameras, points_by_camera, *, matcher: str = "plane", min_
             gate_px=gate_px, sigma_px=sigma_px)
         return np.where(mask, rows, -1), X, residual, cov
 
-    rows, X, residual, cov = match_frame(prepared, frame, matcher, gate_px=gate_px,
+    rows, X, residual, cov = match_frame(prepared, frame, match, gate_px=gate_px,
                                          min_rays=min_rays, two_pass=two_pass, refine=refine,
                                          **options)
     notes = list(dict.fromkeys(frame.notes))  # the matcher may have added some

@@ -375,6 +375,8 @@ def match_frame(prepared: PreparedCameras, frame: FrameObservations, matcher: st
     single pass over all pairs — at a fraction of the cost. ``two_pass=False`` runs the
     single pass over all pairs instead.
 
+    ``matcher`` is a name of :data:`MATCHERS` or a matcher function.
+
     Returns
     -------
     rows : (M, C) int64
@@ -382,7 +384,7 @@ def match_frame(prepared: PreparedCameras, frame: FrameObservations, matcher: st
     X, rms, extra
         As :func:`resolve` (``refine``'s results for the accepted rows).
     """
-    match = get_matcher(matcher)
+    match = matcher if callable(matcher) else get_matcher(matcher)
     C = len(prepared)
     parts = []
     rest = np.arange(len(frame))

@@ -248,8 +248,11 @@ class FrameObservations:
         return len(self.uv)
 
     def counts(self) -> np.ndarray:
-        """Points per camera ``(C,)``."""
-        return np.diff(self.offsets)
+        """Points per camera ``(C,)`` (computed once)."""
+        c = self.__dict__.get("_counts")
+        if c is None:
+            c = self.__dict__["_counts"] = np.diff(self.offsets)
+        return c
 
     def subset(self, index: np.ndarray) -> FrameObservations:
         """The points ``index`` (sorted global indices) as a frame of their own."""
