@@ -12,7 +12,8 @@ cameras follow from the single-marker correspondences alone. Steps of
    frame, arbitrary scale);
 3. a bundle adjustment of all cameras' external parameters but the first's (the gauge)
    and the marker positions (free 3-D points), the best-observed point held to fix the
-   scale; outlier rejection;
+   scale; outlier rejection (with a rod, which follows, on at most 1000 of the points:
+   this step only prepares the pairing of the rod's ends);
 4. with a rod recording (two markers at a known distance ``rod_length``): the rod's ends
    are paired across cameras (:func:`.stick.pair_rod_markers`), the world scaled so the
    triangulated rods have their length, and a joint bundle adjustment of cameras, ball
@@ -133,9 +134,13 @@ def calibrate_ball(cameras, frame, camera, xy, *, initial: bool = False, rod=Non
     camera, point, xy, frame = camera[seen], new_pt[point[seen]], xy[seen], frame[seen]
     frames, X = frames[keep_pt], X[keep_pt]
     notes = []
-    held = np.zeros(len(X), bool)
-    held[int(np.argmax(np.bincount(point, minlength=len(X))))] = True
-    res = _adjust(cams, X, held, camera, point, xy, frame, None, loss, f_scale, reject_k)
+    # with a rod this adjustment only prepares the rod's pairing: a subset of points will do
+    step = int(np.ceil(len(X) / 1000)) if rod is not None else 1
+    sub = point % step == 0
+    held = np.zeros(len(X[::step]), bool)
+    held[int(np.argmax(np.bincount(point[sub] // step, minlength=len(held))))] = True
+    res = _adjust(cams, X[::step], held, camera[sub], point[sub] // step, xy[sub], frame[sub],
+                  None, loss, f_scale, reject_k)
     cams = res.cameras
     err = center = None
     if rod is not None:
@@ -155,15 +160,15 @@ def calibrate_ball(cameras, frame, camera, xy, *, initial: bool = False, rod=Non
                                    " frames; record it in view of several cameras at once, in "
                                    "many positions")
         s = float(rod_length / np.nanmedian(meas))
-        c0 = cams[0].center
         cams = rescaled(cams, s)
         rv, tv, ok = rod_poses(cams, rpose, rcam[use], rmark[use], rxy[use], len(rframes), pos)
         keep = ok[rpose]
         new_pose = np.cumsum(ok) - 1
         rod_obs = (tv[ok], rv[ok], rcam[use][keep], new_pose[rpose[keep]], rmark[use][keep],
                    rxy[use][keep], pos)
-        res = _adjust(cams, c0 + s * (res.points[0] - c0), np.zeros(len(X), bool), camera, point, xy,
-                      frame, rod_obs, loss, f_scale, reject_k)
+        X, _ = triangulate(cams, camera, point, xy, len(X))
+        res = _adjust(cams, X, np.zeros(len(X), bool), camera, point, xy, frame, rod_obs, loss,
+                      f_scale, reject_k)
         n_ball = len(camera)
         rod_part = _slice(res, slice(n_ball, None))
         local = np.array([[0.0, 0, 0], [rod_length, 0, 0]])

@@ -283,7 +283,8 @@ def _check_not_planar(a, b, threshold, what, *, max_fraction: float = 0.8):
 
     (Planar points do not determine the essential matrix uniquely; Hartley & Zisserman
     §11.9 on degenerate configurations.)"""
-    H, mask = cv2.findHomography(a, b, cv2.RANSAC, 3.0 * threshold)
+    step = max(1, len(a) // 500)
+    H, mask = cv2.findHomography(a[::step], b[::step], cv2.RANSAC, 3.0 * threshold)
     if H is not None and mask is not None and mask.mean() > max_fraction:
         raise CalibrationError(f"{what} stayed in one plane; wave it through the whole volume, "
                                "also up and down, not only at one height")
