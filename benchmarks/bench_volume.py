@@ -8,7 +8,11 @@ The issue's rig: 8 cameras around a 4 m volume (:func:`core.synth.volume.volume_
   with two markers 0.5 m apart for the scale (:func:`core.calibration.ball.calibrate_ball`,
   from no initial estimate);
 - ``stick``: the default wand (markers at 0, 0.2, 0.5 m), unidentified
-  (:func:`core.calibration.stick.calibrate_stick`).
+  (:func:`core.calibration.stick.calibrate_stick`);
+- ``ball one-sided``: as ``ball`` but a flat marker turning slowly, seen by the cameras
+  within 60° of its normal only, so each camera shares frames with its neighbours alone
+  and the pairwise chain runs around the ring (in the other two cases every camera sees
+  every frame, the tree is a star around the first camera: the chain's best case).
 
 Baseline, on the same observations: the OpenCV pipeline of pairwise stereo calibration,
 chained over the same maximum spanning tree of the camera graph — per edge
@@ -94,8 +98,13 @@ def opencv_chain(cams, camera, point, xy, lengths):
     return [cam.replace(R=R[i], t=t[i]) for i, cam in enumerate(cams)]
 
 
-def _ball_case(rig):
-    ball = observe(rig, ball_wave(FRAMES, seed=21), sigma_px=SIGMA, seed=22)
+def _ball_case(rig, *, one_sided=False):
+    normals = None
+    if one_sided:  # a flat marker turning slowly: each frame seen from one side of the ring
+        a = np.linspace(0, 6 * np.pi, FRAMES)
+        normals = np.column_stack([np.cos(a), np.sin(a), np.zeros(FRAMES)])
+    ball = observe(rig, ball_wave(FRAMES, seed=21), sigma_px=SIGMA, normals=normals,
+                   max_angle_deg=60, seed=22)
     rod = observe(rig, wand_wave(FRAMES // 2, positions=(0.0, ROD), seed=23), sigma_px=SIGMA,
                   seed=24)
     t0 = time.perf_counter()
@@ -147,10 +156,12 @@ def _stick_case(rig):
 def main() -> list[dict]:
     rig = volume_rig(seed=1)
     rows = []
-    for name, case in (("ball", _ball_case), ("stick", _stick_case)):
+    cases = (("ball", _ball_case), ("stick", _stick_case),
+             ("ball one-sided", lambda r: _ball_case(r, one_sided=True)))
+    for name, case in cases:
         cs, base, t_p, t_b = case(rig)
         a, b = accuracy(cs, rig), accuracy(base, rig)
-        stage = f"volume {name}"
+        stage = f"volume {name.split()[0]}"
         rows += [
             dict(stage=stage, figure=f"{name} 8 cams x {FRAMES} frames s (vs OpenCV chain)",
                  value=t_p, baseline=t_b, ratio=t_p / t_b, unit="s"),
