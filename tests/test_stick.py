@@ -157,3 +157,20 @@ def test_bad_input(rig):
     wrong = _wand(rig, 200, positions=(0.0, 0.3, 0.4), seed=15)
     with pytest.raises(CalibrationError, match="saw the wand in 0 frames.*given spacing"):
         calibrate_stick(list(rig), wrong.frame, wrong.camera, wrong.xy)
+
+
+def test_hidden_markers_and_stray_blobs(rig):
+    """10 % of the marker images hidden, 300 stray blobs: images with part of the wand, or a
+    stray blob beside it, are identified by the adjusted rod poses; no blob is mistaken."""
+    w = observe(rig, wand_wave(800, seed=2), sigma_px=SIGMA, occlusion=0.1, seed=3)
+    rng = np.random.default_rng(0)
+    fr, cm = rng.integers(0, 800, 300), rng.integers(0, 8, 300)
+    frame = np.concatenate([w.frame, fr])
+    camera = np.concatenate([w.camera, cm])
+    xy = np.vstack([w.xy, rng.uniform((0, 0), (1280, 1024), (300, 2))])
+    cs, res = calibrate_stick(list(rig), frame, camera, xy)
+    truth = np.concatenate([w.marker, -np.ones(300, int)])
+    used = res.marker >= 0
+    assert np.array_equal(res.marker[used], truth[used])
+    assert used.sum() > 0.99 * len(w)
+    assert accuracy(cs, rig)["one_in"] > 20_000

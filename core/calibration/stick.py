@@ -23,7 +23,11 @@ The known distances give the scale ("inherent scaling"). Steps of :func:`calibra
    principal point, k1, k2 and the tangential terms from nominal values (first a coarse
    pass with the focal length and k1 alone on at most 400 rod poses, then all), and the
    rod poses; outlier rejection;
-5. the quality figures (:mod:`.report`) with the rod's distances re-measured by
+5. blobs of images left out in step 1 (part of the rod hidden, a stray blob beside it)
+   identified by projecting the adjusted rod poses (:func:`identify_by_prediction`), a
+   two-marker rod's ends re-paired with the adjusted cameras, and, if that changed
+   anything, the adjustment repeated;
+6. the quality figures (:mod:`.report`) with the rod's distances re-measured by
    triangulation (length RMS, bias, 1 : N).
 
 The same code serves very large and distant objects (markers on a 10 m rotor seen from
@@ -44,7 +48,7 @@ from .report import quality_metadata, rigid_length_errors, triangulate
 
 __all__ = ["DEFAULT_WAND", "INTRINSIC_FREE", "StickResult", "identify_wand_images",
            "pair_rod_markers", "rod_poses", "axis_rvecs", "calibrate_stick", "image_groups",
-           "rescaled", "rejection_warnings"]
+           "rescaled", "rejection_warnings", "identify_by_prediction"]
 
 DEFAULT_WAND = (0.0, 0.2, 0.5)
 INTRINSIC_FREE = ("focal", "principal_point", "k1", "k2", "tangential")
@@ -243,6 +247,43 @@ def rod_poses(cameras, pose, camera, marker, xy, n_poses: int, positions):
     return axis_rvecs(d), tau, ok
 
 
+def identify_by_prediction(result: BundleResult, pose_frames, positions, frame, camera, xy,
+                           marker, *, gate_px: float = 1.0) -> np.ndarray:
+    """``marker`` with unidentified blobs (−1) identified by the adjusted rod poses.
+
+    Each such blob of a frame with a pose (``pose_frames``, the frames of
+    ``result.poses[0]`` in order) takes the marker whose projection by its camera is
+    nearer than ``gate_px`` while every other marker is farther than ``3 gate_px``; two
+    blobs of one image taking the same marker are both left out.
+    """
+    out = np.array(marker, np.int64, copy=True)
+    frame = np.asarray(frame, np.int64)
+    camera = np.asarray(camera, np.int64)
+    cand = np.flatnonzero((out < 0) & np.isin(frame, pose_frames))
+    if not len(cand):
+        return out
+    rv, tv = result.poses[0]
+    a = np.asarray(positions, float) - positions[0]
+    d = rodrigues_batch(rv)[:, :, 0]
+    pi = np.searchsorted(pose_frames, frame[cand])
+    X = tv[pi][:, None, :] + a[None, :, None] * d[pi][:, None, :]  # (n, M, 3)
+    dist = np.full((len(cand), len(a)), np.inf)
+    for ci, cam in enumerate(result.cameras):
+        m = camera[cand] == ci
+        if np.any(m):
+            uv = cam.project(X[m].reshape(-1, 3)).reshape(-1, len(a), 2)
+            dist[m] = np.linalg.norm(uv - xy[cand[m]][:, None, :], axis=2)
+    dist = np.nan_to_num(dist, nan=np.inf)
+    best = np.argmin(dist, axis=1)
+    ordered = np.sort(dist, axis=1)
+    ok = (ordered[:, 0] < gate_px) & ((ordered[:, 1] if len(a) > 1 else np.inf) > 3 * gate_px)
+    key = (frame[cand] * (int(camera.max()) + 1) + camera[cand]) * len(a) + best
+    _, inv, cnt = np.unique(key[ok], return_inverse=True, return_counts=True)
+    good = np.flatnonzero(ok)[cnt[inv] == 1]
+    out[cand[good]] = best[good]
+    return out
+
+
 def rejection_warnings(result: BundleResult, cameras, *, max_fraction: float = 0.1) -> list:
     """Warnings for cameras that lost more than ``max_fraction`` of their observations to
     the outlier rejection (a camera noisier than the others, moved, or out of focus)."""
@@ -374,22 +415,27 @@ def calibrate_stick(cameras, frame, camera, xy, *, positions=DEFAULT_WAND,
         stages.insert(0, dict(reject_k=None, max_nfev=30, poses=400,
                               free={n: tuple(g for g in gs if g in coarse)
                                     for n, gs in free.items()}))
-    for _ in range(2 if M == 2 else 1):
+    for round_ in range(2):
         use = marker >= 0
         frames, pose = np.unique(frame[use], return_inverse=True)
         cams = rescaled(cams, _scale_to_length(cams, pose, camera[use], marker[use], xy[use],
                                                len(frames), pos))
-        for st in stages:
+        for st in stages if round_ == 0 else stages[-1:]:
             sub = pose % max(1, len(frames) // st.get("poses", len(frames))) == 0
             res, kept = _adjust(cams, st.get("free", free), pose[sub], camera[use][sub],
                                 marker[use][sub], xy[use][sub], len(frames), pos, loss,
                                 f_scale, st["reject_k"], st.get("max_nfev"))
             cams = res.cameras
-        if M == 2:  # re-pair the ends with the adjusted cameras (a tighter gate)
-            new = pair_rod_markers(cams, frame, camera, xy, gate_px=2.0)
-            if np.array_equal(new, marker):
-                break
-            marker = new
+        if round_ == 1:
+            break
+        # with the adjusted cameras: re-pair a two-marker rod's ends (a tighter gate) and
+        # identify the blobs of images left out (part of the rod hidden, stray blobs) by
+        # projecting the adjusted rod poses; adjust again if anything changed
+        new = pair_rod_markers(cams, frame, camera, xy, gate_px=2.0) if M == 2 else marker
+        new = identify_by_prediction(res, frames[kept], pos, frame, camera, xy, new)
+        if np.array_equal(new, marker):
+            break
+        marker = new
     frames = frames[kept]
     local = np.column_stack([pos - pos[0], np.zeros((M, 2))])
     err, center = rigid_length_errors(res.cameras, res, local, np.asarray(res.frame, np.int64),
