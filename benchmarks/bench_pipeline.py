@@ -6,9 +6,11 @@ contour). Every figure is the median over ``REPEAT`` interleaved rounds (one cal
 stage per round, so a load change on the shared machine affects all alike) in
 microseconds, with its ratio to the baseline's time in the same run.
 
-Stages are cumulative where they build on each other (``extract + pixels`` includes the
+Stages are cumulative where they build on each other (``extract + windows`` includes the
 extraction) so the differences show what each step adds; ``... alone`` rows time one step
-on inputs prepared beforehand (for the estimators: a context whose pixels are cached).
+on inputs prepared beforehand (for the estimators: a context whose segments, windows and
+pixels are built already). ``detect_markers`` runs with its defaults (threshold half the
+maximum), as the issue states the requirement.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import cv2
 import numpy as np
 from bench_detect import make_frames, opencv_baseline, time_ms
 
-from core.blobs import component_boxes, extract_blobs
+from core.blobs import component_boxes, extract_blobs, row_pair_max
 from core.centres import BlobContext, _resolve, detect_markers
 from core.image import as_grey
 
@@ -28,49 +30,46 @@ METHODS = ("centroid", "weighted", "interpolated")
 
 
 def _levels(data):
-    """The default threshold and selection level of :func:`detect_markers`."""
-    hi = float(np.maximum.reduce(data.ravel()))
+    """The default threshold and selection level of :func:`detect_markers` (as there: the
+    maximum from the row-pair maxima, a sparse sample's minimum)."""
+    pairs = row_pair_max(data)
+    hi = float(np.maximum.reduce(pairs.ravel()))
     lo = float(np.minimum.reduce(data[::4], axis=0)[::4].min())
     threshold = 0.5 * hi
-    return threshold, lo + 0.25 * (threshold - lo)
+    return pairs, threshold, lo + 0.25 * (threshold - lo)
 
 
 def stages(frame) -> dict:
     """Name → zero-argument callable of each stage on ``frame``."""
-    threshold, level = _levels(frame)
+    pairs, threshold, level = _levels(frame)
     grey = as_grey(frame)
 
-    def contours():  # the pixel-rate stages of extract_blobs (row pairs, as there)
-        pairs = cv2.max(frame[0::2], frame[1::2])
+    def contours():  # the pixel-rate stages of extract_blobs, on the row pairs as there
         return component_boxes(cv2.threshold(pairs, level, 1, cv2.THRESH_BINARY)[1])
 
     def extract():
-        return extract_blobs(frame, threshold=threshold, level=level)
+        return extract_blobs(frame, threshold=threshold, level=level, row_pairs=pairs)
 
-    def context(method):
+    def prepared(method):  # a context with the forms the estimator reads built already
         binary = method == "centroid"
         blobs = extract_blobs(frame, threshold=threshold, level=threshold if binary else level,
                               mode="above" if binary else "neighbours")
-        return BlobContext(grey, blobs, threshold, level)
-
-    def prepared(method):  # the form the estimator reads, built beforehand
-        ctx = context(method)
-        _ = ctx.segments if method == "centroid" else ctx.pixels()
+        ctx = BlobContext(grey, blobs, threshold, level)
+        _ = (ctx.segments, ctx.windows(), ctx.pixels())
         return ctx
 
     out = {
         "opencv baseline": lambda: opencv_baseline(frame),
         "as_grey + default levels": lambda: (as_grey(frame), _levels(frame)),
-        "row pairs + threshold + findContours + boxes": contours,
+        "threshold + findContours + boxes (row pairs)": contours,
         "extract (one pass)": extract,
-        "extract + pixels (CSR)": lambda: extract().pixels,
-        "extract + windows": lambda: extract().windows,
+        "extract + windows (masks, background)": lambda: extract().windows,
+        "extract + windows + pixels (CSR)": lambda: (lambda b: (b.windows, b.pixels))(extract()),
         "extract + segments": lambda: extract().segments,
         "extract + areas + border": lambda: (lambda b: (b.areas(), b.touches_border()))(extract()),
     }
     for m in METHODS:
-        ctx = prepared(m)
-        estimate = _resolve(m)
+        estimate, ctx = _resolve(m), prepared(m)
         out[f"{m} estimator alone"] = lambda e=estimate, c=ctx: e(c)
     for m in METHODS:
         out[f"detect_markers {m}"] = lambda m=m: detect_markers(frame, method=m)

@@ -8,13 +8,16 @@
   ``(K, S, S)`` stack, on which grey estimators run with a handful of array operations.
 
 Each form is built on first use from whichever exists. The fast path reads the image only
-in OpenCV (threshold and contour tracing, the pixel-rate stages the camera hardware does
-at video rate) and then gathers one ``S × S`` square per component in a single indexing
-operation; everything after that works on the small stack of squares, and only on what
-the estimator asks for (binary estimators never compute the grey selection or the
-background). Components whose squares would reach another component, or that hold several
-comparator blobs (touching markers), are rare and take the general path of
-:mod:`core.segments` and :mod:`core.selection`, which gives the same result.
+in OpenCV (the pixel-rate stages the camera hardware does at video rate): the maximum of
+each pair of rows, its threshold at the selection level, and contour tracing on that half
+image for the components' boxes. Then one indexing operation gathers an ``S × S`` square
+around every component into a stack with empty separator rows and columns, and all the
+rest is array operations on that small stack, done only for what is asked for (binary
+estimators never compute the grey selection or the background). One labelling of the
+stack checks that each square holds one component with one comparator blob. Frames where
+that fails (touching markers), where components' neighbourhoods meet or blobs are large
+take the general path of :mod:`core.segments` and :mod:`core.selection`, which gives the
+same result (the tests compare the two).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ MAX_WINDOW = 40
 #: Empty rows and columns after each window (see :class:`BlobWindows`).
 MARGIN = 2
 
-#: Above this many components the isolation test sweeps along x instead of comparing all pairs.
+#: Above this many boxes out of raster order the isolation test sweeps along x.
 _PAIRWISE_LIMIT = 256
 
 
@@ -92,29 +95,19 @@ class _Stack:
     separator rows ``[k, S:]`` and columns ``[:, S:]``. So on the flat stack a cell's
     row neighbours up to ``± M`` and its column neighbours up to ``± M (S + M)`` never
     belong to another window, and the stack reshaped to ``(K (S + M), S + M)`` is an image
-    in which windows never touch.
-    ``index`` holds each cell's flat image index. The masks, background and plateau are
-    computed on first use.
+    in which windows never touch. ``index`` holds each cell's flat image index. The
+    masks, background and plateau are computed on first use.
     """
 
     def __init__(self, values, index, comp, edge, width, threshold, level, mode, background):
-        self.values = values
-        self.index = index
-        self.comp = comp
+        self.values, self.index, self.comp = values, index, comp
         self.edge = edge  # (K,) the component's box reaches the image edge
-        self.width = width
-        self.threshold = threshold
-        self.level = level
-        self.mode = mode
+        self.width, self.threshold, self.level, self.mode = width, threshold, level, mode
         self.given_background = background
         self._cache = {}
 
     def __len__(self) -> int:
         return len(self.values)
-
-    @property
-    def size(self) -> int:
-        return self.values.shape[2] - MARGIN
 
     def _get(self, name, make):
         if name not in self._cache:
