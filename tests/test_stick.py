@@ -174,3 +174,18 @@ def test_hidden_markers_and_stray_blobs(rig):
     assert np.array_equal(res.marker[used], truth[used])
     assert used.sum() > 0.99 * len(w)
     assert accuracy(cs, rig)["one_in"] > 20_000
+
+
+@pytest.mark.slow
+def test_rotor_without_intrinsics():
+    rig = rotor_rig(seed=1)
+    obs = observe(rig, rotor_recording(2000, seed=2), sigma_px=SIGMA, seed=3)
+    nominal = [c.replace(K=[[1.03 * c.K[0, 0], 0, 639.5], [0, 1.03 * c.K[0, 0], 511.5],
+                            [0, 0, 1]], dist=np.zeros(5)) for c in rig]
+    cs, _ = calibrate_stick(nominal, obs.frame, obs.camera, obs.xy, positions=ROTOR_WAND,
+                            intrinsics=False)
+    df = [abs(c.K[0, 0] / t.K[0, 0] - 1) for c, t in zip(cs, rig, strict=True)]
+    acc = accuracy(cs, rig, recording=rotor_recording(300, positions=(-5.0, 5.0), seed=4),
+                   length=10.0)
+    print("rotor without intrinsics: max focal error", max(df), acc)
+    assert max(df) < 1e-3 and acc["one_in"] > 10_000
