@@ -1,0 +1,78 @@
+"""`primas reconstruct`: simulated 2-D centres of the walking figure in, labelled 3-D out."""
+
+import numpy as np
+import pytest
+
+from core.cli import main
+from core.figure import load_figure, walk
+from core.formats.calibration_toml import save_calibration
+from core.formats.markers3d import read_markers
+from core.formats.observations_csv import write_observations
+from core.markerset import load_markerset, markers_world
+from core.synth.rigs import observe, ring_rig
+from core.take import up_axis_rotation
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("reconstruct")
+    figure, markerset = load_figure(), load_markerset()
+    motion = walk(figure, frames=80, rate=100.0, seed=3)
+    truth = markers_world(markerset, figure, motion.transforms)
+    rig = ring_rig(6, radius=5.0, seed=1)
+    sim = observe(rig, truth, sigma_px=0.05, occlusion=0.03, seed=2)
+    write_observations(tmp / "obs.csv", sim.to_observations(identified=False))
+    save_calibration(tmp / "cal.toml", rig)
+    return tmp, truth, list(markerset.names)
+
+
+@pytest.mark.parametrize("ext", ["c3d", "trc", "csv"])
+def test_labelled_take_matches_the_truth(recording, ext, capsys):
+    tmp, truth, names = recording
+    out = tmp / f"take.{ext}"
+    code = main(["reconstruct", str(tmp / "obs.csv"), "--calibration", str(tmp / "cal.toml"),
+                 "--markerset", "builtin", "--out", str(out)])
+    assert code == 0
+    assert "frames/s" in capsys.readouterr().err
+    take = read_markers(out, rate=100.0) if ext == "csv" else read_markers(out)
+    assert take.n_frames == truth.shape[0]  # the recording's frames, rows in order
+    labelled = [lab for lab in take.labels if lab in names]
+    assert len(labelled) >= 0.95 * len(names)
+    errors, present, total = [], 0, 0
+    for lab in labelled:
+        k = take.labels.index(lab)
+        xyz = take.xyz[:, k] @ up_axis_rotation(take.metadata).T  # TRC files are Y-up
+        ok = np.all(np.isfinite(xyz), axis=1)
+        present += ok.sum()
+        total += len(ok)
+        errors.append(xyz[ok] - truth[ok, names.index(lab)])
+    err = np.linalg.norm(np.vstack(errors), axis=1)
+    assert present / total > 0.97
+    assert np.sqrt(np.mean(err**2)) < 1.0e-3  # metres
+    assert np.max(err) < 5e-3  # no mislabelled sample
+
+
+def test_unlabelled_tracks_without_a_marker_set(recording):
+    tmp, truth, _ = recording
+    out = tmp / "tracks.csv"
+    assert main(["reconstruct", str(tmp / "obs.csv"), "--calibration", str(tmp / "cal.toml"),
+                 "--matcher", "rays", "--out", str(out)]) == 0
+    take = read_markers(out, rate=100.0)
+    assert all(lab.startswith("track_") for lab in take.labels)
+    assert take.n_markers >= truth.shape[1]
+
+
+def test_mismatched_cameras_and_bad_extension(recording, tmp_path, capsys):
+    tmp, _, _ = recording
+    from core.camera import CameraSet
+    from core.formats.calibration_toml import load_calibration
+
+    cams = load_calibration(tmp / "cal.toml")
+    renamed = CameraSet([c.replace(name=f"other{i}") for i, c in enumerate(cams)])
+    save_calibration(tmp_path / "other.toml", renamed)
+    assert main(["reconstruct", str(tmp / "obs.csv"), "--calibration",
+                 str(tmp_path / "other.toml"), "--out", str(tmp_path / "x.c3d")]) == 2
+    assert "does not calibrate" in capsys.readouterr().err
+    assert main(["reconstruct", str(tmp / "obs.csv"), "--calibration", str(tmp / "cal.toml"),
+                 "--out", str(tmp_path / "x.bvh")]) == 2
+    assert ".c3d" in capsys.readouterr().err
