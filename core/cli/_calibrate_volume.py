@@ -60,14 +60,15 @@ def _cameras_for(args, obs, what):
     """(observations in the --intrinsics order, cameras), every camera seeing something."""
     from .calibrate import intrinsics_for
 
-    cal = load_calibration(args.intrinsics)
-    silent = [n for n in cal.names if n not in obs.camera_names]
+    obs2, cams = intrinsics_for(args, obs)  # names of the observations must be known
+    have = [c.name for c in cams]
+    silent = [c.name for c in load_calibration(args.intrinsics) if c.name not in have]
     if silent:
         raise CalibrationError(
             f"camera {silent[0]} never saw {what} (no rows in the observations)"
             + (f"; nor did {', '.join(silent[1:])}" if len(silent) > 1 else "")
             + f"; wave {what} in front of {silent[0]}, or remove it from {args.intrinsics}")
-    return intrinsics_for(args, obs)
+    return obs2, cams
 
 
 def _with_initial(args, cams):
@@ -103,6 +104,7 @@ def calibrate_ball_cmd(args, obs):
     cs, res = calibrate_ball(cams, obs.frame, obs.camera, obs.xy, initial=initial, rod=rod,
                              rod_length=args.rod_length, loss=args.loss, f_scale=args.f_scale,
                              reject_k=args.reject_k or None, min_frames=args.min_frames)
+    print(f"world: {cs.metadata['reference']}; scale: {cs.metadata['scale']}")
     return cs, res.bundle.rejected
 
 
@@ -145,6 +147,7 @@ def calibrate_stick_cmd(args, obs):
                               reject_k=args.reject_k or None, min_frames=args.min_frames)
     for note in res.notes:
         print(f"note: {note}")
+    print(f"world: {cs.metadata['reference']}")
     return cs, res.bundle.rejected
 
 
