@@ -189,3 +189,11 @@ def test_rotor_without_intrinsics():
                    length=10.0)
     print("rotor without intrinsics: max focal error", max(df), acc)
     assert max(df) < 1e-3 and acc["one_in"] > 10_000
+
+
+def test_a_wand_kept_in_one_plane(rig):
+    W = wand_wave(300, seed=17)
+    W[..., 2] = 1.0  # every marker at one height: the wand never tilts or rises
+    obs = observe(rig, W, sigma_px=SIGMA, seed=18)
+    with pytest.raises(CalibrationError, match="stayed in one plane"):
+        calibrate_stick(list(rig), obs.frame, obs.camera, obs.xy)
