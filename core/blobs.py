@@ -39,7 +39,7 @@ MAX_WINDOW = 40
 #: Empty rows and columns after each window (see :class:`BlobWindows`).
 MARGIN = 2
 
-#: Above this many boxes out of raster order the isolation test sweeps along x.
+#: Above this many boxes the isolation test sweeps instead of comparing all pairs.
 _PAIRWISE_LIMIT = 256
 
 
@@ -386,9 +386,9 @@ def _isolated(boxes) -> bool:
     k = len(boxes)
     if k < 2:
         return True
-    if np.all(boxes[1:, 1] >= boxes[:-1, 1]):  # in raster order, as component_boxes gives
-        return _isolated_sorted(boxes, np.arange(k), axis=1)
     if k > _PAIRWISE_LIMIT:
+        if np.all(boxes[1:, 1] >= boxes[:-1, 1]):  # raster order, as component_boxes gives
+            return _isolated_sorted(boxes, np.arange(k), axis=1)
         return _isolated_sorted(boxes, np.argsort(boxes[:, 0], kind="stable"), axis=0)
     hit = (boxes[:, None, 0] <= boxes[None, :, 2]) & (boxes[None, :, 0] <= boxes[:, None, 2])
     hit &= boxes[:, None, 1] <= boxes[None, :, 3]
@@ -474,10 +474,10 @@ def extract_blobs(
     boxes = component_boxes(low)
     if len(boxes) == 0:
         return general
-    if pooled:
+    if pooled:  # row pairs to rows
         boxes[:, 1] *= 2
         boxes[:, 3] = 2 * boxes[:, 3] + 1
-    grown = np.empty_like(boxes)
+    grown = np.empty_like(boxes)  # by a pixel (the 3 × 3 neighbourhood), in the image
     grown[:, :2] = np.maximum(boxes[:, :2] - 1, 0)
     grown[:, 2] = np.minimum(boxes[:, 2] + 1, w - 1)
     grown[:, 3] = np.minimum(boxes[:, 3] + 1, h - 1)
