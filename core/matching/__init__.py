@@ -228,23 +228,27 @@ def _greedy(rows, rms, n_points, min_rays):
         n = free.sum(axis=1)
         keep = n >= 2
         sub, n, r = sub[keep], n[keep], rms[rest][keep]
-        heap = [(-int(k), float(e), i) for i, (k, e) in enumerate(zip(n, r, strict=True))]
+        heap = [(-k, e, i) for i, (k, e) in enumerate(zip(n.tolist(), r.tolist(), strict=True))]
         heapq.heapify(heap)
         lists = sub.tolist()
-        pairs = []
+        pairs, won = [], []
+        held = set()  # points taken in this loop (plain Python: faster than numpy scalars)
         while heap:
             neg_k, e, i = heapq.heappop(heap)
-            pts = [p for p in lists[i] if p >= 0 and not taken[p]]
+            pts = [p for p in lists[i] if p >= 0 and p not in held]
             if len(pts) < -neg_k:
                 if len(pts) >= 2:
-                    lists[i] = [p if p >= 0 and not taken[p] else -1 for p in lists[i]]
+                    lists[i] = [p if p >= 0 and p not in held else -1 for p in lists[i]]
                     heapq.heappush(heap, (-len(pts), e, i))
                 continue
             if len(pts) >= max(min_rays, 3):
-                taken[pts] = True
-                accepted.append(np.array(lists[i])[None])
+                held.update(pts)
+                won.append(lists[i])
             elif len(pts) == 2 and min_rays <= 2:
                 pairs.append(lists[i])
+        if won:
+            accepted.append(np.array(won, dtype=np.int64))
+            taken[list(held)] = True
         two = np.array(pairs, dtype=np.int64).reshape(-1, C)
         if len(two):
             free = (two >= 0) & ~taken[np.where(two >= 0, two, 0)]
