@@ -13,7 +13,7 @@ candidate pair, confirmation by reprojection (``cv2.projectPoints`` with the dis
 within 2 px in at least 3 cameras, then greedy by support so each 2-D point is used once.
 
 Figures: frame sets per second at 6 cameras × 40 markers for every matcher (minimum time over
-interleaved rounds per frame, the least disturbed), the cost per frame set from 10 to 300 markers with the growth exponent
+interleaved rounds per frame, the least disturbed), the cost per frame set of every matcher from 10 to 300 markers with the growth exponent
 fitted on it (log–log least squares; ``n log n`` fits ≈ 1.1–1.2 over this range), and the
 ghosts / recall of each method on the timed frames.
 
@@ -182,25 +182,29 @@ def main(quick: bool = False) -> list[dict]:
     rows.append(dict(stage="matching", figure="plane 6x40 vs 1000 frame-sets/s goal",
                      value=1.0 / t["plane"], baseline=1000.0, ratio=1.0 / t["plane"] / 1000.0,
                      unit="1/s (goal)"))
-    # scaling table
+    # scaling table: every matcher beside the baseline
     sizes = SIZES[:4] if quick else SIZES
-    scale = {"plane": [], "baseline": []}
+    names = list(matcher_names())
+    scale = {k: [] for k in ["baseline"] + names}
     for n in sizes:
         sc = marker_scene(max(8, 600 // n) if not quick else 3, n, seed=200 + n)
         prep = prepare_cameras(sc.rig)
         bl = Baseline(sc.rig)
-        fs = {"baseline": bl, "plane": lambda pts, p=prep: reconstruct_frame(p, pts)}
+        fs = {"baseline": bl}
+        for m in names:
+            fs[m] = lambda pts, p=prep, m=m: reconstruct_frame(p, pts, matcher=m)
         for fn in fs.values():
             fn(sc.points[0])
-        tt = time_per_frame(fs, sc.points, 3 if quick else 7)
+        tt = time_per_frame(fs, sc.points, 3 if quick else 5)
         for k in scale:
             scale[k].append(tt[k])
-        q = quality(sc, [reconstruct_frame(prep, p).xyz for p in sc.points])
         qb = quality(sc, [bl(p) for p in sc.points])
-        rows.append(dict(stage="matching", figure=f"plane ms/frame-set, {n} markers",
-                         value=1e3 * tt["plane"], baseline=1e3 * tt["baseline"],
-                         ratio=tt["plane"] / tt["baseline"],
-                         unit=f"ms (baseline: cv2); ghosts {q[0]}/{q[1]} vs {qb[0]}/{qb[1]}"))
+        for m in names:
+            q = quality(sc, [fs[m](p).xyz for p in sc.points])
+            rows.append(dict(stage="matching", figure=f"{m} ms/frame-set, {n} markers",
+                             value=1e3 * tt[m], baseline=1e3 * tt["baseline"],
+                             ratio=tt[m] / tt["baseline"],
+                             unit=f"ms (baseline: cv2); ghosts {q[0]}/{q[1]} vs {qb[0]}/{qb[1]}"))
     sizes = np.array(sizes)
     for lo in (sizes[0], 40):
         sel = sizes >= lo
