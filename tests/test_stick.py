@@ -105,7 +105,7 @@ def test_two_marker_rod(rig):
 
 
 def test_without_intrinsics_from_a_nominal_focal_length(rig):
-    obs = _wand(rig, 700, seed=9)
+    obs = _wand(rig, 500, seed=9)
     nominal = [c.replace(K=[[950.0, 0, 639.5], [0, 950.0, 511.5], [0, 0, 1]], dist=np.zeros(5))
                for c in rig]
     cs, res = calibrate_stick(nominal, obs.frame, obs.camera, obs.xy, intrinsics=False)
