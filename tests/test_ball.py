@@ -1,6 +1,7 @@
 """Single-marker (ball) calibration on the simulated 8-camera volume: accuracy against the
 truth, the rod's scale, a given initial estimate, and the errors for bad recordings."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -135,3 +136,15 @@ def test_a_camera_without_observations_is_named_also_with_an_initial_estimate(ri
     ball = ball.subset(ball.camera != 6)
     with pytest.raises(CalibrationError, match="camera cam6 never saw the marker"):
         calibrate_ball(list(rig), ball.frame, ball.camera, ball.xy, initial=True)
+
+
+def test_a_camera_moved_since_the_initial_calibration(rig):
+    """The paper's use: recalibrate after repositioning some cameras, from the old file."""
+    ball, rod = _recordings(rig, 400, seed=27)
+    moved = [c.replace(R=cv2.Rodrigues(np.array([0.0, 0.05, 0.02]))[0] @ c.R,
+                       t=c.t + (0.2, -0.1, 0.1)) if c.name == "cam5" else c for c in rig]
+    cs, res = calibrate_ball(moved, ball.frame, ball.camera, ball.xy, initial=True, rod=rod,
+                             rod_length=ROD)
+    assert any(w.startswith("camera cam5 was") for w in cs.metadata["warnings"])
+    assert np.linalg.norm(cs["cam5"].center - rig["cam5"].center) < 1e-3
+    assert accuracy(cs, rig)["one_in"] > 20_000

@@ -7,9 +7,10 @@ cameras follow from the single-marker correspondences alone. Steps of
 
 1. one blob per image: images (camera, frame) with more than one blob (reflections, a
    second marker) are dropped and counted;
-2. the initial estimate: given (``initial``), or :func:`.initial.initial_extrinsics`
-   (pairwise essential matrices chained over the camera graph; world = the first camera's
-   frame, arbitrary scale);
+2. the initial estimate: given (``initial``; cameras that no longer fit it — moved since —
+   are re-estimated from the others, :func:`repose_moved_cameras`), or
+   :func:`.initial.initial_extrinsics` (pairwise essential matrices chained over the camera
+   graph; world = the first camera's frame, arbitrary scale);
 3. a bundle adjustment of all cameras' external parameters but the first's (the gauge)
    and the marker positions (free 3-D points), the best-observed point held to fix the
    scale; outlier rejection (with a rod, which follows, on at most 1000 of the points:
@@ -36,7 +37,7 @@ from .initial import InitialResult, check_spread, check_views, initial_extrinsic
 from .report import quality_metadata, rigid_length_errors, triangulate
 from .stick import image_groups, pair_rod_markers, rejection_warnings, rescaled, rod_poses
 
-__all__ = ["BallResult", "single_blob", "calibrate_ball"]
+__all__ = ["BallResult", "single_blob", "calibrate_ball", "repose_moved_cameras"]
 
 
 @dataclass
@@ -119,9 +120,10 @@ def calibrate_ball(cameras, frame, camera, xy, *, initial: bool = False, rod=Non
     frame, camera, xy = frame[one], camera[one], xy[one]
     frames, point = np.unique(frame, return_inverse=True)
     init = None
+    notes = []
     if initial:
         check_views(cameras, camera, frame, xy, min_frames=min_frames, what="the marker")
-        cams = cameras
+        cams, notes = repose_moved_cameras(cameras, camera, point, xy, len(frames))
     else:
         init = initial_extrinsics(cameras, camera, point, xy, frame=frame,
                                   min_frames=min_frames, what="the marker")
@@ -133,7 +135,6 @@ def calibrate_ball(cameras, frame, camera, xy, *, initial: bool = False, rod=Non
     new_pt = np.cumsum(keep_pt) - 1
     camera, point, xy, frame = camera[seen], new_pt[point[seen]], xy[seen], frame[seen]
     frames, X = frames[keep_pt], X[keep_pt]
-    notes = []
     # with a rod this adjustment only prepares the rod's pairing: a subset of points will do
     step = int(np.ceil(len(X) / 1000)) if rod is not None else 1
     sub = point % step == 0
@@ -193,6 +194,48 @@ def calibrate_ball(cameras, frame, camera, xy, *, initial: bool = False, rod=Non
               ball_frames=len(frames), multi_blob_images=n_multi)
     return CameraSet(tuple(res.cameras), md), BallResult(res, init, points, frames,
                                                         len(camera), n_multi, notes)
+
+
+def repose_moved_cameras(cameras, camera, point, xy, n_points: int, *, max_px: float = 3.0):
+    """Re-estimate cameras of an initial estimate that no longer fit (moved since).
+
+    Repeatedly: each camera's observations are compared with the points triangulated by
+    all the other cameras; the camera with the largest median reprojection error, if
+    above ``max_px``, gets a new pose from those points (``cv2.solvePnPRansac``). Returns
+    the cameras and a note per re-estimated camera.
+    """
+    import cv2
+
+    cams = list(cameras)
+    notes = []
+    for _ in range(len(cams)):
+        errs, points = [], []
+        for ci, cam in enumerate(cams):
+            other = camera != ci
+            others = [c for i, c in enumerate(cams) if i != ci]
+            idx = np.where(camera[other] > ci, camera[other] - 1, camera[other])
+            X, n = triangulate(others, idx, point[other], xy[other], n_points)
+            mine = np.flatnonzero((camera == ci) & (n[point] >= 2))
+            d = np.linalg.norm(cam.project(X[point[mine]]) - xy[mine], axis=1) if len(
+                mine) else np.zeros(0)
+            errs.append(float(np.nanmedian(d)) if len(d) else 0.0)
+            points.append((X[point[mine]], xy[mine]))
+        worst = int(np.argmax(errs))
+        if errs[worst] <= max_px:
+            break
+        X, uv = points[worst]
+        cam = cams[worst]
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(X, uv, cam.K, cam.dist,
+                                                 reprojectionError=2.0, iterationsCount=500)
+        if not ok or inl is None or len(inl) < 6:
+            raise CalibrationError(
+                f"camera {cam.name} does not fit the initial calibration (median "
+                f"{errs[worst]:.1f} px off) and could not be re-estimated; calibrate without "
+                "--initial")
+        cams[worst] = cam.replace(R=cv2.Rodrigues(rvec)[0], t=tvec.ravel())
+        notes.append(f"camera {cam.name} was {errs[worst]:.1f} px (median) off its initial "
+                     "estimate, as if moved since: its pose was re-estimated from the others")
+    return cams, notes
 
 
 def _slice(res: BundleResult, sl) -> BundleResult:
