@@ -38,7 +38,8 @@ def test_replay_round_trip_and_errors(tmp_path):
     pts = [np.array([[1.0, 2.0], [3.5, 4.25]]), np.zeros((0, 2)), np.array([[7.0, 8.0]])]
     path = write_replay(tmp_path / "c.csv", [5, 6, 7], pts)
     frames, got = read_replay(path)
-    assert frames.tolist() == [5, 6, 7] and [len(g) for g in got] == [2, 0, 1]
+    # frames run from 0 so that every camera's replay is aligned on frame numbers
+    assert frames.tolist() == list(range(8)) and [len(g) for g in got] == [0] * 5 + [2, 0, 1]
     np.testing.assert_allclose(np.vstack(got), np.vstack(pts))
     bad = tmp_path / "bad.csv"
     bad.write_text("frame,x,y\n0,1,nan\n")

@@ -3,7 +3,7 @@
 Reads frames from SRC (a device index, a video file, a folder of images, an rtsp:// or
 http:// URL, or ``replay:FILE.csv``), reduces each to marker centres and sends one packet
 per frame to the host (see :mod:`core.live.node`). SIGINT/SIGTERM stop it cleanly; the last
-line is ``sent=N skipped=N dropped=N errors=N markers=N synced=0|1``.
+line is ``sent=N skipped=N dropped=N errors=N markers=N synced=0|1 seconds=S cpu=S``.
 """
 
 from __future__ import annotations
@@ -36,6 +36,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--simulate-loss", type=float, default=0.0, metavar="P",
                         help="drop this fraction of packets on purpose (testing)")
     parser.add_argument("--seed", type=int, default=None, help="seed of the simulated loss")
+    parser.add_argument("--join-timeout", type=float, default=10.0, metavar="S",
+                        help="wait up to S seconds for the host's answer, then run on the "
+                             "node's own clock")
     parser.add_argument("--no-skip", action="store_true",
                         help="send every frame of a file even when behind schedule")
     parser.add_argument("--quiet", action="store_true", help="no status line every second")
@@ -61,6 +64,7 @@ def run(args) -> int:
     stats = run_node(args.source, args.camera, address, fps=args.fps, frames=args.frames,
                      duration=args.duration, loss=args.simulate_loss, seed=args.seed,
                      stop=stop, detect=detect, log=log,
-                     skip_late=not args.no_skip)
+                     skip_late=not args.no_skip,
+                     join_tries=max(1, int(round(args.join_timeout / 0.2))))
     print(stats.line(), flush=True)
     return 0

@@ -13,7 +13,8 @@ Sources (:func:`open_source`)
 Indexed sources are paced: frame ``k`` (the ``k``-th of the source) is sent at
 ``epoch + k / fps`` on the host clock, so nodes started at different times, or restarted,
 send the same frame numbers at the same moments (a restarted node resumes at the current
-frame, not at 0). A node falling behind by more than a frame skips ahead.
+frame, not at 0). A node falling behind by more than ``max_behind`` frames (default 5)
+skips ahead; less behind, it sends the late frames at once.
 
 Each image goes through :func:`core.centres.detect_markers`; the packet
 (:func:`core.packing.pack_markers`, with quality bytes) is stamped with the host-clock
@@ -56,8 +57,11 @@ _IMAGE_SUFFIXES = {".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp", ".pgm", ".p
 
 
 def read_replay(path):
-    """Frame numbers ``(F,)`` (consecutive, from the file's first to last) and the
-    ``(N_f, 2)`` centres of each, from a ``frame,x,y`` CSV."""
+    """Frame numbers ``(F,)`` and the ``(N_f, 2)`` centres of each, from a ``frame,x,y`` CSV.
+
+    The frames run from 0 to the last frame in the file: a frame without rows is a frame
+    without markers, so replays of different cameras stay aligned on frame numbers.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"replay file {path} does not exist; write one with "
@@ -81,7 +85,7 @@ def read_replay(path):
     frame = table[:, 0].astype(np.int64)
     order = np.argsort(frame, kind="stable")
     frame, xy = frame[order], table[order, 1:]
-    first, last = int(frame[0]), int(frame[-1])
+    first, last = 0, int(frame[-1])
     bounds = np.searchsorted(frame, np.arange(first, last + 2))
     return np.arange(first, last + 1), [xy[bounds[i]:bounds[i + 1]]
                                         for i in range(last - first + 1)]
@@ -121,7 +125,10 @@ class VideoSource:
         self._next = 0
 
     def get(self, k: int):
-        if k != self._next:
+        if self._next < k <= self._next + 8:
+            for _ in range(k - self._next):  # a short skip: read on, seeking costs more
+                self.capture.grab()
+        elif k != self._next:
             self.capture.set(self._cv2.CAP_PROP_POS_FRAMES, k)
         ok, image = self.capture.read()
         self._next = k + 1
@@ -208,10 +215,15 @@ class NodeStats:
     markers: int = 0
     busy_s: float = 0.0
     synced: bool = False
+    seconds: float = 0.0
+    cpu_s: float = 0.0
 
     def line(self) -> str:
+        """``sent=N skipped=N dropped=N errors=N markers=N synced=0|1 seconds=S cpu=S``:
+        ``seconds`` and ``cpu`` (process time) cover the streaming loop only."""
         return (f"sent={self.sent} skipped={self.skipped} dropped={self.dropped} "
-                f"errors={self.errors} markers={self.markers} synced={int(self.synced)}")
+                f"errors={self.errors} markers={self.markers} synced={int(self.synced)} "
+                f"seconds={self.seconds:.3f} cpu={self.cpu_s:.3f}")
 
 
 def join(sock, address, camera: int, session: int, *, tries: int = 10, wait: float = 0.2,
@@ -275,7 +287,8 @@ def _markers(image, detect):
 def run_node(source, camera: int, address, *, fps: float | None = None,
              frames: int | None = None, duration: float | None = None, loss: float = 0.0,
              seed: int | None = None, stop=None, detect=None, log=None,
-             join_tries: int = 10, skip_late: bool = True) -> NodeStats:
+             join_tries: int = 50, skip_late: bool = True, max_behind: int = 5
+             ) -> NodeStats:
     """Stream ``source`` to the host at ``address`` as camera ``camera``.
 
     Parameters
@@ -298,8 +311,9 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
     join_tries : int
         HELLOs (0.2 s apart) before running unsynchronised on the node's own clock.
     skip_late : bool
-        An indexed source more than a frame behind its schedule skips to the current frame
-        (live behaviour); False sends every frame, late ones as fast as it can.
+        An indexed source more than ``max_behind`` frames behind its schedule skips to the
+        current frame (live behaviour); less behind, it catches up by sending at once.
+        False sends every frame, late ones as fast as it can.
     """
     from ..centres import detect_markers
 
@@ -321,6 +335,7 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
         epoch = clock.epoch if clock.synced else clock_us()
         flags_base = FRAME_HOST_CLOCK if clock.synced else 0
         start, sent_limit = time.monotonic(), frames
+        cpu0 = time.process_time()
         next_log = start + 1.0
         k = max(0, frame_slot(clock.host_now(), epoch, rate)) if source.indexed else 0
         last_frame = -1
@@ -339,7 +354,7 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
                     if wait > 0.5:
                         continue
                 late = frame_slot(clock.host_now(), epoch, rate) - k
-                if late > 1 and skip_late:
+                if late > max_behind and skip_late:
                     if source.n_frames is not None:
                         late = min(late, source.n_frames - k)
                     stats.skipped += late
@@ -386,6 +401,8 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
             if log is not None and time.monotonic() >= next_log:
                 log(f"camera={camera} frame={number} {stats.line()}")
                 next_log += 1.0
+        stats.seconds = time.monotonic() - start
+        stats.cpu_s = time.process_time() - cpu0
     finally:
         try:
             sock.send(pack_control(Control(BYE, camera, 0, session, clock_us())))

@@ -118,7 +118,8 @@ class LiveScene:
 
 
 def live_scene(folder, n_frames: int, *, n_cameras: int = 6, rate: float = 100.0,
-               hidden=HIDDEN_FOR_40, sigma_px: float = 0.05, seed: int = 0) -> LiveScene:
+               hidden=HIDDEN_FOR_40, sigma_px: float = 0.05, turn: float | None = None,
+               seed: int = 0) -> LiveScene:
     """Write the calibration and one replay per camera of ``n_frames`` of walking.
 
     Parameters
@@ -133,16 +134,24 @@ def live_scene(folder, n_frames: int, *, n_cameras: int = 6, rate: float = 100.0
         Marker labels left out (default: 6 of 46, leaving 40).
     sigma_px : float
         Gaussian centre noise per axis (px).
+    turn : float, optional
+        Heading change over the take (degrees); default ``0.64`` per frame at 100 Hz
+        (about a circle every 5.6 s), so that long takes wind round instead of leaving.
+        The camera ring (:func:`core.synth.scenes.capture_rig`) is sized to the path: its
+        floor square is the path's extent plus 1 m, so every camera sees every marker.
     seed : int
     """
     if n_frames < 1:
         raise InputError(f"n_frames must be >= 1; got {n_frames}")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    rig = capture_rig(n_cameras, seed=seed)
     markerset, figure = load_markerset(), load_figure()
-    motion = walk(figure, frames=n_frames, rate=rate, seed=seed)
+    turn = 0.64 * n_frames * 100.0 / rate if turn is None else float(turn)
+    motion = walk(figure, frames=n_frames, rate=rate, seed=seed, turn=turn, turn_start=0.0,
+                  turn_end=1.0)
     truth = markers_world(markerset, figure, motion.transforms).copy()
+    extent = float(np.abs(truth[..., :2]).max())
+    rig = capture_rig(n_cameras, volume=max(4.0, 2 * extent + 1.0), seed=seed)
     for name in hidden:
         truth[:, markerset.index(name)] = np.nan
     obs = observe(rig, truth, sigma_px=sigma_px, seed=seed)
