@@ -35,7 +35,14 @@ from ..errors import CalibrationError, InputError
 from .bundle import Bundle, BundleResult
 from .initial import InitialResult, check_spread, check_views, initial_extrinsics
 from .report import quality_metadata, rigid_length_errors, triangulate
-from .stick import image_groups, pair_rod_markers, rejection_warnings, rescaled, rod_poses
+from .stick import (
+    image_groups,
+    pair_rod_markers,
+    rejection_warnings,
+    rescaled,
+    rod_poses,
+    world_reference,
+)
 
 __all__ = ["BallResult", "single_blob", "calibrate_ball", "repose_moved_cameras"]
 
@@ -189,8 +196,7 @@ def calibrate_ball(cameras, frame, camera, xy, *, initial: bool = False, rod=Non
     if n_multi:
         md["warnings"].append(f"{n_multi} images showed more than one blob and were not used; "
                               "remove reflections and other markers from the volume")
-    md.update(units="m", reference=f"camera {cams[0].name} (no floor set; run `primas "
-              "calibrate floor` with an L-frame recording)", scale=scale_note,
+    md.update(units="m", reference=world_reference(cams[0].name, initial), scale=scale_note,
               ball_frames=len(frames), multi_blob_images=n_multi)
     return CameraSet(tuple(res.cameras), md), BallResult(res, init, points, frames,
                                                         len(camera), n_multi, notes)

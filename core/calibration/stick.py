@@ -48,7 +48,7 @@ from .report import quality_metadata, rigid_length_errors, triangulate
 
 __all__ = ["DEFAULT_WAND", "INTRINSIC_FREE", "StickResult", "identify_wand_images",
            "pair_rod_markers", "rod_poses", "axis_rvecs", "calibrate_stick", "image_groups",
-           "rescaled", "rejection_warnings", "identify_by_prediction"]
+           "rescaled", "rejection_warnings", "identify_by_prediction", "world_reference"]
 
 DEFAULT_WAND = (0.0, 0.2, 0.5)
 INTRINSIC_FREE = ("focal", "principal_point", "k1", "k2", "tangential")
@@ -299,6 +299,13 @@ def rejection_warnings(result: BundleResult, cameras, *, max_fraction: float = 0
     return out
 
 
+def world_reference(first: str, initial: bool) -> str:
+    """The ``reference`` entry of a ball or stick calibration's metadata."""
+    where = (f"the initial estimate's world (camera {first} held at its initial pose)"
+             if initial else f"camera {first}")
+    return where + " (no floor set; run `primas calibrate floor` with an L-frame recording)"
+
+
 def rescaled(cameras, s: float):
     """Cameras with the world scaled by ``s`` about the first camera's centre ``c0``.
 
@@ -447,8 +454,8 @@ def calibrate_stick(cameras, frame, camera, xy, *, positions=DEFAULT_WAND,
     if n_img > n_id:
         notes.append(f"{n_img - n_id} of {n_img} images were not used (blobs not identified as "
                      "the rod's markers)")
-    md.update(units="m", reference=f"camera {cams[0].name} (no floor set; run `primas "
-              "calibrate floor` with an L-frame recording)", rod_positions_m=pos.tolist(),
+    md.update(units="m", reference=world_reference(cams[0].name, initial),
+              rod_positions_m=pos.tolist(),
               rod_poses=len(frames), unidentified_images=n_img - n_id)
     cs = CameraSet(tuple(res.cameras), md)
     return cs, StickResult(res, init, marker, frames, n_img - n_id, notes)
