@@ -145,7 +145,7 @@ class _Stack:
         if self.given_background is not None:
             return np.full(len(self), float(self.given_background))
         return self._get("background", lambda: _ring_background(
-            self.fvalues, self.dilated ^ self.low, self.level))
+            self.values, self.dilated ^ self.low, self.level))
 
     @property
     def origin(self) -> np.ndarray:
@@ -256,15 +256,30 @@ def _inner_cells(size: int) -> np.ndarray:
 def _ring_background(values, ring, level):
     """Per-window background from the ring pixels (see :func:`core.selection.ring_background`).
 
-    Row sums by ``np.add.reduce``, not a BLAS product, whose threads stall on a busy
-    machine."""
+    Unsigned integer values are summed as integers (exact, and twice as fast as floats;
+    ``v <= t`` is ``v <= floor(t)`` for integers); row sums by ``np.add.reduce``, not a
+    BLAS product, whose threads stall on a busy machine."""
     n = len(values)
     v = values.reshape(n, -1)
-    r = ring.reshape(n, -1).astype(np.float64)
-    first = np.einsum("ij,ij->i", v, r) / np.maximum(np.add.reduce(r, axis=1), 1)
-    r *= v <= (first + 0.25 * (level - first))[:, None]  # as ring_background
-    count = np.add.reduce(r, axis=1)
-    return np.divide(np.einsum("ij,ij->i", v, r), count, out=first, where=count > 0)
+    r = ring.reshape(n, -1)
+    whole = v.dtype.kind == "u"  # at most (MAX_WINDOW + MARGIN)² values below 2**16 each
+    if not whole:
+        v = v.astype(np.float64)
+
+    def sums(mask):  # count and sum of the values under mask, per window
+        if whole:
+            return (np.add.reduce(mask.view(np.uint8), axis=1, dtype=np.int32),
+                    np.add.reduce(v * mask, axis=1, dtype=np.int32))
+        f = mask.astype(np.float64)
+        return np.add.reduce(f, axis=1), np.einsum("ij,ij->i", v, f)
+
+    count, total = sums(r)
+    first = total / np.maximum(count, 1)
+    limit = first + 0.25 * (level - first)  # as ring_background
+    if whole:
+        limit = np.floor(limit).astype(v.dtype)  # 0 <= limit <= level
+    count, total = sums((v <= limit[:, None]) & r)
+    return np.divide(total, count, out=first, where=count > 0)
 
 
 class Blobs:
