@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from core.calibration.ball import calibrate_ball, single_blob
+from core.calibration.stick import static_reflections
 from core.errors import CalibrationError, InputError
 from core.synth.rigs import observe
 from core.synth.volume import accuracy, ball_wave, volume_rig, wand_wave
@@ -148,3 +149,22 @@ def test_a_camera_moved_since_the_initial_calibration(rig):
     assert any(w.startswith("camera cam5 was") for w in cs.metadata["warnings"])
     assert np.linalg.norm(cs["cam5"].center - rig["cam5"].center) < 1e-3
     assert accuracy(cs, rig)["one_in"] > 20_000
+
+
+def test_static_reflections_are_ignored(rig):
+    """cam4 sees a reflection at one place in every frame: without its removal cam4 would
+    have no single-blob image at all."""
+    ball, rod = _recordings(rig, 300, seed=29)
+    frames = np.unique(ball.frame)
+    rng = np.random.default_rng(1)
+    frame = np.concatenate([ball.frame, frames])
+    camera = np.concatenate([ball.camera, np.full(len(frames), 4)])
+    xy = np.vstack([ball.xy, (200.0, 150.0) + rng.normal(0, 0.05, (len(frames), 2))])
+    assert np.sum(static_reflections(frame, camera, xy)) == len(frames)
+    cs, _ = calibrate_ball(list(rig), frame, camera, xy, rod=rod, rod_length=ROD)
+    assert any(w.startswith("camera cam4: a static blob near (200, 150) px")
+               for w in cs.metadata["warnings"])
+    assert accuracy(cs, rig)["one_in"] > 20_000
+    # a marker held still is no reflection
+    still = np.repeat(ball.xy[:1], 100, axis=0)
+    assert not static_reflections(np.arange(100), np.zeros(100, int), still).any()

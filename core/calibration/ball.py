@@ -5,8 +5,10 @@ parameters are known (e.g. from a plate calibration). The external parameters of
 cameras follow from the single-marker correspondences alone. Steps of
 :func:`calibrate_ball`:
 
-1. one blob per image: images (camera, frame) with more than one blob (reflections, a
-   second marker) are dropped and counted;
+1. one blob per image: static reflections (a blob at the same place in many frames, in
+   company of other blobs, :func:`.stick.static_reflections`) are ignored with a warning,
+   then images (camera, frame) with more than one blob (a second marker, a passing
+   reflection) are dropped and counted;
 2. the initial estimate: given (``initial``; cameras that no longer fit it — moved since —
    are re-estimated from the others, :func:`repose_moved_cameras`), or
    :func:`.initial.initial_extrinsics` (pairwise essential matrices chained over the camera
@@ -38,9 +40,11 @@ from .report import quality_metadata, rigid_length_errors, triangulate
 from .stick import (
     image_groups,
     pair_rod_markers,
+    reflection_warnings,
     rejection_warnings,
     rescaled,
     rod_poses,
+    static_reflections,
     world_reference,
 )
 
@@ -122,6 +126,9 @@ def calibrate_ball(cameras, frame, camera, xy, *, initial: bool = False, rod=Non
     if rod is not None and (rod_length is None or not rod_length > 0):
         raise InputError(f"a rod recording needs the rod's length in metres (> 0); got "
                          f"{rod_length!r}")
+    refl = static_reflections(frame, camera, xy)
+    refl_warnings = reflection_warnings(camera, xy, refl, [c.name for c in cameras])
+    frame, camera, xy = frame[~refl], camera[~refl], xy[~refl]
     one = single_blob(frame, camera)
     n_multi = len(np.unique(image_groups(frame[~one], camera[~one])[0])) if np.any(~one) else 0
     frame, camera, xy = frame[one], camera[one], xy[one]
@@ -192,7 +199,8 @@ def calibrate_ball(cameras, frame, camera, xy, *, initial: bool = False, rod=Non
     points = res.points[0]
     center = np.mean(points, axis=0)
     md = quality_metadata(res.cameras, res, method="ball", length_err_m=err, center=center)
-    md["warnings"] = notes + md["warnings"] + rejection_warnings(res, res.cameras)
+    md["warnings"] = (notes + md["warnings"] + rejection_warnings(res, res.cameras)
+                      + refl_warnings)
     if n_multi:
         md["warnings"].append(f"{n_multi} images showed more than one blob and were not used; "
                               "remove reflections and other markers from the volume")

@@ -4,7 +4,8 @@ A rod carrying ``M ≥ 2`` markers at known positions ``a_1 = 0 < a_2 < … < a_
 the default wand 0, 0.2, 0.5 m) is waved through the volume while all cameras record it.
 The known distances give the scale ("inherent scaling"). Steps of :func:`calibrate_stick`:
 
-1. marker identity in each image (unidentified blobs): for ``M ≥ 3`` from collinearity
+1. static reflections ignored with a warning (:func:`static_reflections`); marker
+   identity in each image (unidentified blobs): for ``M ≥ 3`` from collinearity
    (the blobs of an image lie on one line, within ``line_tol_px``) and the unequal spacing
    — the blobs are ordered along the line and the order (forwards or backwards) whose gap
    ratios ``log(g_i / g_j)`` are nearest the rod's is taken when it is clearly nearer than
@@ -48,7 +49,8 @@ from .report import quality_metadata, rigid_length_errors, triangulate
 
 __all__ = ["DEFAULT_WAND", "INTRINSIC_FREE", "StickResult", "identify_wand_images",
            "pair_rod_markers", "rod_poses", "axis_rvecs", "calibrate_stick", "image_groups",
-           "rescaled", "rejection_warnings", "identify_by_prediction", "world_reference"]
+           "rescaled", "rejection_warnings", "identify_by_prediction", "world_reference",
+           "static_reflections", "reflection_warnings"]
 
 DEFAULT_WAND = (0.0, 0.2, 0.5)
 INTRINSIC_FREE = ("focal", "principal_point", "k1", "k2", "tangential")
@@ -299,6 +301,45 @@ def rejection_warnings(result: BundleResult, cameras, *, max_fraction: float = 0
     return out
 
 
+def static_reflections(frame, camera, xy, *, tol_px: float = 0.5, min_fraction: float = 0.2,
+                       shared_fraction: float = 0.5) -> np.ndarray:
+    """Mask ``(N,)`` of blobs that are static reflections rather than the moving markers.
+
+    A blob is one when its camera sees a blob within ``tol_px`` of the same place (a grid
+    cell of that size) in at least ``min_fraction`` of the camera's frames, and in at
+    least ``shared_fraction`` of those frames the image holds other blobs as well (a
+    marker held still shows no such company).
+    """
+    frame = np.asarray(frame, np.int64)
+    camera = np.asarray(camera, np.int64)
+    out = np.zeros(len(frame), bool)
+    gid, counts = image_groups(frame, camera)
+    multi = (counts[gid] > 1).astype(float)
+    for ci in np.unique(camera):
+        m = np.flatnonzero(camera == ci)
+        n_frames = len(np.unique(frame[m]))
+        for offset in (0.0, 0.5):  # two staggered grids: a blob on a cell border counts too
+            cell = np.floor(xy[m] / tol_px + offset).astype(np.int64)
+            _, inv, cnt = np.unique(cell, axis=0, return_inverse=True, return_counts=True)
+            inv = inv.ravel()
+            company = np.bincount(inv, weights=multi[m], minlength=len(cnt)) / cnt
+            static = (cnt >= max(5, min_fraction * n_frames)) & (company >= shared_fraction)
+            out[m[static[inv]]] = True
+    return out
+
+
+def reflection_warnings(camera, xy, mask, names) -> list:
+    """One warning per camera with blobs of ``mask`` (:func:`static_reflections`)."""
+    out = []
+    for ci in np.unique(np.asarray(camera)[mask]):
+        m = mask & (camera == ci)
+        x, y = np.mean(xy[m], axis=0)
+        out.append(f"camera {names[ci]}: a static blob near ({x:.0f}, {y:.0f}) px in "
+                   f"{m.sum()} frames was taken for a reflection and ignored; cover the "
+                   "reflecting object or mask that image area")
+    return out
+
+
 def world_reference(first: str, initial: bool) -> str:
     """The ``reference`` entry of a ball or stick calibration's metadata."""
     where = (f"the initial estimate's world (camera {first} held at its initial pose)"
@@ -389,10 +430,15 @@ def calibrate_stick(cameras, frame, camera, xy, *, positions=DEFAULT_WAND,
     frame = np.asarray(frame, np.int64)
     camera = np.asarray(camera, np.int64)
     xy = np.asarray(xy, float)
+    n_input = len(xy)
     fin = np.all(np.isfinite(xy), axis=1)
     frame, camera, xy = frame[fin], camera[fin], xy[fin]
-    M = len(pos)
+    refl = static_reflections(frame, camera, xy)
+    refl_warnings = reflection_warnings(camera, xy, refl, [c.name for c in cameras])
+    frame, camera, xy = frame[~refl], camera[~refl], xy[~refl]
+    index = np.flatnonzero(fin)[~refl]  # of the input observations
     notes = []
+    M = len(pos)
     init = None
     if M >= 3:
         marker = identify_wand_images(cameras, frame, camera, xy, pos, line_tol_px=line_tol_px
@@ -448,7 +494,7 @@ def calibrate_stick(cameras, frame, camera, xy, *, positions=DEFAULT_WAND,
     err, center = rigid_length_errors(res.cameras, res, local, np.asarray(res.frame, np.int64),
                                       len(frames))
     md = quality_metadata(res.cameras, res, method="stick", length_err_m=err, center=center)
-    md["warnings"] += rejection_warnings(res, res.cameras)
+    md["warnings"] += rejection_warnings(res, res.cameras) + refl_warnings
     n_img = len(np.unique(image_groups(frame, camera)[0]))
     n_id = len(np.unique(image_groups(frame[marker >= 0], camera[marker >= 0])[0]))
     if n_img > n_id:
@@ -458,7 +504,9 @@ def calibrate_stick(cameras, frame, camera, xy, *, positions=DEFAULT_WAND,
               rod_positions_m=pos.tolist(),
               rod_poses=len(frames), unidentified_images=n_img - n_id)
     cs = CameraSet(tuple(res.cameras), md)
-    return cs, StickResult(res, init, marker, frames, n_img - n_id, notes)
+    marker_in = -np.ones(n_input, np.int64)
+    marker_in[index] = marker
+    return cs, StickResult(res, init, marker_in, frames, n_img - n_id, notes)
 
 
 def _initial_from_midpoints(cameras, frame, camera, xy, min_frames, intrinsics, what):
