@@ -9,7 +9,8 @@ Not a subcommand of its own (the leading underscore keeps it out of the discover
   ``L`` metres apart sets the scale;
 - ``stick OBS.csv --distances D1,D2,… (--intrinsics CAL.toml | --focal F --size W,H)
   [--initial CAL.toml]``: a wand with markers at the given gaps (metres; default the
-  0.2, 0.3 m wand), internal parameters known or adjusted from the nominal focal length;
+  0.2, 0.3 m wand), internal parameters known or adjusted from the nominal focal length
+  (``--free`` chooses the groups; default focal, principal point, k1, k2, tangential);
 - ``link OBS.csv --parts A.toml,B.toml --object OBJ.csv [--link-world first|object]``:
   calibrations of camera subsets joined through a known marker set seen by all cameras;
 - ``floor LFRAME.csv --calibration CAL.toml [--lframe OBJ.csv]``: world axes and origin
@@ -122,14 +123,16 @@ def _positions(text):
 
 
 def calibrate_stick_cmd(args, obs):
-    from ..calibration.stick import calibrate_stick
+    from ..calibration.stick import INTRINSIC_FREE, calibrate_stick
     from ..camera import Camera
     from .calibrate import parse_size
 
     obs = _finite(obs)
-    if args.intrinsics:
+    free = INTRINSIC_FREE if not args.free else tuple(
+        g.strip() for g in args.free.split(",") if g.strip() not in ("", "extrinsics"))
+    if args.intrinsics:  # held, unless --free names internal groups to adjust from them
         obs, cams = _cameras_for(args, obs, "the wand")
-        known = True
+        known = not (args.free and free)
     elif args.focal:
         if not args.size:
             raise InputError("stick with --focal needs the image size: --size W,H")
@@ -143,7 +146,8 @@ def calibrate_stick_cmd(args, obs):
     cams, initial = _with_initial(args, cams)
     cs, res = calibrate_stick(cams, obs.frame, obs.camera, obs.xy,
                               positions=_positions(args.distances), intrinsics=known,
-                              initial=initial, loss=args.loss, f_scale=args.f_scale,
+                              free_intrinsics=free, initial=initial, loss=args.loss,
+                              f_scale=args.f_scale,
                               reject_k=args.reject_k or None, min_frames=args.min_frames)
     for note in res.notes:
         print(f"note: {note}")
