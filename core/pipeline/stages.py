@@ -1,0 +1,386 @@
+"""The stages of ``primas demo`` after rendering, and their scores against the truth.
+
+1. :func:`detect_folder` — marker centres in every image of a rendered folder
+   (``CAMERA/NNNNNN.png``) → :class:`core.formats.observations_csv.Observations2D`;
+2. :func:`calibrate_session` — from the recordings alone: the internal parameters of each
+   camera from its own plate poses (:func:`core.calibration.plate.calibrate_plate`), the
+   external parameters and the scale from the wand
+   (:func:`core.calibration.stick.calibrate_stick`, internal parameters held), and the
+   world axes from the L-frame (:func:`core.calibration.floor.calibrate_floor`);
+3. :func:`reconstruct_take` — matching and forward intersection per frame
+   (:func:`core.reconstruct.reconstruct_frame`), then tracking and labelling
+   (:func:`core.labelling.take_from_points`);
+4. :func:`solve_bones` — gap filling (:func:`core.gaps.fill_gaps`) and the bone solve
+   (:func:`core.rig.solve`) calibrated on the marker set's nominal positions in the rest
+   pose (the figure's static pose).
+
+Scores (:func:`score_calibration`, :func:`score_markers`, :func:`score_bones`) compare with
+the scene's ground truth in the world of the L-frame, which lies at the truth's origin:
+**no alignment is fitted on the scored take**. The Blender cameras (``calibration.toml`` of
+the render) are used only here.
+
+Which frames hold which recording (plate, wand, L-frame, performance) comes from the scene
+description: the user records them one after another and knows which is which.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import CalibrationError, ImageError, InputError
+from ..formats.observations_csv import Observations2D
+
+__all__ = ["DEMO_SCENE", "demo_scene", "detect_folder", "SessionCalibration",
+           "calibrate_session", "Reconstruction", "reconstruct_take", "solve_bones",
+           "score_calibration", "score_markers", "score_bones"]
+
+DEMO_SCENE = Path(__file__).resolve().parents[2] / "assets" / "scenes" / "demo6.toml"
+"""The demo's capture session: 6 cameras, plate, wand, L-frame and the figure's walk."""
+
+QUICK = {"cameras": 4, "plate": 3, "wand": 60, "figure": 40}
+FULL = {"plate": 5}
+
+
+def demo_scene(*, quick: bool = False, path=DEMO_SCENE):
+    """The demo's :class:`core.scene.Scene`: ``demo6.toml`` with the plate's poses filling
+    each camera's view (``near`` poses per camera, as one records for the internal
+    parameters: 5, or 3 with ``quick``) and, with ``quick``, 4 cameras, 60 wand frames and
+    40 performance frames."""
+    from ..scene import scene_from_dict
+
+    doc = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    sizes = QUICK if quick else FULL
+    if quick:
+        doc["cameras"]["ring"]["count"] = sizes["cameras"]
+    for obj in doc.get("objects", []):
+        if obj["type"] == "plate":
+            obj["poses"], obj["near"] = 0, sizes["plate"]
+        elif quick and obj["type"] in ("wand", "figure"):
+            obj["frames"] = sizes[obj["type"]]
+    if quick:
+        doc["scene"]["name"] = doc["scene"].get("name", "demo") + "_quick"
+    return scene_from_dict(doc)
+
+
+def detect_folder(folder, camera_names, frames, *, threshold: float | None = None,
+                  method: str = "weighted", progress=None) -> Observations2D:
+    """Marker centres in the images ``folder/CAMERA/NNNNNN.png`` of the given frames.
+
+    Parameters
+    ----------
+    folder : path
+    camera_names : sequence of str
+        Camera subfolders; their order is the observations' camera index.
+    frames : iterable of int
+    threshold : float, optional
+        Comparator level (raw counts); default :func:`core.centres.detect_markers`'s.
+    method : str
+        Centre estimator.
+    progress : callable, optional
+        ``progress(done, total)`` after every image.
+
+    Returns
+    -------
+    Observations2D
+        Raw pixel centres; blobs touching the image border are dropped (biased centres).
+    """
+    import cv2
+
+    from ..centres import detect_markers
+
+    folder = Path(folder)
+    frames = list(frames)
+    parts, total, done = [], len(frames) * len(camera_names), 0
+    for ci, name in enumerate(camera_names):
+        for f in frames:
+            path = folder / name / f"{f:06d}.png"
+            image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+            if image is None:
+                raise ImageError(f"image {path} is missing or unreadable; render the scene again")
+            found = detect_markers(image, threshold=threshold, method=method, drop_border=True)
+            xy = np.asarray(found.xy, float).reshape(-1, 2)
+            parts.append((np.full(len(xy), f), np.full(len(xy), ci), xy))
+            done += 1
+            if progress is not None:
+                progress(done, total)
+    if not parts:
+        return Observations2D(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)),
+                              camera_names=list(camera_names))
+    return Observations2D(frame=np.concatenate([p[0] for p in parts]),
+                          camera=np.concatenate([p[1] for p in parts]),
+                          xy=np.vstack([p[2] for p in parts]), camera_names=list(camera_names))
+
+
+def _in_run(obs: Observations2D, obj) -> Observations2D:
+    return obs.select((obs.frame >= obj.start) & (obs.frame < obj.start + obj.frames))
+
+
+@dataclass
+class SessionCalibration:
+    """The calibration of a session and the steps that made it.
+
+    Attributes
+    ----------
+    cameras : CameraSet
+        The final calibration (L-frame world, metres).
+    plate : list of CameraSet
+        Each camera's own plate calibration (its internal parameters).
+    stick : CameraSet
+        The wand calibration (world = the first camera's frame).
+    stick_result, floor_result
+        :class:`core.calibration.stick.StickResult`, :class:`core.calibration.floor.FloorResult`.
+    notes : list of str
+    """
+
+    cameras: object
+    plate: list
+    stick: object
+    stick_result: object
+    floor_result: object
+    notes: list = field(default_factory=list)
+
+
+def _object_of(scene, kind: str):
+    found = [o for o in scene.objects if o.type == kind]
+    if not found:
+        raise InputError(f"the scene {scene.name!r} records no {kind}; the demo needs a plate, a "
+                         "wand, an L-frame and the figure")
+    return found[0]
+
+
+def calibrate_session(obs: Observations2D, scene, sizes) -> SessionCalibration:
+    """Plate → wand → L-frame calibration from the session's detected centres.
+
+    Parameters
+    ----------
+    obs : Observations2D
+        Every recording's centres (raw pixels), cameras in the scene's order.
+    scene : core.scene.Scene
+        For the frame runs of the recordings and the objects' dimensions (plate grid,
+        wand marker positions) — what a user knows of the tools.
+    sizes : list of (w, h)
+        Image size per camera.
+    """
+    from ..calibration.floor import calibrate_floor
+    from ..calibration.grid import plate_coordinates
+    from ..calibration.plate import calibrate_plate
+    from ..calibration.stick import calibrate_stick
+
+    names = list(obs.camera_names)
+    plate, wand, lframe = (_object_of(scene, k) for k in ("plate", "wand", "lframe"))
+    p = plate.params
+    local = plate_coordinates(p["rows"], p["cols"], p["spacing"], offset=p["offset"])
+    plate_obs = _in_run(obs, plate)
+    intrinsics, plates, notes = [], [], []
+    for ci, name in enumerate(names):
+        mine = plate_obs.select(plate_obs.camera == ci)
+        frames, counts = np.unique(mine.frame, return_counts=True)
+        full = frames[counts == len(local)]
+        if len(full) < 3:
+            raise CalibrationError(
+                f"camera {name} saw the whole plate ({len(local)} markers) in {len(full)} "
+                "pose(s); record at least 3 poses of the plate filling its view")
+        sel = mine.select(np.isin(mine.frame, full))
+        cs, pr = calibrate_plate([name], sel.frame, np.zeros(len(sel.frame), np.int64), sel.xy,
+                                 local, grid=(p["rows"], p["cols"], p["offset"]),
+                                 sizes=[sizes[ci]])
+        plates.append(cs)
+        intrinsics.append(cs[0].replace(R=np.eye(3), t=np.zeros(3)))
+        notes += [f"plate {name}: {s['reason']}" for s in pr.skipped]
+    w = _in_run(obs, wand)
+    stick, stick_result = calibrate_stick(intrinsics, w.frame, w.camera, w.xy,
+                                          positions=wand.params["positions"], intrinsics=True)
+    notes += [f"wand: {n}" for n in stick_result.notes]
+    lf = _in_run(obs, lframe)
+    final, floor_result = calibrate_floor(stick, lf.frame, lf.camera, lf.xy)
+    return SessionCalibration(final, plates, stick, stick_result, floor_result, notes)
+
+
+@dataclass
+class Reconstruction:
+    """The performance reconstructed, tracked and labelled.
+
+    Attributes
+    ----------
+    take : core.take.Take
+        Labelled trajectories (rows = the performance's frames in order).
+    frames : (F,) int
+        Scene frame numbers of the rows.
+    points : list of core.reconstruct.Points3D
+        Per frame, before tracking.
+    image_residuals : dict
+        Camera name → ``(K,)`` reprojection error norms (px) of the reconstructed points.
+    """
+
+    take: object
+    frames: np.ndarray
+    points: list
+    image_residuals: dict
+
+
+def reconstruct_take(cameras, obs: Observations2D, frames, *, rate: float, markerset=None,
+                     figure=None, progress=None) -> Reconstruction:
+    """Match, intersect, track and label the frames ``frames`` of ``obs``.
+
+    ``cameras`` is the calibration (its order is the observations' camera index).
+    """
+    from ..labelling import take_from_points
+    from ..matching import prepare_cameras
+    from ..reconstruct import reconstruct_frame
+
+    cams = list(cameras)
+    prepared = prepare_cameras(cameras)
+    frames = np.asarray(list(frames), np.int64)
+    order = np.lexsort((obs.camera, obs.frame))
+    f_sorted, c_sorted, xy_sorted = obs.frame[order], obs.camera[order], obs.xy[order]
+    points, residuals = [], {c.name: [] for c in cams}
+    for k, f in enumerate(frames):
+        a, b = np.searchsorted(f_sorted, [f, f + 1])
+        cam, xy = c_sorted[a:b], xy_sorted[a:b]
+        per_camera = [xy[cam == ci] for ci in range(len(cams))]
+        p3 = reconstruct_frame(prepared, per_camera)
+        points.append(p3)
+        for ci, c in enumerate(cams):
+            used = p3.indices[:, ci] >= 0
+            if np.any(used):
+                d = c.project(p3.xyz[used]) - per_camera[ci][p3.indices[used, ci]]
+                residuals[c.name].append(np.linalg.norm(d, axis=1))
+        if progress is not None:
+            progress(k + 1, len(frames))
+    take = take_from_points([p.xyz for p in points], [p.residual for p in points],
+                            [p.cameras for p in points], rate=rate, markerset=markerset,
+                            figure=figure)
+    residuals = {n: np.concatenate(r) if r else np.zeros(0) for n, r in residuals.items()}
+    return Reconstruction(take, frames, points, residuals)
+
+
+def _labelled_xyz(take, labels) -> np.ndarray:
+    """``(F, len(labels), 3)``: the take's columns of ``labels``, NaN where absent."""
+    out = np.full((take.n_frames, len(labels), 3), np.nan)
+    where = {label: k for k, label in enumerate(take.labels)}
+    for j, label in enumerate(labels):
+        if label in where:
+            out[:, j] = take.xyz[:, where[label]]
+    return out
+
+
+def solve_bones(take, figure, markerset, mapping):
+    """Gap-filled markers solved onto the figure's skeleton.
+
+    The rig is calibrated on the marker set's nominal positions in the rest pose (the
+    figure's static pose, whose bone transforms are the rest frames).
+
+    Returns
+    -------
+    solution : core.rig.Solution
+    filled : core.take.Take
+        The gap-filled take the bones were solved from.
+    """
+    from ..figure import static_pose
+    from ..gaps import fill_gaps
+    from ..markerset import markers_world
+    from ..rig import Skeleton, calibrate, solve
+
+    filled = fill_gaps(take, markerset, figure=figure)
+    skeleton = Skeleton.from_figure(figure)
+    labels = list(markerset.names)
+    static = markers_world(markerset, figure, static_pose(figure).transforms)[0]
+    cal = calibrate(mapping, skeleton, labels, static)
+    return solve(cal, _labelled_xyz(filled, labels)), filled
+
+
+def _rotation_angle_deg(Ra, Rb) -> np.ndarray:
+    c = (np.einsum("...ij,...ij->...", Ra, Rb) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def score_calibration(estimated, truth) -> dict:
+    """Calibrated against true cameras (same names): centre (mm), axes (deg), focal length
+    (%), principal point (px), and the calibration's own 1 : N (from the wand lengths)."""
+    md = estimated.metadata
+    cams = {}
+    for cam in estimated:
+        t = truth[truth.index(cam.name)]
+        cams[cam.name] = {
+            "center_error_mm": float(np.linalg.norm(cam.center - t.center) * 1e3),
+            "rotation_error_deg": float(_rotation_angle_deg(cam.R, t.R)),
+            "focal_error_percent": float(100 * (cam.K[0, 0] / t.K[0, 0] - 1)),
+            "principal_point_error_px": float(np.linalg.norm(cam.K[:2, 2] - t.K[:2, 2])),
+            "reprojection_rms_px": md.get("reprojection_rms_px", {}).get(cam.name),
+        }
+    return {"one_in": float(md.get("one_in", float("nan"))),
+            "length_rms_mm": float(md.get("length_rms_mm", float("nan"))),
+            "cameras": cams}
+
+
+def score_markers(take, truth_names, truth_xyz, *, gate_m: float = 0.01) -> dict:
+    """Labels and positions of ``take`` against the truth (same frames, same world).
+
+    A true marker-frame is *reconstructed* when some sample of the take lies within
+    ``gate_m`` of it, and *correctly labelled* when the take's column of its label does.
+    ``labelled_fraction`` = correctly labelled / reconstructed; positions are scored on the
+    correctly labelled samples (``marker_rms_mm``, per frame in ``rms_mm_per_frame``).
+    ``wrong`` counts samples carrying a marker's label that lie farther than ``gate_m``
+    from that marker.
+    """
+    truth_xyz = np.asarray(truth_xyz, float)
+    labels = [n.split(".", 1)[-1] for n in truth_names]
+    if truth_xyz.shape != (take.n_frames, len(labels), 3):
+        raise InputError(f"truth_xyz must be ({take.n_frames}, {len(labels)}, 3) for the take's "
+                         f"frames and the true markers; got {truth_xyz.shape}")
+    mine = _labelled_xyz(take, labels)
+    err = np.linalg.norm(mine - truth_xyz, axis=2)  # NaN where not labelled
+    correct = err < gate_m
+    d_any = np.linalg.norm(take.xyz[:, :, None] - truth_xyz[:, None], axis=3)
+    reconstructed = np.any(d_any < gate_m, axis=1)
+    wrong = np.isfinite(err) & ~correct
+    e = err[correct]
+    per_frame = np.array([np.sqrt(np.mean(err[f, correct[f]] ** 2)) if correct[f].any()
+                          else np.nan for f in range(len(err))])
+    n_rec = int(reconstructed.sum())
+    return {
+        "marker_rms_mm": float(np.sqrt(np.mean(e * e)) * 1e3) if len(e) else float("nan"),
+        "marker_max_mm": float(e.max() * 1e3) if len(e) else float("nan"),
+        "labelled_fraction": float(correct.sum() / n_rec) if n_rec else 0.0,
+        "reconstructed_fraction": float(n_rec / reconstructed.size),
+        "correct": int(correct.sum()), "reconstructed": n_rec, "wrong": int(wrong.sum()),
+        "marker_frames": int(reconstructed.size),
+        "rms_mm_per_frame": (per_frame * 1e3).tolist(),
+        "labelled_per_frame": (correct.sum(axis=1) / len(labels)).tolist(),
+        "reconstructed_per_frame": (reconstructed.sum(axis=1) / len(labels)).tolist(),
+        "rms_mm_per_marker": {lab: (float(np.sqrt(np.mean(err[correct[:, j], j] ** 2)) * 1e3)
+                                    if correct[:, j].any() else None)
+                              for j, lab in enumerate(labels)},
+    }
+
+
+def score_bones(solution, truth_transforms, names) -> dict:
+    """Angle (deg) between solved and true bone orientations over the solved bone-frames.
+
+    ``truth_transforms (F, S, 4, 4)`` are the figure's world segment transforms, in the
+    order of ``names`` (the skeleton's).
+    """
+    T = np.asarray(truth_transforms, float)
+    W = solution.world
+    if T.shape != W.shape:
+        raise InputError(f"truth_transforms must be {W.shape} like the solution; got {T.shape}")
+    angle = np.full(solution.valid.shape, np.nan)
+    v = solution.valid
+    angle[v] = _rotation_angle_deg(W[v][:, :3, :3], T[v][:, :3, :3])
+    pos = np.full(v.shape, np.nan)
+    pos[v] = np.linalg.norm(W[v][:, :3, 3] - T[v][:, :3, 3], axis=1) * 1e3
+    a = angle[v]
+    return {
+        "bone_error_deg": float(np.sqrt(np.mean(a * a))) if len(a) else float("nan"),
+        "bone_error_max_deg": float(a.max()) if len(a) else float("nan"),
+        "bone_position_rms_mm": float(np.sqrt(np.nanmean(pos[v] ** 2))) if len(a) else float("nan"),
+        "solved_fraction": float(v.mean()),
+        "per_bone_rms_deg": {n: (float(np.sqrt(np.mean(angle[v[:, s], s] ** 2)))
+                                 if v[:, s].any() else None) for s, n in enumerate(names)},
+        "rms_deg_per_frame": [float(np.sqrt(np.mean(angle[f, v[f]] ** 2))) if v[f].any()
+                              else float("nan") for f in range(len(angle))],
+    }

@@ -1,0 +1,138 @@
+"""``primas demo``: the scores against known answers, failure handling, and the quick run."""
+
+import json
+
+import numpy as np
+import pytest
+
+from core.cli import main
+from core.errors import CalibrationError
+from core.pipeline import report, stages
+from core.rig import Solution
+from core.take import Take
+
+
+def _truth(frames=20, markers=5, seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(-1, 1, (frames, markers, 3)) + np.linspace(0, 1, frames)[:, None, None]
+
+
+def test_score_markers_counts_labels_misses_and_errors():
+    truth = _truth()
+    names = [f"figure.M{j}" for j in range(5)]
+    rng = np.random.default_rng(1)
+    xyz = truth + rng.normal(0, 1e-4, truth.shape)
+    xyz[0:3, 4] = np.nan  # not reconstructed
+    xyz[5:10, [0, 1]] = xyz[5:10, [1, 0]]  # two labels swapped for 5 frames
+    ghost = np.full((20, 1, 3), 9.0)  # an unlabelled track far from every marker
+    take = Take(xyz=np.concatenate([xyz, ghost], axis=1),
+                labels=[f"M{j}" for j in range(5)] + ["track_7"], rate=100.0)
+    s = stages.score_markers(take, names, truth)
+    assert s["marker_frames"] == 100 and s["reconstructed"] == 97
+    assert s["correct"] == 97 - 10 and s["wrong"] == 10
+    assert s["labelled_fraction"] == pytest.approx(87 / 97)
+    assert s["reconstructed_fraction"] == pytest.approx(0.97)
+    assert s["marker_rms_mm"] == pytest.approx(0.1 * np.sqrt(3), rel=0.15)
+    assert s["labelled_per_frame"][7] == pytest.approx(0.6)
+
+
+def test_score_markers_refuses_a_truth_of_another_shape():
+    take = Take(xyz=_truth(), labels=[f"M{j}" for j in range(5)], rate=100.0)
+    with pytest.raises(Exception, match=r"\(20, 4, 3\)"):
+        stages.score_markers(take, [f"M{j}" for j in range(4)], _truth()[:, :4, :2])
+
+
+def _rot_z(deg):
+    a = np.radians(deg)
+    return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+
+
+def test_score_bones_measures_the_angle_between_solved_and_true_bones():
+    F, S = 10, 3
+    truth = np.tile(np.eye(4), (F, S, 1, 1))
+    world = truth.copy()
+    world[:, 1, :3, :3] = _rot_z(2.0)  # bone 1 off by 2 deg every frame
+    world[4, 2, :3, :3] = _rot_z(-5.0)  # bone 2 off by 5 deg once
+    valid = np.ones((F, S), bool)
+    valid[9, 0] = False
+    world[9, 0] = np.nan
+    sol = Solution(world, valid, np.zeros((F, S, 4)), np.zeros((F, 3)))
+    s = stages.score_bones(sol, truth, ["a", "b", "c"])
+    assert s["bone_error_max_deg"] == pytest.approx(5.0)
+    assert s["bone_error_deg"] == pytest.approx(np.sqrt((10 * 4 + 25) / 29))
+    assert s["per_bone_rms_deg"]["b"] == pytest.approx(2.0)
+    assert s["solved_fraction"] == pytest.approx(29 / 30)
+
+
+def test_summary_has_the_issue_keys_and_checks_the_targets(tmp_path):
+    values = {"calibration_one_in": 5000.0, "marker_rms_mm": 0.3, "labelled_fraction": 0.995,
+              "bone_error_deg": 0.5, "bone_error_max_deg": 3.5, "seconds": 100.0}
+    report.write_summary(tmp_path / "summary.json", values, size="full")
+    doc = json.loads((tmp_path / "summary.json").read_text())
+    assert all(doc[k] == values[k] for k in report.SUMMARY_KEYS)
+    met = {k: v["met"] for k, v in doc["targets"].items()}
+    assert met == {"calibration_one_in": False, "marker_rms_mm": True, "labelled_fraction": True,
+                   "bone_error_deg": True, "bone_error_max_deg": False, "seconds": True}
+    assert report.check_targets(values, "quick")["calibration_one_in"]["met"]
+
+
+def test_quick_scene_is_the_small_session():
+    quick, full = stages.demo_scene(quick=True), stages.demo_scene()
+    size = {o.type: o.frames for o in quick.objects}
+    assert quick.cameras["ring"]["count"] == 4 and full.cameras["ring"]["count"] == 6
+    assert size == {"plate": 3 * 4, "wand": 60, "lframe": 1, "figure": 40}
+    assert {o.type: o.frames for o in full.objects} == {"plate": 5 * 6, "wand": 200,
+                                                        "lframe": 1, "figure": 150}
+
+
+class _Failing:
+    def __init__(self, exc):
+        self.exc = exc
+
+    def render_session(self, *args, **kwargs):
+        raise self.exc
+
+
+@pytest.mark.parametrize("exc, status", [(CalibrationError("camera cam2 saw nothing"), 2),
+                                         (KeyboardInterrupt(), 130)])
+def test_a_failing_or_interrupted_run_names_the_stage_and_writes_no_results(
+        tmp_path, monkeypatch, capsys, exc, status):
+    import core.cli.demo as demo
+
+    monkeypatch.setattr(demo, "_addon_demo", lambda: _Failing(exc))
+    out = tmp_path / "demo"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")  # a previous run's result stays as it was
+    assert main(["demo", "--quick", "--quiet", "--out", str(out)]) == status
+    err = capsys.readouterr().err
+    assert "'render'" in err and f"nothing was written to {out}" in err
+    if status == 2:
+        assert "camera cam2 saw nothing" in err
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
+    assert (out / "summary.json").read_text() == "{}"
+
+
+def test_demo_refuses_a_file_as_the_output_folder(tmp_path, capsys):
+    target = tmp_path / "file"
+    target.write_text("x")
+    assert main(["demo", "--quick", "--out", str(target)]) == 2
+    assert "is a file" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_quick_demo_end_to_end_reaches_the_quick_targets(tmp_path):
+    pytest.importorskip("bpy")
+    out = tmp_path / "demo"
+    assert main(["demo", "--quick", "--quiet", "--fig3-samples", "10", "--out", str(out)]) == 0
+    for name in ("capture.blend", "take.c3d", "calibration.toml", "report.html",
+                 "summary.json", "renders/markers.csv"):
+        assert (out / name).is_file(), name
+    assert not (tmp_path / ".demo.partial").exists()
+    doc = json.loads((out / "summary.json").read_text())
+    assert set(report.SUMMARY_KEYS) <= set(doc)
+    assert doc["calibration_one_in"] > 3000
+    assert doc["marker_rms_mm"] < 2.0
+    assert doc["labelled_fraction"] >= 0.99
+    assert doc["bone_error_deg"] < 2.0
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64") >= 8
