@@ -56,13 +56,15 @@ __all__ = ["RotorLayout", "RotorAngles", "layout_from_model", "analyze_rotor", "
 @dataclass(frozen=True)
 class RotorLayout:
     """Where the markers are: ``stations`` and ``codes`` (one per blade) are radii (m) from
-    the axis, ``hub_radius`` the hub ring's radius with ``hub_markers`` equally spaced."""
+    the axis, ``hub_radius`` the hub ring's radius with ``hub_markers`` equally spaced;
+    ``chords`` (optional) the distance (m) between each station's two chord markers."""
 
     stations: tuple
     codes: tuple
     hub_radius: float = 0.35
     hub_markers: int = 4
     station_tol: float = 0.15
+    chords: tuple | None = None
 
     @property
     def n_blades(self) -> int:
@@ -76,8 +78,10 @@ class RotorLayout:
 def layout_from_model(model) -> RotorLayout:
     """The :class:`RotorLayout` of a :class:`core.rotor.model.RotorModel`."""
     R = model.radius
-    return RotorLayout(tuple(s * R for s in model.stations), tuple(b.code * R for b in model.blades),
-                       model.hub_radius, model.hub_markers)
+    st = [s * R for s in model.stations]
+    chords = np.interp(st, [st[0], st[-1]], model.chord)
+    return RotorLayout(tuple(st), tuple(b.code * R for b in model.blades), model.hub_radius,
+                       model.hub_markers, chords=tuple(float(x) for x in chords))
 
 
 @dataclass(eq=False)
@@ -256,9 +260,115 @@ def _unwrap_segments(alpha, n, max_gap):
     return psi, seg, rate
 
 
+def _segment_peaks(cyl, psi, frames, layout, inner, sector_deg):
+    """Mean angle (deg) of each blade relative to the hub azimuth over the ``frames`` of one
+    segment, ``(B,)`` (NaN: blade not seen or not identified), and a note or None."""
+    B = layout.n_blades
+    out = np.full(B, np.nan)
+    rel = np.concatenate([wrap_deg(np.degrees(cyl[i][1][cyl[i][0] > inner] - psi[i]))
+                          for i in frames] + [np.zeros(0)])
+    rr = np.concatenate([cyl[i][0][cyl[i][0] > inner] for i in frames] + [np.zeros(0)])
+    if len(rel) < 5 * B:
+        return out, "too few blade markers to find the blades"
+    hist, edges = np.histogram(rel, bins=360, range=(-180, 180))
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    sm = np.convolve(np.r_[hist[-5:], hist, hist[:5]], np.ones(5), "same")[5:-5].astype(float)
+    peaks, heights = [], []
+    for _ in range(B):
+        j = int(np.argmax(sm))
+        peaks.append(centres[j])
+        heights.append(sm[j])
+        sm[np.abs(wrap_deg(centres - centres[j])) < 180.0 / B] = -1
+    peaks = np.array(peaks)
+    seen = np.array(heights) > 0.1 * max(heights)
+    near = np.argmin(np.abs(wrap_deg(rel[:, None] - peaks[None])), axis=1)
+    close = np.abs(wrap_deg(rel - peaks[near])) < sector_deg
+    for j in range(B):  # refine: circular mean of the points near each peak
+        m = close & (near == j)
+        if m.any():
+            peaks[j] = np.degrees(np.angle(np.mean(np.exp(1j * np.radians(rel[m])))))
+    votes = np.zeros((B, B))
+    for b, code in enumerate(layout.codes):
+        m = close & (np.abs(rr - code) < layout.station_tol)
+        np.add.at(votes[:, b], near[m], 1)
+    votes[~seen] = 0
+    if votes.sum() == 0:
+        return out, "no code marker seen; the blades are not identified (no angles)"
+    rows, cols = linear_sum_assignment(-votes)
+    note = None
+    for rj, b in zip(rows, cols, strict=True):
+        if seen[rj] and (votes[rj, b] > 0 or votes[seen].sum() > 0 and seen.sum() == B):
+            out[b] = peaks[rj]
+    missing = [b + 1 for b in range(B) if not np.isfinite(out[b])]
+    if missing:
+        note = f"blade(s) {missing} not seen or not identified (no angles)"
+    return out, note
+
+
+def _blade_frame(p, r, rel, psi_deg, peak, b, *, layout, c, a, u, v, inner, sector_deg,
+                 min_axis_points, line_tol):
+    """Flap, in-plane angle (deg) and chord angles ``(S,)`` of blade ``b`` in one frame from
+    the frame's moving points ``p (N, 3)`` (``r`` radius, ``rel`` angle to the hub, deg), or
+    None when too few of its markers are on its pitch axis."""
+    sel = (r > inner) & (np.abs(wrap_deg(rel - peak)) < sector_deg)
+    if not sel.any():
+        return None
+    pb, rb = p[sel], r[sel]
+    tb = np.radians(psi_deg + peak)
+    tau = -np.sin(tb) * u + np.cos(tb) * v
+    st = np.asarray(layout.stations, float)
+    axis_pts, pairs = [], {}
+    code = np.abs(rb - layout.codes[b]) < layout.station_tol
+    if code.sum() == 1:
+        axis_pts.append(pb[code][0])
+    j_of = np.argmin(np.abs(rb[:, None] - st[None]), axis=1)
+    at = np.abs(rb - st[j_of]) < layout.station_tol
+    for j in range(len(st)):
+        m = np.flatnonzero(at & (j_of == j))
+        if len(m) != 2:
+            continue
+        side = (pb[m] - pb[m].mean(0)) @ tau
+        length = np.linalg.norm(pb[m[0]] - pb[m[1]])
+        if np.sign(side[0]) == np.sign(side[1]) or (
+                layout.chords is not None and abs(length - layout.chords[j]) > line_tol):
+            continue
+        le, te = (m[0], m[1]) if side[0] > 0 else (m[1], m[0])
+        pairs[len(axis_pts)] = (j, pb[le], pb[te])
+        axis_pts.append(0.5 * (pb[le] + pb[te]))
+    A = np.array(axis_pts).reshape(-1, 3)
+    keep = np.ones(len(A), bool)
+    while keep.sum() >= min_axis_points:  # line fit; drop the worst point beyond line_tol
+        mA = A[keep].mean(0)
+        d = np.linalg.svd(A[keep] - mA)[2][0]
+        w = A - mA
+        off = np.linalg.norm(w - np.outer(w @ d, d), axis=1)
+        off[~keep] = 0
+        if off.max() <= line_tol:
+            break
+        keep[np.argmax(off)] = False
+    else:
+        return None
+    rad = (A[keep] - c) @ (np.cos(tb) * u + np.sin(tb) * v)
+    if rad.max() - rad.min() < 0.2 * layout.radius:
+        return None
+    if d @ (mA - c) < 0:
+        d = -d
+    n = a - (a @ d) * d
+    n /= np.linalg.norm(n)
+    tp = tau - (tau @ d) * d - (tau @ n) * n
+    tp /= np.linalg.norm(tp)
+    chord = np.full(len(st), np.nan)
+    for k, (j, le, te) in pairs.items():
+        if keep[k]:
+            q = le - te
+            chord[j] = np.degrees(np.arctan2(q @ n, q @ tp))
+    return (np.degrees(np.arccos(np.clip(a @ d, -1, 1))) - 90.0,
+            np.degrees(np.arctan2(d @ v, d @ u)), chord)
+
+
 def analyze_rotor(frames, rate: float, layout: RotorLayout, *, up=(0.0, 0.0, 1.0),
                   static_tol: float = 0.01, sector_deg: float = 20.0, min_axis_points: int = 3,
-                  max_hub_gap: float = 0.2, calibrated_volume=None,
+                  max_hub_gap: float = 0.2, line_tol: float = 0.02, calibrated_volume=None,
                   diameter: float | None = None) -> RotorAngles:
     """Rotor axis, azimuth and blade angles from per-frame 3-D points (see the module doc).
 
@@ -280,6 +390,10 @@ def analyze_rotor(frames, rate: float, layout: RotorLayout, *, up=(0.0, 0.0, 1.0
     max_hub_gap : float
         Longest gap (s) of the hub ring bridged by the predicted rotation; longer gaps start
         a new segment, identified again by the code markers.
+    line_tol : float
+        Largest distance (m) of a pitch-axis point from the blade's fitted line, and largest
+        error of a chord pair's length (with ``layout.chords``): points beyond are dropped
+        (ghosts, merged or misplaced markers).
     calibrated_volume : dict, optional
         ``{"min", "max"}`` of the calibration (``CameraSet.metadata["calibrated_volume"]``):
         a rotor reaching outside it raises :class:`CalibrationError`.
@@ -362,111 +476,54 @@ def analyze_rotor(frames, rate: float, layout: RotorLayout, *, up=(0.0, 0.0, 1.0
     if np.sum(seg < 0):
         notes.append(f"{np.sum(seg < 0)} frames without the hub ring: no angles there")
     # --- blade peaks relative to the hub, identified by the code markers ---
-    s_hub = 2 * np.pi / layout.hub_markers
-    blade_r = inner
+    s_deg = 360.0 / layout.hub_markers
     n_seg = int(seg.max()) + 1
     peaks_all = np.full((max(n_seg, 1), B), np.nan)
     for k in range(n_seg):
-        fr = np.flatnonzero(seg == k)
-        rel = np.concatenate([wrap_deg(np.degrees(cyl[i][1][cyl[i][0] > blade_r] - psi[i]))
-                              for i in fr] + [np.zeros(0)])
-        rr = np.concatenate([cyl[i][0][cyl[i][0] > blade_r] for i in fr] + [np.zeros(0)])
-        if len(rel) < B * 5:
-            continue
-        hist, edges = np.histogram(rel, bins=360, range=(-180, 180))
-        sm = np.convolve(np.r_[hist[-5:], hist, hist[:5]], np.ones(5), "same")[5:-5]
-        peaks = []
-        for _ in range(B):
-            j = int(np.argmax(sm))
-            peaks.append(0.5 * (edges[j] + edges[j + 1]))
-            dist = np.abs(wrap_deg(0.5 * (edges[:-1] + edges[1:]) - peaks[-1]))
-            sm[dist < 360.0 / B / 2] = -1
-        peaks = np.array(peaks)
-        near = np.argmin(np.abs(wrap_deg(rel[:, None] - peaks[None])), axis=1)
-        close = np.abs(wrap_deg(rel - peaks[near])) < sector_deg
-        for j in range(B):  # refine: circular mean of the points near each peak
-            m = close & (near == j)
-            if m.any():
-                peaks[j] = np.degrees(np.angle(np.mean(np.exp(1j * np.radians(rel[m])))))
-        votes = np.zeros((B, B))
-        for b, code in enumerate(layout.codes):
-            m = close & (np.abs(rr - code) < layout.station_tol)
-            np.add.at(votes[:, b], near[m], 1)
-        if votes.sum() == 0:
-            notes.append(f"segment {k}: no code marker seen; its blades are not identified")
-            continue
-        rows, cols = linear_sum_assignment(-votes)
-        peaks_all[k, cols] = peaks[rows]
-    good = np.flatnonzero(np.all(np.isfinite(peaks_all), axis=1))
+        peaks_all[k], note = _segment_peaks(cyl, psi, np.flatnonzero(seg == k), layout, inner,
+                                            sector_deg)
+        if note:
+            notes.append(f"frames {np.flatnonzero(seg == k)[0]}–{np.flatnonzero(seg == k)[-1]}"
+                         f": {note}")
+    good = np.flatnonzero(np.any(np.isfinite(peaks_all), axis=1))
     if not len(good):
         raise ReconstructionError("no blade could be identified: the code markers (at radii "
-                                  f"{list(layout.codes)} m) were not seen")
+                                  f"{[round(x, 2) for x in layout.codes]} m) were not seen")
     main = good[np.argmax([np.sum(seg == k) for k in good])]
-    s_deg = np.degrees(s_hub)
+    peaks = peaks_all[main].copy()
     for k in range(n_seg):  # align each segment's hub azimuth on the main segment's peaks
-        if k not in good:
+        both = np.isfinite(peaks_all[k]) & np.isfinite(peaks)
+        if k == main:
+            continue
+        if not both.any():
             seg[seg == k] = -1
-        elif k != main:
-            delta = wrap_deg(peaks_all[k, 0] - peaks_all[main, 0])
-            psi[seg == k] += np.radians(s_deg * np.round(delta / s_deg))
-    peaks = peaks_all[main]
+            continue
+        b0 = int(np.flatnonzero(both)[0])
+        delta = wrap_deg(peaks_all[k, b0] - peaks[b0])
+        psi[seg == k] += np.radians(s_deg * np.round(delta / s_deg))
+        peaks = np.where(np.isfinite(peaks), peaks, peaks_all[k] - s_deg * np.round(
+            delta / s_deg))
     # --- per frame and blade ---
     flap = np.full((F, B), np.nan)
     inplane = np.full((F, B), np.nan)
     chord = np.full((F, B, S), np.nan)
-    st = np.asarray(layout.stations, float)
     short_axis = np.zeros(B, np.int64)
+    frame_ctx = dict(layout=layout, c=c, a=a, u=u, v=v, inner=inner, sector_deg=sector_deg,
+                     min_axis_points=min_axis_points, line_tol=line_tol)
     for i in range(F):
         if seg[i] < 0:
             continue
-        r, th, z = cyl[i]
-        p = moving[i]
-        rel = wrap_deg(np.degrees(th) - np.degrees(psi[i]))
+        r, th, _ = cyl[i]
+        rel = wrap_deg(np.degrees(th - psi[i]))
         for b in range(B):
-            sel = (r > blade_r) & (np.abs(wrap_deg(rel - peaks[b])) < sector_deg)
-            if not sel.any():
+            if not np.isfinite(peaks_all[seg[i], b]):
                 short_axis[b] += 1
                 continue
-            pb, rb = p[sel], r[sel]
-            tb = np.radians(np.degrees(psi[i]) + peaks[b])
-            tau = -np.sin(tb) * u + np.cos(tb) * v
-            axis_pts, pairs = [], {}
-            code = np.abs(rb - layout.codes[b]) < layout.station_tol
-            if code.sum() == 1:
-                axis_pts.append(pb[code][0])
-            j_of = np.argmin(np.abs(rb[:, None] - st[None]), axis=1)
-            at = np.abs(rb - st[j_of]) < layout.station_tol
-            for j in range(S):
-                m = np.flatnonzero(at & (j_of == j))
-                if len(m) != 2:
-                    continue
-                side = (pb[m] - pb[m].mean(0)) @ tau
-                if np.sign(side[0]) == np.sign(side[1]):
-                    continue
-                le, te = (m[0], m[1]) if side[0] > 0 else (m[1], m[0])
-                pairs[j] = (pb[le], pb[te])
-                axis_pts.append(0.5 * (pb[le] + pb[te]))
-            if len(axis_pts) < min_axis_points:
+            got = _blade_frame(moving[i], r, rel, np.degrees(psi[i]), peaks[b], b, **frame_ctx)
+            if got is None:
                 short_axis[b] += 1
                 continue
-            A = np.array(axis_pts)
-            rad = (A - c) @ (np.cos(tb) * u + np.sin(tb) * v)
-            if rad.max() - rad.min() < 0.2 * layout.radius:
-                short_axis[b] += 1
-                continue
-            mA = A.mean(0)
-            d = np.linalg.svd(A - mA)[2][0]
-            if d @ (mA - c) < 0:
-                d = -d
-            flap[i, b] = np.degrees(np.arccos(np.clip(a @ d, -1, 1))) - 90.0
-            inplane[i, b] = np.degrees(np.arctan2(d @ v, d @ u))
-            n = a - (a @ d) * d
-            n /= np.linalg.norm(n)
-            tp = tau - (tau @ d) * d - (tau @ n) * n
-            tp /= np.linalg.norm(tp)
-            for j, (le, te) in pairs.items():
-                q = le - te
-                chord[i, b, j] = np.degrees(np.arctan2(q @ n, q @ tp))
+            flap[i, b], inplane[i, b], chord[i, b] = got
     for b in range(B):
         if short_axis[b]:
             notes.append(f"blade {b + 1}: no flap angle in {short_axis[b]} frames (fewer than "
@@ -495,4 +552,4 @@ def analyze_rotor(frames, rate: float, layout: RotorLayout, *, up=(0.0, 0.0, 1.0
         np.einsum("fij,j->fi", Rn, Q.mean(0)) + Tn - Q.mean(0))
     return RotorAngles(np.arange(F) / float(rate), azimuth, flap, lag, torsion, chord, axis_w,
                        centre_w, disp, float(rotation_hz), wrap_deg(offs - offs[0]) % 360.0,
-                       st, notes)
+                       np.asarray(layout.stations, float), notes)

@@ -27,7 +27,8 @@ from ..errors import InputError
 from .model import RotorModel, RotorTruth
 
 __all__ = ["ROTOR_ROD", "rotor_cameras", "observe_markers", "rod_recording",
-           "calibrate_rotor_cameras", "calibrated_volume", "reconstruct_observations"]
+           "calibrate_rotor_cameras", "calibrated_volume", "reconstruct_observations",
+           "calibration_accuracy"]
 
 ROTOR_ROD = (0.0, 1.6, 4.0)
 """Marker positions (m) along the calibration rod carried through the rotor disk."""
@@ -190,3 +191,40 @@ def reconstruct_observations(cameras, frame, camera, xy, *, n_frames: int | None
         per = [xy[s:e][cm == c] for c in range(C)]
         out.append(reconstruct_frame(prepared, per, gate_px=gate_px, sigma_px=sigma_px))
     return out
+
+
+def calibration_accuracy(calibrated, truth, model: RotorModel | None = None, *,
+                         n_lines: int = 400, seed: int = 7) -> dict:
+    """How well ``calibrated`` cameras measure the rotor disk, free of centre noise.
+
+    Tip-to-tip lines of one rotor diameter across the disk (random azimuths, ±0.5 m along
+    the axis) are projected exactly by the ``truth`` cameras and triangulated with the
+    calibrated ones (:func:`core.calibration.report.triangulate`).
+
+    Returns
+    -------
+    dict
+        ``diameter_rms_mm`` (RMS of measured − true diameter), ``diameter_one_in`` (the
+        diameter over that RMS: the 1 : N of the rotor diameter), ``point_rms_mm`` (3-D
+        error of the line ends in the world) and ``point_one_in``.
+    """
+    from ..calibration.report import triangulate
+
+    model = model or RotorModel()
+    rng = np.random.default_rng(seed)
+    a, u, v = model.plane_basis()
+    ang = rng.uniform(0, 2 * np.pi, n_lines)
+    e = np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v
+    mid = np.asarray(model.hub, float) + rng.uniform(-0.5, 0.5, n_lines)[:, None] * a
+    X = np.stack([mid - model.radius * e, mid + model.radius * e], axis=1).reshape(-1, 3)
+    cams_t, cams_c = list(truth), list(calibrated)
+    cam = np.repeat(np.arange(len(cams_t)), len(X))
+    pid = np.tile(np.arange(len(X)), len(cams_t))
+    xy = np.vstack([c.project(X) for c in cams_t])
+    Y, _ = triangulate(cams_c, cam, pid, xy, len(X))
+    Y = Y.reshape(-1, 2, 3)
+    dl = np.linalg.norm(Y[:, 1] - Y[:, 0], axis=1) - model.diameter
+    d_rms = float(np.sqrt(np.nanmean(dl ** 2)))
+    p_rms = float(np.sqrt(np.nanmean(np.sum((Y.reshape(-1, 3) - X) ** 2, axis=1))))
+    return {"diameter_rms_mm": d_rms * 1e3, "diameter_one_in": model.diameter / d_rms,
+            "point_rms_mm": p_rms * 1e3, "point_one_in": model.diameter / p_rms}
