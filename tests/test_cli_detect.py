@@ -1,4 +1,5 @@
-"""``primas detect`` and ``primas demo`` on real image files, in-process and as the console script."""
+"""``primas detect`` on real image files, in-process and as the console script (and the
+``primas demo`` argument check; the demo itself is in ``test_demo.py``)."""
 
 import csv
 import io
@@ -183,18 +184,8 @@ def test_bad_options(tmp_path, capsys):
     capsys.readouterr()
 
 
-def test_demo_writes_the_image_and_compares_with_the_truth(tmp_path, capsys):
+def test_demo_checks_its_arguments_before_any_work(tmp_path, capsys):
+    # the end-to-end demo itself is tested in tests/test_demo.py
     out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--markers", "12", "--methods",
-                 "centroid,interpolated", "--repeat", "1"]) == 0
-    text = capsys.readouterr().out
-    img = cv2.imread(str(out / "demo.png"), cv2.IMREAD_UNCHANGED)
-    assert img.shape == (1024, 1280) and img.dtype == np.uint8
-    truth = np.loadtxt(out / "truth.csv", delimiter=",", skiprows=1)
-    assert truth.shape == (12, 3) and np.all((truth[:, 2] >= 2) & (truth[:, 2] <= 6))
-    summary = {line.split()[0]: line.split() for line in text.splitlines()
-               if line.split() and line.split()[0] in ("centroid", "interpolated")}
-    assert summary["centroid"][1] == "12/12" and summary["interpolated"][1] == "12/12"
-    assert float(summary["interpolated"][2]) < float(summary["centroid"][2])
-    assert float(summary["interpolated"][2]) < 0.02
-    assert main(["demo", "--out", str(out), "--methods", "nope"]) == 2
+    assert main(["demo", "--quick", "--out", str(out), "--fig3-samples", "-1"]) == 2
+    assert "--fig3-samples" in capsys.readouterr().err and not out.exists()

@@ -1,96 +1,268 @@
-"""``primas demo``: the marker processor on a generated camera image, beside the truth.
+"""``primas demo [--quick] --out DIR``: the whole system, from rendered pixels to a solved rig.
 
-Until the end-to-end demo exists this renders a 1280 × 1024 8-bit test image (40 markers
-of radius 2–6 px, 1 % read noise, exact pixel-area integration), writes it to
-``DIR/demo.png`` with the true centres in ``DIR/truth.csv``, runs a few centre estimators on
-it, and prints their centres beside the truth, their RMS error and the time per frame.
+1. builds the capture session of ``assets/scenes/demo6.toml`` in headless Blender and
+   renders it (plate, wand, L-frame and the figure's walk; :mod:`primas_addon.demo`);
+2. detects the marker centres in every image;
+3. calibrates from the recordings alone: internal parameters from the plate, external ones
+   and the scale from the wand, the floor from the L-frame;
+4. matches, reconstructs, tracks and labels the walk;
+5. solves the figure's bones from the markers;
+6. scores everything against the scene's truth and writes, in ``DIR``: ``capture.blend``
+   (calibrated cameras, markers, the original and the solved armature), ``take.c3d``,
+   ``calibration.toml``, ``report.html``, ``summary.json`` and the renders (``renders/``).
+
+``--quick`` is the small session the test suite runs (4 cameras, 3 plate poses per camera,
+60 wand frames, 40 performance frames). Everything is written into a hidden work folder
+beside ``DIR`` and moved into place only when every stage has succeeded; a failing or
+interrupted run says which stage stopped and leaves ``DIR`` as it was.
+
+Blender runs in this process through the ``bpy`` module, imported only in :func:`run`
+(like ``primas render``), so ``core`` stays free of bpy.
 """
 
 from __future__ import annotations
 
+import importlib
+import shutil
+import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from ..errors import InputError
+from ..errors import InputError, PrimasError
 
 NAME = "demo"
-HELP = "run the marker processor on a generated test image and compare it with the truth"
+HELP = "render a capture session and run the whole pipeline on it, scored against the truth"
 
-DEFAULT_METHODS = ("centroid", "bewri", "weighted", "interpolated", "model")
-SHAPE = (1024, 1280)
+BAR = 30
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--out", default="out/demo", metavar="DIR",
-                        help="folder for demo.png and truth.csv (default out/demo)")
-    parser.add_argument("--methods", default=",".join(DEFAULT_METHODS),
-                        help=f"comma-separated estimators (default {','.join(DEFAULT_METHODS)})")
-    parser.add_argument("--markers", type=int, default=40, help="number of markers (default 40)")
-    parser.add_argument("--noise", type=float, default=0.01,
-                        help="read noise, fraction of full scale (default 0.01)")
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--repeat", type=int, default=3,
-                        help="runs per estimator for the time per frame (median; default 3)")
+                        help="output folder (default out/demo); replaced when the run succeeds")
+    parser.add_argument("--quick", action="store_true",
+                        help="the small session: 4 cameras, 3 plate poses, 60 wand frames, "
+                             "40 performance frames")
+    parser.add_argument("--fig3-samples", type=int, default=40, metavar="N",
+                        help="disks per radius for the report's fig. 3 curves (default 40; "
+                             "0 leaves them out)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+class _Progress:
+    """One line per stage on stderr: ``[i/N] stage |####    | done/total  s``."""
+
+    def __init__(self, stages, quiet: bool):
+        self.stages, self.quiet = list(stages), quiet
+        self.current, self.t_stage, self.seconds = None, 0.0, {}
+
+    def start(self, name):
+        self.current, self.t_stage = name, time.perf_counter()
+        self.update(0, 0)
+
+    def update(self, done, total):
+        if self.quiet:
+            return
+        k = self.stages.index(self.current) + 1
+        frac = done / total if total else 0.0
+        bar = "#" * int(BAR * frac) + " " * (BAR - int(BAR * frac))
+        count = f"{done}/{total}" if total else ""
+        print(f"\r[{k}/{len(self.stages)}] {self.current:<12} |{bar}| {count:>11} "
+              f"{time.perf_counter() - self.t_stage:6.1f} s", end="", file=sys.stderr, flush=True)
+
+    def finish(self):
+        self.seconds[self.current] = time.perf_counter() - self.t_stage
+        if not self.quiet:
+            print(file=sys.stderr, flush=True)
+
+
+STAGES = ("render", "detect", "calibrate", "reconstruct", "solve", "score", "fig3", "blend",
+          "write")
+
+
+def _addon_demo():
+    from .render import PACKAGE, render_module
+
+    render_module()  # loads the checkout as a package (imports bpy)
+    return importlib.import_module(f"{PACKAGE}.primas_addon.demo")
 
 
 def run(args) -> int:
-    import cv2
-
-    from ..centres import ESTIMATORS, detect_markers
-    from ..fig3 import PLATEAU, match_centres, rms_errors, scatter_disks
-    from ..synth.disks import render_disks
-
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in ESTIMATORS]
-    if unknown or not methods:
-        raise InputError(f"unknown method(s) {unknown}; choose from {', '.join(ESTIMATORS)}")
-    if not 1 <= args.markers <= 2000 or args.repeat < 1 or args.noise < 0:
-        raise InputError("--markers must be 1 to 2000, --repeat at least 1, --noise >= 0")
-    rng = np.random.default_rng(args.seed)
-    radii = rng.uniform(2.0, 6.0, args.markers)
-    truth = scatter_disks(SHAPE, args.markers, radii, rng=rng, gap=6.0)
-    image = render_disks(SHAPE, truth, radii, plateau=PLATEAU, bits=8, noise=args.noise, rng=rng)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(out / "demo.png"), image):
-        raise InputError(f"could not write {out / 'demo.png'}")
-    np.savetxt(out / "truth.csv", np.column_stack([truth, radii]), delimiter=",",
-               header="x,y,radius", comments="", fmt="%.6f")
-    threshold = 0.5 * PLATEAU * 255
-    print(f"test image {out / 'demo.png'}: {SHAPE[1]}x{SHAPE[0]} 8-bit, {args.markers} markers "
-          f"of radius 2-6 px, plateau {PLATEAU:g}, noise {args.noise:g} of full scale, "
-          f"threshold {threshold:g} counts")
-    results = {}
-    for m in methods:
-        detect_markers(image, threshold=threshold, method=m)  # warm-up (imports, caches)
-        times = []
-        for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            found = detect_markers(image, threshold=threshold, method=m)
-            times.append(time.perf_counter() - t0)
-        results[m] = (found, 1e3 * float(np.median(times)))
-    _print_centres(truth, radii, methods, results, match_centres)
-    print()
-    print(f"{'method':<18} {'found':>7} {'rms x px':>9} {'rms y px':>9} {'ms/frame':>9}")
-    for m in methods:
-        found, ms = results[m]
-        s = rms_errors(found.xy, truth)
-        print(f"{m:<18} {s['n']:>3}/{len(truth):<3} {s['rms_x']:>9.4f} {s['rms_y']:>9.4f} {ms:>9.2f}")
+    if args.fig3_samples < 0:
+        raise InputError(f"--fig3-samples must be 0 or more; got {args.fig3_samples}")
+    out = Path(args.out).resolve()
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} is a file; give a folder")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = out.parent / f".{out.name}.partial"
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir()
+    progress = _Progress(STAGES, args.quiet)
+    t0 = time.perf_counter()
+    try:
+        results = _pipeline(args, work, progress, t0)
+    except KeyboardInterrupt:
+        print(file=sys.stderr)
+        print(f"primas demo: interrupted during stage {progress.current!r}; nothing was "
+              f"written to {out} (the unfinished work is in {work}, not a result)",
+              file=sys.stderr)
+        return 130
+    except Exception as exc:
+        print(file=sys.stderr)
+        what = str(exc) if isinstance(exc, PrimasError) else f"{type(exc).__name__}: {exc}"
+        raise _StageError(f"stage {progress.current!r} failed: {what}; nothing was written "
+                          f"to {out} (the unfinished work is in {work}, not a result)") from exc
+    if out.exists():
+        old = out.parent / f".{out.name}.old"
+        if old.exists():
+            shutil.rmtree(old)
+        out.rename(old)
+        work.rename(out)
+        shutil.rmtree(old)
+    else:
+        work.rename(out)
+    _print_summary(results, out)
     return 0
 
 
-def _print_centres(truth, radii, methods, results, match_centres):
-    head = f"{'true x':>9} {'true y':>9} {'r':>4}"
-    for m in methods:
-        head += f" | {m[:17]:>17}"
-    print(head)
-    picks = {m: match_centres(results[m][0].xy, truth) for m in methods}
-    for k in np.lexsort((truth[:, 0], truth[:, 1])):
-        line = f"{truth[k, 0]:9.3f} {truth[k, 1]:9.3f} {radii[k]:4.1f}"
-        for m in methods:
-            i = picks[m][k]
-            xy = results[m][0].xy
-            line += " | " + (f"{xy[i, 0]:8.3f} {xy[i, 1]:8.3f}" if i >= 0 else f"{'missed':>17}")
-        print(line)
+class _StageError(PrimasError):
+    """A stage of the demo failed (the message names it)."""
+
+
+def _pipeline(args, work: Path, progress: _Progress, t0: float) -> dict:
+    import numpy as np
+
+    from ..figure import load_figure
+    from ..formats.calibration_toml import load_calibration, save_calibration
+    from ..formats.markers3d import write_markers
+    from ..markerset import load_markerset
+    from ..pipeline import report, stages
+    from ..rig import load_mapping
+    from ..scene import object_motion, read_markers_csv, scene_cameras
+
+    size = "quick" if args.quick else "full"
+    scene = stages.demo_scene(quick=args.quick)
+    figure, markerset = load_figure(), load_markerset()
+    mapping = load_mapping("primas_body")
+    renders = work / "renders"
+
+    progress.start("render")
+    demo = _addon_demo()
+    demo.render_session(scene, renders, progress=progress.update)
+    progress.finish()
+
+    progress.start("detect")
+    names = list(scene_cameras(scene).names)
+    plate_frames = demo.plate_frames(scene)
+    runs = {o.type: o for o in scene.objects}
+    shared = [f for t in ("wand", "lframe", "figure") for f in runs[t].frame_range]
+    total = sum(map(len, plate_frames.values())) + len(shared) * len(names)
+    done = [0]
+
+    def step(*_):
+        done[0] += 1
+        progress.update(done[0], total)
+
+    parts = [stages.detect_folder(renders, [n], fs, progress=step)
+             for n, fs in plate_frames.items()]
+    parts = [p.reorder_cameras(names) for p in parts]
+    parts.append(stages.detect_folder(renders, names, shared, progress=step))
+    obs = _merge(parts, names)
+    progress.finish()
+
+    progress.start("calibrate")
+    truth_cams = load_calibration(renders / "calibration.toml")
+    cal = stages.calibrate_session(obs, scene, [c.size for c in truth_cams])
+    save_calibration(work / "calibration.toml", cal.cameras)
+    progress.finish()
+
+    progress.start("reconstruct")
+    fig_obj = runs["figure"]
+    rec = stages.reconstruct_take(cal.cameras, obs, fig_obj.frame_range, rate=scene.rate,
+                                  markerset=markerset, figure=figure, progress=progress.update)
+    write_markers(work / "take.c3d", rec.take)
+    progress.finish()
+
+    progress.start("solve")
+    solution, filled = stages.solve_bones(rec.take, figure, markerset, mapping)
+    progress.finish()
+
+    progress.start("score")
+    truth = read_markers_csv(renders / "markers.csv")
+    truth_names = truth[fig_obj.start][0]
+    truth_xyz = np.array([truth[f][1] for f in fig_obj.frame_range])
+    motion = object_motion(scene, fig_obj)
+    truth_T = np.stack([motion.parts[s.name][1] for s in figure.segments], axis=1)
+    scores = {"calibration": stages.score_calibration(cal.cameras, truth_cams),
+              "markers": stages.score_markers(rec.take, truth_names, truth_xyz),
+              "bones": stages.score_bones(solution, truth_T, figure.names)}
+    progress.finish()
+
+    fig3_png = None
+    progress.start("fig3")
+    if args.fig3_samples:
+        from ..fig3 import fig3_rows, plot_fig3
+
+        radii = [1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0]
+        rows = []
+        for i, r in enumerate(radii):
+            rows += fig3_rows(radii=[r], samples=args.fig3_samples)
+            progress.update(i + 1, len(radii))
+        fig3_png = plot_fig3(rows, work / "fig3.png")
+    progress.finish()
+
+    progress.start("blend")
+    demo.write_capture_blend(work / "capture.blend", cameras=cal.cameras, take=rec.take,
+                             figure=figure, truth_transforms=truth_T,
+                             solution=solution, rate=scene.rate)
+    progress.finish()
+
+    progress.start("write")
+    seconds = time.perf_counter() - t0
+    values = report.summary(scores["calibration"], scores["markers"], scores["bones"], seconds)
+    stage_seconds = dict(progress.seconds)
+    notes = list(cal.notes) + list(cal.cameras.metadata.get("warnings", []))
+    extra = {"stage_seconds": stage_seconds,
+             "cameras": len(names), "frames": {t: o.frames for t, o in runs.items()},
+             "reconstructed_fraction": scores["markers"]["reconstructed_fraction"],
+             "wrong_labels": scores["markers"]["wrong"],
+             "bone_solved_fraction": scores["bones"]["solved_fraction"],
+             "calibration": scores["calibration"], "notes": notes}
+    report.write_report(work / "report.html", values=values, size=size,
+                        calibration=scores["calibration"], markers=scores["markers"],
+                        bones=scores["bones"], image_residuals=rec.image_residuals,
+                        stage_seconds=stage_seconds, rate=scene.rate, fig3_png=fig3_png,
+                        notes=notes)
+    values["seconds"] = time.perf_counter() - t0
+    report.write_summary(work / "summary.json", values, size=size, extra=extra)
+    progress.finish()
+    return {"values": values, "size": size, "scores": scores}
+
+
+def _merge(parts, names):
+    import numpy as np
+
+    from ..formats.observations_csv import Observations2D
+
+    return Observations2D(frame=np.concatenate([p.frame for p in parts]),
+                          camera=np.concatenate([p.camera for p in parts]),
+                          xy=np.vstack([p.xy for p in parts]), camera_names=names)
+
+
+def _print_summary(results, out: Path) -> None:
+    from ..pipeline.report import check_targets
+
+    v = results["values"]
+    targets = check_targets(v, results["size"])
+    rows = [("calibration 1 : N", "calibration_one_in", "{:,.0f}"),
+            ("3-D marker RMS (mm)", "marker_rms_mm", "{:.3f}"),
+            ("correctly labelled", "labelled_fraction", "{:.2%}"),
+            ("bone error RMS (deg)", "bone_error_deg", "{:.3f}"),
+            ("bone error max (deg)", "bone_error_max_deg", "{:.3f}"),
+            ("total time (s)", "seconds", "{:.0f}")]
+    print(f"PRIMAS demo ({results['size']}) in {out}")
+    for label, key, fmt in rows:
+        t = targets.get(key)
+        mark = "" if t is None else f"   target {t['target']:<10} {'ok' if t['met'] else 'MISSED'}"
+        print(f"  {label:<22} {fmt.format(v[key]):>10}{mark}")
+    print("  files: capture.blend take.c3d calibration.toml report.html summary.json renders/")
