@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast test-blender45 lint bench fig3 extension clean-venv
+.PHONY: demo demo-quick test test-fast test-blender45 lint bench fig3 extension clean-venv
 
 # Blender 4.5 LTS: a second venv with bpy 4.5.4 runs the add-on tests (those marked blender)
 VENV45  := .venv45
@@ -18,6 +18,9 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(VENV)/bin/primas demo --out out/demo
+
+demo-quick: $(STAMP)
+	$(VENV)/bin/primas demo --quick --out out/demo-quick
 
 test: $(STAMP) lint
 	$(PY) -m pytest -q
