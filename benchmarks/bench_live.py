@@ -115,7 +115,10 @@ def _parse_host(out: str) -> dict:
     vals = [float(v) for v in re.findall(r"p(?:50|99)=([-\w.]+)", lat)]
     res.update(complete_p50=vals[0], complete_p99=vals[1], incomplete_p50=vals[2],
                incomplete_p99=vals[3])
-    res.update({k: int(v) for k, v in re.findall(r" (late|duplicate|errors)=(\d+)", lat)})
+    res.update({k: int(v) for k, v in re.findall(r" (late|duplicate|errors|shed)=(\d+)",
+                                                  lat)})
+    pts = next(line for line in lines if line.startswith("points_per_frame"))
+    res.update({f"points_{k}": float(v) for k, v in re.findall(r"(\w+)=([\d.]+)", pts)})
     res["cameras"] = [dict((k, int(v)) for k, v in re.findall(r"(\w+)=(\d+)", line))
                       for line in lines if line.startswith("camera ")]
     return res
@@ -124,7 +127,7 @@ def _parse_host(out: str) -> dict:
 def _host(scene, port, seconds, *extra, quiet=True):
     return _Host(["--calibration", str(scene.calibration), "--listen", f"127.0.0.1:{port}",
                   "--markerset", str(scene.markerset), "--duration", str(seconds),
-                  *(["--quiet"] if quiet else []), *extra])
+                  *(["--quiet"] if quiet else ["--report-every", "0.02"]), *extra])
 
 
 def _node(scene, c, port, *extra):
@@ -160,8 +163,9 @@ def run_six(scene, seconds, *, loss=0.0, kill=None):
     lead = 3.0  # all six nodes have joined before frame 0
     host = _host(scene, port, seconds + lead + 30, "--lead", str(lead))
     extra = ["--simulate-loss", str(loss), "--seed"] if loss else []
-    nodes = [_node(scene, c, port, *(extra + [str(c)] if loss else []),
-                   "--duration", str(seconds + lead)) for c in range(6)]
+    # every node stops at the replay's last frame (a restarted one too: it resumes at the
+    # current frame)
+    nodes = [_node(scene, c, port, *(extra + [str(c)] if loss else [])) for c in range(6)]
     restart_at = None
     if kill is not None:
         time.sleep(lead + seconds / 3)
@@ -169,8 +173,7 @@ def run_six(scene, seconds, *, loss=0.0, kill=None):
         nodes[kill].wait(10)
         time.sleep(1.0)  # the host notices the silence
         restart_at = time.monotonic()
-        nodes[kill] = _node(scene, kill, port, *(extra + [str(kill + 10)] if loss else []),
-                            "--duration", str(max(seconds * 2 / 3 - 1.0, 1.0)))
+        nodes[kill] = _node(scene, kill, port, *(extra + [str(kill + 10)] if loss else []))
     res = _finish(host, nodes, timeout=seconds + 60)
     res["restart_at"] = restart_at
     return res
@@ -210,7 +213,7 @@ def _malformed_packets(n, rng):
 
 def run_malformed(scene, n=100_000, *, in_flight=2000, limit_s=60.0):
     """Send ``n`` malformed packets, keeping at most ``in_flight`` beyond what the host has
-    reported receiving (its per-second lines), so the kernel's socket buffer never drops
+    reported receiving (its statistics lines, every 20 ms here), so the kernel's socket buffer never drops
     any: every packet sent reaches the host's validation."""
     port = _free_port()
     host = _host(scene, port, 120, quiet=False)
@@ -265,19 +268,20 @@ def run_video(tmp, n_frames):
 def main(seconds: float = 10.0) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
-        n_frames = int((seconds + 5) * 100) + 400
+        n_frames = int(seconds * 100)
         scene = live_scene(Path(tmp) / "scene", n_frames, seed=3)
         b50, b99 = processing_baseline(scene)
         load = os.getloadavg()[0]
 
         r = run_six(scene, seconds)
-        expected = int(seconds * 100)
+        expected = n_frames
         rows += [
             dict(stage=STAGE, figure=f"6 nodes x 40 markers @100 Hz, {seconds:g} s: frames "
                  "published", value=r["frames"], baseline=expected,
                  ratio=r["frames"] / expected, unit="frames (baseline: 100 Hz x duration)"),
             dict(stage=STAGE, figure="6 nodes: frames lost at the host", value=r["lost"],
-                 baseline=0, ratio=None, unit="frames (goal 0)"),
+                 baseline=0, ratio=None,
+                 unit=f"frames (goal 0; of them shed by an overloaded host {r['shed']})"),
             dict(stage=STAGE, figure="6 nodes: incomplete frames", value=r["incomplete"],
                  baseline=0, ratio=None, unit=f"frames (late packets {r['late']})"),
             dict(stage=STAGE, figure="6 nodes: send->publish latency p50 (complete)",
@@ -314,7 +318,11 @@ def main(seconds: float = 10.0) -> list[dict]:
                  baseline=f["frames"], ratio=f["incomplete"] / max(f["frames"], 1),
                  unit="frames (baseline: all published)"),
             dict(stage=STAGE, figure="faults: frames lost at the host", value=f["lost"],
-                 baseline=0, ratio=None, unit="frames"),
+                 baseline=0, ratio=None, unit=f"frames (shed {f['shed']})"),
+            dict(stage=STAGE, figure="faults: points per incomplete frame",
+                 value=f["points_incomplete"], baseline=f["points_complete"],
+                 ratio=f["points_incomplete"] / max(f["points_complete"], 1e-9),
+                 unit="points (baseline: per complete frame)"),
             dict(stage=STAGE, figure="faults: camera 2 packets / others' mean",
                  value=cams[2]["packets"], baseline=others, ratio=cams[2]["packets"] / others,
                  unit=f"packets (restarts seen {cams[2]['restarts']}; resumed)"),

@@ -52,6 +52,7 @@ def test_live_step_applies_the_newest_frame(addon, live, bpy_module, empty_scene
                                          listen="127.0.0.1:0")
     assert result == {"FINISHED"}
     session = live._STATE["session"]
+    session.host.max_lag_us = 0  # frames come in bursts here: keep every one
     try:
         assert session.address[0] == "127.0.0.1"
         assert bpy.ops.primas.live_start() == {"FINISHED"} and session.running

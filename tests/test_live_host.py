@@ -305,3 +305,15 @@ def test_crashed_host_recording_is_recovered_by_the_same_command(scene, tmp_path
     assert "recovered" in err
     recovered = read_markers(take.with_suffix(".c3d"))
     assert recovered.n_frames >= 50 and not take.with_suffix(".primasrec").exists()
+
+
+def test_an_overloaded_host_sheds_stale_frames(scene, replays):
+    host, clock, got = _host(scene, deadline=0.004, max_lag=0.1)
+    for f in range(10):  # a backlog: frames captured 0.3 s before the host gets to them
+        for c in range(6):
+            host.handle(_packet(replays, c, f, clock.t - 300_000))
+    for f in range(10, 14):
+        for c in range(6):
+            host.handle(_packet(replays, c, f, clock.t))
+    assert [g.frame for g in got] == [10, 11, 12, 13]
+    assert host.stats.shed == 10 and host.stats.lost == 10 and host.stats.frames == 4

@@ -37,9 +37,14 @@ def add_arguments(parser) -> None:
                         help="stop waiting for a camera silent for S seconds")
     parser.add_argument("--lead", type=float, default=1.0, metavar="S",
                         help="frame 0 is S seconds after the first node joins")
+    parser.add_argument("--max-lag", type=float, default=0.1, metavar="S",
+                        help="drop frames more than S seconds old when the host falls behind "
+                             "(0: never; default 0.1)")
     parser.add_argument("--matcher", default="plane", help="matcher of the reconstruction")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds")
+    parser.add_argument("--report-every", type=float, default=1.0, metavar="S",
+                        help="seconds between statistics lines (default 1)")
     parser.add_argument("--quiet", action="store_true", help="no line every second")
 
 
@@ -54,7 +59,8 @@ def run(args) -> int:
     markerset = load_markerset(args.markerset) if args.markerset else None
     host = Host(cameras, markerset=markerset, rate=args.rate,
                 deadline=None if args.deadline is None else args.deadline / 1e3,
-                camera_timeout=args.camera_timeout, lead=args.lead, matcher=args.matcher)
+                camera_timeout=args.camera_timeout, lead=args.lead, matcher=args.matcher,
+                max_lag=args.max_lag)
     listen = parse_address(args.listen)
     sock = bind_udp(*listen)
     stop = threading.Event()
@@ -75,7 +81,8 @@ def run(args) -> int:
           file=sys.stderr, flush=True)
     report = None if args.quiet else (lambda line: print(line, flush=True))
     try:
-        host.serve(sock, stop=stop, duration=args.duration, report=report)
+        host.serve(sock, stop=stop, duration=args.duration, report=report,
+                   report_every=max(args.report_every, 0.01))
     finally:
         sock.close()
         if publisher is not None:
@@ -87,7 +94,10 @@ def run(args) -> int:
     s = host.summary()
     print(f"latency_ms complete p50={s['complete_p50_ms']:.3f} p99={s['complete_p99_ms']:.3f}"
           f" incomplete p50={s['incomplete_p50_ms']:.3f} p99={s['incomplete_p99_ms']:.3f} "
-          f"late={s['late']} duplicate={s['duplicate']} errors={s['errors']}", flush=True)
+          f"late={s['late']} duplicate={s['duplicate']} errors={s['errors']} shed={s['shed']}",
+          flush=True)
+    print(f"points_per_frame complete={s['points_complete']:.1f} "
+          f"incomplete={s['points_incomplete']:.1f}", flush=True)
     for i, cam in enumerate(s["cameras"]):
         print(f"camera {i} {cameras.names[i]}: packets={cam['packets']} lost={cam['lost']} "
               f"late={cam['late']} restarts={cam['restarts']}", flush=True)

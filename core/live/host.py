@@ -17,7 +17,8 @@ after its first packet arrived, with whatever cameras it has: a late or dead cam
 stalls the others. Frames are published in order: when a newer frame is ready, older pending
 ones go out first; a packet for an already published frame is *late* and dropped. A frame
 without all calibrated cameras counts as *incomplete* (its latency is kept apart); frame
-numbers skipped between published frames count as *lost*.
+numbers skipped between published frames count as *lost*, and so do frames dropped
+unprocessed because the host fell more than ``max_lag`` behind (*shed*).
 
 Validation
 ----------
@@ -147,6 +148,7 @@ class HostStats:
     duplicate: int = 0
     control: int = 0
     errors: int = 0
+    shed: int = 0
     last_error: str = ""
     reasons: collections.Counter = field(default_factory=collections.Counter)
 
@@ -206,6 +208,12 @@ class Host:
     matcher : str
         Passed to :func:`core.reconstruct_frame`, with ``reconstruct_options``.
     tracker_options, labeller_options : dict, optional
+    max_lag : float or None
+        Load shedding: a frame whose earliest host-clock stamp is more than ``max_lag``
+        seconds old when its turn comes (the host has fallen behind the nodes and its
+        socket holds a backlog) is dropped unprocessed, counted in ``stats.shed`` and
+        ``stats.lost``, so that latency stays bounded on an overloaded machine. None or 0:
+        never drop.
     clock : callable
         Host clock in µs (default :func:`core.live.protocol.clock_us`).
     """
@@ -214,7 +222,7 @@ class Host:
                  deadline: float | None = None, camera_timeout: float = 0.5,
                  lead: float = 1.0, max_ahead: int = 10_000, matcher: str = "plane",
                  reconstruct_options=None, tracker_options=None, labeller_options=None,
-                 clock=clock_us, history: int = 100_000):
+                 max_lag: float | None = 0.1, clock=clock_us, history: int = 100_000):
         if not (np.isfinite(rate) and 0 < rate <= 10_000):
             raise InputError(f"rate must be a positive number of Hz up to 10000; got {rate}")
         self.cameras = cameras
@@ -227,6 +235,7 @@ class Host:
         self.timeout_us = int(camera_timeout * 1e6)
         self.lead_us = int(lead * 1e6)
         self.max_ahead = int(max_ahead)
+        self.max_lag_us = int((max_lag or 0.0) * 1e6)
         self.matcher, self.reconstruct_options = matcher, dict(reconstruct_options or {})
         self.tracker = Tracker(rate=self.rate, **(tracker_options or {}))
         self.markerset = markerset
@@ -247,6 +256,7 @@ class Host:
         self.latency_incomplete = collections.deque(maxlen=history)
         self._window_complete: list[int] = []
         self._window_incomplete: list[int] = []
+        self._points = [0, 0]  # reconstructed points over incomplete, complete frames
 
     # ---------------------------------------------------------------- subscribers
     def subscribe(self, callback):
@@ -396,6 +406,13 @@ class Host:
         present = pending.stamps >= 0
         self._advance_tracker(pending.frame)
         self._last_published = pending.frame
+        if self.max_lag_us and pending.host_clock and \
+                self.clock() - int(pending.stamps[present].min()) > self.max_lag_us:
+            # the host is behind (its socket holds a backlog): drop the stale frame
+            self.stats.shed += 1
+            self.stats.lost += 1
+            self.tracker.step(np.zeros((0, 3)))
+            return
         notes = []
         try:
             points = reconstruct_frame(self.prepared, pending.points, matcher=self.matcher,
@@ -420,6 +437,7 @@ class Host:
         live = LiveFrame(pending.frame, stamp, published, latency, xyz, residual, cams, ids,
                          labels, self.names, present, counts, pending.host_clock, notes)
         self.stats.frames += 1
+        self._points[int(live.complete)] += len(xyz)
         if live.complete:
             self.latency_complete.append(latency)
             self._window_complete.append(latency)
@@ -438,15 +456,19 @@ class Host:
 
     # ---------------------------------------------------------------- reports
     def summary(self) -> dict:
-        """Counters, latency p50/p99 (ms) of complete and incomplete frames, per camera."""
+        """Counters, latency p50/p99 (ms) and mean points of complete and incomplete frames,
+        per-camera figures."""
         c50, c99 = _percentiles(self.latency_complete)
         i50, i99 = _percentiles(self.latency_incomplete)
         s = self.stats
         return dict(received=s.received, malformed=s.malformed, frames=s.frames,
                     incomplete=s.incomplete, lost=s.lost, late=s.late, duplicate=s.duplicate,
+                    shed=s.shed,
                     errors=s.errors, last_error=s.last_error, complete_p50_ms=c50 / 1e3, complete_p99_ms=c99 / 1e3,
                     incomplete_p50_ms=i50 / 1e3, incomplete_p99_ms=i99 / 1e3,
                     reasons=dict(s.reasons),
+                    points_complete=self._points[1] / max(s.frames - s.incomplete, 1),
+                    points_incomplete=self._points[0] / max(s.incomplete, 1),
                     cameras=[dict(packets=cs.packets, rate=cs.rate, markers=cs.markers,
                                   lost=cs.lost, late=cs.late, restarts=cs.restarts)
                              for cs in self.camera_stats])
@@ -460,7 +482,7 @@ class Host:
         self._window_complete, self._window_incomplete = [], []
         rates = " ".join(f"{cs.rate:.0f}" for cs in self.camera_stats)
         counts = " ".join(str(cs.markers) for cs in self.camera_stats)
-        return (f"{self.stats.line()} late={self.stats.late} "
+        return (f"{self.stats.line()} late={self.stats.late} shed={self.stats.shed} "
                 f"latency_ms complete p50={c50 / 1e3:.2f} p99={c99 / 1e3:.2f} incomplete "
                 f"p50={i50 / 1e3:.2f} p99={i99 / 1e3:.2f} rate_hz=[{rates}] "
                 f"markers=[{counts}]")

@@ -13,8 +13,9 @@ Sources (:func:`open_source`)
 Indexed sources are paced: frame ``k`` (the ``k``-th of the source) is sent at
 ``epoch + k / fps`` on the host clock, so nodes started at different times, or restarted,
 send the same frame numbers at the same moments (a restarted node resumes at the current
-frame, not at 0). A node falling behind by more than ``max_behind`` frames (default 5)
-skips ahead; less behind, it sends the late frames at once.
+frame, not at 0). A node falling behind by more than ``max_behind`` frames (default 5;
+a second's worth for video files, where skipping saves no decoding) skips ahead; less
+behind, it sends the late frames at once.
 
 Each image goes through :func:`core.centres.detect_markers`; the packet
 (:func:`core.packing.pack_markers`, with quality bytes) is stamped with the host-clock
@@ -94,7 +95,7 @@ def read_replay(path):
 class ReplaySource:
     """Indexed source of precomputed centres (``replay:FILE.csv``)."""
 
-    indexed, images = True, False
+    indexed, images, cheap_skip = True, False, True
 
     def __init__(self, path):
         self.frames, self.points = read_replay(path)
@@ -108,9 +109,13 @@ class ReplaySource:
 
 
 class VideoSource:
-    """Indexed source: a video file read with ``cv2.VideoCapture``."""
+    """Indexed source: a video file read with ``cv2.VideoCapture``.
 
-    indexed, images = True, True
+    Skipping frames saves no decoding (a decoder reads on or seeks to a key frame), so a
+    node streaming a video skips only when a second behind (``cheap_skip`` False).
+    """
+
+    indexed, images, cheap_skip = True, True, False
 
     def __init__(self, path):
         import cv2
@@ -125,10 +130,7 @@ class VideoSource:
         self._next = 0
 
     def get(self, k: int):
-        if self._next < k <= self._next + 8:
-            for _ in range(k - self._next):  # a short skip: read on, seeking costs more
-                self.capture.grab()
-        elif k != self._next:
+        if k != self._next:
             self.capture.set(self._cv2.CAP_PROP_POS_FRAMES, k)
         ok, image = self.capture.read()
         self._next = k + 1
@@ -145,7 +147,7 @@ class VideoSource:
 class FolderSource:
     """Indexed source: the images of a folder, sorted by file name."""
 
-    indexed, images = True, True
+    indexed, images, cheap_skip = True, True, True
 
     def __init__(self, path):
         self.files = sorted(p for p in Path(path).iterdir()
@@ -354,7 +356,8 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
                     if wait > 0.5:
                         continue
                 late = frame_slot(clock.host_now(), epoch, rate) - k
-                if late > max_behind and skip_late:
+                allowed = max_behind if source.cheap_skip else max(max_behind, int(rate))
+                if late > allowed and skip_late:
                     if source.n_frames is not None:
                         late = min(late, source.n_frames - k)
                     stats.skipped += late
