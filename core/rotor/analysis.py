@@ -529,8 +529,8 @@ def analyze_rotor(frames, rate: float, layout: RotorLayout, *, up=(0.0, 0.0, 1.0
             notes.append(f"blade {b + 1}: no flap angle in {short_axis[b]} frames (fewer than "
                          f"{min_axis_points} markers on its pitch axis, or too short a span)")
     rel_lag = wrap_deg(inplane - np.degrees(psi)[:, None])
-    offs = np.array([np.degrees(np.angle(np.nanmean(np.exp(1j * np.radians(rel_lag[:, b])))))
-                     for b in range(B)])
+    offs = np.array([np.degrees(np.angle(np.mean(np.exp(1j * np.radians(x[np.isfinite(x)])))))
+                     if np.isfinite(x).any() else np.nan for x in rel_lag.T])
     lag = wrap_deg(rel_lag - offs[None])
     no_hub = ~np.isfinite(alpha)
     lag[no_hub] = np.nan  # the hub's own azimuth was interpolated there
