@@ -19,6 +19,7 @@ from core.live import osc
 from core.live.host import Host
 from core.live.node import read_replay
 from core.live.protocol import HELLO, WELCOME, Control, pack_control, unpack_control
+from core.live.recorder import read_journal
 from core.packing import FRAME_HOST_CLOCK, pack_frame
 from core.synth.live import live_scene
 
@@ -289,7 +290,12 @@ def test_crashed_host_recording_is_recovered_by_the_same_command(scene, tmp_path
         time.sleep(0.5)
         node = _node(scene, 0, port)
         node2 = _node(scene, 1, port)
-        time.sleep(4.0)  # > 1 s of frames flushed
+        journal = take.with_suffix(".primasrec")
+        end = time.monotonic() + 40
+        while time.monotonic() < end:  # until more than a second's frames are flushed
+            time.sleep(0.2)
+            if journal.exists() and len(read_journal(journal)[1]) > 120:
+                break
         host.send_signal(signal.SIGKILL)
         host.wait(5)
         node.kill()
@@ -304,7 +310,7 @@ def test_crashed_host_recording_is_recovered_by_the_same_command(scene, tmp_path
     assert again.returncode == 0, err
     assert "recovered" in err
     recovered = read_markers(take.with_suffix(".c3d"))
-    assert recovered.n_frames >= 50 and not take.with_suffix(".primasrec").exists()
+    assert recovered.n_frames >= 100 and not take.with_suffix(".primasrec").exists()
 
 
 def test_an_overloaded_host_sheds_stale_frames(scene, replays):

@@ -117,16 +117,19 @@ def journal_to_take(header: dict, records, *, keep_unlabelled: bool = True) -> T
 
 def recover(path) -> Path | None:
     """Convert a left-over journal of take ``path`` to its C3D; returns the C3D path, or
-    None when there is no journal or it holds no frame (then it is just removed)."""
+    None when there is no journal or it holds no frame or no marker (then it is just
+    removed)."""
     journal = journal_path(path)
     if not journal.exists():
         return None
     header, records = read_journal(journal)
     target = _target(path)
-    if records:  # a C3D needs at least one frame
-        write_markers(target, journal_to_take(header, records))
+    take = journal_to_take(header, records)
+    written = take.n_frames > 0 and take.n_markers > 0  # a C3D needs both
+    if written:
+        write_markers(target, take)
     journal.unlink()
-    return target if records else None
+    return target if written else None
 
 
 def _next_free(target: Path) -> Path:
