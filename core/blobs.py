@@ -23,13 +23,13 @@ same result (the tests compare the two).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 
-from .segments import Segments, find_segments, segment_pixels
-from .selection import BlobPixels, bytes_per_frame, select_pixels
+from .segments import Segments, find_segments, merge_segments, segment_pixels
+from .selection import BlobPixels, bytes_per_frame, merge_pixels, select_pixels
 
 __all__ = ["Blobs", "BlobWindows", "extract_blobs", "component_boxes", "row_pair_max"]
 
@@ -395,39 +395,43 @@ def component_boxes(mask: np.ndarray) -> np.ndarray:
     return rects
 
 
-def _isolated(boxes) -> bool:
-    """True when no two boxes (``(K, 4)`` ``[x_min, y_min, x_max, y_max]`` inclusive)
-    meet."""
+def _meeting(boxes) -> np.ndarray:
+    """``(K,)`` bool: the box meets another one (boxes ``(K, 4)``
+    ``[x_min, y_min, x_max, y_max]`` inclusive)."""
     k = len(boxes)
+    out = np.zeros(k, dtype=bool)
     if k < 2:
-        return True
+        return out
     if k > _PAIRWISE_LIMIT:
         if np.all(boxes[1:, 1] >= boxes[:-1, 1]):  # raster order, as component_boxes gives
-            return _isolated_sorted(boxes, np.arange(k), axis=1)
-        return _isolated_sorted(boxes, np.argsort(boxes[:, 0], kind="stable"), axis=0)
+            a, b = _pairs_sorted(boxes, np.arange(k), axis=1)
+        else:
+            a, b = _pairs_sorted(boxes, np.argsort(boxes[:, 0], kind="stable"), axis=0)
+        out[a] = out[b] = True
+        return out
     hit = (boxes[:, None, 0] <= boxes[None, :, 2]) & (boxes[None, :, 0] <= boxes[:, None, 2])
     hit &= boxes[:, None, 1] <= boxes[None, :, 3]
     hit &= boxes[None, :, 1] <= boxes[:, None, 3]
-    return np.count_nonzero(hit) == k  # each box meets itself only
+    if np.count_nonzero(hit) == k:  # each box meets itself only
+        return out
+    return np.count_nonzero(hit, axis=1) > 1
 
 
-def _isolated_sorted(boxes, order, axis) -> bool:
-    """:func:`_isolated` by a sweep: with the boxes in ``order`` of their start along
-    ``axis`` (0: x, 1: y), a box can only meet the following ones that start before it
-    ends, so only those pairs are compared."""
+def _pairs_sorted(boxes, order, axis):
+    """Indices ``(a, b)`` of the pairs of boxes that meet, by a sweep: with the boxes in
+    ``order`` of their start along ``axis`` (0: x, 1: y), a box can only meet the
+    following ones that start before it ends, so only those pairs are compared."""
     start = boxes[order, axis]
     reach = np.searchsorted(start, boxes[order, axis + 2], side="right")
     counts = reach - np.arange(len(start)) - 1
     total = int(counts.sum())
-    if total == 0:
-        return True
-    if total > 4_000_000:  # a crowded frame: the general path
-        return False
     first = np.repeat(np.arange(len(start)), counts)
     second = first + 1 + np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
-    a, b = boxes[order[first]], boxes[order[second]]
-    return not ((a[:, 0] <= b[:, 2]) & (b[:, 0] <= a[:, 2]) & (a[:, 1] <= b[:, 3])
-                & (b[:, 1] <= a[:, 3])).any()
+    a, b = order[first], order[second]
+    p, q = boxes[a], boxes[b]
+    meet = (p[:, 0] <= q[:, 2]) & (q[:, 0] <= p[:, 2]) & (p[:, 1] <= q[:, 3]) & (
+        q[:, 1] <= p[:, 3])
+    return a[meet], b[meet]
 
 
 def row_pair_max(image: np.ndarray) -> np.ndarray | None:
@@ -498,21 +502,73 @@ def extract_blobs(
     grown[:, 3] = np.minimum(boxes[:, 3] + 1, h - 1)
     extent = grown[:, 2:] - grown[:, :2]
     size = int(extent.max()) + 1
-    if size > MAX_WINDOW or size > min(h, w) or not _isolated(grown):
+    if size > MAX_WINDOW or size > min(h, w):
+        return general
+    meeting = _meeting(grown)  # those take the general path, on crops
+    if np.count_nonzero(meeting) > max(4, len(grown) // 4):  # a crowded frame
         return general
     # squares around the grown boxes, moved inside the image
     corner = np.minimum(np.maximum(grown[:, :2] - (size - 1 - extent) // 2, 0),
                         [w - size, h - size])
     edge = (boxes[:, 0] == 0) | (boxes[:, 1] == 0) | (boxes[:, 2] == w - 1) | (
         boxes[:, 3] == h - 1)
-    args = (image, corner, size, edge, float(threshold), level, mode, background, pooled)
-    # whole squares; where one reaches another component, only the grown boxes
-    stack = _cut(*args, None)
-    if stack is None:
-        stack = _cut(*args, grown)
-    if stack is None:
-        return general
-    return Blobs((h, w), threshold, level, mode, background, image, stack=stack)
+    stack = None
+    if not meeting.all():
+        alone = ~meeting
+        args = (image, corner[alone], size, edge[alone], float(threshold), level, mode,
+                background, pooled)
+        # whole squares; where one reaches another component, only the grown boxes
+        stack = _cut(*args, None)
+        if stack is None:
+            stack = _cut(*args, grown[alone])
+        if stack is None:
+            return general
+    if not meeting.any():
+        return Blobs((h, w), threshold, level, mode, background, image, stack=stack)
+    return _with_crops(general, stack, grown, meeting)
+
+
+def _with_crops(general, stack, grown, meeting):
+    """The blobs of the one-pass ``stack`` and, by the general path on crops of the image
+    around each group of meeting boxes, of those components, as one :class:`Blobs`."""
+    b = general
+    image, (h, w) = b._image, b.shape
+    idx = np.flatnonzero(meeting)
+    g = grown[idx]
+    hit = (g[:, None, 0] <= g[None, :, 2]) & (g[None, :, 0] <= g[:, None, 2]) & (
+        g[:, None, 1] <= g[None, :, 3]) & (g[None, :, 1] <= g[:, None, 3])
+    group = np.arange(len(g))  # groups of meeting boxes: the closure of hit
+    for _ in range(len(g)):
+        joined = np.min(np.where(hit, group[None, :], len(g)), axis=1)
+        if np.array_equal(joined, group):
+            break
+        group = joined[joined]
+    group = np.unique(group, return_inverse=True)[1]
+    n_groups = group.max() + 1
+    grey = b.level < b.threshold  # else only segments are needed
+    segments = [] if stack is None else [stack.segments((h, w))]
+    pixels = [] if stack is None or not grey else [stack.pixels()]
+    for i in range(n_groups):
+        boxes = g[group == i]
+        x0, y0 = boxes[:, :2].min(axis=0)
+        x1, y1 = boxes[:, 2:].max(axis=0)
+        crop = image[y0:y1 + 1, x0:x1 + 1]
+        seg = find_segments(crop, b.threshold)
+        # the crop's blobs that start in the group's boxes (others are parts of others)
+        first = np.unique(seg.blob, return_index=True)[1]  # each blob's first segment
+        fx, fy = seg.x1[first] + x0, seg.y[first] + y0
+        keep = ((boxes[:, 0] <= fx[:, None]) & (fx[:, None] <= boxes[:, 2]) & (
+            boxes[:, 1] <= fy[:, None]) & (fy[:, None] <= boxes[:, 3])).any(axis=1)
+        if grey:
+            px = select_pixels(crop, seg, level=b.level, mode=b.mode,
+                               background=b._background).select(keep)
+            pixels.append(replace(px, y=px.y + y0, x=px.x + x0))
+        seg = seg.select(keep)
+        segments.append(replace(seg, y=seg.y + np.int32(y0), x2=seg.x2 + np.int32(x0),
+                                shape=(h, w)))
+    merged, labels = merge_segments(segments, (h, w))
+    return Blobs((h, w), b.threshold, b.level, b.mode, b._background, image, merged,
+                 merge_pixels(pixels, labels, merged.n_blobs) if grey else None)
 
 
 def _cut(image, corner, size, edge, threshold, level, mode, background, joined, grown):

@@ -39,6 +39,7 @@ __all__ = [
     "label_segments",
     "dilate_segments",
     "segment_pixels",
+    "merge_segments",
 ]
 
 
@@ -84,11 +85,17 @@ class Segments:
     def blob_bboxes(self) -> np.ndarray:
         """``(n_blobs, 4)`` int array ``[x_min, y_min, x_max, y_max]`` (inclusive)."""
         n = self.n_blobs
-        out = np.empty((n, 4), dtype=np.int64)
-        out[:, 0] = _group_min(self.x1, self.blob, n)
-        out[:, 1] = _group_min(self.y, self.blob, n)
-        out[:, 2] = _group_max(self.x2, self.blob, n)
-        out[:, 3] = _group_max(self.y, self.blob, n)
+        out = np.zeros((n, 4), dtype=np.int64)
+        if n == 0:
+            return out
+        # segments grouped by blob (raster order kept within each): reductions per group
+        order = np.argsort(self.blob, kind="stable")
+        start = np.searchsorted(self.blob[order], np.arange(n))
+        y = self.y[order]
+        out[:, 0] = np.minimum.reduceat(self.x1[order], start)
+        out[:, 1] = y[start]
+        out[:, 2] = np.maximum.reduceat(self.x2[order], start)
+        out[:, 3] = y[np.append(start[1:], len(y)) - 1]
         return out
 
     def touches_border(self) -> np.ndarray:
@@ -110,18 +117,6 @@ class Segments:
             int(keep_blobs.sum()),
             self.shape,
         )
-
-
-def _group_min(values, groups, n):
-    out = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
-    np.minimum.at(out, groups, values)
-    return out
-
-
-def _group_max(values, groups, n):
-    out = np.full(n, np.iinfo(np.int64).min, dtype=np.int64)
-    np.maximum.at(out, groups, values)
-    return out
 
 
 def segments_from_mask(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -173,6 +168,11 @@ def segments_from_mask(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     return ys[starts].astype(np.int32), xs[starts].astype(np.int32), xs[ends].astype(np.int32)
 
 
+#: Segments within a box of at most this many pixels are labelled on a mask by OpenCV
+#: (much faster there than the sparse-graph labelling, whose fixed cost dominates).
+_SMALL_AREA = 1 << 16
+
+
 def label_segments(
     y: np.ndarray, x1: np.ndarray, x2: np.ndarray, width: int
 ) -> tuple[np.ndarray, int]:
@@ -191,6 +191,19 @@ def label_segments(
     n_seg = len(y)
     if n_seg == 0:
         return np.zeros(0, dtype=np.int32), 0
+    top, left = int(y.min()), int(x1.min())
+    rows, cols = int(y.max()) - top + 1, int(x2.max()) - left + 1
+    if rows * cols <= _SMALL_AREA:  # a small area: label its pixels with OpenCV
+        mask = np.zeros((rows, cols), dtype=np.uint8)
+        seg, xs = segment_pixels(x1 - left, x2 - left)
+        mask[y[seg] - top, xs] = 1
+        n, pixel_labels = cv2.connectedComponents(mask, connectivity=8)
+        labels = pixel_labels[y - top, x1 - left] - 1
+        # renumbered in raster order of each blob's first segment
+        first = np.unique(labels, return_index=True)[1]
+        new = np.empty(n - 1, dtype=np.int32)
+        new[np.argsort(first, kind="stable")] = np.arange(n - 1, dtype=np.int32)
+        return new[labels], int(n) - 1
     stride = np.int64(width) + 3
     yk = y.astype(np.int64) * stride
     key1 = yk + x1  # both keys increase monotonically in raster order
@@ -283,3 +296,30 @@ def segment_pixels(x1: np.ndarray, x2: np.ndarray) -> tuple[np.ndarray, np.ndarr
     first = np.cumsum(lengths) - lengths
     x = np.arange(int(lengths.sum()), dtype=np.int64) - np.repeat(first, lengths) + x1[seg]
     return seg, x
+
+
+def merge_segments(parts: list[Segments], shape: tuple[int, int]) -> tuple[Segments, list]:
+    """One :class:`Segments` of several parts holding disjoint blobs (image coordinates).
+
+    Blobs are renumbered in raster order of their first segments, as :func:`find_segments`
+    numbers them.
+
+    Returns
+    -------
+    Segments
+    labels : list of (n_blobs of the part,) int64
+        The new number of each part's blobs.
+    """
+    y = np.concatenate([p.y for p in parts])
+    x2 = np.concatenate([p.x2 for p in parts])
+    dx = np.concatenate([p.dx for p in parts])
+    offsets = np.cumsum([0, *(p.n_blobs for p in parts)])
+    blob = np.concatenate([p.blob + o for p, o in zip(parts, offsets[:-1], strict=True)])
+    n = int(offsets[-1])
+    order = np.lexsort((x2 - dx, y))
+    y, x2, dx, blob = y[order], x2[order], dx[order], blob[order]
+    first = np.unique(blob, return_index=True)[1]  # each blob's first segment
+    new = np.empty(n, dtype=np.int64)
+    new[np.argsort(first, kind="stable")] = np.arange(n)
+    merged = Segments(y, x2, dx, new[blob].astype(np.int32), n, tuple(shape))
+    return merged, [new[a:b] for a, b in zip(offsets[:-1], offsets[1:], strict=True)]

@@ -33,7 +33,7 @@ from .segments import (
     segments_from_mask,
 )
 
-__all__ = ["SELECTION_MODES", "BlobPixels", "select_pixels", "bytes_per_frame"]
+__all__ = ["SELECTION_MODES", "BlobPixels", "select_pixels", "bytes_per_frame", "merge_pixels"]
 
 SELECTION_MODES = ("above", "neighbours", "boundary")
 
@@ -146,7 +146,7 @@ def select_pixels(
     owners[host] = segments.blob  # some owner per low blob
     count = np.zeros(n_low, dtype=np.int64)
     pairs = np.unique(np.column_stack([host, segments.blob]), axis=0) if n_blobs else np.zeros((0, 2), int)
-    np.add.at(count, pairs[:, 0], 1)
+    count += np.bincount(pairs[:, 0], minlength=n_low)
     keep_low = owners >= 0
     m = keep_low[llab]
     ly, lx1, lx2, llab = ly[m], lx1[m], lx2[m], llab[m]
@@ -185,8 +185,9 @@ def select_pixels(
     ptr = np.searchsorted(blob, np.arange(n_blobs + 1))
 
     plateau = np.zeros(n_blobs)
-    if len(val):
-        np.maximum.at(plateau, blob, val)
+    has = ptr[1:] > ptr[:-1]
+    if np.any(has):  # the pixels are grouped by blob
+        plateau[has] = np.maximum(np.maximum.reduceat(val, ptr[:-1][has]), 0.0)
     if background is not None:
         bg = np.full(n_blobs, float(background))
     else:
@@ -353,3 +354,26 @@ def bytes_per_frame(segments: Segments, pixels: BlobPixels | None = None, *, val
     new = np.ones(len(y), dtype=bool)
     new[1:] = (x[1:] != x[:-1] + 1) | (y[1:] != y[:-1]) | (b[1:] != b[:-1])
     return 6 * int(new.sum()) + value_bytes * len(y)
+
+
+def merge_pixels(parts: list[BlobPixels], labels: list, n_blobs: int) -> BlobPixels:
+    """One :class:`BlobPixels` of several parts holding disjoint blobs (image coordinates),
+    the blobs of part ``i`` renumbered ``labels[i]`` (see
+    :func:`core.segments.merge_segments`); pixels sorted by blob, then in raster order."""
+    blob = np.concatenate([lab[p.blob] for p, lab in zip(parts, labels, strict=True)])
+    y = np.concatenate([p.y for p in parts])
+    x = np.concatenate([p.x for p in parts])
+    order = np.lexsort((x, y, blob))
+    per_blob = {}
+    for name in ("background", "plateau", "shared"):
+        out = np.zeros(n_blobs, dtype=getattr(parts[0], name).dtype)
+        for p, lab in zip(parts, labels, strict=True):
+            out[lab] = getattr(p, name)
+        per_blob[name] = out
+    blob = blob[order]
+    return BlobPixels(
+        y[order], x[order], np.concatenate([p.value for p in parts])[order], blob,
+        np.searchsorted(blob, np.arange(n_blobs + 1)),
+        np.concatenate([p.above for p in parts])[order], per_blob["background"],
+        per_blob["plateau"], per_blob["shared"], parts[0].mode, parts[0].level,
+    )

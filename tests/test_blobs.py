@@ -153,8 +153,8 @@ def test_blob_order_follows_the_comparator_not_the_selection_level():
 
 
 @pytest.mark.parametrize("n", [2, 30, 300])
-def test_isolation_test_matches_brute_force(n):
-    from core.blobs import _isolated
+def test_meeting_boxes_match_brute_force(n):
+    from core.blobs import _meeting
 
     rng = np.random.default_rng(n)
     for trial in range(40):
@@ -166,4 +166,30 @@ def test_isolation_test_matches_brute_force(n):
         a, b = boxes[:, None], boxes[None, :]
         meet = (a[..., 0] <= b[..., 2]) & (b[..., 0] <= a[..., 2]) & (a[..., 1] <= b[..., 3]) & (
             b[..., 1] <= a[..., 3])
-        assert _isolated(boxes) == (np.count_nonzero(meet) == n)
+        assert np.array_equal(_meeting(boxes), np.count_nonzero(meet, axis=1) > 1)
+
+
+def _crowded_scene(seed, shape=(200, 300)):
+    """Well separated markers plus close pairs (touching or a pixel or two apart), some at
+    the image edge."""
+    rng = np.random.default_rng(seed)
+    centres = [(40.0 + 60 * i + rng.random(), 40.0 + 60 * j + rng.random())
+               for i in range(4) for j in range(3)]
+    for x, y, gap in ((100.0, 70.0, 9.5), (220.0, 130.0, 11.0), (2.0, 100.0, 10.0),
+                      (150.0, 196.5, 12.0)):
+        centres[int(rng.integers(len(centres)))] = (x, y)
+        centres.append((x + gap, y + rng.uniform(-3, 3)))
+    return render_disks(shape, centres, 4.0, bits=8, noise=0.01, background=0.05, rng=seed)
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("mode", ["neighbours", "above"])
+def test_close_pairs_take_the_general_path_on_crops_only(seed, mode):
+    img = _crowded_scene(seed)
+    for image, t, lv in ((img, 102, 25), (img.astype(np.uint16) * 16, 1632, 400),
+                         (img / 255.0, 0.4, 0.1)):
+        for level in (lv, t):  # grey and comparator-only selections
+            fast = extract_blobs(image, threshold=t, level=level, mode=mode)
+            if level < t:  # the pairs' neighbourhoods meet: merged from crops
+                assert not fast.one_pass and fast._segments is not None
+            _same(fast, find_blobs_general(image, threshold=t, level=level, mode=mode))

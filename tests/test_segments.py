@@ -146,3 +146,18 @@ def test_touching_blobs_share_a_low_region():
     assert px.shared.tolist() == [True, True]
     xs = [px.x[px.blob == k].mean() for k in range(2)]
     assert xs[0] < 18.3 < xs[1]
+
+
+@pytest.mark.parametrize("density", [0.05, 0.3, 0.6])
+def test_both_labelling_routes_agree(density, monkeypatch):
+    # small areas are labelled on a mask by OpenCV, large ones as a graph of segments
+    import core.segments as segments
+
+    rng = np.random.default_rng(4)
+    img = (rng.random((70, 90)) < density).astype(np.uint8)
+    y, x1, x2 = segments_from_mask(img)
+    small = segments.label_segments(y, x1, x2, img.shape[1])
+    monkeypatch.setattr(segments, "_SMALL_AREA", 0)
+    graph = segments.label_segments(y, x1, x2, img.shape[1])
+    assert small[1] == graph[1] > 1
+    assert np.array_equal(small[0], graph[0])
