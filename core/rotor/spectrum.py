@@ -73,6 +73,8 @@ def harmonic_peaks(x, rate: float, rotation_hz: float, *, orders=(1, 2, 3, 4),
     orders = [k for k in orders if k * rotation_hz < rate / 2]
     for k in orders:
         m = np.flatnonzero(np.abs(freq - k * rotation_hz) <= search * rotation_hz)
+        if not len(m):  # a short series: the bin nearest the harmonic
+            m = np.array([np.argmin(np.abs(freq - k * rotation_hz))])
         j = m[np.argmax(spec[m])]
         if 0 < j < len(spec) - 1:
             y0, y1, y2 = np.log(np.maximum(spec[j - 1:j + 2], 1e-300))
