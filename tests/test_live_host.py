@@ -29,7 +29,7 @@ PRIMAS = [sys.executable, "-m", "core.cli"]
 
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory):
-    return live_scene(tmp_path_factory.mktemp("live"), 400, seed=2)
+    return live_scene(tmp_path_factory.mktemp("live"), 800, seed=2)
 
 
 @pytest.fixture(scope="module")
@@ -225,7 +225,7 @@ def test_host_and_nodes_as_processes(scene, tmp_path):
     try:
         time.sleep(0.5)
         nodes = [_node(scene, c, port) for c in range(6)]
-        # the replay's 400 frames take 4 s after the lead; restart camera 4 in the middle
+        # the replay's 800 frames take 8 s after the lead; restart camera 4 early on
         end = time.monotonic() + 20
         killed = restarted = False
         while time.monotonic() < end and any(n.poll() is None for n in nodes):
