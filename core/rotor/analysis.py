@@ -98,7 +98,7 @@ class RotorAngles:
     axis, centre : (F, 3)
         Rotor axis (upwind, unit) and hub centre in the world, per frame.
     nacelle_displacement : (F, 3)
-        Motion of the nacelle markers' centroid from the reference frame (m).
+        Motion of the nacelle markers' centroid about its mean position (m).
     rotation_hz : float
         Mean rotor speed (revolutions per second).
     blade_offset_deg : (B,)
@@ -549,7 +549,8 @@ def analyze_rotor(frames, rate: float, layout: RotorLayout, *, up=(0.0, 0.0, 1.0
     axis_w = np.einsum("fij,j->fi", Rn, a)
     centre_w = np.einsum("fij,j->fi", Rn, c) + Tn
     disp = np.zeros((F, 3)) if not len(Q) else (
-        np.einsum("fij,j->fi", Rn, Q.mean(0)) + Tn - Q.mean(0))
+        np.einsum("fij,j->fi", Rn, Q.mean(0)) + Tn)
+    disp = disp - disp.mean(axis=0)
     return RotorAngles(np.arange(F) / float(rate), azimuth, flap, lag, torsion, chord, axis_w,
                        centre_w, disp, float(rotation_hz), wrap_deg(offs - offs[0]) % 360.0,
                        np.asarray(layout.stations, float), notes)
