@@ -5,7 +5,9 @@ Rows (``main()``):
 * ``s/camera-frame WxH N spp`` — one camera rendering one frame of the built-in figure's walk
   (46 markers, black body) with the sensor settings, at 640 × 480 and 1280 × 1024, 16 and 64
   samples (median of 3 frames after a warm-up frame). Baseline: Workbench (flat, AA 8) on the
-  same frames — a fast engine with a 0.03–0.12 px centre bias (BLENDER-NOTES §4e).
+  same frames — a fast engine with a 0.03–0.12 px centre bias (BLENDER-NOTES §4e). The
+  value is the fastest of the 3 (least disturbed on a shared machine); the figure also gives
+  the median process CPU seconds (all threads) of both engines.
 * ``s/camera-frame 640x480 16 spp distorted`` — the same through the lens path (ideal render
   padded and oversampled 2×, 4 samples per sub-pixel, remapped): baseline the plain render.
 * ``session 4 cameras x 100 frames`` — :func:`render_scene` of a 4-camera, 100-frame walk at
@@ -61,14 +63,17 @@ def _workbench(bscene):
 
 
 def _time_frames(bpy, bscene, frames, path):
-    times = []
+    """Fastest wall-clock seconds of the frames after the first (a warm-up): on a shared
+    machine the least disturbed one. Also the median process CPU seconds (all threads)."""
+    wall, cpu = [], []
     for f in frames:
         bscene.frame_set(f)
         bscene.render.filepath = str(path)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         bpy.ops.render.render(write_still=True, scene=bscene.name)
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times[1:]))  # the first frame is a warm-up
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return float(np.min(wall[1:])), float(np.median(cpu[1:]))
 
 
 def _per_frame_rows(render, bpy, tmp):
@@ -82,12 +87,12 @@ def _per_frame_rows(render, bpy, tmp):
             built = build_scene(_scene(resolution, samples, figure), bpy.context.scene)
             bs = built["scene"]
             render.sensor_settings(bs, samples=samples)
-            cycles = _time_frames(bpy, bs, range(4), tmp / "c.png")
+            cycles, cpu = _time_frames(bpy, bs, range(4), tmp / "c.png")
             _workbench(bs)
-            wb = _time_frames(bpy, bs, range(4), tmp / "w.png")
+            wb, wb_cpu = _time_frames(bpy, bs, range(4), tmp / "w.png")
             rows.append(dict(stage=STAGE, figure=f"s/camera-frame {resolution[0]}x{resolution[1]} "
-                             f"{samples} spp", value=cycles, baseline=wb, ratio=cycles / wb,
-                             unit="s"))
+                             f"{samples} spp (CPU s {cpu:.2f} vs {wb_cpu:.2f})", value=cycles,
+                             baseline=wb, ratio=cycles / wb, unit="s"))
     plain = rows[0]["value"]
     _fresh(bpy)
     out = tmp / "distorted"
