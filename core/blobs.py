@@ -104,6 +104,7 @@ class _Stack:
         self.edge = edge  # (K,) the component's box reaches the image edge
         self.width, self.threshold, self.level, self.mode = width, threshold, level, mode
         self.given_background = background
+        self.box = np.arange(len(values))  # the box (of those cut) of each window
         self._cache = {}
 
     def __len__(self) -> int:
@@ -159,6 +160,7 @@ class _Stack:
                      self.width, self.threshold, self.level, self.mode,
                      self.given_background)
         out._cache = {k: v[keep] for k, v in self._cache.items()}
+        out.box = self.box[keep]
         return out
 
     def windows(self) -> BlobWindows:
@@ -514,15 +516,20 @@ def extract_blobs(
         boxes[:, 3] == h - 1)
     stack = None
     if not meeting.all():
-        alone = ~meeting
+        alone = np.flatnonzero(~meeting)
         args = (image, corner[alone], size, edge[alone], float(threshold), level, mode,
                 background, pooled)
         # whole squares; where one reaches another component, only the grown boxes
-        stack = _cut(*args, None)
-        if stack is None:
-            stack = _cut(*args, grown[alone])
-        if stack is None:
-            return general
+        stack, several = _cut(*args, None)
+        if several.any():
+            stack, several = _cut(*args, grown[alone])
+        if several.any():  # touching markers and the like: on crops too
+            meeting[alone[stack.box[several]]] = True
+            if np.count_nonzero(meeting) > max(4, len(grown) // 4):
+                return general
+            stack = stack.take(np.flatnonzero(~several)) if not several.all() else None
+    if stack is None and not meeting.any():  # nothing above the threshold
+        return general
     if not meeting.any():
         return Blobs((h, w), threshold, level, mode, background, image, stack=stack)
     return _with_crops(general, stack, grown, meeting)
@@ -573,9 +580,11 @@ def _with_crops(general, stack, grown, meeting):
 
 def _cut(image, corner, size, edge, threshold, level, mode, background, joined, grown):
     """The :class:`_Stack` of the squares at ``corner`` (``(K, 2)`` x, y), with the cells
-    outside ``grown`` zeroed unless it is None; None where a component is not a single
-    blob, or a square holds several components (they may: whole squares reach beyond the
-    grown boxes, and ``joined`` boxes may hold several components)."""
+    outside ``grown`` zeroed unless it is None (None if no square holds a comparator
+    pixel), and ``(n,)`` bool: the window holds several components or several blobs
+    (whole squares may reach beyond the grown boxes, ``joined`` boxes may hold several
+    components, and touching markers are one component). ``stack.box`` is the square of
+    each window."""
     h, w = image.shape
     k = len(corner)
     # the separator row and column re-read the last ones (and are zeroed below)
@@ -602,30 +611,40 @@ def _cut(image, corner, size, edge, threshold, level, mode, background, joined, 
     key = index.reshape(k, -1)[window, first]
     n_lit = int(np.count_nonzero(lit))
     if n_lit == 0:
-        return None
+        return None, np.zeros(0, dtype=bool)
+    order = window
     if n_lit < k or np.any(key[1:] < key[:-1]):  # (the boxes are usually in order)
         if n_lit < k:  # components above the selection level only: not markers
             key = np.where(lit, key, h * w)
         order = np.argsort(key, kind="stable")[:n_lit]
         values, index, comp, edge = values[order], index[order], comp[order], edge[order]
     stack = _Stack(values, index, comp, edge, w, threshold, level, mode, background)
+    stack.box = order
     # one component above the selection level per window (unless the boxes guarantee
     # it), and one comparator blob in it (unless the two are the same)
     masks = [stack.low] if grown is None or joined else []
     if level < threshold:
         masks.append(comp)
-    if masks and not _one_blob_each(masks):
-        return None
-    return stack
+    return stack, _several_blobs(masks, n_lit)
 
 
-def _one_blob_each(masks) -> bool:
-    """True when every window of each :class:`_Stack` mask in ``masks`` (some pixels in
-    each window) is one 8-connected blob; the separators keep windows apart."""
+def _several_blobs(masks, n) -> np.ndarray:
+    """``(n,)`` bool: some :class:`_Stack` mask in ``masks`` (each with some pixels in
+    every window) is not one 8-connected blob in the window. One labelling of all the
+    masks' windows, which the separators keep apart."""
+    if not masks:
+        return np.zeros(n, dtype=bool)
     mosaic = masks[0] if len(masks) == 1 else np.concatenate(masks)
-    mosaic = mosaic.reshape(-1, mosaic.shape[2]).view(np.uint8)
-    n_labels = cv2.connectedComponentsWithAlgorithm(mosaic, 8, cv2.CV_32S, cv2.CCL_SPAGHETTI)[0]
-    return n_labels - 1 == sum(len(m) for m in masks)
+    flat = mosaic.reshape(-1, mosaic.shape[2]).view(np.uint8)
+    count, labels = cv2.connectedComponentsWithAlgorithm(flat, 8, cv2.CV_32S,
+                                                         cv2.CCL_SPAGHETTI)
+    if count - 1 == len(mosaic):
+        return np.zeros(n, dtype=bool)
+    # labels grow along the mosaic, so each window's labels are a contiguous range
+    labels = labels.reshape(len(mosaic), -1)
+    top = labels.max(axis=1)
+    bottom = np.where(labels > 0, labels, top[:, None]).min(axis=1)
+    return (top - bottom > 0).reshape(len(masks), n).any(axis=0)
 
 
 def _windows_from_pixels(pixels: BlobPixels, segments: Segments) -> list[BlobWindows]:

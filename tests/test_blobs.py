@@ -170,15 +170,16 @@ def test_meeting_boxes_match_brute_force(n):
 
 
 def _crowded_scene(seed, shape=(200, 300)):
-    """Well separated markers plus close pairs (touching or a pixel or two apart), some at
-    the image edge."""
+    """Well separated markers plus close pairs (touching above the selection level, or a
+    pixel or two apart), some at the image edge."""
     rng = np.random.default_rng(seed)
     centres = [(40.0 + 60 * i + rng.random(), 40.0 + 60 * j + rng.random())
                for i in range(4) for j in range(3)]
-    for x, y, gap in ((100.0, 70.0, 9.5), (220.0, 130.0, 11.0), (2.0, 100.0, 10.0),
-                      (150.0, 196.5, 12.0)):
+    for x, y, dx, dy in ((100.0, 70.0, 9.5, rng.uniform(-3, 3)), (220.0, 130.0, 11.0, 2.0),
+                         (2.0, 100.0, 10.0, -1.0), (150.0, 196.5, 12.0, 0.5),
+                         (260.0, 40.0, 9.3, 1.0)):  # the last: one component, two blobs
         centres[int(rng.integers(len(centres)))] = (x, y)
-        centres.append((x + gap, y + rng.uniform(-3, 3)))
+        centres.append((x + dx, y + dy))
     return render_disks(shape, centres, 4.0, bits=8, noise=0.01, background=0.05, rng=seed)
 
 
