@@ -5,7 +5,7 @@ their own here), the prescribed harmonics, tower motion, cameras imaging the mar
 import numpy as np
 import pytest
 
-from core.errors import InputError
+from core.errors import FileFormatError, InputError
 from core.rotor.cameras import observe_markers, rod_recording, rotor_cameras
 from core.rotor.model import BladeSpec, RotorModel, paper_blades, simulate
 
@@ -141,3 +141,37 @@ def test_validation():
         RotorModel(diameter=-1.0)
     with pytest.raises(InputError, match="n_frames"):
         simulate(RotorModel(), 0)
+
+
+def test_scene_object_and_file():
+    from types import SimpleNamespace
+
+    from core.rotor.scene import (
+        ROTOR_KEYS,
+        model_from_params,
+        read_rotor_scene,
+        rotor_object_motion,
+    )
+
+    m, rate, start, params = read_rotor_scene("assets/scenes/rotor.toml")
+    assert rate == 50.0 and start == 0 and params["frames"] == 100
+    assert m == RotorModel()  # the asset is the default rotor
+    obj = SimpleNamespace(params={"frames": 20, "blades": 3, "yaw": 10.0}, frames=20,
+                          radius=0.04)
+    X, names, parts = rotor_object_motion(SimpleNamespace(rate=25.0), obj)
+    tr = simulate(model_from_params(obj.params, 0.04), 20, rate=25.0)
+    np.testing.assert_array_equal(X, tr.markers)
+    assert names == tr.names and set(parts) == {"tower", "nacelle", "blade1", "blade2", "blade3"}
+    # every marker lies in front of (upwind of) its blade's board: nothing hides it
+    for b in range(3):
+        (shape, size), T = parts[f"blade{b + 1}"]
+        assert shape == "box"
+        idx = [i for i, n in enumerate(names) if n.startswith(f"blade{b + 1}_")]
+        local = np.einsum("fji,fmj->fmi", T[:, :3, :3], X[:, idx] - T[:, None, :3, 3])
+        assert np.all(local[..., 2] - 0.04 > size[2] / 2)  # z: the board's normal, upwind
+        assert np.all(np.abs(local[..., 0]) < size[0] / 2)
+    for _, T in parts.values():
+        np.testing.assert_allclose(np.linalg.det(T[:, :3, :3]), 1.0)
+    assert set(ROTOR_KEYS) >= {"frames", "diameter", "blades", "rotation_hz"}
+    with pytest.raises(FileFormatError, match="unknown key"):
+        model_from_params({"diameterr": 3.0}, 0.05)
