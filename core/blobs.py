@@ -519,9 +519,10 @@ def extract_blobs(
         alone = np.flatnonzero(~meeting)
         args = (image, corner[alone], size, edge[alone], float(threshold), level, mode,
                 background, pooled)
-        # whole squares; where one reaches another component, only the grown boxes
-        stack, several = _cut(*args, None)
-        if several.any():
+        # whole squares; where one reaches another component (likely if some boxes
+        # meet), only the grown boxes
+        stack, several = _cut(*args, grown[alone] if meeting.any() else None)
+        if several.any() and not meeting.any():
             stack, several = _cut(*args, grown[alone])
         if several.any():  # touching markers and the like: on crops too
             meeting[alone[stack.box[several]]] = True
