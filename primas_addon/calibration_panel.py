@@ -123,7 +123,7 @@ def run_calibration(method: str, observations, out, options: dict, *, stage=None
     Returns
     -------
     CalibrationRun
-        The calibration, its rejected observations, the method's notes (what the command
+        The calibration as written to ``out``, its rejected observations, the method's notes (what the command
         prints) and the printable summary of the quality figures.
 
     Raises
@@ -152,6 +152,7 @@ def run_calibration(method: str, observations, out, options: dict, *, stage=None
     mark(2)
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     save_calibration(out, camera_set)
+    camera_set = load_calibration(out)  # as stored (with the file's `created`)
     from ..core.calibration.report import summary
 
     notes = [line for line in printed.getvalue().splitlines() if line.strip()]

@@ -1,0 +1,237 @@
+"""The Calibration panel in real headless Blender: ``primas.calibrate`` on simulated
+observations writes a calibration whose quality figures the panel shows; bad settings give
+an error in Blender's UI and change nothing."""
+
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from core.calibration.grid import plate_coordinates
+from core.cli import main
+from core.formats.calibration_toml import load_calibration
+from core.formats.observations_csv import write_observations
+from core.synth.rigs import (
+    control_object,
+    control_recording,
+    express_in,
+    plate_poses,
+    plate_recording,
+    ring_rig,
+)
+from core.synth.volume import lframe_recording
+
+pytestmark = pytest.mark.blender
+SIGMA = 0.05
+
+
+@pytest.fixture
+def panel(addon):
+    return sys.modules[f"{addon}.primas_addon.calibration_panel"]
+
+
+def _points_csv(path, names, xyz):
+    path.write_text("marker,x,y,z\n" + "".join(
+        f"{n},{x!r},{y!r},{z!r}\n" for n, (x, y, z) in zip(names, xyz, strict=True)))
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """Simulated recordings of a 4-camera ring: control object, plate, L-frame."""
+    d = tmp_path_factory.mktemp("panel_cal")
+    rig = ring_rig(4, seed=8)
+    ctrl = control_object((3.6, 3.6, 2.4), (8, 8, 6))
+    cnames = [f"c{i}" for i in range(len(ctrl))]
+    write_observations(d / "dlt.csv", control_recording(rig, ctrl, sigma_px=SIGMA, seed=1)
+                       .to_observations(marker_names=cnames))
+    _points_csv(d / "control.csv", cnames, ctrl)
+    plate = plate_coordinates(6, 8, 0.2)
+    pnames = [f"p{i}" for i in range(len(plate))]
+    pobs, _, ref = plate_recording(rig, plate, plate_poses(rig, 8, near=2, seed=2),
+                                   sigma_px=SIGMA, seed=3)
+    write_observations(d / "plate.csv", pobs.to_observations(marker_names=pnames))
+    _points_csv(d / "object.csv", pnames, plate)
+    floor = np.eye(4)
+    floor[:3, 3] = (0.3, -0.2, 0.0)
+    lobs, _ = lframe_recording(rig, floor, n_frames=10, sigma_px=0.02, seed=4)
+    write_observations(d / "lframe.csv", lobs.to_observations(identified=False))
+    return SimpleNamespace(dir=d, rig=rig, plate_truth=express_in(rig, ref),
+                           floor_truth=express_in(rig, floor))
+
+
+def _settings(scene, method, observations, out, **values):
+    props = scene.primas_calibration
+    props.method = method
+    props.observation_files.clear()
+    for path in observations:
+        props.observation_files.add().filepath = str(path)
+    props.output = str(out)
+    for key, value in values.items():
+        setattr(props, key, value)
+    return props
+
+
+def _close(cal, truth, rel=2e-3, centre_m=5e-3):
+    for cam in cal:
+        true = truth[cam.name]
+        assert abs(cam.K[0, 0] / true.K[0, 0] - 1) < rel
+        assert np.all(np.abs(cam.K[:2, 2] / true.K[:2, 2] - 1) < rel)
+        assert np.linalg.norm(cam.center - true.center) < centre_m
+
+
+def _shown(panel, scene):
+    return [text for text, _ in panel.quality_lines(panel.current_figures(scene))]
+
+
+def test_run_calibration_is_the_command_without_blender(panel, files, tmp_path):
+    d = files.dir
+    stages = []
+    run = panel.run_calibration("dlt", [d / "dlt.csv"], tmp_path / "dlt.toml",
+                                {"control": d / "control.csv", "size": "1280,1024"},
+                                stage=stages.append)
+    assert stages == [0, 1, 2]
+    cal = load_calibration(tmp_path / "dlt.toml")
+    assert cal.names == files.rig.names
+    _close(cal, files.rig)
+    assert "rms x px" in run.summary and run.camera_set.metadata == cal.metadata
+    # exactly what `primas calibrate` writes for the same files and options
+    assert main(["calibrate", "dlt", str(d / "dlt.csv"), "--control", str(d / "control.csv"),
+                 "--size", "1280,1024", "--out", str(tmp_path / "cli.toml")]) == 0
+    for a, b in zip(cal, load_calibration(tmp_path / "cli.toml"), strict=True):
+        np.testing.assert_array_equal(a.K, b.K)
+        np.testing.assert_array_equal(a.t, b.t)
+    args = panel.cli_args("stick", ["a.csv"], "o.toml", {"rod_length": 0.5, "classical": True,
+                                                         "free": None, "fix_intrinsics": False})
+    assert (args.method, args.observations, args.rod_length, args.classical) == \
+        ("stick", ["a.csv"], 0.5, True)
+    assert args.fix_intrinsics is False and args.min_frames == 30  # the command's default
+
+
+def test_calibrate_dlt_shows_the_quality_figures(bpy_module, panel, files, empty_scene,
+                                                 tmp_path):
+    bpy = bpy_module
+    d = files.dir
+    out = tmp_path / "dlt.toml"
+    _settings(empty_scene, "dlt", [d / "dlt.csv"], out, control=str(d / "control.csv"),
+              width=1280, height=1024)
+    assert bpy.ops.primas.calibrate() == {"FINISHED"}
+    cal = load_calibration(out)
+    _close(cal, files.rig)
+    props = empty_scene.primas_calibration
+    assert props.calibration_file == str(out)
+    shown = _shown(panel, empty_scene)
+    md = cal.metadata
+    assert shown[0] == f"method {md['method']}"
+    for name in cal.names:
+        rx, ry = md["reprojection_rms_px"][name]
+        assert rx < 1.2 * SIGMA and ry < 1.2 * SIGMA
+        line = (f"{name}: rms {rx:.3f}, {ry:.3f} px, {md['observations'][name]} obs, "
+                f"coverage {md['coverage'][name]:.0%}")
+        assert line in shown
+    assert f"differential accuracy 1 : {md['one_in']:,.0f}" in shown
+    assert any(s.startswith(f"length error rms {md['length_rms_mm']:.3f} mm") for s in shown)
+    assert f"rejected observations: {md['rejected']}" in shown
+    # the cameras were built from it
+    cams = bpy.data.collections["PRIMAS Cameras"].objects
+    assert sorted(o["primas_camera"] for o in cams) == sorted(cal.names)
+
+
+def test_calibrate_plate_then_floor_with_invoke(bpy_module, panel, files, empty_scene,
+                                                tmp_path):
+    bpy = bpy_module
+    d = files.dir
+    plate = tmp_path / "plate.toml"
+    _settings(empty_scene, "plate", [d / "plate.csv"], plate, plate_points="OBJECT",
+              object_file=str(d / "object.csv"), width=1280, height=1024)
+    # INVOKE in background mode runs synchronously (headless bpy has no event loop)
+    assert bpy.ops.primas.calibrate("INVOKE_DEFAULT") == {"FINISHED"}
+    cal = load_calibration(plate)
+    _close(cal, files.plate_truth)
+    assert cal.metadata["method"] == "plate"
+    assert any(s.startswith("cam0: rms ") for s in _shown(panel, empty_scene))
+
+    floor = tmp_path / "floor.toml"  # re-expresses the current calibration (the plate's)
+    _settings(empty_scene, "floor", [d / "lframe.csv"], floor)
+    assert bpy.ops.primas.calibrate() == {"FINISHED"}
+    cs = load_calibration(floor)
+    for cam in cs:
+        assert np.linalg.norm(cam.center - files.floor_truth[cam.name].center) < 5e-3  # as the plate
+    assert empty_scene.primas_calibration.calibration_file == str(floor)
+    shown = _shown(panel, empty_scene)
+    assert any(s.startswith("world: L-frame") for s in shown), shown
+
+
+def _state(bpy, scene):
+    props = scene.primas_calibration
+    return (sorted(o.name for o in bpy.data.objects), props.calibration_file, props.quality)
+
+
+def test_bad_settings_give_an_error_and_change_nothing(bpy_module, panel, files, empty_scene,
+                                                       tmp_path):
+    bpy = bpy_module
+    d = files.dir
+    good = tmp_path / "good.toml"
+    _settings(empty_scene, "dlt", [d / "dlt.csv"], good, control=str(d / "control.csv"))
+    assert bpy.ops.primas.calibrate() == {"FINISHED"}
+    before = _state(bpy, empty_scene)
+    out = tmp_path / "bad.toml"
+    ctrl = control_object((3.6, 3.6, 2.4), (6, 6, 4))
+    flat = ctrl[np.isclose(ctrl[:, 2], ctrl[:, 2].min())]
+    fnames = [f"f{i}" for i in range(len(flat))]
+    _points_csv(tmp_path / "flat.csv", fnames, flat)
+    write_observations(tmp_path / "flat_obs.csv", control_recording(files.rig, flat, seed=5)
+                       .to_observations(marker_names=fnames))
+    cases = [
+        (dict(method="dlt", observations=[]), "no observation files"),
+        (dict(method="dlt", observations=[d / "dlt.csv"], control=""), "needs --control"),
+        (dict(method="dlt", observations=[tmp_path / "absent.csv"],
+              control=str(d / "control.csv")), "absent.csv"),
+        (dict(method="dlt", observations=[tmp_path / "flat_obs.csv"],
+              control=str(tmp_path / "flat.csv")), "coplanar"),
+        (dict(method="plate", observations=[d / "plate.csv"], plate_points="GRID",
+              spacing=0.2, width=0, height=0), "image size"),
+        (dict(method="dlt", observations=[d / "plate.csv"], control=str(d / "control.csv"),
+              width=1280, height=1024), "not in the control file"),
+    ]
+    for values, message in cases:
+        _settings(empty_scene, values.pop("method"), values.pop("observations"), out, **values)
+        with pytest.raises(RuntimeError, match=message):
+            bpy.ops.primas.calibrate()
+        assert not out.exists()
+        assert _state(bpy, empty_scene) == before, message
+
+
+def test_read_calibration_shows_a_file_and_refuses_a_bad_one(bpy_module, panel, files,
+                                                             empty_scene, tmp_path):
+    bpy = bpy_module
+    d = files.dir
+    run = panel.run_calibration("dlt", [d / "dlt.csv"], tmp_path / "c.toml",
+                                {"control": d / "control.csv"})
+    props = empty_scene.primas_calibration
+    props.calibration_file = str(tmp_path / "c.toml")
+    assert bpy.ops.primas.read_calibration() == {"FINISHED"}
+    assert panel.current_figures(empty_scene) == panel.quality_figures(run.camera_set)
+    shown = _shown(panel, empty_scene)
+    (tmp_path / "bad.toml").write_text("not toml [")
+    props.calibration_file = str(tmp_path / "bad.toml")
+    with pytest.raises(RuntimeError, match="not valid TOML"):
+        bpy.ops.primas.read_calibration()
+    assert _shown(panel, empty_scene) == shown
+
+
+def test_progress_is_a_no_op_without_a_window(addon):
+    progress = sys.modules[f"{addon}.primas_addon.progress"].progress
+    calls = []
+    wm = SimpleNamespace(progress_begin=lambda a, b: calls.append(("begin", a, b)),
+                         progress_update=lambda v: calls.append(("update", v)),
+                         progress_end=lambda: calls.append(("end",)))
+    with progress(SimpleNamespace(window_manager=wm, window=None), 3) as step:
+        step()
+    assert calls == []
+    with pytest.raises(KeyError):
+        with progress(SimpleNamespace(window_manager=wm, window=object()), 3) as step:
+            step()
+            step(5)
+            raise KeyError("the body failed")
+    assert calls == [("begin", 0.0, 3.0), ("update", 1.0), ("update", 3.0), ("end",)]
