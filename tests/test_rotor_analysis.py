@@ -61,6 +61,16 @@ def test_three_blades_yawed_and_tilted():
     np.testing.assert_allclose(res.blade_offset_deg, [0.0, 120.0, 240.0], atol=0.05)
 
 
+def test_rotor_turning_the_other_way():
+    """The mirror image of a rotor turns the other way; every angle stays the same."""
+    m = RotorModel()
+    tr = simulate(m, 200, rate=RATE)
+    res = analyze_rotor(list(tr.markers * [-1.0, 1.0, 1.0]), RATE, layout_from_model(m))
+    _check_exact(tr, res)
+    assert res.rotation_hz > 0
+    assert np.max(np.abs(wrap_deg(res.azimuth_deg - tr.azimuth_deg))) < 0.05
+
+
 @pytest.fixture(scope="module")
 def setup():
     m = RotorModel()
