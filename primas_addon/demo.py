@@ -15,30 +15,13 @@ import bpy
 import numpy as np
 
 from ..core.blender_camera import camera_to_blender
+from ..core.pipeline.stages import plate_frames
 from ..core.take import Take
 from . import bake
 from .importer import build_take, set_scene_rate
 from .rig import build_figure_armature
 from .scene.cameras import apply_camera_params
 from .scene.render import render_scene
-
-
-def plate_frames(desc) -> dict:
-    """Camera name → frames of the plate poses that fill its view (``near`` poses)."""
-    from ..core.scene import scene_cameras
-
-    names = scene_cameras(desc).names
-    out = {n: [] for n in names}
-    for obj in desc.objects:
-        if obj.type != "plate":
-            continue
-        p = obj.params
-        per = p["frames_per_pose"]
-        first = obj.start + p["poses"] * per
-        for i, name in enumerate(names):
-            start = first + i * p["near"] * per
-            out[name] += list(range(start, start + p["near"] * per))
-    return out
 
 
 def render_session(desc, out_dir, *, progress=None) -> dict:

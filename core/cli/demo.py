@@ -42,9 +42,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--quick", action="store_true",
                         help="the small session: 4 cameras, 3 plate poses, 60 wand frames, "
                              "40 performance frames")
-    parser.add_argument("--fig3-samples", type=int, default=40, metavar="N",
-                        help="disks per radius for the report's fig. 3 curves (default 40; "
+    parser.add_argument("--fig3-samples", type=int, default=20, metavar="N",
+                        help="disks per radius for the report's fig. 3 curves (default 20; "
                              "0 leaves them out)")
+    parser.add_argument("--renders", metavar="DIR",
+                        help="use the images of a previous run (its DIR/renders) instead of "
+                             "rendering again; they must be of the same session")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -112,6 +115,9 @@ def run(args) -> int:
         what = str(exc) if isinstance(exc, PrimasError) else f"{type(exc).__name__}: {exc}"
         raise _StageError(f"stage {progress.current!r} failed: {what}; nothing was written "
                           f"to {out} (the unfinished work is in {work}, not a result)") from exc
+    renders = results["renders"]
+    if renders.is_relative_to(out):  # --renders of the run being replaced: keep them
+        renders.rename(work / "renders")
     if out.exists():
         old = out.parent / f".{out.name}.old"
         if old.exists():
@@ -144,16 +150,18 @@ def _pipeline(args, work: Path, progress: _Progress, t0: float) -> dict:
     scene = stages.demo_scene(quick=args.quick)
     figure, markerset = load_figure(), load_markerset()
     mapping = load_mapping("primas_body")
-    renders = work / "renders"
-
     progress.start("render")
     demo = _addon_demo()
-    demo.render_session(scene, renders, progress=progress.update)
+    if args.renders:
+        renders = _check_renders(Path(args.renders).resolve(), scene)
+    else:
+        renders = work / "renders"
+        demo.render_session(scene, renders, progress=progress.update)
     progress.finish()
 
     progress.start("detect")
     names = list(scene_cameras(scene).names)
-    plate_frames = demo.plate_frames(scene)
+    plate_frames = stages.plate_frames(scene)
     runs = {o.type: o for o in scene.objects}
     shared = [f for t in ("wand", "lframe", "figure") for f in runs[t].frame_range]
     total = sum(map(len, plate_frames.values())) + len(shared) * len(names)
@@ -203,7 +211,7 @@ def _pipeline(args, work: Path, progress: _Progress, t0: float) -> dict:
     if args.fig3_samples:
         from ..fig3 import fig3_rows, plot_fig3
 
-        radii = [1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0]
+        radii = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
         rows = []
         for i, r in enumerate(radii):
             rows += fig3_rows(radii=[r], samples=args.fig3_samples)
@@ -227,7 +235,8 @@ def _pipeline(args, work: Path, progress: _Progress, t0: float) -> dict:
              "reconstructed_fraction": scores["markers"]["reconstructed_fraction"],
              "wrong_labels": scores["markers"]["wrong"],
              "bone_solved_fraction": scores["bones"]["solved_fraction"],
-             "calibration": scores["calibration"], "notes": notes}
+             "calibration": scores["calibration"], "notes": notes,
+             "renders": "renders" if renders.parent == work else str(renders)}
     report.write_report(work / "report.html", values=values, size=size,
                         calibration=scores["calibration"], markers=scores["markers"],
                         bones=scores["bones"], image_residuals=rec.image_residuals,
@@ -236,7 +245,20 @@ def _pipeline(args, work: Path, progress: _Progress, t0: float) -> dict:
     values["seconds"] = time.perf_counter() - t0
     report.write_summary(work / "summary.json", values, size=size, extra=extra)
     progress.finish()
-    return {"values": values, "size": size, "scores": scores}
+    return {"values": values, "size": size, "scores": scores, "renders": renders}
+
+
+def _check_renders(renders: Path, scene) -> Path:
+    """``renders`` if it holds a finished render of ``scene``; otherwise an InputError."""
+    from ..scene import load_scene, scene_to_dict
+
+    if not (renders / "render.json").is_file() or not (renders / "scene.toml").is_file():
+        raise InputError(f"--renders {renders} holds no finished render (render.json and "
+                         "scene.toml); give the renders/ folder of a previous primas demo run")
+    if scene_to_dict(load_scene(renders / "scene.toml")) != scene_to_dict(scene):
+        raise InputError(f"--renders {renders} is a render of another session; give one "
+                         f"made by primas demo{' --quick' if 'quick' in scene.name else ''}")
+    return renders
 
 
 def _merge(parts, names):

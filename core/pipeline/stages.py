@@ -34,7 +34,7 @@ import numpy as np
 from ..errors import CalibrationError, ImageError, InputError
 from ..formats.observations_csv import Observations2D
 
-__all__ = ["DEMO_SCENE", "demo_scene", "detect_folder", "SessionCalibration",
+__all__ = ["DEMO_SCENE", "demo_scene", "plate_frames", "detect_folder", "SessionCalibration",
            "calibrate_session", "Reconstruction", "reconstruct_take", "solve_bones",
            "score_calibration", "score_markers", "score_bones"]
 
@@ -64,6 +64,25 @@ def demo_scene(*, quick: bool = False, path=DEMO_SCENE):
     if quick:
         doc["scene"]["name"] = doc["scene"].get("name", "demo") + "_quick"
     return scene_from_dict(doc)
+
+
+def plate_frames(scene) -> dict:
+    """Camera name → frames of the plate poses that fill its view (the ``near`` poses of
+    :func:`core.synth.rigs.plate_poses`: ``near`` per camera, in camera order)."""
+    from ..scene import scene_cameras
+
+    names = scene_cameras(scene).names
+    out = {n: [] for n in names}
+    for obj in scene.objects:
+        if obj.type != "plate":
+            continue
+        p = obj.params
+        per = p["frames_per_pose"]
+        first = obj.start + p["poses"] * per
+        for i, name in enumerate(names):
+            start = first + i * p["near"] * per
+            out[name] += list(range(start, start + p["near"] * per))
+    return out
 
 
 def detect_folder(folder, camera_names, frames, *, threshold: float | None = None,
@@ -152,7 +171,8 @@ def _object_of(scene, kind: str):
     return found[0]
 
 
-def calibrate_session(obs: Observations2D, scene, sizes) -> SessionCalibration:
+def calibrate_session(obs: Observations2D, scene, sizes, *,
+                      refine_intrinsics: bool = False) -> SessionCalibration:
     """Plate → wand → L-frame calibration from the session's detected centres.
 
     Parameters
@@ -164,6 +184,10 @@ def calibrate_session(obs: Observations2D, scene, sizes) -> SessionCalibration:
         wand marker positions) — what a user knows of the tools.
     sizes : list of (w, h)
         Image size per camera.
+    refine_intrinsics : bool
+        False: the wand adjustment holds the plate's internal parameters; True: it adjusts
+        them too, starting from the plate's (focal length, principal point, k1, k2,
+        tangential terms).
     """
     from ..calibration.floor import calibrate_floor
     from ..calibration.grid import plate_coordinates
@@ -193,7 +217,8 @@ def calibrate_session(obs: Observations2D, scene, sizes) -> SessionCalibration:
         notes += [f"plate {name}: {s['reason']}" for s in pr.skipped]
     w = _in_run(obs, wand)
     stick, stick_result = calibrate_stick(intrinsics, w.frame, w.camera, w.xy,
-                                          positions=wand.params["positions"], intrinsics=True)
+                                          positions=wand.params["positions"],
+                                          intrinsics=not refine_intrinsics)
     notes += [f"wand: {n}" for n in stick_result.notes]
     lf = _in_run(obs, lframe)
     final, floor_result = calibrate_floor(stick, lf.frame, lf.camera, lf.xy)
