@@ -9,14 +9,16 @@ never fire in the headless ``bpy`` module; tests call :func:`step` directly.
 
 Connect binds the socket (nodes can join), Start begins the capture (frame 0 now: the clock
 the nodes align to), Stop pauses applying frames, Record streams the take to a crash-safe
-journal and writes ``TAKE.c3d`` when recording stops (import it like any take to bake).
+journal and writes ``TAKE.c3d`` when recording stops (and imports it, to bake like any
+take). Drive Armature hands the live empties to the rig's Live Preview
+(``primas.preview_markers``): its constraints make the mapped armature follow them.
 """
 
 import queue
 import threading
 
 import bpy
-from bpy.props import StringProperty
+from bpy.props import BoolProperty, StringProperty
 
 from ..core.errors import PrimasError
 from ..core.formats.calibration_toml import load_calibration
@@ -110,14 +112,20 @@ def empties(context, names):
     if coll is None:
         coll = bpy.data.collections.new(COLLECTION)
         context.scene.collection.children.link(coll)
-    wanted = [f"live:{n}" for n in names] + [f"live:P{i:03d}" for i in range(_POOL)]
+        # the rig's Live Preview (primas.preview_markers) takes marker collections: these
+        # empties carry their labels like imported ones, but no baked frames
+        coll["primas_frames"] = 0
+    wanted = [(f"live:{n}", n) for n in names] + [(f"live:P{i:03d}", None)
+                                                   for i in range(_POOL)]
     out = []
-    for name in wanted:
+    for name, label in wanted:
         obj = coll.objects.get(name)
         if obj is None:
             obj = bpy.data.objects.new(name, None)
             obj.empty_display_type = "SPHERE"
             obj.empty_display_size = 0.012
+            if label is not None:
+                obj["primas_label"] = label
             coll.objects.link(obj)
         out.append(obj)
     return out
@@ -251,6 +259,27 @@ class PRIMAS_OT_live_start(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class PRIMAS_OT_live_drive_armature(bpy.types.Operator):
+    """Drive the armature from the live marker empties (the rig's Live Preview, calibrated
+    now: the armature's current pose must match the live markers)"""
+
+    bl_idname = "primas.live_drive_armature"
+    bl_label = "Drive Armature"
+
+    armature: StringProperty(name="Armature", description="Armature object (default: active)")
+    mapping: StringProperty(name="Mapping", default="",
+                            description="Mapping file, or a ready one: primas_body, plugin_gait")
+
+    def execute(self, context):
+        session = _STATE["session"]
+        if session is None or session.applied is None:
+            self.report({"ERROR"}, "no live frame applied yet; Connect, Start and let the "
+                                   "nodes send first")
+            return {"CANCELLED"}
+        return bpy.ops.primas.preview_markers(armature=self.armature, markers=COLLECTION,
+                                              mapping=self.mapping)
+
+
 class PRIMAS_OT_live_record(bpy.types.Operator):
     """Record the live take (C3D written when recording stops), or stop recording"""
 
@@ -258,6 +287,8 @@ class PRIMAS_OT_live_record(bpy.types.Operator):
     bl_label = "Record"
 
     filepath: StringProperty(name="Take", subtype="FILE_PATH", default="//take.c3d")
+    import_take: BoolProperty(name="Import", default=True,
+                              description="Import the C3D when recording stops (to bake it)")
 
     def execute(self, _context):
         session = _STATE["session"]
@@ -271,6 +302,8 @@ class PRIMAS_OT_live_record(bpy.types.Operator):
             else:
                 path = session.stop_recording()
                 self.report({"INFO"}, f"wrote {path}" if path else "nothing recorded")
+                if path and self.import_take:
+                    bpy.ops.primas.import_markers(filepath=str(path))
         except (PrimasError, OSError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
@@ -309,6 +342,7 @@ class PRIMAS_PT_capture(bpy.types.Panel):
                      icon="PAUSE" if session.running else "PLAY")
         row.operator("primas.live_record", text="Stop Recording" if session.recorder
                      else "Record", icon="REC")
+        layout.operator("primas.live_drive_armature", icon="ARMATURE_DATA")
         layout.operator("primas.live_disconnect", icon="UNLINKED")
         s = session.host.summary()
         box = layout.box()
@@ -321,4 +355,4 @@ class PRIMAS_PT_capture(bpy.types.Panel):
 
 
 CLASSES = (PRIMAS_OT_live_connect, PRIMAS_OT_live_disconnect, PRIMAS_OT_live_start,
-           PRIMAS_OT_live_record, PRIMAS_PT_capture)
+           PRIMAS_OT_live_record, PRIMAS_OT_live_drive_armature, PRIMAS_PT_capture)

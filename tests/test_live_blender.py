@@ -94,9 +94,71 @@ def test_live_step_applies_the_newest_frame(addon, live, bpy_module, empty_scene
         recorded = read_markers(take)
         assert recorded.n_frames == 40 and recorded.first_frame == 121
         assert set(scene.names) <= set(recorded.labels)
+        imported = [c for c in bpy.data.collections if "live_take" in
+                    str(c.get("primas_source", ""))]
+        assert imported and imported[0]["primas_frames"] == 40  # ready to bake
         # the panel draws its figures without errors
         lines = session.camera_lines()
         assert len(lines) == 6 and all("Hz" in line for line in lines)
     finally:
         bpy.ops.primas.live_disconnect()
     assert live._STATE["session"] is None and session.sock.fileno() == -1
+
+
+def test_live_markers_drive_the_mapped_armature(addon, live, bpy_module, empty_scene,
+                                                tmp_path):
+    """The built-in figure walks; its live markers, calibrated on a frame where the armature
+    is posed like them, drive the armature through the rig's Live Preview."""
+    from scipy.spatial.transform import Rotation
+
+    from core.figure import load_figure, walk
+
+    bpy = bpy_module
+    frames, seed, name = 200, 5, "PRIMAS figure"
+    scene = live_scene(tmp_path / "scene", frames, seed=seed, hidden=(), walk_options={})
+    motion = walk(load_figure(), frames=frames, rate=100.0, seed=seed)
+    assert bpy.ops.primas.build_figure(name=name, frames=frames, rate=100.0, seed=seed,
+                                       with_markers=False) == {"FINISHED"}
+    armature = bpy.data.objects[name]
+    replays = [read_replay(p)[1] for p in scene.replays]
+    assert bpy.ops.primas.live_connect(calibration=str(scene.calibration),
+                                       markerset=str(scene.markerset),
+                                       listen="127.0.0.1:0") == {"FINISHED"}
+    session = live._STATE["session"]
+    session.host.max_lag_us = 0
+    try:
+        with pytest.raises(RuntimeError, match="no live frame"):
+            bpy.ops.primas.live_drive_armature(armature=name)
+        bpy.ops.primas.live_start()
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            for c in range(6):
+                sock.sendto(pack_control(Control(HELLO, c, 1, 60 + c, clock_us())),
+                            session.address)
+            _send_frames(sock, session.address, replays, range(0, 100))
+            assert _wait_for(lambda: session.host._last_published == 99 and
+                             not session.frames.empty() and
+                             session.frames.queue[-1].frame == 99)
+            calib = live.step(session, bpy.context)
+            bpy.context.scene.frame_set(100)  # Blender frame 100 is walk frame 99
+            assert bpy.ops.primas.live_drive_armature(armature=name) == {"FINISHED"}
+            armature.animation_data.action = None  # only the live markers move it now
+            _send_frames(sock, session.address, replays, range(100, 150))
+            assert _wait_for(lambda: not session.frames.empty() and
+                             session.frames.queue[-1].frame == 149)
+            newest = live.step(session, bpy.context)
+        bpy.context.view_layer.update()
+        assert newest.frame == 149
+        markerset = session.host.markerset
+        checked = 0
+        for bone in ("pelvis", "thigh_L", "shin_L", "thigh_R", "shin_R", "foot_L", "foot_R"):
+            idx = markerset.markers_of(bone)
+            if not (np.isin(idx, calib.labels).all() and np.isin(idx, newest.labels).all()):
+                continue  # a marker not labelled on either frame holds a stale position
+            want = motion.transforms[149, load_figure().index(bone)]
+            got = np.array(armature.pose.bones[bone].matrix)
+            angle = np.degrees(Rotation.from_matrix(want[:3, :3].T @ got[:3, :3]).magnitude())
+            assert angle < 1.0 and np.linalg.norm(want[:3, 3] - got[:3, 3]) < 0.003, bone
+            checked += 1
+        assert checked >= 3
+    finally:
+        bpy.ops.primas.live_disconnect()

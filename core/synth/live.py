@@ -119,7 +119,7 @@ class LiveScene:
 
 def live_scene(folder, n_frames: int, *, n_cameras: int = 6, rate: float = 100.0,
                hidden=HIDDEN_FOR_40, sigma_px: float = 0.05, turn: float | None = None,
-               seed: int = 0) -> LiveScene:
+               walk_options: dict | None = None, seed: int = 0) -> LiveScene:
     """Write the calibration and one replay per camera of ``n_frames`` of walking.
 
     Parameters
@@ -139,6 +139,9 @@ def live_scene(folder, n_frames: int, *, n_cameras: int = 6, rate: float = 100.0
         (about a circle every 5.6 s), so that long takes wind round instead of leaving.
         The camera ring (:func:`core.synth.scenes.capture_rig`) is sized to the path: its
         floor square is the path's extent plus 1 m, so every camera sees every marker.
+    walk_options : dict, optional
+        Passed to :func:`core.figure.walk` instead of the winding turn (``{}``: the
+        default walk, as ``primas.build_figure`` bakes it).
     seed : int
     """
     if n_frames < 1:
@@ -146,9 +149,10 @@ def live_scene(folder, n_frames: int, *, n_cameras: int = 6, rate: float = 100.0
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     markerset, figure = load_markerset(), load_figure()
-    turn = 0.64 * n_frames * 100.0 / rate if turn is None else float(turn)
-    motion = walk(figure, frames=n_frames, rate=rate, seed=seed, turn=turn, turn_start=0.0,
-                  turn_end=1.0)
+    if walk_options is None:
+        turn = 0.64 * n_frames * 100.0 / rate if turn is None else float(turn)
+        walk_options = dict(turn=turn, turn_start=0.0, turn_end=1.0)
+    motion = walk(figure, frames=n_frames, rate=rate, seed=seed, **walk_options)
     truth = markers_world(markerset, figure, motion.transforms).copy()
     extent = float(np.abs(truth[..., :2]).max())
     rig = capture_rig(n_cameras, volume=max(4.0, 2 * extent + 1.0), seed=seed)
