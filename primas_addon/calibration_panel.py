@@ -18,6 +18,7 @@ import argparse
 import contextlib
 import io
 import json
+import re
 import threading
 import time
 from dataclasses import dataclass, field
@@ -336,6 +337,26 @@ class PRIMAS_PG_calibration(bpy.types.PropertyGroup):
         return self.method, files, out, self.options()
 
 
+_PANEL_NAMES = {
+    "--size": "Width, Height", "--intrinsics": "Intrinsics", "--control": "Control Points",
+    "--grid": "Rows, Columns", "--spacing": "Spacing", "--object": "Object",
+    "--initial": "Initial", "--rod": "Rod", "--rod-length": "Rod Length",
+    "--distances": "Distances", "--focal": "Nominal Focal", "--calibration": "Calibration",
+    "--lframe": "L-Frame", "--free": "Free", "--fix-intrinsics": "Fix Intrinsics",
+    "--classical": "Classical DLT", "--min-frames": "Min Frames",
+}
+
+
+def in_panel_terms(message: str) -> str:
+    """``message`` (worded for ``primas calibrate``) with the panel's names of its options."""
+    named = [o for o in re.findall(r"--[a-z][a-z-]*", message) if o in _PANEL_NAMES]
+    named = list(dict.fromkeys(named))
+    if not named:
+        return message
+    return message + " (in the Calibration panel: " + ", ".join(
+        f"{o} is '{_PANEL_NAMES[o]}'" for o in named) + ")"
+
+
 # --- operators --------------------------------------------------------------------------------
 
 
@@ -401,7 +422,7 @@ class PRIMAS_OT_calibrate(bpy.types.Operator):
         return self._finish(context, self._state["run"])
 
     def _failed(self, method, exc):
-        self.report({"ERROR"}, f"{method} calibration failed: {exc}")
+        self.report({"ERROR"}, in_panel_terms(f"{method} calibration failed: {exc}"))
         return {"CANCELLED"}
 
     def _finish(self, context, run):

@@ -184,7 +184,8 @@ def test_bad_settings_give_an_error_and_change_nothing(bpy_module, panel, files,
                        .to_observations(marker_names=fnames))
     cases = [
         (dict(method="dlt", observations=[]), "no observation files"),
-        (dict(method="dlt", observations=[d / "dlt.csv"], control=""), "needs --control"),
+        (dict(method="dlt", observations=[d / "dlt.csv"], control=""),
+         "needs --control .* --control is 'Control Points'"),
         (dict(method="dlt", observations=[tmp_path / "absent.csv"],
               control=str(d / "control.csv")), "absent.csv"),
         (dict(method="dlt", observations=[tmp_path / "flat_obs.csv"],
@@ -235,3 +236,93 @@ def test_progress_is_a_no_op_without_a_window(addon):
             step(5)
             raise KeyError("the body failed")
     assert calls == [("begin", 0.0, 3.0), ("update", 1.0), ("update", 3.0), ("end",)]
+
+
+def _baselines(cal):
+    C = np.array([c.center for c in cal])
+    return np.linalg.norm(C[:, None] - C[None], axis=2)
+
+
+def test_calibrate_stick_and_ball_from_an_intrinsics_file(bpy_module, panel, empty_scene,
+                                                          tmp_path):
+    from core.formats.calibration_toml import save_calibration
+    from core.synth.rigs import observe
+    from core.synth.volume import ball_wave, volume_rig, wand_wave
+
+    bpy = bpy_module
+    rig = volume_rig(4, seed=3)
+    save_calibration(tmp_path / "intrinsics.toml", rig)  # only K, distortion, size are used
+    wand = observe(rig, wand_wave(300, seed=4), sigma_px=0.02, seed=5)
+    write_observations(tmp_path / "wand.csv", wand.to_observations(identified=False))
+    ball = observe(rig, ball_wave(300, seed=6), sigma_px=0.02, seed=7)
+    write_observations(tmp_path / "ball.csv", ball.to_observations(identified=False))
+    rod = observe(rig, wand_wave(100, positions=(0.0, 0.5), seed=8), sigma_px=0.02, seed=9)
+    write_observations(tmp_path / "rod.csv", rod.to_observations(identified=False))
+    truth = _baselines(rig)
+    for method, obs, values in [
+        ("stick", "wand.csv", dict(distances="0.2,0.3")),
+        ("ball", "ball.csv", dict(rod=str(tmp_path / "rod.csv"), rod_length=0.5)),
+    ]:
+        out = tmp_path / f"{method}.toml"
+        _settings(empty_scene, method, [tmp_path / obs], out,
+                  intrinsics=str(tmp_path / "intrinsics.toml"), **values)
+        assert bpy.ops.primas.calibrate() == {"FINISHED"}, method
+        cal = load_calibration(out)
+        assert cal.metadata["method"] == method
+        np.testing.assert_allclose(_baselines(cal), truth, atol=2e-3)
+        shown = _shown(panel, empty_scene)
+        assert f"differential accuracy 1 : {cal.metadata['one_in']:,.0f}" in shown, method
+
+
+class _Layout:
+    """Stands in for ``UILayout``: records what a panel draws and checks every name."""
+
+    def __init__(self, drawn):
+        self.drawn = drawn
+
+    def _sub(self, *args, **kwargs):
+        return _Layout(self.drawn)
+
+    row = column = box = _sub
+
+    def label(self, *, text="", icon="NONE"):
+        self.drawn.append(("label", text))
+
+    def prop(self, data, name, **kwargs):
+        if name.startswith('["'):
+            assert name[2:-2] in data, name
+        else:
+            assert name in data.bl_rna.properties, name
+        self.drawn.append(("prop", name))
+
+    def operator(self, idname, **kwargs):
+        import bpy
+
+        group, name = idname.split(".")
+        assert hasattr(getattr(bpy.ops, group), name), idname
+        self.drawn.append(("operator", idname))
+        return SimpleNamespace()
+
+
+def _draw(panel_class, context):
+    drawn = []
+    panel_class.draw(SimpleNamespace(layout=_Layout(drawn)), context)
+    return drawn
+
+
+def test_panels_draw_every_method_and_the_figures(bpy_module, panel, files, empty_scene,
+                                                  tmp_path):
+    bpy = bpy_module
+    d = files.dir
+    props = _settings(empty_scene, "dlt", [d / "dlt.csv"], tmp_path / "c.toml",
+                      control=str(d / "control.csv"))
+    assert bpy.ops.primas.calibrate() == {"FINISHED"}
+    for method in panel.SUPPORTED:
+        for points in ("GRID", "OBJECT"):
+            props.method, props.plate_points = method, points
+            drawn = _draw(bpy.types.PRIMAS_PT_calibration, bpy.context)
+            assert ("operator", "primas.calibrate") in drawn
+    labels = [text for kind, text in drawn if kind == "label"]
+    assert labels[-len(_shown(panel, empty_scene)):] == _shown(panel, empty_scene)
+    drawn = _draw(bpy.types.PRIMAS_PT_cameras, bpy.context)
+    assert ("prop", '["primas_k1"]') in drawn and ("operator", "primas.export_calibration") in drawn
