@@ -11,7 +11,7 @@ peaks; the whole of it against the 120 s budget. Baseline for the reconstruction
 same run: the same frames triangulated with the markers' true identities
 (:func:`core.calibration.report.triangulate`, no matching) — the floor for any matcher.
 
-Usage: ``.venv/bin/python benchmarks/bench_rotor.py`` (or ``run_all.py rotor``).
+Usage: ``.venv/bin/python benchmarks/bench_rotor.py [--sigma PX]`` (or ``run_all.py rotor``).
 """
 
 from __future__ import annotations
@@ -45,15 +45,16 @@ def _timed(fn):
     return time.perf_counter() - t, out
 
 
-def main() -> list[dict]:
+def main(sigma_px: float = SIGMA) -> list[dict]:
+    """The table's rows; ``sigma_px`` the centre noise (e.g. as measured on renders)."""
     model = RotorModel()
     cams = rotor_cameras(model)
-    rod = observe_markers(cams, rod_recording(model, 600, seed=1), sigma_px=SIGMA, seed=2)
+    rod = observe_markers(cams, rod_recording(model, 600, seed=1), sigma_px=sigma_px, seed=2)
     t_cal, (cal, _) = _timed(lambda: calibrate_rotor_cameras(
         list(cams), rod.frame, rod.camera, rod.xy, surveyed=cams[0]))
     n = int(ROTATIONS * RATE / model.rate_hz)
     truth = simulate(model, n, rate=RATE)
-    obs = observe_markers(cams, truth, sigma_px=SIGMA, seed=3)
+    obs = observe_markers(cams, truth, sigma_px=sigma_px, seed=3)
     t_rec, points = _timed(lambda: reconstruct_observations(cal, obs.frame, obs.camera,
                                                             obs.xy, n_frames=n))
     M = truth.markers.shape[1]
@@ -69,7 +70,7 @@ def main() -> list[dict]:
     acc = calibration_accuracy(cal, cams, model)
     amp_err = max(abs(p.amplitude / amp - 1) for b, spec in enumerate(model.blades)
                   for (_, amp, _), p in zip(spec.flap, peaks[b], strict=True))
-    stage = f"rotor {ROTATIONS} rotations"
+    stage = f"rotor {ROTATIONS} rotations, {sigma_px:g} px"
     return [
         dict(stage=stage, figure="stick calibration s", value=t_cal, baseline=BUDGET_S,
              ratio=t_cal / BUDGET_S, unit="s (budget: 120 s for everything)"),
@@ -91,6 +92,10 @@ def main() -> list[dict]:
 
 
 if __name__ == "__main__":
+    import argparse
+
     from run_all import format_table
 
-    print(format_table(main()))
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sigma", type=float, default=SIGMA, help="centre noise (px)")
+    print(format_table(main(parser.parse_args().sigma)))
