@@ -161,6 +161,56 @@ def run_calibration(method: str, observations, out, options: dict, *, stage=None
                           summary(camera_set, rejected), time.perf_counter() - start)
 
 
+class CalibrationJob:
+    """:func:`run_calibration` in a worker thread, polled from Blender's main thread.
+
+    ``CalibrationJob(method, observations, out, options).start()``; then ``done``,
+    ``stage`` (index into :data:`STAGES`), ``status()`` and, once done, ``result()``
+    (the :class:`CalibrationRun`, or the error the work raised). The work touches no bpy.
+    """
+
+    def __init__(self, method: str, observations, out, options: dict):
+        self.method = method
+        self.stage = 0
+        self._args = (method, list(observations), out, dict(options))
+        self._run = self._error = None
+        self._started = time.perf_counter()
+        self._thread = threading.Thread(target=self._work, daemon=True)
+
+    def start(self) -> "CalibrationJob":
+        self._thread.start()
+        return self
+
+    def _work(self):
+        try:
+            self._run = run_calibration(*self._args, stage=self._set_stage)
+        except Exception as exc:  # handed to the main thread by result()
+            self._error = exc
+
+    def _set_stage(self, k: int) -> None:
+        self.stage = k
+
+    @property
+    def done(self) -> bool:
+        return self._thread.ident is not None and not self._thread.is_alive()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the work ends (or ``timeout`` seconds); returns :attr:`done`."""
+        self._thread.join(timeout)
+        return self.done
+
+    def status(self) -> str:
+        return (f"PRIMAS {self.method}: {STAGES[self.stage]} "
+                f"({time.perf_counter() - self._started:.0f} s)")
+
+    def result(self) -> CalibrationRun:
+        if not self.done:
+            raise RuntimeError("the calibration is still running; poll `done` first")
+        if self._error is not None:
+            raise self._error
+        return self._run
+
+
 # --- quality figures --------------------------------------------------------------------------
 
 
@@ -367,7 +417,7 @@ class PRIMAS_OT_calibrate(bpy.types.Operator):
     bl_label = "Calibrate"
     bl_options = {"REGISTER", "UNDO"}
 
-    _thread = None
+    _job = None
     _timer = None
 
     def execute(self, context):
@@ -382,44 +432,29 @@ class PRIMAS_OT_calibrate(bpy.types.Operator):
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:  # no event loop: run it here
             return self.execute(context)
-        job = context.scene.primas_calibration.job()
-        self._state = {"stage": 0, "run": None, "error": None}
-        self._thread = threading.Thread(target=self._work, args=(job,), daemon=True)
-        self._method = job[0]
-        self._start = time.perf_counter()
-        self._thread.start()
+        self._job = CalibrationJob(*context.scene.primas_calibration.job()).start()
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.2, window=context.window)
         wm.progress_begin(0.0, float(len(STAGES)))
         wm.modal_handler_add(self)
         return {"RUNNING_MODAL"}
 
-    def _work(self, job):
-        try:
-            self._state["run"] = run_calibration(
-                *job, stage=lambda k: self._state.__setitem__("stage", k))
-        except Exception as exc:  # handed to the main thread, reported there
-            self._state["error"] = exc
-
     def modal(self, context, event):
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        wm = context.window_manager
-        stage = self._state["stage"]
-        wm.progress_update(stage)
-        context.workspace.status_text_set(
-            f"PRIMAS {self._method}: {STAGES[stage]} ({time.perf_counter() - self._start:.0f} s)")
-        if self._thread.is_alive():
+        job, wm = self._job, context.window_manager
+        wm.progress_update(job.stage)
+        context.workspace.status_text_set(job.status())
+        if not job.done:
             return {"PASS_THROUGH"}
         wm.event_timer_remove(self._timer)
         wm.progress_end()
         context.workspace.status_text_set(None)
-        error = self._state["error"]
-        if error is not None:
-            if not isinstance(error, (core.PrimasError, OSError)):
-                raise error
-            return self._failed(self._method, error)
-        return self._finish(context, self._state["run"])
+        try:
+            run = job.result()
+        except (core.PrimasError, OSError) as exc:
+            return self._failed(job.method, exc)
+        return self._finish(context, run)
 
     def _failed(self, method, exc):
         self.report({"ERROR"}, in_panel_terms(f"{method} calibration failed: {exc}"))
@@ -429,16 +464,16 @@ class PRIMAS_OT_calibrate(bpy.types.Operator):
         props = context.scene.primas_calibration
         out = run.path
         cams = run.camera_set
+        warnings = list(cams.metadata.get("warnings", []))
         if props.import_cameras:
             try:
-                _, notes = build_cameras(context, cams)
+                warnings += build_cameras(context, cams)[1]
             except core.PrimasError as exc:
-                notes = [f"cameras not updated: {exc}"]
-            run.notes += notes
+                warnings.append(f"the Blender cameras were not updated: {exc}")
         set_current_calibration(context.scene, out, cams)
         for note in run.notes:
             self.report({"INFO"}, note)
-        for warning in cams.metadata.get("warnings", []):
+        for warning in warnings:
             self.report({"WARNING"}, warning)
         figures = quality_figures(cams)
         worst = max((max(c["rms_px"]) for c in figures["cameras"] if c["rms_px"]), default=0.0)

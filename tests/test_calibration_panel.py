@@ -326,3 +326,23 @@ def test_panels_draw_every_method_and_the_figures(bpy_module, panel, files, empt
     assert labels[-len(_shown(panel, empty_scene)):] == _shown(panel, empty_scene)
     drawn = _draw(bpy.types.PRIMAS_PT_cameras, bpy.context)
     assert ("prop", '["primas_k1"]') in drawn and ("operator", "primas.export_calibration") in drawn
+
+
+def test_the_worker_thread_of_the_modal_path(panel, files, tmp_path):
+    """What ``primas.calibrate`` runs in a thread in Blender's UI (the event loop that
+    polls it does not exist headless)."""
+    d = files.dir
+    opts = {"control": d / "control.csv", "size": "1280,1024"}
+    job = panel.CalibrationJob("dlt", [d / "dlt.csv"], tmp_path / "t.toml", opts)
+    assert not job.done
+    with pytest.raises(RuntimeError, match="still running"):
+        job.result()
+    assert job.start().wait(120)
+    assert job.stage == 2 and job.status().startswith("PRIMAS dlt: writing")
+    run = job.result()
+    assert run.camera_set.metadata == load_calibration(tmp_path / "t.toml").metadata
+    bad = panel.CalibrationJob("dlt", [d / "dlt.csv"], tmp_path / "u.toml", {}).start()
+    assert bad.wait(120)
+    with pytest.raises(panel.core.InputError, match="needs --control"):
+        bad.result()
+    assert not (tmp_path / "u.toml").exists()
