@@ -92,6 +92,7 @@ def _stream(source, **options):
         stats = run_node(source, 0, capture.address, **options)
     finally:
         capture.close()
+    stats.host = capture.host
     return stats, capture.packets
 
 
@@ -109,8 +110,10 @@ def test_node_streams_a_real_video_file(tmp_path):
     capture = cv2.VideoCapture(str(path))  # what the node reads is really a video
     assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == 40
     capture.release()
-    stats, packets = _stream(str(path), fps=400.0, skip_late=False)
+    stats, packets = _stream(str(path), fps=400.0, skip_late=False, resync=0.02)
     assert stats.synced and stats.errors == 0
+    # HELLO, 4 SYNCs at the start, then re-synchronisation while streaming (~0.1 s)
+    assert stats.host.stats.control >= 1 + 4 + 2
     assert stats.sent == 40 and stats.skipped == 0 and len(packets) == 40
     frames = [h.frame for h, _, _ in packets]
     assert frames == sorted(frames) and len(set(frames)) == len(frames)

@@ -89,16 +89,24 @@ def test_frames_decode_through_the_same_entry():
 
 def test_clock_sync_estimates_the_offset_within_half_the_round_trip():
     offset = 5_000_000_123
-    sync = ClockSync()
+    sync = ClockSync(window=4)
     rng = np.random.default_rng(3)
+    rtts = []
     for t in range(10):
         t_node = 1_000_000 * t
         up, down = rng.integers(50, 2000, 2)  # asymmetric one-way delays, µs
         reply = Control(SYNC_REPLY, t_node=t_node, t_host=t_node + up + offset,
                         epoch=7, rate=100.0)
         sync.add(reply, t_node + up + down)
+        rtts.append(up + down)
         assert abs(sync.offset - offset) <= sync.rtt / 2 + 1
-    assert sync.rtt == min(sync.rtt, 4000) and sync.epoch == 7 and sync.rate == 100.0
+        assert sync.rtt == min(rtts[-4:])  # the best of the last four
+    assert sync.epoch == 7 and sync.rate == 100.0
+    drifted = ClockSync(window=2)  # the host clock runs 1 ms ahead later: followed
+    for t, extra in ((0, 0), (1, 0), (2, 1000), (3, 1000)):
+        drifted.add(Control(SYNC_REPLY, t_node=t * 10**6, t_host=t * 10**6 + 100 + extra),
+                    t * 10**6 + 200)
+    assert drifted.offset == 1000
     with pytest.raises(ProtocolError, match="arrival"):
         sync.add(Control(SYNC_REPLY, t_node=10), 5)
 

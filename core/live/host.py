@@ -512,10 +512,12 @@ class Host:
                 data, addr = sock.recvfrom(MAX_PACKET + 1)
             except (TimeoutError, socket.timeout):
                 data = None
-            except OSError:
-                if stop.is_set():
-                    break
-                raise
+            except OSError as exc:
+                if stop.is_set() or sock.fileno() < 0:
+                    break  # closed under us: the owner is shutting down
+                self.stats.errors += 1  # e.g. an ICMP error reported on the socket
+                self.stats.last_error = f"receive: {exc}"
+                data = None
             now = self.clock()
             if data is not None:
                 count += 1

@@ -269,6 +269,28 @@ def _await_reply(sock, clock: ClockSync, session: int, seq: int, wait: float) ->
     return False
 
 
+def _take_replies(sock, clock: ClockSync, session: int, *, max_rtt_us: int = 20_000) -> None:
+    """Take the SYNC replies waiting on the socket (never blocks); replies that took longer
+    than ``max_rtt_us`` are ignored (they say little about the offset)."""
+    sock.setblocking(False)
+    try:
+        while True:
+            try:
+                data = sock.recv(2048)
+            except OSError:  # nothing waiting (BlockingIOError) or an ICMP error
+                break
+            try:
+                reply = unpack_control(data)
+            except ProtocolError:
+                continue
+            t_back = clock_us()
+            if reply.kind == SYNC_REPLY and reply.session == session and \
+                    0 <= t_back - reply.t_node <= max_rtt_us:
+                clock.add(reply, t_back)
+    finally:
+        sock.setblocking(True)
+
+
 def _markers(image, detect):
     """Centres ``(N, 2)`` and quality of one image, cut to what one packet holds."""
     if image is None:
@@ -289,8 +311,8 @@ def _markers(image, detect):
 def run_node(source, camera: int, address, *, fps: float | None = None,
              frames: int | None = None, duration: float | None = None, loss: float = 0.0,
              seed: int | None = None, stop=None, detect=None, log=None,
-             join_tries: int = 50, skip_late: bool = True, max_behind: int = 5
-             ) -> NodeStats:
+             join_tries: int = 50, skip_late: bool = True, max_behind: int = 5,
+             resync: float = 2.0) -> NodeStats:
     """Stream ``source`` to the host at ``address`` as camera ``camera``.
 
     Parameters
@@ -312,6 +334,9 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
         Gets one status line per second.
     join_tries : int
         HELLOs (0.2 s apart) before running unsynchronised on the node's own clock.
+    resync : float
+        Seconds between clock re-synchronisations while streaming (a SYNC sent, its reply
+        taken when it arrives, so the estimate follows clock drift).
     skip_late : bool
         An indexed source more than ``max_behind`` frames behind its schedule skips to the
         current frame (live behaviour); less behind, it catches up by sending at once.
@@ -339,6 +364,7 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
         start, sent_limit = time.monotonic(), frames
         cpu0 = time.process_time()
         next_log = start + 1.0
+        next_sync, seq = start + resync, 1000
         k = max(0, frame_slot(clock.host_now(), epoch, rate)) if source.indexed else 0
         last_frame = -1
         while not stop.is_set():
@@ -401,6 +427,16 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
                 continue
             stats.sent += 1
             stats.markers += len(xy)
+            if clock.synced:
+                _take_replies(sock, clock, session)
+                if time.monotonic() >= next_sync:
+                    seq += 1
+                    try:
+                        sock.send(pack_control(Control(SYNC, camera, seq, session,
+                                                       clock_us())))
+                    except OSError:
+                        stats.errors += 1
+                    next_sync = time.monotonic() + resync
             if log is not None and time.monotonic() >= next_log:
                 log(f"camera={camera} frame={number} {stats.line()}")
                 next_log += 1.0

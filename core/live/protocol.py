@@ -38,6 +38,7 @@ at different times, or restarted, land in the same frame numbers.
 
 from __future__ import annotations
 
+import collections
 import struct
 import time
 import zlib
@@ -159,16 +160,19 @@ def clock_us() -> int:
 
 
 class ClockSync:
-    """Estimate of the host clock from request/reply pairs (shortest round trip wins).
+    """Estimate of the host clock from request/reply pairs: of the last ``window``
+    samples, the one with the shortest round trip wins (so the estimate follows a slow
+    drift between the machines' clocks).
 
     ``offset`` is ``host − local`` in microseconds; :meth:`host_now` applies it.
     """
 
-    def __init__(self):
+    def __init__(self, *, window: int = 8):
         self.offset: int | None = None
         self.rtt: int | None = None
         self.epoch: int | None = None
         self.rate: float | None = None
+        self._samples: collections.deque = collections.deque(maxlen=int(window))
 
     def add(self, reply: Control, t_back: int) -> None:
         """Take a WELCOME or SYNC_REPLY received at local time ``t_back`` (µs)."""
@@ -176,9 +180,9 @@ class ClockSync:
         if rtt < 0:
             raise ProtocolError(f"reply echoes a send time {reply.t_node} µs after its "
                                 f"arrival {t_back} µs: not an answer to this node")
-        if self.rtt is None or rtt <= self.rtt:
-            self.rtt = rtt
-            self.offset = int(reply.t_host) - (int(reply.t_node) + int(t_back)) // 2
+        offset = int(reply.t_host) - (int(reply.t_node) + int(t_back)) // 2
+        self._samples.append((rtt, offset))
+        self.rtt, self.offset = min(self._samples)
         self.epoch, self.rate = int(reply.epoch), float(reply.rate)
 
     @property
