@@ -19,11 +19,13 @@ import sys
 
 import cv2
 import numpy as np
-from bench_detect import make_frames, opencv_baseline, time_ms
+from bench_detect import NOISE, RADIUS, make_frames, opencv_baseline, time_ms
 
 from core.blobs import component_boxes, extract_blobs, row_pair_max
 from core.centres import BlobContext, _resolve, detect_markers
+from core.fig3 import PLATEAU
 from core.image import as_grey
+from core.synth.disks import render_disks
 
 REPEAT = 200
 METHODS = ("centroid", "weighted", "interpolated")
@@ -39,8 +41,8 @@ def _levels(data):
     return pairs, threshold, lo + 0.25 * (threshold - lo)
 
 
-def stages(frame) -> dict:
-    """Name → zero-argument callable of each stage on ``frame``."""
+def stages(frame, truth) -> dict:
+    """Name → zero-argument callable of each stage on ``frame`` (true centres ``truth``)."""
     pairs, threshold, level = _levels(frame)
     grey = as_grey(frame)
 
@@ -73,12 +75,30 @@ def stages(frame) -> dict:
         out[f"{m} estimator alone"] = lambda e=estimate, c=ctx: e(c)
     for m in METHODS:
         out[f"detect_markers {m}"] = lambda m=m: detect_markers(frame, method=m)
+    paired = with_touching_pair(frame, truth)
+    for m in METHODS[1:]:
+        out[f"detect_markers {m}, + a touching pair (crops)"] = lambda m=m: detect_markers(
+            paired, method=m)
     return out
 
 
+def with_touching_pair(frame, truth):
+    """``frame`` plus two markers 9.3 px apart (one component above the selection level,
+    two comparator blobs), away from the others: that pair takes the general path."""
+    h, w = frame.shape
+    rng = np.random.default_rng(7)
+    while True:
+        x, y = rng.uniform(20, w - 30), rng.uniform(20, h - 20)
+        if np.min(np.hypot(truth[:, 0] - x, truth[:, 1] - y)) > 30:
+            break
+    pair = render_disks(frame.shape, [(x, y), (x + 9.3, y + 1.0)], RADIUS, plateau=PLATEAU,
+                        bits=8, noise=NOISE, rng=rng)
+    return np.maximum(frame, pair)
+
+
 def main(repeat=REPEAT) -> list[dict]:
-    frame = make_frames(1)[0][0]
-    timing = time_ms(stages(frame), repeat)
+    frames, truths = make_frames(1)
+    timing = time_ms(stages(frames[0], truths[0]), repeat)
     base = timing.pop("opencv baseline")
     rows = [dict(stage="pipeline", figure="opencv baseline", value=1e3 * base, baseline=None,
                  ratio=None, unit="us/frame")]
