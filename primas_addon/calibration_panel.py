@@ -76,11 +76,8 @@ def cli_args(method: str, observations, out, options: dict) -> argparse.Namespac
         _calibrate_volume.add_volume_arguments(parser)
     argv = []
     for key, value in options.items():
-        if value is None or value is False:
-            continue
-        argv.append("--" + key.replace("_", "-"))
-        if value is not True:
-            argv.append(str(value))
+        if value is not None and value is not False:
+            argv += ["--" + key.replace("_", "-")] + ([] if value is True else [str(value)])
     # the positional METHOD is checked against calibrate.METHODS only: parse with one of
     # those, then set the real one (the method functions read their own options)
     try:
@@ -124,18 +121,16 @@ def run_calibration(method: str, observations, out, options: dict, *, stage=None
     Returns
     -------
     CalibrationRun
-        The calibration as written to ``out``, its rejected observations, the method's notes (what the command
-        prints) and the printable summary of the quality figures.
+        The calibration as written to ``out``, its rejected observations, the method's
+        notes (what the command prints) and the printable summary of its quality figures.
 
     Raises
     ------
     core.PrimasError
         Bad settings, unreadable files or a calibration that failed; nothing is written.
     """
-    table = methods()
-    if method not in table:
-        raise core.InputError(f"unknown calibration method {method!r}; choose one of "
-                              f"{', '.join(table)}")
+    if method not in (table := methods()):
+        raise core.InputError(f"unknown calibration method {method!r}; use {', '.join(table)}")
     if not observations:
         raise core.InputError("no observation files: add the CSV files recorded for "
                               f"{method} (frame,camera,x,y[,marker])")
@@ -187,7 +182,7 @@ class CalibrationJob:
         except Exception as exc:  # handed to the main thread by result()
             self._error = exc
 
-    def _set_stage(self, k: int) -> None:
+    def _set_stage(self, k: int) -> None:  # called from the worker thread
         self.stage = k
 
     @property
@@ -200,8 +195,8 @@ class CalibrationJob:
         return self.done
 
     def status(self) -> str:
-        return (f"PRIMAS {self.method}: {STAGES[self.stage]} "
-                f"({time.perf_counter() - self._started:.0f} s)")
+        seconds = time.perf_counter() - self._started
+        return f"PRIMAS {self.method}: {STAGES[self.stage]} ({seconds:.0f} s)"
 
     def result(self) -> CalibrationRun:
         if not self.done:
@@ -269,7 +264,7 @@ def set_current_calibration(scene, path, camera_set) -> None:
     """Make ``path`` the scene's current calibration, with the figures of ``camera_set``."""
     props = scene.primas_calibration
     props.calibration_file = str(path)
-    props.quality = json.dumps(quality_figures(camera_set))
+    props.quality = json.dumps(dict(quality_figures(camera_set), file=str(path)))
 
 
 def current_figures(scene) -> dict:
@@ -593,7 +588,10 @@ class PRIMAS_PT_calibration(bpy.types.Panel):
         row = box.row()
         row.prop(props, "calibration_file")
         row.operator(PRIMAS_OT_read_calibration.bl_idname, text="", icon="FILE_REFRESH")
-        for text, icon in quality_lines(current_figures(context.scene)):
+        figures = current_figures(context.scene)
+        if figures and figures.get("file") != props.calibration_file:
+            box.label(text="Figures below are of another file: press refresh", icon="ERROR")
+        for text, icon in quality_lines(figures):
             box.label(text=text, icon=icon)
 
 

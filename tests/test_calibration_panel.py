@@ -212,7 +212,8 @@ def test_read_calibration_shows_a_file_and_refuses_a_bad_one(bpy_module, panel, 
     props = empty_scene.primas_calibration
     props.calibration_file = str(tmp_path / "c.toml")
     assert bpy.ops.primas.read_calibration() == {"FINISHED"}
-    assert panel.current_figures(empty_scene) == panel.quality_figures(run.camera_set)
+    assert panel.current_figures(empty_scene) == dict(panel.quality_figures(run.camera_set),
+                                                      file=str(tmp_path / "c.toml"))
     shown = _shown(panel, empty_scene)
     (tmp_path / "bad.toml").write_text("not toml [")
     props.calibration_file = str(tmp_path / "bad.toml")
@@ -324,6 +325,10 @@ def test_panels_draw_every_method_and_the_figures(bpy_module, panel, files, empt
             assert ("operator", "primas.calibrate") in drawn
     labels = [text for kind, text in drawn if kind == "label"]
     assert labels[-len(_shown(panel, empty_scene)):] == _shown(panel, empty_scene)
+    assert not any("another file" in text for text in labels)
+    props.calibration_file = str(tmp_path / "other.toml")
+    labels = [text for kind, text in _draw(bpy.types.PRIMAS_PT_calibration, bpy.context)]
+    assert any("another file" in text for text in labels)
     drawn = _draw(bpy.types.PRIMAS_PT_cameras, bpy.context)
     assert ("prop", '["primas_k1"]') in drawn and ("operator", "primas.export_calibration") in drawn
 
