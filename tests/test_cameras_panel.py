@@ -87,6 +87,7 @@ def test_blender_projection_through_imported_cameras(bpy_module, panel, empty_sc
         inside = ideal.in_image(want)
         assert inside.sum() > 100
         worst = max(worst, np.abs(got[inside] - want[inside]).max())
+    print(f"Blender vs Camera.project: max {worst:.2e} px")
     assert worst < 1e-3, worst
 
 
@@ -138,6 +139,10 @@ def test_cameras_of_different_sizes_are_reported(bpy_module, panel, empty_scene)
     assert len(objs) == 3
     assert any("cam2 (1920×1080" in n and "one resolution per scene" in n for n in notes)
     assert (empty_scene.render.resolution_x, empty_scene.render.resolution_y) == (1280, 1024)
+    back = panel.export_camera_set(bpy_module.context, objs)  # each at its own size
+    for got, want in zip(back, cams, strict=True):
+        assert got.size == want.size
+        np.testing.assert_allclose(got.K, want.K, rtol=0, atol=1e-9)
     panel.use_camera_render(empty_scene, objs[2])
     assert (empty_scene.render.resolution_x, empty_scene.render.resolution_y) == (1920, 1080)
 
