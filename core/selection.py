@@ -26,6 +26,7 @@ import numpy as np
 
 from .errors import InputError
 from .segments import (
+    _SMALL_AREA,
     Segments,
     dilate_segments,
     label_segments,
@@ -145,7 +146,9 @@ def select_pixels(
     owners = np.full(n_low, -1, dtype=np.int64)
     owners[host] = segments.blob  # some owner per low blob
     count = np.zeros(n_low, dtype=np.int64)
-    pairs = np.unique(np.column_stack([host, segments.blob]), axis=0) if n_blobs else np.zeros((0, 2), int)
+    # the distinct (low blob, blob) pairs, sorted
+    pair_key = np.unique(host * np.int64(max(n_blobs, 1)) + segments.blob)
+    pairs = np.column_stack(np.divmod(pair_key, max(n_blobs, 1)))
     count += np.bincount(pairs[:, 0], minlength=n_low)
     keep_low = owners >= 0
     m = keep_low[llab]
@@ -200,7 +203,18 @@ def select_pixels(
 
 
 def _low_blob_of(py, px, ly, lx1, lx2, llab, stride):
-    """Low-level blob of each pixel: inside a low run, or (a dilated pixel) next to one."""
+    """Low-level blob of each pixel: inside a low run, or (a dilated pixel) next to one
+    (the first found of the 3 × 3 neighbours, in the order below)."""
+    h = int(ly.max()) + 2 if len(ly) else 0
+    if h * (stride - 1) <= _SMALL_AREA:  # a small image: look the neighbours up in a grid
+        grid = np.zeros((h + 2, stride - 1), dtype=np.int64)  # a zero margin all round
+        seg, xs = segment_pixels(lx1, lx2)
+        grid[ly[seg] + 1, xs + 1] = llab[seg] + 1
+        out = np.zeros(len(py), dtype=np.int64)
+        for dy in (0, -1, 1):
+            for dxo in (0, -1, 1):
+                np.copyto(out, grid[py + 1 + dy, px + 1 + dxo], where=out == 0)
+        return out - 1
     key = ly.astype(np.int64) * stride + lx1
     out = np.full(len(py), -1, dtype=np.int64)
     for dy in (0, -1, 1):
