@@ -90,9 +90,10 @@ class _Stack:
     """Isolated components cut out of the image as one ``(K, S + M, S + M)`` stack.
 
     Window ``k`` (blob ``k``: windows are in blob order) is ``[k, :S, :S]``, an ``S × S``
-    square of image pixels that holds the blob's whole 3 × 3 neighbourhood; its cells
-    outside the component's grown box are zeroed, and so are the ``M`` (:data:`MARGIN`)
-    separator rows ``[k, S:]`` and columns ``[:, S:]``. So on the flat stack a cell's
+    square of image pixels that holds the blob's whole 3 × 3 neighbourhood and no other
+    pixel above the selection level (checked by labelling, or ensured by zeroing the cells
+    outside the component's grown box); the ``M`` (:data:`MARGIN`) separator rows
+    ``[k, S:]`` and columns ``[:, S:]`` are zero. So on the flat stack a cell's
     row neighbours up to ``± M`` and its column neighbours up to ``± M (S + M)`` never
     belong to another window, and the stack reshaped to ``(K (S + M), S + M)`` is an image
     in which windows never touch. ``index`` holds each cell's flat image index. The
