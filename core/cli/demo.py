@@ -171,10 +171,11 @@ def _pipeline(args, work: Path, progress: _Progress, t0: float) -> dict:
         done[0] += 1
         progress.update(done[0], total)
 
-    parts = [stages.detect_folder(renders, [n], fs, progress=step)
+    level = stages.detection_threshold(scene)
+    parts = [stages.detect_folder(renders, [n], fs, threshold=level, progress=step)
              for n, fs in plate_frames.items()]
     parts = [p.reorder_cameras(names) for p in parts]
-    parts.append(stages.detect_folder(renders, names, shared, progress=step))
+    parts.append(stages.detect_folder(renders, names, shared, threshold=level, progress=step))
     obs = _merge(parts, names)
     progress.finish()
 

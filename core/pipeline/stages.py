@@ -34,7 +34,7 @@ import numpy as np
 from ..errors import CalibrationError, ImageError, InputError
 from ..formats.observations_csv import Observations2D
 
-__all__ = ["DEMO_SCENE", "demo_scene", "plate_frames", "detect_folder", "SessionCalibration",
+__all__ = ["DEMO_SCENE", "FIGURE_MARKER_RADIUS", "demo_scene", "detection_threshold", "plate_frames", "detect_folder", "SessionCalibration",
            "calibrate_session", "Reconstruction", "reconstruct_take", "solve_bones",
            "score_calibration", "score_markers", "score_bones"]
 
@@ -43,13 +43,23 @@ DEMO_SCENE = Path(__file__).resolve().parents[2] / "assets" / "scenes" / "demo6.
 
 QUICK = {"cameras": 4, "plate": 3, "wand": 60, "figure": 40}
 FULL = {"plate": 5}
+FIGURE_MARKER_RADIUS = 0.012
+"""The figure's marker radius (m): the marker set places marker centres 12 mm outside the
+body's surface, so larger spheres would sink into the occluding body and their images'
+centres would be pulled off the true centres by millimetres."""
 
 
 def demo_scene(*, quick: bool = False, path=DEMO_SCENE):
-    """The demo's :class:`core.scene.Scene`: ``demo6.toml`` with the plate's poses filling
-    each camera's view (``near`` poses per camera, as one records for the internal
-    parameters: 5, or 3 with ``quick``) and, with ``quick``, 4 cameras, 60 wand frames and
-    40 performance frames."""
+    """The demo's :class:`core.scene.Scene`: ``demo6.toml`` with
+
+    * the plate's poses filling each camera's view (``near`` poses per camera, as one
+      records for the internal parameters: 5, or 3 with ``quick``);
+    * the wand's rod and the L-frame's bars not occluding their markers (on real tools the
+      markers sit on posts; a black rod through a sphere's centre hides part of its image
+      and shifts its centre along the rod by up to ~0.1 px here);
+    * the figure's markers of :data:`FIGURE_MARKER_RADIUS`;
+    * with ``quick``, 4 cameras, 60 wand frames and 40 performance frames.
+    """
     from ..scene import scene_from_dict
 
     doc = tomllib.loads(Path(path).read_text(encoding="utf-8"))
@@ -57,13 +67,26 @@ def demo_scene(*, quick: bool = False, path=DEMO_SCENE):
     if quick:
         doc["cameras"]["ring"]["count"] = sizes["cameras"]
     for obj in doc.get("objects", []):
-        if obj["type"] == "plate":
+        kind = obj["type"]
+        if kind == "plate":
             obj["poses"], obj["near"] = 0, sizes["plate"]
-        elif quick and obj["type"] in ("wand", "figure"):
-            obj["frames"] = sizes[obj["type"]]
+        elif kind == "wand":
+            obj["rod_radius"] = 0.0
+        elif kind == "lframe":
+            obj["bar_radius"] = 0.0
+        elif kind == "figure":
+            obj["radius"] = FIGURE_MARKER_RADIUS
+        if quick and kind in ("wand", "figure"):
+            obj["frames"] = sizes[kind]
     if quick:
         doc["scene"]["name"] = doc["scene"].get("name", "demo") + "_quick"
     return scene_from_dict(doc)
+
+
+def detection_threshold(scene) -> float:
+    """Comparator level for the 16-bit renders: 30 % of a fully covered pixel's value
+    (the markers' ``brightness``), low enough for the faint peaks of small far markers."""
+    return 0.3 * scene.brightness * 65535
 
 
 def plate_frames(scene) -> dict:
