@@ -1,6 +1,6 @@
 """Live capture on loopback: real ``primas host`` and ``primas node`` processes over UDP.
 
-Scenarios (the issue's 60 s runs scaled to ``seconds``, default 10 s, so the whole module
+Scenarios (the issue's 60 s runs scaled to ``seconds``, default 6 s, so the whole module
 stays under ~90 s on the shared 2-core machine):
 
 1. **6 replay nodes at 100 Hz, 40 markers each** (the built-in walk, :func:`core.synth.live.
@@ -9,11 +9,11 @@ stays under ~90 s on the shared 2-core machine):
    (goal p99 < 5 ms). Baseline: the same frames' processing (reconstruct + track + label)
    timed in this process without the network, p50/p99.
 2. **One node processing real 640 × 480 video at 100 Hz** (FFV1 file written with
-   ``cv2.VideoWriter``, 30 markers, 500 frames): the rate it sustains and its CPU share
+   ``cv2.VideoWriter``, 30 markers, 300 frames): the rate it sustains and its CPU share
    (the node's process time over the wall time of its streaming loop); then unpaced (``--fps 10000 --no-skip``): the
    most it can do. Baseline: decoding the same file alone with ``cv2.VideoCapture``.
 3. **Faults**: scenario 1 with 5 % of packets dropped by the nodes and camera 2 killed
-   (SIGKILL) a third of the way in and restarted: the host keeps running, reconstructs from
+   (SIGKILL) once a third of the frames are published, and restarted: the host keeps running, reconstructs from
    the remaining cameras, resumes the restarted one; incomplete frames are published at the
    deadline (10 ms) and their latency is reported apart.
 4. **100 000 malformed packets** (random bytes, truncated, wrong version, huge counts, bad
@@ -74,9 +74,10 @@ class _Host:
     give the bench the host's running counts)."""
 
     def __init__(self, args):
+        self.started = time.monotonic()
         self.proc = _spawn(["host", *args])
         self.lines, self.errors = [], []
-        self.received = 0
+        self.received = self.frames = 0
         self._out = threading.Thread(target=self._read, args=(self.proc.stdout, self.lines),
                                      daemon=True)
         self._err = threading.Thread(target=self._read, args=(self.proc.stderr, self.errors),
@@ -93,17 +94,30 @@ class _Host:
         for line in stream:
             sink.append(line)
             if line.startswith("received="):
-                self.received = int(line.split()[0].split("=")[1])
+                fields = dict(kv.split("=", 1) for kv in line.split()[:5])
+                self.received, self.frames = int(fields["received"]), int(fields["frames"])
 
     def finish(self, timeout):
         self.proc.send_signal(signal.SIGTERM)
-        self.proc.wait(timeout)
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            pid, status, usage = os.wait4(self.proc.pid, os.WNOHANG)
+            if pid:
+                break
+            time.sleep(0.05)
+        else:
+            self.proc.kill()
+            raise RuntimeError(f"primas host did not stop within {timeout} s of SIGTERM")
+        self.proc.returncode = os.waitstatus_to_exitcode(status)
+        wall = time.monotonic() - self.started
         self._out.join(10)
         self._err.join(10)
         if self.proc.returncode != 0:
             raise RuntimeError(f"primas host exited {self.proc.returncode}: "
                                f"{''.join(self.errors)[-2000:]}")
-        return _parse_host("".join(self.lines))
+        res = _parse_host("".join(self.lines))
+        res["host_cpu_share"] = (usage.ru_utime + usage.ru_stime) / wall
+        return res
 
 
 def _parse_host(out: str) -> dict:
@@ -124,10 +138,12 @@ def _parse_host(out: str) -> dict:
     return res
 
 
-def _host(scene, port, seconds, *extra, quiet=True):
+def _host(scene, port, seconds, *extra, report=None):
+    """A host; ``report``: seconds between its statistics lines (None: quiet)."""
     return _Host(["--calibration", str(scene.calibration), "--listen", f"127.0.0.1:{port}",
                   "--markerset", str(scene.markerset), "--duration", str(seconds),
-                  *(["--quiet"] if quiet else ["--report-every", "0.02"]), *extra])
+                  *(["--quiet"] if report is None else ["--report-every", str(report)]),
+                  *extra])
 
 
 def _node(scene, c, port, *extra):
@@ -160,15 +176,17 @@ def processing_baseline(scene, n_frames=300):
 def run_six(scene, seconds, *, loss=0.0, kill=None):
     """Scenario 1 (and 3 with ``loss`` and ``kill`` = camera to kill and restart)."""
     port = _free_port()
-    lead = 3.0  # all six nodes have joined before frame 0
-    host = _host(scene, port, seconds + lead + 30, "--lead", str(lead))
+    lead = 2.0  # all six nodes have joined before frame 0
+    host = _host(scene, port, seconds + lead + 30, "--lead", str(lead), report=0.2)
     extra = ["--simulate-loss", str(loss), "--seed"] if loss else []
     # every node stops at the replay's last frame (a restarted one too: it resumes at the
     # current frame)
     nodes = [_node(scene, c, port, *(extra + [str(c)] if loss else [])) for c in range(6)]
     restart_at = None
     if kill is not None:
-        time.sleep(lead + seconds / 3)
+        end = time.monotonic() + 60  # a third of the frames published, then kill
+        while host.frames < len(scene.truth) / 3 and time.monotonic() < end:
+            time.sleep(0.05)
         nodes[kill].send_signal(signal.SIGKILL)
         nodes[kill].wait(10)
         time.sleep(1.0)  # the host notices the silence
@@ -216,7 +234,7 @@ def run_malformed(scene, n=100_000, *, in_flight=2000, limit_s=60.0):
     reported receiving (its statistics lines, every 20 ms here), so the kernel's socket buffer never drops
     any: every packet sent reaches the host's validation."""
     port = _free_port()
-    host = _host(scene, port, 120, quiet=False)
+    host = _host(scene, port, 120, report=0.02)
     packets = _malformed_packets(n, np.random.default_rng(0))
     t0 = time.perf_counter()
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -265,7 +283,7 @@ def run_video(tmp, n_frames):
     return out
 
 
-def main(seconds: float = 10.0) -> list[dict]:
+def main(seconds: float = 6.0) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
         n_frames = int(seconds * 100)
@@ -287,12 +305,15 @@ def main(seconds: float = 10.0) -> list[dict]:
             dict(stage=STAGE, figure="6 nodes: send->publish latency p50 (complete)",
                  value=r["complete_p50"], baseline=b50, ratio=r["complete_p50"] / b50,
                  unit="ms (baseline: in-process processing p50)"),
+            dict(stage=STAGE, figure="6 nodes: host CPU share (whole process life)",
+                 value=r["host_cpu_share"], baseline=1.0, ratio=r["host_cpu_share"],
+                 unit="of one core (includes start-up and the lead)"),
             dict(stage=STAGE, figure="6 nodes: send->publish latency p99 (complete)",
                  value=r["complete_p99"], baseline=5.0, ratio=r["complete_p99"] / 5.0,
                  unit=f"ms (baseline: 5 ms goal; in-process p99 {b99:.2f} ms)"),
         ]
 
-        v = run_video(tmp, 500)
+        v = run_video(tmp, 300)
         for label in ("paced", "unpaced"):
             s = v[label]
             rate = s["sent"] / s["seconds"]
@@ -348,7 +369,7 @@ def main(seconds: float = 10.0) -> list[dict]:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--seconds", type=float, default=6.0)
     args = parser.parse_args()
     from run_all import format_table
 
