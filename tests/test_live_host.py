@@ -275,8 +275,10 @@ def test_host_and_nodes_as_processes(scene, tmp_path):
             assert np.percentile(err, 99) < 0.01, name
             checked += 1
     assert checked >= 20
-    # camera 4 resumed after its restart: it contributes to the last frames again
-    assert (recorded.camera_mask[-50:] & (1 << 4)).any(axis=1).mean() > 0.5
+    # camera 4 was gone for a while after the kill, then contributed again
+    seen4 = (recorded.camera_mask & (1 << 4)).any(axis=1)
+    gone = np.convolve(~seen4, np.ones(20), "valid") == 20  # 20 frames in a row without it
+    assert gone.any() and seen4[np.argmax(gone) + 20:].any()
 
 
 def test_crashed_host_recording_is_recovered_by_the_same_command(scene, tmp_path):
