@@ -458,8 +458,10 @@ class Host:
     def summary(self) -> dict:
         """Counters, latency p50/p99 (ms) and mean points of complete and incomplete frames,
         per-camera figures."""
-        c50, c99 = _percentiles(self.latency_complete)
-        i50, i99 = _percentiles(self.latency_incomplete)
+        # list() copies a deque atomically: another thread (Blender's panel) may call this
+        # while the host's thread appends
+        c50, c99 = _percentiles(list(self.latency_complete))
+        i50, i99 = _percentiles(list(self.latency_incomplete))
         s = self.stats
         return dict(received=s.received, malformed=s.malformed, frames=s.frames,
                     incomplete=s.incomplete, lost=s.lost, late=s.late, duplicate=s.duplicate,
