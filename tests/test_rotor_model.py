@@ -92,6 +92,8 @@ def test_hub_ring_and_tower_motion(truth):
     w = hub - truth.centre[:, None]
     np.testing.assert_allclose(np.einsum("fkj,fj->fk", w, truth.axis), 0.0, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(w, axis=2), m.hub_radius)
+    # the tower stands downwind of the rotor (behind it, seen from the cameras)
+    assert (m.tower_top() - np.asarray(m.hub)) @ m.axis_rest() < -1.0
     # the nacelle markers move with the tower top only (mm), rigidly
     nac = truth.markers[:, :4]
     assert 0.003 < np.abs(nac - nac[0]).max() < 0.05

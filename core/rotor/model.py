@@ -164,8 +164,8 @@ class RotorModel:
         return a, u, np.cross(u, a)
 
     def tower_top(self) -> np.ndarray:
-        """(3,) tower top (the nacelle's pivot) at rest."""
-        return np.asarray(self.hub, float) - [0.0, 0.0, 0.6] + self.overhang * \
+        """(3,) tower top (the nacelle's pivot) at rest: ``overhang`` downwind of the hub."""
+        return np.asarray(self.hub, float) - [0.0, 0.0, 0.6] - self.overhang * \
             np.r_[self.axis_rest()[:2], 0.0]
 
     def nacelle_local(self) -> np.ndarray:
