@@ -162,3 +162,46 @@ def test_live_markers_drive_the_mapped_armature(addon, live, bpy_module, empty_s
         assert checked >= 3
     finally:
         bpy.ops.primas.live_disconnect()
+
+
+class _Layout:
+    """Stands in for a panel's layout: checks every property and operator it is given."""
+
+    def __init__(self, bpy):
+        self.bpy, self.ops, self.labels = bpy, [], []
+
+    def row(self, **_kwargs):
+        return self
+
+    column = box = row
+
+    def label(self, *, text="", **_kwargs):
+        self.labels.append(text)
+
+    def prop(self, data, name, **_kwargs):
+        key = name[2:-2] if name.startswith('["') else None
+        assert (key in data) if key else (name in data.bl_rna.properties), name
+
+    def operator(self, idname, **_kwargs):
+        module, name = idname.split(".")
+        getattr(self.bpy.ops, module).__getattr__(name).get_rna_type()
+        self.ops.append(idname)
+
+
+def test_capture_panel_draws(addon, live, bpy_module, empty_scene, tmp_path):
+    bpy = bpy_module
+    panel = bpy.types.PRIMAS_PT_capture
+    layout = _Layout(bpy)
+    panel.draw(type("P", (), {"layout": layout})(), bpy.context)
+    assert layout.ops == ["primas.live_connect"]
+    scene = live_scene(tmp_path / "scene", 10, seed=1)
+    bpy.ops.primas.live_connect(calibration=str(scene.calibration), listen="127.0.0.1:0")
+    try:
+        layout = _Layout(bpy)
+        panel.draw(type("P", (), {"layout": layout})(), bpy.context)
+        assert {"primas.live_start", "primas.live_record", "primas.live_drive_armature",
+                "primas.live_disconnect"} <= set(layout.ops)
+        assert any(text.startswith("cam5:") for text in layout.labels)
+        assert any("latency" in text for text in layout.labels)
+    finally:
+        bpy.ops.primas.live_disconnect()
