@@ -124,7 +124,7 @@ def segments_from_mask(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
 
     The pixel-rate stage (which the hardware does at video rate) is OpenCV's outer
     contour tracing, which skips empty image areas quickly; only the bounding boxes of
-    the blobs it finds are then scanned for runs.
+    the blobs it finds are then scanned for runs. Small images are scanned whole.
 
     Parameters
     ----------
@@ -139,6 +139,9 @@ def segments_from_mask(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     m = mask.view(np.uint8) if mask.dtype == bool else mask
     m = np.ascontiguousarray(m, dtype=np.uint8)
     h, w = m.shape
+    if m.size <= _SMALL_AREA:  # a small image: its pixels in raster order directly
+        ys, xs = np.nonzero(m)
+        return _runs(ys, xs)
     contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     empty = np.zeros(0, dtype=np.int32)
     if not contours:
@@ -160,7 +163,14 @@ def segments_from_mask(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     ys = ry[seg]
     keys = ys * w + xs
     keys = np.unique(keys[m.ravel()[keys] != 0])  # nested boxes repeat pixels; sorted = raster
-    ys, xs = keys // w, keys % w
+    return _runs(keys // w, keys % w)
+
+
+def _runs(ys, xs):
+    """Runs ``(y, x1, x2)`` (int32) of pixels given in raster order."""
+    if len(xs) == 0:
+        empty = np.zeros(0, dtype=np.int32)
+        return empty, empty, empty
     start = np.ones(len(xs), dtype=bool)
     start[1:] = (xs[1:] != xs[:-1] + 1) | (ys[1:] != ys[:-1])
     starts = np.flatnonzero(start)

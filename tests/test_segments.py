@@ -150,7 +150,7 @@ def test_touching_blobs_share_a_low_region():
 
 @pytest.mark.parametrize("density", [0.05, 0.3, 0.6])
 def test_both_labelling_routes_agree(density, monkeypatch):
-    # small areas are labelled on a mask by OpenCV, large ones as a graph of segments
+    # small images are scanned whole and labelled on a mask by OpenCV
     import core.segments as segments
 
     rng = np.random.default_rng(4)
@@ -158,6 +158,9 @@ def test_both_labelling_routes_agree(density, monkeypatch):
     y, x1, x2 = segments_from_mask(img)
     small = segments.label_segments(y, x1, x2, img.shape[1])
     monkeypatch.setattr(segments, "_SMALL_AREA", 0)
+    # large images: runs from the contours' boxes, blobs from the graph of segments
+    for whole, traced in zip((y, x1, x2), segments_from_mask(img), strict=True):
+        assert np.array_equal(whole, traced)
     graph = segments.label_segments(y, x1, x2, img.shape[1])
     assert small[1] == graph[1] > 1
     assert np.array_equal(small[0], graph[0])
