@@ -4,9 +4,9 @@ Rows (``main()``):
 
 * ``s/camera-frame WxH N spp`` — one camera rendering one frame of the built-in figure's walk
   (46 markers, black body) with the sensor settings, at 640 × 480 and 1280 × 1024, 16 and 64
-  samples (median of 3 frames after a warm-up frame). Baseline: Workbench (flat, AA 8) on the
+  samples (2 frames after a warm-up frame). Baseline: Workbench (flat, AA 8) on the
   same frames — a fast engine with a 0.03–0.12 px centre bias (BLENDER-NOTES §4e). The
-  value is the fastest of the 3 (least disturbed on a shared machine); the figure also gives
+  value is the faster of the 2 (least disturbed on a shared machine); the figure also gives
   the median process CPU seconds (all threads) of both engines.
 * ``s/camera-frame 640x480 16 spp distorted`` — the same through the lens path (ideal render
   padded and oversampled 2×, 4 samples per sub-pixel, remapped): baseline the plain render.
@@ -80,16 +80,16 @@ def _per_frame_rows(render, bpy, tmp):
     from primas_checkout.primas_addon.scene.build import build_scene  # after render_module()
 
     rows = []
-    figure = [{"type": "figure", "frames": 4}]
+    figure = [{"type": "figure", "frames": 3}]
     for resolution in ((640, 480), (1280, 1024)):
         for samples in (16, 64):
             _fresh(bpy)
             built = build_scene(_scene(resolution, samples, figure), bpy.context.scene)
             bs = built["scene"]
             render.sensor_settings(bs, samples=samples)
-            cycles, cpu = _time_frames(bpy, bs, range(4), tmp / "c.png")
+            cycles, cpu = _time_frames(bpy, bs, range(3), tmp / "c.png")
             _workbench(bs)
-            wb, wb_cpu = _time_frames(bpy, bs, range(4), tmp / "w.png")
+            wb, wb_cpu = _time_frames(bpy, bs, range(3), tmp / "w.png")
             rows.append(dict(stage=STAGE, figure=f"s/camera-frame {resolution[0]}x{resolution[1]} "
                              f"{samples} spp (CPU s {cpu:.2f} vs {wb_cpu:.2f})", value=cycles,
                              baseline=wb, ratio=cycles / wb, unit="s"))

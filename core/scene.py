@@ -29,7 +29,7 @@ File layout (every key but ``[[objects]]`` has a default)::
     # name = "north"; position = [0, 5, 2.5]; target = [0, 0, 1]
 
     [[objects]]            # recorded one after another, in file order
-    type = "wand"          # ball | wand | plate | lframe | figure | scatter
+    type = "wand"          # ball | wand | plate | lframe | figure | scatter | rotor
     frames = 200           # (plate: poses × frames_per_pose)
     ...                    # the type's own keys, see OBJECT_KEYS
 
@@ -37,19 +37,24 @@ Objects and their motions (world = Blender's, metres, Z up; volume centre (0, 0,
 
 * ``ball`` — one marker on a smooth random path through ``extent`` around ``center``
   (:func:`core.synth.volume.ball_wave`);
-* ``wand`` — markers at ``positions`` (default 0, 0.2, 0.5 m) along a black rod, its middle
+* ``wand`` — markers at ``positions`` (default 0, 0.2, 0.5 m) along a line, its middle
   uniform in the box and its direction uniform on the sphere each frame
-  (:func:`core.synth.volume.wand_wave`);
+  (:func:`core.synth.volume.wand_wave`); ``rod_radius > 0`` adds the black rod through the
+  markers, which hides a sliver of a marker seen along the rod (realistic, but it biases
+  those centres by up to ~0.1 px);
 * ``plate`` — the 48-marker plate with its orientation marker
   (:func:`core.calibration.grid.plate_coordinates`) on a black board, in ``poses`` poses facing
   the cameras, then ``near`` close poses per camera filling its view
   (:func:`core.synth.rigs.plate_poses`), each held ``frames_per_pose`` frames;
 * ``lframe`` — the L-frame (arms 0.4 and 0.3 m, third marker at 0.15 m;
-  :data:`core.synth.volume.DEFAULT_LFRAME`) lying on the floor at ``position``, turned by
-  ``yaw`` degrees about Z;
+  :data:`core.synth.volume.DEFAULT_LFRAME`), its origin marker's centre at ``position``, turned
+  by ``yaw`` degrees about Z (so it defines the world frame); ``bar_radius > 0`` adds its
+  black arms (same caveat as the wand's rod);
 * ``figure`` — the built-in figure (:func:`core.figure.walk` or ``static_pose``) with its
   marker set, dressed with black occluding capsules (the segments' radii);
-* ``scatter`` — ``count`` loose markers, re-scattered each frame (accuracy tests).
+* ``scatter`` — ``count`` loose markers, re-scattered each frame (accuracy tests);
+* ``rotor`` — the paper's wind-turbine rotor (:mod:`core.rotor.scene`: keys
+  ``ROTOR_KEYS``, motion and occluders from ``rotor_object_motion``).
 
 Marker names are ``OBJECT.MARKER``: ``plate.m00 … plate.m47`` (grid order), ``wand.m0 …``,
 ``lframe.origin``, ``figure.LASI``.
@@ -66,6 +71,7 @@ import numpy as np
 from .blender_camera import blender_to_camera, extrinsics_to_matrix_world
 from .camera import Camera, CameraSet
 from .errors import FileFormatError, InputError
+from .rotor.scene import ROTOR_KEYS
 
 __all__ = [
     "OBJECT_TYPES",
@@ -106,17 +112,18 @@ OBJECT_KEYS = {
              "center": ([0.0, 0.0, 1.0], _VEC3)},
     "wand": {"frames": (100, int), "positions": ([0.0, 0.2, 0.5], "floats"),
              "extent": ([3.2, 3.2, 1.6], _VEC3), "center": ([0.0, 0.0, 1.0], _VEC3),
-             "rod_radius": (0.004, float)},
+             "rod_radius": (0.0, float)},
     "plate": {"poses": (5, int), "frames_per_pose": (1, int), "near": (0, int),
               "rows": (6, int), "cols": (8, int), "spacing": (0.1, float),
               "offset": (0.3, float), "spread": (0.8, float), "tilt": ([15.0, 40.0], "pair"),
               "board": (True, bool)},
     "lframe": {"frames": (1, int), "position": ([0.0, 0.0, 0.0], _VEC3), "yaw": (0.0, float),
-               "bar_radius": (0.008, float)},
+               "bar_radius": (0.0, float)},
     "figure": {"frames": (100, int), "motion": ("walk", str), "turn": (90.0, float),
                "heading": (0.0, float), "cadence": (108.0, float), "body": (True, bool)},
     "scatter": {"frames": (1, int), "count": (20, int), "extent": ([2.0, 2.0, 1.0], _VEC3),
                 "center": ([0.0, 0.0, 1.0], _VEC3)},
+    "rotor": ROTOR_KEYS,
 }
 """Every object type's own keys with their defaults (``name``, ``radius``, ``seed`` and
 ``start`` are common to all)."""
@@ -450,6 +457,10 @@ def object_motion(scene: Scene, obj: SceneObject, cameras: CameraSet | None = No
         X, local, parts = _lframe(obj)
     elif obj.type == "figure":
         X, local, parts = _figure(scene, obj)
+    elif obj.type == "rotor":
+        from .rotor.scene import rotor_object_motion
+
+        X, local, parts = rotor_object_motion(scene, obj)
     else:  # scatter
         rng = np.random.default_rng(seed)
         X = np.asarray(p["center"]) + rng.uniform(-0.5, 0.5, (n, p["count"], 3)) * p["extent"]

@@ -122,7 +122,7 @@ def _motion(kind, **params):
 
 
 def test_wand_markers_keep_their_spacing_and_move_through_the_volume():
-    _, m = _motion("wand", frames=50)
+    _, m = _motion("wand", frames=50, rod_radius=0.004)
     assert m.names == ("wand.m0", "wand.m1", "wand.m2")
     d = np.linalg.norm(np.diff(m.markers, axis=1), axis=2)
     assert np.allclose(d, [0.2, 0.3])
@@ -157,14 +157,14 @@ def test_near_plate_poses_add_frames_per_camera():
 
 
 def test_lframe_marks_the_world_frame():
-    _, m = _motion("lframe", frames=2)
+    _, m = _motion("lframe", frames=2, bar_radius=0.008)
     names = [n.split(".")[1] for n in m.names]
     X = dict(zip(names, m.markers[1], strict=True))
     assert np.allclose(X["origin"], 0) and np.allclose(X["x_end"], [0.4, 0, 0])
     assert np.allclose(X["y_end"], [0, 0.3, 0]) and np.allclose(X["x_mid"], [0.15, 0, 0])
     _, turned = _motion("lframe", position=[1.0, 2.0, 0.0], yaw=90.0)
     assert np.allclose(turned.markers[0, names.index("x_end")], [1.0, 2.4, 0.0])
-    assert set(m.parts) == {"arm_x", "arm_y"}
+    assert set(m.parts) == {"arm_x", "arm_y"} and not turned.parts
 
 
 def test_figure_markers_are_the_marker_set_on_the_walk():
@@ -205,7 +205,8 @@ def test_markers_csv_round_trip(tmp_path):
 
 
 def test_object_types_are_all_documented():
-    assert set(OBJECT_TYPES) == {"ball", "wand", "plate", "lframe", "figure", "scatter"}
+    assert set(OBJECT_TYPES) == {"ball", "wand", "plate", "lframe", "figure", "scatter",
+                                 "rotor"}
 
 
 # --- lens remap -------------------------------------------------------------------------------

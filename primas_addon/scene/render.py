@@ -141,14 +141,7 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
     """
     if isinstance(desc, (str, os.PathLike)):
         desc = core_scene.load_scene(desc)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    built = build_scene(desc, bscene)
-    bs = built["scene"]
-    oversample = built["oversample"]
-    samples = samples or desc.samples
-    sensor_settings(bs, samples=max(1, round(samples / oversample**2)), seed=desc.seed)
-    names = [c.name for c in built["truth"]]
+    names = core_scene.scene_cameras(desc).names
     wanted = names if cameras is None else list(cameras)
     missing = [c for c in wanted if c not in names]
     if missing:
@@ -159,6 +152,18 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
     if bad:
         raise InputError(f"frames {bad[:5]} are outside the scene's {desc.frame_start}.."
                          f"{desc.frame_end}")
+    window = bpy.context.window
+    if window is None and bscene != bpy.context.scene:
+        raise InputError("no Blender window: animation is evaluated for the window's scene "
+                         "only; pass bscene=bpy.context.scene")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "render.json").unlink(missing_ok=True)  # its absence marks an unfinished render
+    built = build_scene(desc, bscene)
+    bs = built["scene"]
+    oversample = built["oversample"]
+    samples = samples or desc.samples
+    sensor_settings(bs, samples=max(1, round(samples / oversample**2)), seed=desc.seed)
     core_scene.save_scene(out / "scene.toml", desc)
     calibration = blender_calibration(bs, built["cameras"], built["truth"])
     save_calibration(out / "calibration.toml", calibration)
@@ -171,7 +176,6 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
     for name in wanted:
         (out / name).mkdir(exist_ok=True)
     times: list = []
-    window = bpy.context.window
     shown = window.scene if window is not None else None
     if window is not None:  # animation is evaluated for the window's scene only
         window.scene = bs
