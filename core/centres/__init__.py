@@ -259,19 +259,26 @@ def detect_markers(
         raise InputError(f"selection must be one of {SELECTION_MODES}; got {selection!r}")
     estimate = _resolve(method)
     # the row-pair maximum, which extract_blobs traces contours on, halves the search
-    # (reductions over flat data and over rows first are several times faster here)
+    # for the maximum (reductions over flat data and over rows first are several times
+    # faster here); the maximum is only needed for the default threshold or a sample
+    # minimum above the threshold
     pairs = row_pair_max(data)
-    hi = float(np.maximum.reduce((data if pairs is None else pairs).ravel()))
+
+    def maximum():
+        return float(np.maximum.reduce((data if pairs is None else pairs).ravel()))
+
     # the background reference for the default selection level: a sparse sample's minimum
     lo = float(np.minimum.reduce(data[::4], axis=0)[::4].min())
+    hi = None
     if threshold is None:
+        hi = maximum()
         if hi <= 0:
             return _empty(method, 0.0, data.shape, ["the image is black: no markers"])
         threshold = 0.5 * hi
     threshold = float(threshold)
     if not np.isfinite(threshold):
         raise InputError(f"threshold must be a finite number; got {threshold}")
-    if lo == hi and lo > threshold and float(data.min()) == hi:
+    if lo > threshold and lo == (maximum() if hi is None else hi) and float(data.min()) == lo:
         return _empty(
             method, threshold, data.shape,
             [f"every pixel is {lo:g}, above the threshold {threshold:g}: the image is "
