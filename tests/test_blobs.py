@@ -194,3 +194,24 @@ def test_close_pairs_take_the_general_path_on_crops_only(seed, mode):
             if level < t:  # the pairs' neighbourhoods meet: merged from crops
                 assert not fast.one_pass and fast._segments is not None
             _same(fast, find_blobs_general(image, threshold=t, level=level, mode=mode))
+
+
+@pytest.mark.parametrize("method", ["centroid", "ring", "weighted", "interpolated"])
+def test_detect_markers_gives_the_general_paths_results(method, monkeypatch):
+    import core.centres as centres
+
+    img = _crowded_scene(1)
+    fast = centres.detect_markers(img, method=method)
+
+    def general(data, *, threshold, level, mode, background, row_pairs=None):
+        return find_blobs_general(data, threshold=threshold, level=level, mode=mode,
+                                  background=background)
+
+    monkeypatch.setattr(centres, "extract_blobs", general)
+    slow = centres.detect_markers(img, method=method)
+    assert len(fast) == len(slow) > 10
+    np.testing.assert_allclose(fast.xy, slow.xy, rtol=0, atol=1e-9)
+    for k in fast.quality:
+        np.testing.assert_allclose(np.asarray(fast.quality[k], float),
+                                   np.asarray(slow.quality[k], float), rtol=1e-9, atol=1e-9)
+    assert fast.bytes_per_frame == slow.bytes_per_frame
