@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import importlib
 import shutil
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -56,15 +58,17 @@ class _Progress:
 
     def __init__(self, stages, quiet: bool):
         self.stages, self.quiet = list(stages), quiet
-        self.current, self.t_stage, self.seconds = None, 0.0, {}
+        self.current, self.t_stage, self.seconds, self.shown = None, 0.0, {}, 0.0
 
     def start(self, name):
         self.current, self.t_stage = name, time.perf_counter()
         self.update(0, 0)
 
     def update(self, done, total):
-        if self.quiet:
+        now = time.perf_counter()
+        if self.quiet or (0 < done < total and now - self.shown < 0.5):
             return
+        self.shown = now
         k = self.stages.index(self.current) + 1
         frac = done / total if total else 0.0
         bar = "#" * int(BAR * frac) + " " * (BAR - int(BAR * frac))
@@ -77,6 +81,9 @@ class _Progress:
         if not self.quiet:
             print(file=sys.stderr, flush=True)
 
+
+FIG3_RADII = {"quick": (1.0, 2.0, 4.0), "full": (1.0, 1.5, 2.0, 3.0, 4.0, 6.0)}
+"""Marker radii (px) of the report's fig. 3 curves (each radius costs a few seconds)."""
 
 STAGES = ("render", "detect", "calibrate", "reconstruct", "solve", "score", "fig3", "blend",
           "write")
@@ -102,6 +109,7 @@ def run(args) -> int:
     work.mkdir()
     progress = _Progress(STAGES, args.quiet)
     t0 = time.perf_counter()
+    previous = _on_terminate()
     try:
         results = _pipeline(args, work, progress, t0)
     except KeyboardInterrupt:
@@ -115,6 +123,9 @@ def run(args) -> int:
         what = str(exc) if isinstance(exc, PrimasError) else f"{type(exc).__name__}: {exc}"
         raise _StageError(f"stage {progress.current!r} failed: {what}; nothing was written "
                           f"to {out} (the unfinished work is in {work}, not a result)") from exc
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     renders = results["renders"]
     if renders.is_relative_to(out):  # --renders of the run being replaced: keep them
         renders.rename(work / "renders")
@@ -129,6 +140,17 @@ def run(args) -> int:
         work.rename(out)
     _print_summary(results, out)
     return 0
+
+
+def _on_terminate():
+    """Make SIGTERM interrupt the run like Ctrl-C (main thread only); the old handler."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, interrupt)
 
 
 class _StageError(PrimasError):
@@ -212,7 +234,7 @@ def _pipeline(args, work: Path, progress: _Progress, t0: float) -> dict:
     if args.fig3_samples:
         from ..fig3 import fig3_rows, plot_fig3
 
-        radii = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+        radii = FIG3_RADII["quick" if args.quick else "full"]
         rows = []
         for i, r in enumerate(radii):
             rows += fig3_rows(radii=[r], samples=args.fig3_samples)
