@@ -36,7 +36,8 @@ HERE = Path(__file__).resolve().parent
 sys.path[:0] = [str(HERE.parent), str(HERE)]
 
 from core.cli.render import render_module  # noqa: E402
-from core.scene import rendered_centre_errors, scene_from_dict  # noqa: E402
+from core.scene import scene_from_dict  # noqa: E402
+from core.synth.image_truth import rendered_centre_errors  # noqa: E402
 
 STAGE = "render"
 

@@ -88,7 +88,6 @@ __all__ = [
     "scene_markers",
     "write_markers_csv",
     "read_markers_csv",
-    "rendered_centre_errors",
 ]
 
 _VEC3 = "vec3"
@@ -580,51 +579,3 @@ def read_markers_csv(path) -> dict:
             names.append(name)
             points.append(xyz)
     return {k: (v[0], np.array(v[1], dtype=np.float64)) for k, v in out.items()}
-
-
-def rendered_centre_errors(out_dir, *, method: str = "weighted", min_radius_px: float = 0.0,
-                           gap: float = 3.0, cameras=None):
-    """Detected minus true centres of the sphere images in a rendered directory.
-
-    Every marker of ``markers.csv`` whose image (:func:`core.sphere_image.sphere_image_centers`
-    with the object's radius, cameras from ``calibration.toml``) is whole, isolated
-    (:func:`core.sphere_image.isolated_images` with ``gap`` px) and has a minor semi-axis of
-    at least ``min_radius_px`` is matched to the nearest centre ``detect_markers`` finds
-    within 1 px.
-
-    Returns
-    -------
-    errors : (K, 2) float64
-        Detected − true, pixels.
-    missed : int
-        Such images with no detected centre within 1 px.
-    """
-    import cv2
-
-    from .centres import detect_markers
-    from .fig3 import match_centres
-    from .formats.calibration_toml import load_calibration
-    from .sphere_image import isolated_images, sphere_image_axes, sphere_image_centers
-
-    out = Path(out_dir)
-    scene = load_scene(out / "scene.toml")
-    truth = read_markers_csv(out / "markers.csv")
-    radius = {o.name: o.radius for o in scene.objects}
-    errors, missed = [np.zeros((0, 2))], 0
-    for cam in load_calibration(out / "calibration.toml"):
-        if cameras is not None and cam.name not in cameras:
-            continue
-        for frame, (names, X) in truth.items():
-            path = out / cam.name / f"{frame:06d}.png"
-            if not path.exists():
-                continue
-            r = np.array([radius[n.split(".")[0]] for n in names])
-            xy = sphere_image_centers(cam, X, r)
-            axes = sphere_image_axes(cam, X, r)
-            ok = isolated_images(xy, axes.max(axis=1), gap=gap, size=cam.size)
-            ok &= axes.min(axis=1) >= min_radius_px
-            found = detect_markers(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), method=method)
-            idx = match_centres(found.xy, xy[ok], max_distance=1.0)
-            missed += int(np.sum(idx < 0))
-            errors.append(found.xy[idx[idx >= 0]] - xy[ok][idx >= 0])
-    return np.concatenate(errors), missed

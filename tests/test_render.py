@@ -15,10 +15,10 @@ from core.formats.calibration_toml import load_calibration
 from core.scene import (
     load_scene,
     read_markers_csv,
-    rendered_centre_errors,
     scene_cameras,
     scene_markers,
 )
+from core.synth.image_truth import read_image_truth, rendered_centre_errors
 
 pytestmark = pytest.mark.blender
 
@@ -37,6 +37,11 @@ position = [0.0, -4.0, 1.5]
 name = "bent"
 position = [4.0, 0.5, 2.0]
 distortion = [-0.2, 0.05, 0.0005, -0.0003]
+[[cameras.list]]
+name = "close"
+position = [0.6, -2.5, 1.3]
+target = [0.0, 0.0, 1.1]
+lens = 12.0
 [[objects]]
 type = "scatter"
 count = 8
@@ -46,6 +51,11 @@ extent = [1.6, 1.6, 0.8]
 type = "ball"
 frames = 1
 extent = [0.5, 0.5, 0.5]
+[[objects]]
+type = "figure"
+frames = 1
+motion = "static"
+radius = 0.015
 """
 
 
@@ -63,11 +73,11 @@ def small_render(addon, tmp_path_factory):
 
 def test_render_writes_images_and_truth(small_render):
     _, out, summary = small_render
-    assert json.loads((out / "render.json").read_text())["frames"] == [0, 1, 2]
-    assert summary["cameras"] == ["plain", "bent"] and summary["oversample"] == 2
-    for cam in ("plain", "bent"):
+    assert json.loads((out / "render.json").read_text())["frames"] == [0, 1, 2, 3]
+    assert summary["cameras"] == ["plain", "bent", "close"] and summary["oversample"] == 2
+    for cam in ("plain", "bent", "close"):
         files = sorted(p.name for p in (out / cam).iterdir())
-        assert files == ["000000.png", "000001.png", "000002.png"]  # no temporary files left
+        assert files == [f"00000{i}.png" for i in range(4)]  # no temporary files left
         img = cv2.imread(str(out / cam / "000000.png"), cv2.IMREAD_UNCHANGED)
         assert img.dtype == np.uint16 and img.shape == (150, 200)
         assert 0.5 * 65535 < img.max() <= 0.8 * 65535 + 1  # emission below clipping
@@ -100,9 +110,34 @@ def test_markers_csv_is_the_scene_truth_and_objects_show_only_in_their_run(small
 
 def test_detected_centres_agree_with_the_sphere_images(small_render):
     _, out, _ = small_render
-    err, missed = rendered_centre_errors(out, method="weighted")
+    err, missed = rendered_centre_errors(out, method="weighted", min_radius_px=1.5)
     assert missed == 0 and len(err) >= 10
     assert np.abs(err).max() < 0.08  # 16 samples, 3 px blobs: noise of a few hundredths
+
+
+def test_image_truth_flags_the_markers_the_body_hides(small_render):
+    _, out, _ = small_render
+    truth = read_image_truth(out / "image_truth.csv")
+    assert set(truth["frame"]) == {0, 1, 2, 3}
+    cams = {c.name: c for c in load_calibration(out / "calibration.toml")}
+    whole = hidden = 0
+    for name, cam in cams.items():
+        rows = (truth["frame"] == 3) & (truth["camera"] == name)
+        found = detect_markers(cv2.imread(str(out / name / "000003.png"), cv2.IMREAD_UNCHANGED),
+                               method="weighted").xy
+        for xy, h, crowded, size in zip(truth["xy"][rows], truth["hidden"][rows],
+                                        truth["crowded"][rows], truth["minor_px"][rows],
+                                        strict=True):
+            near = np.linalg.norm(found - xy, axis=1).min() if len(found) else np.inf
+            if crowded:
+                continue
+            if h == 1.0:  # wholly behind the body: nothing may be seen there
+                hidden += 1
+                assert near > 1.0
+            elif h == 0.0 and size >= 1.5:  # seen whole (and big enough to detect)
+                whole += 1
+                assert near < 0.3
+    assert whole >= 5 and hidden >= 3
 
 
 def test_build_scene_operator_keys_the_markers(addon, bpy_module, empty_scene):

@@ -80,7 +80,9 @@ def _capsule(length, r_head, r_tail):
         _sphere(bm, r_tail, (0.0, length, 0.0), segments=(24, 12))
         geom = bmesh.ops.create_cone(bm, cap_ends=True, segments=24, radius1=r_head,
                                      radius2=r_tail, depth=length)
-        rot = Matrix(((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)))  # cone's +Z → +Y
+        # the cone runs along local Z from radius1 at -depth/2: turn +Z onto +Y (y = z,
+        # z = -y), so that radius1 (the head's) is at y = 0 after the shift
+        rot = Matrix(((1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0)))
         bmesh.ops.rotate(bm, matrix=rot, verts=geom["verts"])
         bmesh.ops.translate(bm, vec=(0.0, length / 2, 0.0), verts=geom["verts"])
 

@@ -15,6 +15,8 @@ Output of :func:`render_scene` in ``DIR``:
   distortion applied to the images);
 * ``markers.csv`` — ``frame,marker,x,y,z`` (metres): every marker centre at every frame of
   its object's run;
+* ``image_truth.csv`` — per rendered frame and camera, each marker image's true centre,
+  semi-axes, hidden fraction and crowding (``core.synth.image_truth``);
 * ``CAMERA/NNNNNN.png`` — the images (frame number, 6 digits);
 * ``render.json`` — written last: frames, cameras, seconds per camera-frame. A directory
   without it is an interrupted render (each image is renamed into place only when complete).
@@ -31,10 +33,12 @@ import bpy
 import cv2
 import numpy as np
 
+from ... import core
 from ...core import scene as core_scene
 from ...core.errors import InputError
 from ...core.formats import atomic_write
 from ...core.formats.calibration_toml import save_calibration
+from ...core.synth.image_truth import image_truth, write_image_truth
 from ...core.synth.lens import apply_distortion, distortion_maps
 from .build import blender_calibration, build_scene
 
@@ -168,6 +172,8 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
     calibration = blender_calibration(bs, built["cameras"], built["truth"])
     save_calibration(out / "calibration.toml", calibration)
     core_scene.write_markers_csv(out / "markers.csv", built["motions"])
+    shot = core.CameraSet(tuple(c for c in calibration if c.name in wanted), calibration.metadata)
+    write_image_truth(out / "image_truth.csv", image_truth(built["motions"], shot, frame_list))
 
     padding = built["padding"]
     maps = {c.name: (distortion_maps(c, padding, oversample) if any(padding) else None)
