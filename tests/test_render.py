@@ -119,9 +119,8 @@ def test_image_truth_flags_the_markers_the_body_hides(small_render):
     _, out, _ = small_render
     truth = read_image_truth(out / "image_truth.csv")
     assert set(truth["frame"]) == {0, 1, 2, 3}
-    cams = {c.name: c for c in load_calibration(out / "calibration.toml")}
     whole = hidden = 0
-    for name, cam in cams.items():
+    for name in load_calibration(out / "calibration.toml").names:
         rows = (truth["frame"] == 3) & (truth["camera"] == name)
         found = detect_markers(cv2.imread(str(out / name / "000003.png"), cv2.IMREAD_UNCHANGED),
                                method="weighted").xy
