@@ -109,6 +109,9 @@ def test_image_folder(tmp_path, rig):
     _, flap = _angles(out / "angles.csv")
     assert np.isfinite(flap).mean() > 0.9
     assert np.sqrt(np.nanmean((flap - tr.flap_deg) ** 2)) < 0.2
+    # 0.6 rotations: no harmonics rather than meaningless ones
+    assert "no flap harmonics: the series spans 0.58 rotations" in (out / "report.md").read_text()
+    assert (out / "peaks.csv").read_text().count("\n") == 1
 
 
 def test_errors(tmp_path, rig, capsys):

@@ -137,6 +137,21 @@ def test_spectral_peaks_and_phase(setup, result):
     assert abs(a[j] / 0.45 - 1) < 0.05 and a[j] > 1.3 * peaks[0][0].amplitude
 
 
+def test_spectrum_of_a_series_with_gaps():
+    rng = np.random.default_rng(3)
+    t = np.arange(2000) / RATE
+    x = 0.7 + 0.3 * np.cos(2 * np.pi * 1.3 * t + 0.5) + 0.1 * np.cos(2 * np.pi * 2.6 * t - 1.0)
+    x = x + rng.normal(0, 0.01, len(t))
+    x[rng.random(len(t)) < 0.3] = np.nan  # 30 % gaps
+    x[500:800] = np.nan  # and a long one
+    p1, p2 = harmonic_peaks(x, RATE, 1.3, orders=(1, 2))
+    assert abs(p1.frequency / 1.3 - 1) < 1e-3 and abs(p2.frequency / 2.6 - 1) < 1e-3
+    assert abs(p1.amplitude / 0.3 - 1) < 0.01 and abs(p2.amplitude / 0.1 - 1) < 0.02
+    assert abs(p1.phase_deg - np.degrees(0.5)) < 1 and abs(p2.phase_deg + np.degrees(1.0)) < 2
+    with pytest.raises(InputError, match=r"spans 1\.\d\d rotations; the harmonics need at least 2"):
+        harmonic_peaks(x[:int(1.5 / 1.3 * RATE) + 1], RATE, 1.3)
+
+
 def _drop_near(points, truth, marker, frames, radius=0.05):
     out = list(points)
     for f in frames:

@@ -28,12 +28,21 @@ def _num(x, fmt="{:.6f}"):
 
 
 def flap_peaks(result: RotorAngles, rate: float, orders=(1, 2, 3, 4)):
-    """Harmonic peaks of each blade's flap angle (None for a blade with too few samples)."""
+    """Harmonic peaks of each blade's flap angle (None for a blade with too few samples or
+    a recording too short; the reason goes to ``result.notes``)."""
+    from ..errors import InputError
+
     out = []
     for b in range(result.n_blades):
         x = result.flap_deg[:, b]
-        out.append(harmonic_peaks(x, rate, result.rotation_hz, orders=orders)
-                   if np.isfinite(x).sum() >= max(8, len(x) // 4) else None)
+        try:
+            out.append(harmonic_peaks(x, rate, result.rotation_hz, orders=orders)
+                       if np.isfinite(x).sum() >= max(8, len(x) // 4) else None)
+        except InputError as exc:
+            out.append(None)
+            note = f"no flap harmonics: {exc}"
+            if note not in result.notes:
+                result.notes.append(note)
     return out
 
 
@@ -168,7 +177,7 @@ def write_report(out_dir, result: RotorAngles, frames, rate: float, *, peaks=Non
     k = 0
     for b, pb in enumerate(peaks):
         if pb is None:
-            lines.append(f"| {b + 1} | – | too many gaps | | | |")
+            lines.append(f"| {b + 1} | – | too many gaps or too short (see the notes) | | | |")
             continue
         for j, p in enumerate(pb):
             lines.append(f"| {b + 1} | {p.order}P | {p.frequency:.4f} | {p.amplitude:.4f} | "

@@ -9,7 +9,8 @@ peak of height ≈ ``A``.
 the rotor frequency of ``k f_rot``, its frequency refined by a parabola through the three
 highest bins of the log magnitude (zero-padded bins: a fraction of ``1/T``); then the
 amplitudes and phases of all peaks fitted jointly by linear least squares on the valid
-samples only, ``x(t) = m + Σ_k A_k cos(2π f_k t + φ_k)`` (so gaps do not bias them).
+samples only, ``x(t) = m + Σ_k A_k cos(2π f_k t + φ_k)`` (so gaps do not bias them), with
+``f_k = k f_rot`` for the rotor's own harmonics (``locked``) or the refined peaks.
 
 :func:`blade_phases` — the phase of each blade's harmonic relative to blade 1 (the paper's
 180° between the two blades at 1P).
@@ -62,11 +63,24 @@ def amplitude_spectrum(x, rate: float, *, pad: int = 8) -> tuple[np.ndarray, np.
 
 
 def harmonic_peaks(x, rate: float, rotation_hz: float, *, orders=(1, 2, 3, 4),
-                   search: float = 0.25, pad: int = 8) -> list[Peak]:
-    """Peaks near ``k × rotation_hz`` for ``k`` in ``orders`` (see the module docstring)."""
+                   search: float = 0.25, pad: int = 8, min_rotations: float = 2.0,
+                   locked: bool = True) -> list[Peak]:
+    """Peaks near ``k × rotation_hz`` for ``k`` in ``orders`` (see the module docstring).
+
+    ``frequency`` is the spectrum's peak; amplitude and phase are fitted at exactly
+    ``k × rotation_hz`` when ``locked`` (rotor-synchronous harmonics: the phase at ``t = 0``
+    then carries no error from the peak's frequency, ~ 360° δf T), else at the peak.
+
+    Raises :class:`InputError` for a series spanning fewer than ``min_rotations`` rotations
+    (the harmonics cannot be told apart: their fit would be meaningless).
+    """
     x, ok = _valid(x, rate)
     if not rotation_hz > 0:
         raise InputError(f"rotation_hz must be positive; got {rotation_hz}")
+    span = (np.flatnonzero(ok)[-1] - np.flatnonzero(ok)[0]) / rate * rotation_hz
+    if span < min_rotations:
+        raise InputError(f"the series spans {span:.2f} rotations; the harmonics need at least "
+                         f"{min_rotations:g} (record longer)")
     freq, spec = amplitude_spectrum(x, rate, pad=pad)
     df = freq[1] - freq[0]
     fk = []
@@ -85,7 +99,8 @@ def harmonic_peaks(x, rate: float, rotation_hz: float, *, orders=(1, 2, 3, 4),
             fk.append(freq[j])
     t = np.arange(len(x)) / rate
     cols = [np.ones(len(x))]
-    for f in fk:
+    for k, f in zip(orders, fk, strict=True):
+        f = k * rotation_hz if locked else f
         cols += [np.cos(2 * np.pi * f * t), np.sin(2 * np.pi * f * t)]
     A = np.column_stack(cols)[ok]
     coef = np.linalg.lstsq(A, x[ok], rcond=None)[0]
