@@ -4,7 +4,8 @@ A scene is what ``primas render`` builds in Blender and renders like a mocap cam
 spherical markers on a black world, calibration objects and the built-in figure, each object
 *recorded* over its own run of frames. Everything here is pure Python; the Blender side
 (``primas_addon/scene/build.py``, ``render.py``) takes its numbers from this module, so the
-truth written beside the images (``markers.csv``) is the truth the renderer was given.
+truth written beside the images (``markers.csv``; the 2-D truth ``image_truth.csv`` comes
+from :mod:`core.synth.image_truth`) is the truth the renderer was given.
 
 File layout (every key but ``[[objects]]`` has a default)::
 
@@ -12,7 +13,7 @@ File layout (every key but ``[[objects]]`` has a default)::
     name = "test4"
     frame_start = 0        # number of the first frame (image files are NNNNNN.png)
     rate = 100.0           # frames per second
-    samples = 64           # Cycles samples per pixel
+    samples = 64           # Cycles samples per output pixel
     seed = 0               # sampling seed of frame f is seed + f; also the motions' seed
     brightness = 0.8       # marker emission, fraction of full scale (below clipping)
     marker_radius = 0.02   # metres, the default of every object
