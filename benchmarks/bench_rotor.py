@@ -19,6 +19,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from core.calibration.report import triangulate
 from core.rotor.analysis import analyze_rotor, layout_from_model
@@ -68,6 +69,7 @@ def main(sigma_px: float = SIGMA) -> list[dict]:
     total = t_cal + t_rec + t_ana + t_spec
     flap_rms = np.sqrt(np.nanmean((result.flap_deg - truth.flap_deg) ** 2, axis=0))
     acc = calibration_accuracy(cal, cams, model)
+    err = np.concatenate([cKDTree(truth.markers[f]).query(p)[0] for f, p in enumerate(xyz)])
     amp_err = max(abs(p.amplitude / amp - 1) for b, spec in enumerate(model.blades)
                   for (_, amp, _), p in zip(spec.flap, peaks[b], strict=True))
     stage = f"rotor {ROTATIONS} rotations, {sigma_px:g} px"
@@ -84,6 +86,9 @@ def main(sigma_px: float = SIGMA) -> list[dict]:
         dict(stage=stage, figure="calibration 1 : N of diameter (points)",
              value=acc["point_one_in"], baseline=20_000.0,
              ratio=acc["point_one_in"] / 20_000, unit="N (target: > 20 000)"),
+        dict(stage=stage, figure="rotor marker RMS error", value=1e3 * float(np.sqrt(np.mean(
+             err ** 2))), baseline=1.5, ratio=1e3 * float(np.sqrt(np.mean(err ** 2))) / 1.5,
+             unit="mm (target: 1.5; the paper: 3.5)"),
         dict(stage=stage, figure="worst flap RMS error", value=float(flap_rms.max()),
              baseline=0.05, ratio=float(flap_rms.max()) / 0.05, unit="deg (target: 0.05)"),
         dict(stage=stage, figure="worst peak amplitude error", value=100 * amp_err,
