@@ -195,7 +195,7 @@ def _object_of(scene, kind: str):
 
 
 def calibrate_session(obs: Observations2D, scene, sizes, *,
-                      refine_intrinsics: bool = False) -> SessionCalibration:
+                      refine_intrinsics: bool = True) -> SessionCalibration:
     """Plate → wand → L-frame calibration from the session's detected centres.
 
     Parameters
