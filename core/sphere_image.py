@@ -46,7 +46,8 @@ import numpy as np
 from .camera import Camera, distort_normalized
 from .errors import InputError
 
-__all__ = ["sphere_image_centers", "sphere_image_axes", "sphere_image_offset", "isolated_images"]
+__all__ = ["sphere_image_centers", "sphere_image_axes", "sphere_image_offset", "isolated_images",
+           "sphere_images_box"]
 
 
 def _camera_points(camera: Camera, centers, radius):
@@ -148,3 +149,32 @@ def isolated_images(xy, radius_px, *, gap: float = 2.0, size=None) -> np.ndarray
         reach = r[good, None] + r[None, good] + gap
         ok[good] &= ~np.any(d < reach, axis=1)
     return ok
+
+
+def sphere_images_box(camera: Camera, centers, radius, *, margin: float = 2.0):
+    """The pixel box ``(x0, y0, x1, y1)`` (ints, ``x0 <= x < x1``) holding every sphere's
+    image in ``camera``'s frame, or None when no image reaches the frame.
+
+    Each image is covered by the square of its major semi-axis around its centre plus
+    ``margin`` px (the pixel footprint). Spheres reaching the camera's plane (``Z <= r``)
+    that are not wholly behind it give the whole frame. Meant for distortion-free cameras
+    (the ideal renders); with distortion the box is only approximate.
+    """
+    Xc, r = _camera_points(camera, centers, radius)
+    w, h = camera.size
+    if np.any((Xc[:, 2] <= r) & (Xc[:, 2] > -r)):
+        return 0, 0, w, h
+    front = Xc[:, 2] > r
+    if not front.any():
+        return None
+    X = np.asarray(centers, dtype=np.float64).reshape(-1, 3)[front]
+    xy = sphere_image_centers(camera, X, r[front])
+    reach = sphere_image_axes(camera, X, r[front])[:, 0] + margin
+    lo = np.floor(xy - reach[:, None] + 0.5)  # pixel i spans [i - 0.5, i + 0.5)
+    hi = np.ceil(xy + reach[:, None] + 0.5)
+    inside = (hi[:, 0] > 0) & (hi[:, 1] > 0) & (lo[:, 0] < w) & (lo[:, 1] < h)
+    if not inside.any():
+        return None
+    x0, y0 = np.maximum(lo[inside].min(axis=0), 0).astype(int)
+    x1, y1 = np.minimum(hi[inside].max(axis=0), (w, h)).astype(int)
+    return int(x0), int(y0), int(x1), int(y1)

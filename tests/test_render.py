@@ -84,6 +84,18 @@ def test_render_writes_images_and_truth(small_render):
     assert (out / "scene.toml").exists()
 
 
+def test_cropped_renders_equal_full_ones(addon, small_render, tmp_path):
+    path, out, summary = small_render
+    assert summary["crop"]
+    _render_module(addon).render_scene(path, tmp_path, frames=[0, 3], crop=False)
+    for cam in ("plain", "bent", "close"):
+        for frame in (0, 3):
+            name = f"{frame:06d}.png"
+            full = cv2.imread(str(tmp_path / cam / name), cv2.IMREAD_UNCHANGED)
+            cropped = cv2.imread(str(out / cam / name), cv2.IMREAD_UNCHANGED)
+            assert np.array_equal(full, cropped), (cam, frame)
+
+
 def test_calibration_is_the_described_cameras(small_render):
     path, out, _ = small_render
     want = scene_cameras(load_scene(path))

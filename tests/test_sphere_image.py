@@ -125,3 +125,26 @@ def test_spheres_reaching_the_camera_plane_are_nan_and_bad_input_is_refused():
         sphere_image_centers(cam, np.zeros((4, 2)), 0.1)
     with pytest.raises(InputError, match="radii"):
         sphere_image_centers(cam, np.zeros((1, 3)), -1.0)
+
+
+def test_images_box_holds_every_image_and_nothing_more():
+    from core.sphere_image import sphere_images_box
+
+    cam = _camera()
+    rng = np.random.default_rng(6)
+    X = _spheres_in_view(cam, 5, rng, depth=(2.0, 4.0))
+    box = sphere_images_box(cam, X, 0.05, margin=0.0)
+    uv = sphere_image_centers(cam, X, 0.05)
+    a = sphere_image_axes(cam, X, 0.05)[:, 0]
+    w, h = cam.size
+    assert box[0] == max(0, int(np.floor(np.min(uv[:, 0] - a) + 0.5)))
+    assert box[3] == min(h, int(np.ceil(np.max(uv[:, 1] + a) + 0.5)))
+    for i in range(5):
+        x0, y0, x1, y1 = sphere_images_box(cam, X[i:i + 1], 0.05)
+        assert x0 <= uv[i, 0] - a[i] + 0.5 and uv[i, 0] + a[i] + 0.5 <= x1 or x0 == 0 or x1 == w
+    behind = cam.R.T @ (np.array([0.0, 0.0, -2.0]) - cam.t)
+    assert sphere_images_box(cam, behind, 0.05) is None
+    far_off = cam.R.T @ (np.array([50.0, 0.0, 1.0]) - cam.t)
+    assert sphere_images_box(cam, far_off, 0.05) is None
+    straddling = cam.R.T @ (np.array([0.3, 0.0, 0.01]) - cam.t)
+    assert sphere_images_box(cam, straddling, 0.05) == (0, 0, w, h)

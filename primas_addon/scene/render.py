@@ -38,8 +38,9 @@ from ...core import scene as core_scene
 from ...core.errors import InputError
 from ...core.formats import atomic_write
 from ...core.formats.calibration_toml import save_calibration
+from ...core.sphere_image import sphere_images_box
 from ...core.synth.image_truth import image_truth, write_image_truth
-from ...core.synth.lens import apply_distortion, distortion_maps
+from ...core.synth.lens import apply_distortion, distortion_maps, padded_camera
 from .build import blender_calibration, build_scene
 
 
@@ -88,38 +89,73 @@ def _quiet_stdout():
         os.close(saved)
 
 
-def _render_one(bscene, path: Path, maps) -> None:
+def _set_border(bscene, box) -> None:
+    """Render only ``box`` (pixels ``x0, y0, x1, y1`` of the render, y down): the rest of the
+    image holds no emitter, so it is exactly black; pixels inside are sampled as without it."""
+    render = bscene.render
+    w = render.resolution_x * render.resolution_percentage // 100
+    h = render.resolution_y * render.resolution_percentage // 100
+    x0, y0, x1, y1 = box
+    render.use_border, render.use_crop_to_border = True, False
+    render.border_min_x, render.border_max_x = max(0.0, (x0 - 1) / w), min(1.0, (x1 + 1) / w)
+    render.border_min_y, render.border_max_y = max(0.0, 1 - (y1 + 1) / h), min(1.0, 1 - (y0 - 1) / h)
+
+
+def _render_one(bscene, path: Path, maps, box, size) -> None:
+    """One image: rendered inside ``box`` (None: black without rendering), then distorted."""
     tmp = path.with_name(f".{path.stem}.tmp.png")
-    bscene.render.filepath = str(tmp)
-    with _quiet_stdout():
-        bpy.ops.render.render(write_still=True, scene=bscene.name)
-    if maps is not None:
-        raw = cv2.imread(str(tmp), cv2.IMREAD_UNCHANGED)
+    if box is None:
+        raw = np.zeros((size[1], size[0]), np.uint16)
+    else:
+        _set_border(bscene, box)
+        bscene.render.filepath = str(tmp)
+        with _quiet_stdout():
+            bpy.ops.render.render(write_still=True, scene=bscene.name)
+        raw = None
+    if maps is not None or raw is not None:
         if raw is None:
-            raise InputError(f"Blender wrote no readable image at {tmp}")
-        out = apply_distortion(raw, maps)
+            raw = cv2.imread(str(tmp), cv2.IMREAD_UNCHANGED)
+            if raw is None:
+                raise InputError(f"Blender wrote no readable image at {tmp}")
+        out = raw if maps is None else apply_distortion(raw, maps)
         if not cv2.imwrite(str(tmp), np.clip(np.rint(out), 0, 65535).astype(np.uint16)):
             raise InputError(f"could not write {tmp}")
     os.replace(tmp, path)
 
 
-def _render_frames(bs, desc, frame_list, wanted, objects, out, maps, times, progress):
+def _frame_markers(motions, frame):
+    parts = [(m.markers[frame - o.start], np.full(len(m.names), m.radius))
+             for o, m in motions if frame in o.frame_range]
+    if not parts:
+        return np.zeros((0, 3)), np.zeros(0)
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
+def _render_frames(bs, built, desc, frame_list, wanted, out, maps, times, progress, crop):
+    names = [c.name for c in built["truth"]]
+    objects = dict(zip(names, built["cameras"], strict=True))  # Blender may rename objects
+    ideal = {c.name: padded_camera(c, built["padding"], built["oversample"])
+             for c in built["truth"]}
     done, total = 0, len(frame_list) * len(wanted)
     for frame in frame_list:
         bs.frame_set(frame)
         bs.cycles.seed = desc.seed + frame
+        X, r = _frame_markers(built["motions"], frame)
         for name in wanted:
+            cam = ideal[name]
+            box = sphere_images_box(cam, X, r) if crop else (0, 0, *cam.size)
             bs.camera = objects[name]
             t0 = time.perf_counter()
-            _render_one(bs, out / name / f"{frame:06d}.png", maps[name])
+            _render_one(bs, out / name / f"{frame:06d}.png", maps[name], box, cam.size)
             times.append(time.perf_counter() - t0)
             done += 1
             if progress is not None:
                 progress(done, total)
+    bs.render.use_border = False
 
 
 def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, progress=None,
-                 bscene=None) -> dict:
+                 bscene=None, crop: bool = True) -> dict:
     """Build ``desc`` (a ``core.scene.Scene`` or a path to its TOML) and render it.
 
     Parameters
@@ -137,6 +173,10 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
         ``progress(done, total)`` after every image.
     bscene : bpy.types.Scene, optional
         Build into this (empty) scene instead of a new one.
+    crop : bool
+        Render only the box around the markers' images (``core.sphere_image.sphere_images_box``;
+        nothing else emits, so the rest is exactly black and the pixels inside are sampled
+        exactly as in a full render), and skip images no marker reaches.
 
     Returns
     -------
@@ -178,7 +218,6 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
     padding = built["padding"]
     maps = {c.name: (distortion_maps(c, padding, oversample) if any(padding) else None)
             for c in built["truth"] if c.name in wanted}
-    objects = dict(zip(names, built["cameras"], strict=True))  # Blender may rename objects
     for name in wanted:
         (out / name).mkdir(exist_ok=True)
     times: list = []
@@ -186,13 +225,13 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
     if window is not None:  # animation is evaluated for the window's scene only
         window.scene = bs
     try:
-        _render_frames(bs, desc, frame_list, wanted, objects, out, maps, times, progress)
+        _render_frames(bs, built, desc, frame_list, wanted, out, maps, times, progress, crop)
     finally:
         if window is not None and shown is not None and shown != bs:
             window.scene = shown
     summary = dict(scene=desc.name, cameras=wanted, frames=frame_list,
                    samples=int(samples), render_samples=int(bs.cycles.samples),
-                   oversample=int(oversample), padding=list(padding),
+                   oversample=int(oversample), padding=list(padding), crop=bool(crop),
                    seconds_per_image=float(np.median(times)) if times else 0.0,
                    seconds=float(np.sum(times)), blender=bpy.app.version_string)
     with atomic_write(out / "render.json") as f:
