@@ -259,7 +259,8 @@ def _pipeline(args, work: Path, progress: _Progress, t0: float) -> dict:
              "wrong_labels": scores["markers"]["wrong"],
              "bone_solved_fraction": scores["bones"]["solved_fraction"],
              "calibration": scores["calibration"], "notes": notes,
-             "renders": "renders" if renders.parent == work else str(renders)}
+             "renders": "renders" if renders.parent == work else str(renders),
+             "rendered": not args.renders}
     report.write_report(work / "report.html", values=values, size=size,
                         calibration=scores["calibration"], markers=scores["markers"],
                         bones=scores["bones"], image_residuals=rec.image_residuals,
@@ -268,7 +269,8 @@ def _pipeline(args, work: Path, progress: _Progress, t0: float) -> dict:
     values["seconds"] = time.perf_counter() - t0
     report.write_summary(work / "summary.json", values, size=size, extra=extra)
     progress.finish()
-    return {"values": values, "size": size, "scores": scores, "renders": renders}
+    return {"values": values, "size": size, "scores": scores, "renders": renders,
+            "rendered": not args.renders}
 
 
 def _check_renders(renders: Path, scene) -> Path:
@@ -308,6 +310,11 @@ def _print_summary(results, out: Path) -> None:
     print(f"PRIMAS demo ({results['size']}) in {out}")
     for label, key, fmt in rows:
         t = targets.get(key)
+        if key == "seconds" and not results["rendered"]:
+            t = None
         mark = "" if t is None else f"   target {t['target']:<10} {'ok' if t['met'] else 'MISSED'}"
         print(f"  {label:<22} {fmt.format(v[key]):>10}{mark}")
-    print("  files: capture.blend take.c3d calibration.toml report.html summary.json renders/")
+    if not results["rendered"]:
+        print(f"  (images reused from {results['renders']}: the time leaves out rendering)")
+    print("  files: capture.blend take.c3d calibration.toml report.html summary.json"
+          + (" renders/" if (out / "renders").is_dir() else ""))

@@ -5,7 +5,9 @@
 2. :func:`calibrate_session` — from the recordings alone: the internal parameters of each
    camera from its own plate poses (:func:`core.calibration.plate.calibrate_plate`), the
    external parameters and the scale from the wand
-   (:func:`core.calibration.stick.calibrate_stick`, internal parameters held), and the
+   (:func:`core.calibration.stick.calibrate_stick`, which by default also refines the
+   plate's internal parameters: a few poses per camera leave its focal length ~0.1 % and
+   its principal point ~1 px off, which moves the camera centres by millimetres), and the
    world axes from the L-frame (:func:`core.calibration.floor.calibrate_floor`);
 3. :func:`reconstruct_take` — matching and forward intersection per frame
    (:func:`core.reconstruct.reconstruct_frame`), then tracking and labelling
