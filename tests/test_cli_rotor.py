@@ -131,3 +131,33 @@ def test_errors(tmp_path, rig, capsys):
     assert main(["rotor", str(bad), "--out", str(tmp_path)]) == 2
     assert "INPUT must be" in capsys.readouterr().err
     assert main(["rotor", str(tmp_path / "missing.c3d"), "--out", str(tmp_path)]) == 2
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_rendered_rotor(tmp_path):
+    """The image path: ``primas render`` of the rotor scene (5 frames, 4 cameras, Cycles),
+    then ``primas rotor`` on the folder, against the scene's truth."""
+    import subprocess
+    import sys
+
+    from core.rotor.scene import read_rotor_scene
+    from core.synth.image_truth import rendered_centre_errors
+
+    out = tmp_path / "r"
+    cmd = [sys.executable, "-m", "core.cli", "render", str(SCENE), "--out", str(out),
+           "--frames", "0:5", "--quiet"]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=1200)
+    assert done.returncode == 0, done.stderr
+    err, missed = rendered_centre_errors(out)
+    rms = np.sqrt(np.mean(err ** 2, axis=0))
+    print(f"rotor renders: centre RMS per axis {rms} px over {len(err)} images, {missed} missed")
+    assert np.all(rms < 0.05) and missed == 0
+    assert main(["rotor", str(out), "--calibration", str(out / "calibration.toml"),
+                 "--out", str(tmp_path / "a"), "--no-plots"]) == 0
+    model, rate, _, _ = read_rotor_scene(out / "scene.toml")
+    truth = simulate(model, 5, rate=rate)
+    _, flap = _angles(tmp_path / "a" / "angles.csv")
+    print("rendered flap error per blade (deg):", np.sqrt(np.mean((flap - truth.flap_deg) ** 2, 0)))
+    assert np.all(np.isfinite(flap))
+    assert np.all(np.sqrt(np.mean((flap - truth.flap_deg) ** 2, axis=0)) < 0.06)
