@@ -199,10 +199,14 @@ def test_ghost_points_do_not_change_the_angles(setup):
     for p in setup["points"]:
         r, ang = rng.uniform(0.5, 5, 6), rng.uniform(0, 2 * np.pi, 6)
         g = np.asarray(m.hub) + (r * np.cos(ang))[:, None] * u + (r * np.sin(ang))[:, None] * v
-        pts.append(np.vstack([p, g + rng.normal(0, 0.05, (6, 3))]))
+        ring = rng.uniform(0, 2 * np.pi)  # and one in the hub ring's band
+        h = np.asarray(m.hub) + m.hub_radius * (np.cos(ring) * u + np.sin(ring) * v)
+        pts.append(np.vstack([p, g + rng.normal(0, 0.05, (6, 3)), h]))
     res = analyze_rotor(pts, RATE, layout_from_model(m))
     assert np.all(_rms(res.flap_deg - tr.flap_deg) <= 0.05)
     assert np.isfinite(res.flap_deg).mean() > 0.95
+    lag = _rms(res.lead_lag_deg - (tr.lead_lag_deg - tr.lead_lag_deg.mean(0)))
+    assert np.all(lag < 0.1) and np.isfinite(res.lead_lag_deg).mean() > 0.9
 
 
 def test_camera_seeing_only_one_blade(setup):

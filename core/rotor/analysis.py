@@ -223,10 +223,24 @@ def check_calibrated_volume(points, volume, diameter: float, *, margin: float = 
     return frac
 
 
-def _hub_angle(theta, n):
-    """Hub angle modulo 2π/n from the angles ``theta`` of one frame's hub markers."""
-    z = np.exp(1j * n * theta).sum()
-    return np.angle(z) / n if abs(z) > 0 else np.nan
+def _hub_angle(theta, n, *, tol_deg: float = 1.0):
+    """Hub angle modulo 2π/n from the angles ``theta`` of one frame's hub markers; markers
+    more than ``tol_deg`` off the others' common angle (ghosts) are left out, and a frame
+    whose markers do not agree (two camps) has none (NaN)."""
+    e = np.exp(1j * n * np.asarray(theta, float))
+    keep = np.ones(len(e), bool)
+    while keep.any():
+        z = e[keep].sum()
+        if abs(z) == 0:
+            return np.nan
+        off = np.abs(np.angle(e * np.conj(z))) / n
+        off[~keep] = 0
+        if off.max() <= np.radians(tol_deg):
+            return np.angle(z) / n
+        keep[np.argmax(off)] = False
+        if keep.sum() * 2 < len(e):
+            return np.nan
+    return np.nan
 
 
 def _unwrap_segments(alpha, n, max_gap):
@@ -440,6 +454,10 @@ def analyze_rotor(frames, rate: float, layout: RotorLayout, *, up=(0.0, 0.0, 1.0
                 f"the hub ring was seen {len(hub)} times; the rotor axis comes from the hub "
                 f"markers (radius {layout.hub_radius} m): make them visible to two cameras")
         a, c, radius, flat = _plane_circle(hub)
+        res = np.abs((hub - c) @ a)
+        far = res > max(5 * np.sqrt(np.mean(res ** 2)), 1e-3)
+        if far.any() and (~far).sum() >= 10:  # strays in the ring's band: fit without them
+            a, c, radius, flat = _plane_circle(hub[~far])
     if abs(radius - layout.hub_radius) > 0.05 * layout.hub_radius or flat > 0.01:
         notes.append(f"the hub ring fits a circle of radius {radius:.3f} m (layout "
                      f"{layout.hub_radius} m) with {flat * 1e3:.1f} mm out of plane; check the "
