@@ -131,6 +131,9 @@ def test_errors(tmp_path, rig, capsys):
     assert main(["rotor", str(bad), "--out", str(tmp_path)]) == 2
     assert "INPUT must be" in capsys.readouterr().err
     assert main(["rotor", str(tmp_path / "missing.c3d"), "--out", str(tmp_path)]) == 2
+    assert main(["rotor", str(path), "--calibration", str(cal), "--out", str(tmp_path),
+                 "--up", "0,0"]) == 2
+    assert "--up must be three numbers" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -45,6 +45,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--method", default="weighted",
                         help="centre estimator for rendered images (default weighted)")
     parser.add_argument("--orders", default="1,2,3,4", help="harmonics to mark (default 1,2,3,4)")
+    parser.add_argument("--up", default="0,0,1", metavar="X,Y,Z",
+                        help="the world's up direction, the azimuth's zero (default 0,0,1; give "
+                             "it when the calibration's world is a camera's frame)")
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
 
 
@@ -110,6 +113,12 @@ def run(args) -> int:
         orders = tuple(int(k) for k in args.orders.split(","))
     except ValueError:
         raise InputError(f"--orders must be comma-separated integers; got {args.orders!r}") from None
+    try:
+        up = np.array([float(v) for v in args.up.split(",")])
+    except ValueError:
+        up = np.zeros(0)
+    if up.shape != (3,) or not np.linalg.norm(up) > 0:
+        raise InputError(f"--up must be three numbers X,Y,Z, not all zero; got {args.up!r}")
     if kind in (".c3d", ".trc"):
         from ..formats.markers3d import read_markers
         from ..take import up_axis_rotation
@@ -129,8 +138,8 @@ def run(args) -> int:
                                        n_frames=len(numbers))
         pts = [p.xyz for p in rec]
     volume = cameras.metadata.get("calibrated_volume") if cameras is not None else None
-    result = analyze_rotor(pts, rate, layout_from_model(model), calibrated_volume=volume,
-                           diameter=model.diameter)
+    result = analyze_rotor(pts, rate, layout_from_model(model), up=up / np.linalg.norm(up),
+                           calibrated_volume=volume, diameter=model.diameter)
     if volume is None:
         result.notes.append("the calibration records no calibrated volume: the rotor was not "
                             "checked to lie inside it")
