@@ -50,6 +50,10 @@ def test_exact_markers_give_exact_angles():
     cosang = np.clip(np.sum(res.axis * tr.axis, axis=1), -1, 1)
     assert np.degrees(np.arccos(cosang)).max() < 1e-4
     np.testing.assert_allclose(res.centre, tr.centre, atol=1e-9)
+    # tower motion: the nacelle markers' centroid about its mean
+    nac = tr.markers[:, tr.kind == "nacelle"].mean(axis=1)
+    np.testing.assert_allclose(res.nacelle_displacement, nac - nac.mean(0), atol=1e-9)
+    assert np.abs(res.nacelle_displacement).max() > 0.005
 
 
 def test_three_blades_yawed_and_tilted():
