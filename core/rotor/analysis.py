@@ -16,8 +16,9 @@ code marker per blade). Steps of :func:`analyze_rotor`:
    ``v = ±u × a`` with the sign making the azimuth increase with the rotation. A point's
    cylindrical coordinates about the axis are ``(r, θ, z)``. With ``n`` equally spaced hub
    markers ``exp(i n θ_k)`` is the same for all of them, so the hub angle modulo ``360°/n``
-   is ``arg Σ_k exp(i n θ_k) / n`` — no marker identity needed; it is unwrapped through the
-   recording into the hub's azimuth ``ψ_h`` (split into segments at long hub gaps).
+   is ``arg Σ_k exp(i n θ_k) / n`` — no marker identity needed (a marker more than 1° off
+   the others' common angle, a ghost, is left out); it is unwrapped through the recording
+   into the hub's azimuth ``ψ_h`` (split into segments at long hub gaps).
 4. *Blades.* Relative to ``ψ_h`` each blade's points stay at one angle: the ``B`` peaks of the
    histogram of ``θ − ψ_h``. The code markers (at each blade's own radius) vote which peak is
    which blade; segments are aligned on these peaks. A point within ``sector_deg`` of a peak
