@@ -8,8 +8,9 @@ Rows (``main()``):
   same frames — a fast engine with a 0.03–0.12 px centre bias (BLENDER-NOTES §4e). The
   value is the faster of the 2 (least disturbed on a shared machine); the figure also gives
   the median process CPU seconds (all threads) of both engines.
-* ``s/camera-frame 640x480 16 spp distorted`` — the same through the lens path (ideal render
-  padded and oversampled 2×, 4 samples per sub-pixel, remapped): baseline the plain render.
+* ``s/camera-frame 640x480 16 spp render_scene`` — the same frames through ``render_scene``:
+  the render border around the markers, the lens path (ideal render padded and oversampled
+  2×, 4 samples per sub-pixel, remapped) and the PNG round trip; baseline the plain render.
 * ``session 4 cameras x 100 frames`` — :func:`render_scene` of a 4-camera, 100-frame walk at
   640 × 480, 16 samples, with lens distortion. ``--quick`` (the default) renders 5 frames
   and multiplies by 20 (figure says so); ``--full`` renders all 100. Baseline: Workbench
@@ -99,7 +100,7 @@ def _per_frame_rows(render, bpy, tmp):
     out = tmp / "distorted"
     summary = render.render_scene(_scene((640, 480), 16, figure, distortion=(-0.12, 0.04)), out,
                                   bscene=bpy.context.scene)
-    rows.append(dict(stage=STAGE, figure="s/camera-frame 640x480 16 spp distorted (2x oversampled)",
+    rows.append(dict(stage=STAGE, figure="s/camera-frame 640x480 16 spp render_scene (border crop, distorted, 2x)",
                      value=summary["seconds_per_image"], baseline=plain,
                      ratio=summary["seconds_per_image"] / plain, unit="s"))
     return rows
