@@ -273,10 +273,11 @@ class Reconstruction:
 
 
 def reconstruct_take(cameras, obs: Observations2D, frames, *, rate: float, markerset=None,
-                     figure=None, progress=None) -> Reconstruction:
+                     figure=None, progress=None, **options) -> Reconstruction:
     """Match, intersect, track and label the frames ``frames`` of ``obs``.
 
-    ``cameras`` is the calibration (its order is the observations' camera index).
+    ``cameras`` is the calibration (its order is the observations' camera index);
+    ``options`` go to :func:`core.reconstruct.reconstruct_frame` (e.g. ``gate_px``).
     """
     from ..labelling import take_from_points
     from ..matching import prepare_cameras
@@ -292,7 +293,7 @@ def reconstruct_take(cameras, obs: Observations2D, frames, *, rate: float, marke
         a, b = np.searchsorted(f_sorted, [f, f + 1])
         cam, xy = c_sorted[a:b], xy_sorted[a:b]
         per_camera = [xy[cam == ci] for ci in range(len(cams))]
-        p3 = reconstruct_frame(prepared, per_camera)
+        p3 = reconstruct_frame(prepared, per_camera, **options)
         points.append(p3)
         for ci, c in enumerate(cams):
             used = p3.indices[:, ci] >= 0
