@@ -5,6 +5,9 @@ They work on the grey values the camera's data selector stores around each blob
 pixels sorted by blob, then in raster order. Everything is vectorised over blobs
 (``np.add.reduceat`` / ``np.bincount`` over those arrays, and one zero-padded grid of
 per-blob blocks for the neighbours along rows and columns); there is no loop over blobs.
+Where the blobs were cut out as windows in one pass (``ctx.windows_native``),
+``weighted`` and ``interpolated`` work on the dense windows instead (same results, to
+rounding), which saves deriving the flat pixels.
 
 Levels, per blob ``k`` (raw counts): the background ``B_k`` (given as ``ctx.background``
 or estimated by the selector from the blob's ring of below-level pixels) and the plateau
@@ -148,9 +151,37 @@ def weighted(ctx):
         integrated brightness above background).
     """
     _check_options(ctx, (), "weighted")
+    if ctx.windows_native:
+        return _weighted_windows(ctx)
     px = _pixels(ctx)
     w, contrast, _ = _fills(px)
     xy, total = _weighted_mean(px, w, px.x, px.y)
+    return xy, {"peak": contrast, "sum": total}
+
+
+def _cell_coords(size):
+    """``(3, S²)`` column, row and 1 of each cell of an ``S × S`` window, flattened."""
+    rows, cols = np.divmod(np.arange(size * size, dtype=np.float64), size)
+    return np.stack([cols, rows, np.ones(size * size)])
+
+
+def _weighted_windows(ctx):
+    """:func:`weighted` on the dense windows: per window one weight array and one product
+    with the cells' coordinates (``Σ w c, Σ w r, Σ w``)."""
+    n = ctx.n_blobs
+    xy = np.full((n, 2), np.nan)
+    total, contrast = np.zeros(n), np.zeros(n)
+    for win in ctx.windows():
+        k = len(win.blob)
+        w = win.values.reshape(k, -1).astype(np.float64)
+        w -= win.background[:, None]
+        np.maximum(w, 0.0, out=w)
+        w *= win.selected.reshape(k, -1)
+        sums = np.einsum("ij,kj->ik", w, _cell_coords(win.size))
+        ok = sums[:, 2] > 0
+        xy[win.blob[ok]] = win.origin[ok] + sums[ok, :2] / sums[ok, 2:]
+        total[win.blob] = sums[:, 2]
+        contrast[win.blob] = win.plateau - win.background
     return xy, {"peak": contrast, "sum": total}
 
 
@@ -345,14 +376,31 @@ def _crossing_levels(ctx, px, name):
     return px.background + fraction * (px.plateau - px.background)
 
 
+class _Levels:
+    """Per-blob background and plateau of the windows (what :func:`_crossing_levels`
+    reads)."""
+
+    def __init__(self, windows, n):
+        self.n_blobs = n
+        self.background, self.plateau = np.zeros(n), np.zeros(n)
+        for win in windows:
+            self.background[win.blob] = win.background
+            self.plateau[win.blob] = win.plateau
+
+
 def _interpolated(ctx, name, *, column_y: bool):
     opts = ctx.options
-    px = _pixels(ctx)
     n = ctx.n_blobs
+    windows = ctx.windows() if ctx.windows_native else None
+    px = _Levels(windows, n) if windows is not None else _pixels(ctx)
     level = _crossing_levels(ctx, px, name)
     edge = opts.get("edge", "area")
     if edge not in ("area", "linear"):
         raise InputError(f"{name!r}: edge must be 'area' or 'linear'; got {edge!r}")
+    if windows is not None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rows, cols = _window_run_ends(windows, level, edge == "linear")
+        return _centres_from_run_ends(n, rows, cols, column_y, level)
     blob, y, x, v = px.blob, px.y, px.x, px.value
     if len(v) == 0:
         nan = np.full(n, np.nan)
@@ -371,34 +419,97 @@ def _interpolated(ctx, name, *, column_y: bool):
         grid_v = np.full(size, np.nan)
         grid_v[cell] = v
         linear = (v, lev, grid_v)
-    rows = _run_ends(cell, 1, x, above, grid_above, fill, grid_fill, linear)
-    cols = _run_ends(cell, stride, y, above, grid_above, fill, grid_fill, linear)
+    rs, re_, rlo, rhi = _run_ends(cell, 1, x, above, grid_above, fill, grid_fill, linear)
+    cs, ce, clo, chi = _run_ends(cell, stride, y, above, grid_above, fill, grid_fill, linear)
+    rows = (blob[rs], y[rs], x[rs], rlo), (blob[re_], y[re_], x[re_], rhi)
+    cols = (blob[cs], y[cs], x[cs], clo), (blob[ce], y[ce], x[ce], chi)
+    return _centres_from_run_ends(n, rows, cols, column_y, level)
+
+
+def _window_run_ends(windows, level, linear):
+    """:func:`_run_ends` on dense windows, for rows and columns.
+
+    On a window stack flattened to ``(K S S,)`` a cell's row neighbours are at ``± 1`` and
+    its column neighbours at ``± S``; the windows' empty margin (see
+    :class:`~core.blobs.BlobWindows`) keeps the two cells beyond each run end inside the
+    window or empty. All four kinds of run end (row starts and ends, column starts and
+    ends) are handled as one array. Returns, for rows and for columns, ``(starts, ends)``,
+    each ``(blob, y, x, sub-pixel end)`` of the run ends in raster order within each blob.
+    """
+    kinds = [[], [], [], []]
+    for win in windows:
+        k, s = len(win.blob), win.size
+        v = win.values.reshape(k, -1).astype(np.float64)
+        sel = win.selected.reshape(k, -1)
+        lev = level[win.blob]
+        above = (v > lev[:, None]) & sel
+        contrast = win.plateau - win.background
+        inv = np.where(contrast > 0, 1.0 / contrast, 0.0)
+        fill = v * inv[:, None]
+        fill -= (win.background * inv)[:, None]
+        np.maximum(fill, 0.0, out=fill)  # clipped to [0, 1] as _clipped_fills
+        np.minimum(fill, 1.0, out=fill)
+        fill *= sel
+        v, fill, above = v.ravel(), fill.ravel(), above.ravel()
+        found, steps = [], (-1, 1, -s, s)
+        for step in steps:  # the run's end cell is above, its neighbour beyond it is not
+            end = above.copy()
+            if step < 0:
+                end[-step:] &= ~above[:step]
+            else:
+                end[:-step] &= ~above[step:]
+            found.append(np.flatnonzero(end))
+        i = np.concatenate(found)
+        counts = [len(f) for f in found]
+        step = np.repeat(steps, counts)
+        window, cell = np.divmod(i, s * s)
+        r, c = np.divmod(cell, s)
+        y, x = win.origin[window, 1] + r, win.origin[window, 0] + c
+        rows = len(found[0]) + len(found[1])
+        pos = np.concatenate([x[:rows], y[rows:]])
+        sign = np.sign(step)
+        if linear:
+            grid_v = np.where(sel.ravel(), v, np.nan)
+            nb = grid_v[i + step]
+            sub = np.where(np.isnan(nb), pos + 0.5 * sign,
+                           pos + sign * (v[i] - lev[window]) / (v[i] - nb))
+        else:
+            sub = pos - 0.5 * sign + sign * (fill[i] + fill[i + step] + fill[i + 2 * step])
+        bounds = np.cumsum([0, *counts])
+        for kind, a, b in zip(kinds, bounds[:-1], bounds[1:], strict=True):
+            kind.append((win.blob[window[a:b]], y[a:b], x[a:b], sub[a:b]))
+    ends = [tuple(np.concatenate(parts) for parts in zip(*kind, strict=True)) if len(kind) > 1
+            else kind[0] for kind in kinds]
+    return (ends[0], ends[1]), (ends[2], ends[3])
+
+
+def _centres_from_run_ends(n, rows, cols, column_y, level):
+    """Equation (1) over the sub-pixel run ends of each blob, and the edge quality."""
     # equation (1) with sub-pixel ends: Σ mid·len = Σ (hi² − lo²)/2, Σ len = Σ hi − Σ lo,
     # so the starts and ends of the runs can be summed separately
-    rs, re_, rlo, rhi = rows
-    cs, ce, clo, chi = cols
+    (rbs, rys, _, rlo), (rbe, rye, _, rhi) = rows
+    (cbs, _, cxs, clo), (cbe, _, cxe, chi) = cols
 
-    def per_blob(starts, ends, w_start, w_end):
-        return (np.bincount(blob[ends], weights=w_end, minlength=n)
-                - np.bincount(blob[starts], weights=w_start, minlength=n))
+    def per_blob(bs, be, w_start, w_end):
+        return (np.bincount(be, weights=w_end, minlength=n)
+                - np.bincount(bs, weights=w_start, minlength=n))
 
     with np.errstate(divide="ignore", invalid="ignore"):
-        sum_r = per_blob(rs, re_, rlo, rhi)
-        x0 = 0.5 * per_blob(rs, re_, rlo * rlo, rhi * rhi) / sum_r
+        sum_r = per_blob(rbs, rbe, rlo, rhi)
+        x0 = 0.5 * per_blob(rbs, rbe, rlo * rlo, rhi * rhi) / sum_r
         if column_y:
-            y0 = 0.5 * per_blob(cs, ce, clo * clo, chi * chi) / per_blob(cs, ce, clo, chi)
+            y0 = 0.5 * per_blob(cbs, cbe, clo * clo, chi * chi) / per_blob(cbs, cbe, clo, chi)
         else:
-            y0 = per_blob(rs, re_, y[rs] * rlo, y[re_] * rhi) / sum_r
-    xy = np.column_stack([x0, y0])
-    xy[~np.isfinite(xy).all(axis=1)] = np.nan
-    # quality: distances of the interpolated edge points (all run ends) from the centre
-    eb = np.concatenate([blob[rs], blob[re_], blob[cs], blob[ce]])
-    ex = np.concatenate([rlo, rhi, x[cs], x[ce]])
-    ey = np.concatenate([y[rs], y[re_], clo, chi])
-    d2 = (ex - xy[eb, 0]) ** 2 + (ey - xy[eb, 1]) ** 2
-    d = np.sqrt(d2)
-    cnt = np.bincount(eb, minlength=n)
-    with np.errstate(divide="ignore", invalid="ignore"):
+            y0 = per_blob(rbs, rbe, rys * rlo, rye * rhi) / sum_r
+        xy = np.column_stack([x0, y0])
+        xy[~np.isfinite(xy).all(axis=1)] = np.nan
+        # quality: distances of the interpolated edge points (all run ends) from the centre
+        eb = np.concatenate([rbs, rbe, cbs, cbe])
+        ex = np.concatenate([rlo, rhi, cxs, cxe])
+        ey = np.concatenate([rys, rye, clo, chi])
+        d2 = (ex - xy[eb, 0]) ** 2 + (ey - xy[eb, 1]) ** 2
+        d = np.sqrt(d2)
+        cnt = np.bincount(eb, minlength=n)
         radius = np.bincount(eb, weights=d, minlength=n) / cnt
         var = np.bincount(eb, weights=d2, minlength=n) / cnt - radius * radius
         rms = np.sqrt(np.maximum(var, 0.0))
