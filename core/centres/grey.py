@@ -439,18 +439,10 @@ def _window_run_ends(windows, level, linear):
     kinds = [[], [], [], []]
     for win in windows:
         k, s = len(win.blob), win.size
-        v = win.values.reshape(k, -1).astype(np.float64)
-        sel = win.selected.reshape(k, -1)
+        values = win.values.reshape(-1)
+        sel = win.selected.reshape(-1)
         lev = level[win.blob]
-        above = (v > lev[:, None]) & sel
-        contrast = win.plateau - win.background
-        inv = np.where(contrast > 0, 1.0 / contrast, 0.0)
-        fill = v * inv[:, None]
-        fill -= (win.background * inv)[:, None]
-        np.maximum(fill, 0.0, out=fill)  # clipped to [0, 1] as _clipped_fills
-        np.minimum(fill, 1.0, out=fill)
-        fill *= sel
-        v, fill, above = v.ravel(), fill.ravel(), above.ravel()
+        above = (win.values.reshape(k, -1) > lev[:, None]).reshape(-1) & sel
         found, steps = [], (-1, 1, -s, s)
         for step in steps:  # the run's end cell is above, its neighbour beyond it is not
             end = above.copy()
@@ -469,12 +461,22 @@ def _window_run_ends(windows, level, linear):
         pos = np.concatenate([x[:rows], y[rows:]])
         sign = np.sign(step)
         if linear:
-            grid_v = np.where(sel.ravel(), v, np.nan)
+            v = values.astype(np.float64)
+            grid_v = np.where(sel, v, np.nan)
             nb = grid_v[i + step]
             sub = np.where(np.isnan(nb), pos + 0.5 * sign,
                            pos + sign * (v[i] - lev[window]) / (v[i] - nb))
         else:
-            sub = pos - 0.5 * sign + sign * (fill[i] + fill[i + step] + fill[i + 2 * step])
+            # fills (as _clipped_fills) only of the run's end cell and the two beyond it
+            contrast = win.plateau - win.background
+            inv = np.where(contrast > 0, 1.0 / contrast, 0.0)[window]
+            bg = win.background[window]
+            cells = np.concatenate([i, i + step, i + 2 * step])
+            f = (values[cells] - np.tile(bg, 3)) * np.tile(inv, 3)
+            np.clip(f, 0.0, 1.0, out=f)
+            f *= sel[cells]
+            m = len(i)
+            sub = pos - 0.5 * sign + sign * (f[:m] + f[m:2 * m] + f[2 * m:])
         bounds = np.cumsum([0, *counts])
         for kind, a, b in zip(kinds, bounds[:-1], bounds[1:], strict=True):
             kind.append((win.blob[window[a:b]], y[a:b], x[a:b], sub[a:b]))
