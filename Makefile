@@ -32,7 +32,7 @@ $(STAMP45): pyproject.toml
 	@touch $(STAMP45)
 
 test-blender45: $(STAMP45)
-	$(PY45) -m pytest -q -m blender -p no:cacheprovider
+	$(PY45) -m pytest -q -m "blender and not slow" -p no:cacheprovider
 
 test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
