@@ -6,10 +6,20 @@ which never imports bpy.
 
 import bpy
 
-from . import calibration_panel, cameras_panel, importer, live, operators, panels, rig, rig_panel
+from . import (
+    calibration_panel,
+    cameras_panel,
+    importer,
+    live,
+    operators,
+    panels,
+    preferences,
+    rig,
+    rig_panel,
+)
 from .scene import operators as scene_operators
 
-_MODULES = (operators, panels, cameras_panel, calibration_panel, importer, rig, rig_panel,
+_MODULES = (preferences, operators, panels, cameras_panel, calibration_panel, importer, rig, rig_panel,
             scene_operators, live)
 
 

@@ -38,3 +38,10 @@ def test_detect_markers_operator_reports_centres(addon, bpy_module, empty_scene)
 def test_detect_markers_operator_reports_a_missing_image(addon, bpy_module, empty_scene):
     with pytest.raises(RuntimeError, match="no image named"):
         bpy_module.ops.primas.detect_markers(image_name="nope")
+
+
+def test_preferences_belong_to_the_extension_root(addon, bpy_module):
+    prefs = bpy_module.context.preferences.addons[addon].preferences
+    assert prefs.live_listen.startswith("127.0.0.1:")
+    prefs.default_method = "weighted"
+    assert prefs.default_method == "weighted"
