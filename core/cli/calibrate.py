@@ -6,7 +6,9 @@ Methods (one function each in :data:`METHODS`; a new method is one more entry):
   (``marker,x,y,z`` in metres); ``--size W,H`` optional;
 - ``plate``: a planar plate in ≥ 3 poses (``frame`` = pose); unidentified blobs with
   ``--grid 6x8 --spacing S`` (rows × columns, metres), or identified points with
-  ``--object OBJ.csv`` (``marker,x,y,z``); ``--size W,H`` or ``--intrinsics CAL.toml``.
+  ``--object OBJ.csv`` (``marker,x,y,z``); ``--size W,H`` or ``--intrinsics CAL.toml``;
+- ``ball``, ``stick``, ``link``, ``floor``: the volume methods of :mod:`._calibrate_volume`
+  (single marker with a scale rod, wand, linking of camera subsets, L-frame floor).
 
 Several OBS.csv files are merged (cameras matched by name). The quality figures are printed
 and stored in the file's ``[metadata]``.
@@ -21,9 +23,11 @@ import numpy as np
 from ..errors import FileFormatError, InputError
 from ..formats.calibration_toml import load_calibration, save_calibration
 from ..formats.observations_csv import Observations2D, read_observations
+from ._calibrate_volume import VOLUME_METHODS, add_volume_arguments
 
 NAME = "calibrate"
-HELP = "compute a camera calibration (dlt, plate) from observation CSV files"
+HELP = ("compute a camera calibration (dlt, plate, ball, stick, link, floor) from observation "
+        "CSV files")
 
 
 def add_arguments(parser) -> None:
@@ -55,6 +59,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--f-scale", type=float, default=1.0, help="loss scale (px)")
     parser.add_argument("--reject-k", type=float, default=5.0,
                         help="reject residuals above k × robust sigma (0: no rejection)")
+    add_volume_arguments(parser)
 
 
 def run(args) -> int:
@@ -238,5 +243,6 @@ def calibrate_plate_cmd(args, obs):
 METHODS = {
     "dlt": calibrate_dlt_cmd,
     "plate": calibrate_plate_cmd,
+    **VOLUME_METHODS,
 }
 """Method name → ``function(args, observations) -> (CameraSet, rejected list)``."""
