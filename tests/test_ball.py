@@ -168,3 +168,66 @@ def test_static_reflections_are_ignored(rig):
     # a marker held still is no reflection
     still = np.repeat(ball.xy[:1], 100, axis=0)
     assert not static_reflections(np.arange(100), np.zeros(100, int), still).any()
+
+
+# --- primas calibrate ball ----------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ball_files(rig, tmp_path_factory):
+    from core.formats.calibration_toml import save_calibration
+    from core.formats.observations_csv import write_observations
+
+    d = tmp_path_factory.mktemp("ball")
+    save_calibration(d / "intr.toml", rig)
+    ball, _ = _recordings(rig, 500, seed=23)
+    rod = observe(rig, wand_wave(300, positions=(0.0, ROD), seed=24), sigma_px=SIGMA, seed=25)
+    write_observations(d / "ball.csv", ball.to_observations(identified=False))
+    write_observations(d / "rod.csv", rod.to_observations(identified=False))
+    write_observations(d / "ball_no_cam3.csv",
+                       ball.subset(ball.camera != 3).to_observations(identified=False))
+    renamed = ball.to_observations(identified=False)
+    write_observations(d / "ball_renamed.csv", type(renamed)(
+        frame=renamed.frame, camera=renamed.camera, xy=renamed.xy,
+        camera_names=[f"camera_{i}" for i in range(8)]))
+    return d
+
+
+def test_cli_ball(rig, ball_files, capsys):
+    from core.cli import main
+    from core.formats.calibration_toml import load_calibration
+
+    d = ball_files
+    out = d / "ball.toml"
+    assert main(["calibrate", "ball", str(d / "ball.csv"), "--intrinsics", str(d / "intr.toml"),
+                 "--rod", str(d / "rod.csv"), "--rod-length", "0.5", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "differential accuracy 1 :" in text and "world: camera cam0" in text
+    cal = load_calibration(out)
+    assert cal.names == rig.names and cal.metadata["method"] == "ball"
+    assert accuracy(cal, rig)["one_in"] > 20_000
+    # the result as the initial estimate of a new calibration
+    out2 = d / "ball2.toml"
+    assert main(["calibrate", "ball", str(d / "ball.csv"), "--intrinsics", str(d / "intr.toml"),
+                 "--initial", str(out), "--rod", str(d / "rod.csv"), "--rod-length", "0.5",
+                 "--out", str(out2)]) == 0
+    assert accuracy(load_calibration(out2), rig)["one_in"] > 20_000
+
+
+def test_cli_ball_bad_input(ball_files, capsys):
+    from core.cli import main
+
+    d = ball_files
+    intr, out = str(d / "intr.toml"), str(d / "bad.toml")
+    cases = [
+        (["ball", str(d / "ball.csv"), "--out", out], "ball needs --intrinsics"),
+        (["ball", str(d / "ball_no_cam3.csv"), "--intrinsics", intr, "--out", out],
+         "camera cam3 never saw the marker"),
+        (["ball", str(d / "ball_renamed.csv"), "--intrinsics", intr, "--out", out],
+         "rename them"),
+        (["ball", str(d / "ball.csv"), "--intrinsics", intr, "--rod", str(d / "rod.csv"),
+          "--out", out], "--rod ROD.csv --rod-length L"),
+    ]
+    for argv, message in cases:
+        assert main(["calibrate", *argv]) == 2
+        assert message in capsys.readouterr().err

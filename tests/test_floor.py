@@ -118,3 +118,40 @@ def test_bad_input(rig):
     with pytest.raises(CalibrationError, match="not found in any of the 3 frames"):
         calibrate_floor(rig, obs.frame, obs.camera, obs.xy,
                         local=[[0, 0, 0], [0.5, 0, 0], [0, 0.2, 0]])
+
+
+def test_cli_floor(rig, tmp_path, capsys):
+    from core.cli import main
+    from core.formats.calibration_toml import load_calibration, save_calibration
+    from core.formats.observations_csv import write_observations
+
+    cal = _in_some_frame(rig).replace(method="stick")
+    save_calibration(tmp_path / "cal.toml", cal)
+    T = _pose(25.0, (0.2, 0.5, 0.0))
+    obs, _ = lframe_recording(rig, T, n_frames=10, sigma_px=SIGMA, seed=8)
+    write_observations(tmp_path / "lframe.csv", obs.to_observations(identified=False))
+    out = tmp_path / "floor.toml"
+    assert main(["calibrate", "floor", str(tmp_path / "lframe.csv"), "--calibration",
+                 str(tmp_path / "cal.toml"), "--out", str(out)]) == 0
+    assert "L-frame found in 10 frames" in capsys.readouterr().out
+    got = load_calibration(out)
+    ang, org = _frame_errors(list(got), list(express_in(rig, T)))
+    assert ang < 0.05 and org < 0.5e-3
+    assert got.metadata["reference"].startswith("L-frame")
+    # identified markers with a custom L-frame file
+    names, local = lframe_local()
+    (tmp_path / "lf.csv").write_text("marker,x,y,z\n" + "".join(
+        f"{n},{x},{y},{z}\n" for n, (x, y, z) in zip(names, local, strict=True)))
+    write_observations(tmp_path / "lframe_id.csv", obs.to_observations(marker_names=names))
+    assert main(["calibrate", "floor", str(tmp_path / "lframe_id.csv"), "--calibration",
+                 str(tmp_path / "cal.toml"), "--lframe", str(tmp_path / "lf.csv"), "--out",
+                 str(out)]) == 0
+    capsys.readouterr()
+    # bad input: no calibration; cameras the calibration does not know
+    assert main(["calibrate", "floor", str(tmp_path / "lframe.csv"), "--out", str(out)]) == 2
+    assert "floor needs --calibration" in capsys.readouterr().err
+    sub = rig.replace(cameras=list(rig)[:4])
+    save_calibration(tmp_path / "sub.toml", sub)
+    assert main(["calibrate", "floor", str(tmp_path / "lframe.csv"), "--calibration",
+                 str(tmp_path / "sub.toml"), "--out", str(out)]) == 2
+    assert "rename them" in capsys.readouterr().err

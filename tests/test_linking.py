@@ -83,3 +83,26 @@ def test_bad_input(rig, parts):
         link_calibrations(parts, obs.frame, obs.camera, obs.xy, renamed, KNOWN)
     with pytest.raises(CalibrationError, match="known marker set .*part 1: cam0"):
         link_calibrations(parts, obs.frame, obs.camera, obs.xy, rig.names, KNOWN * 1.5)
+
+
+def test_cli_link(rig, parts, tmp_path, capsys):
+    from core.cli import main
+    from core.formats.calibration_toml import load_calibration, save_calibration
+    from core.formats.observations_csv import write_observations
+
+    for k, p in enumerate(parts):
+        save_calibration(tmp_path / f"part{k}.toml", p)
+    obs, _ = _known_recording(rig)
+    names = [f"m{i}" for i in range(len(KNOWN))]
+    write_observations(tmp_path / "known.csv", obs.to_observations(identified=False))
+    (tmp_path / "known_xyz.csv").write_text("marker,x,y,z\n" + "".join(
+        f"{n},{x},{y},{z}\n" for n, (x, y, z) in zip(names, KNOWN, strict=True)))
+    out = tmp_path / "linked.toml"
+    assert main(["calibrate", "link", str(tmp_path / "known.csv"), "--parts",
+                 f"{tmp_path / 'part0.toml'},{tmp_path / 'part1.toml'}", "--object",
+                 str(tmp_path / "known_xyz.csv"), "--out", str(out)]) == 0
+    assert "part 2: known markers measured" in capsys.readouterr().out
+    cal = load_calibration(out)
+    assert cal.names == rig.names and accuracy(cal, rig)["one_in"] > 20_000
+    assert main(["calibrate", "link", str(tmp_path / "known.csv"), "--out", str(out)]) == 2
+    assert "link needs --parts" in capsys.readouterr().err

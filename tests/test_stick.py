@@ -197,3 +197,41 @@ def test_a_wand_kept_in_one_plane(rig):
     obs = observe(rig, W, sigma_px=SIGMA, seed=18)
     with pytest.raises(CalibrationError, match="stayed in one plane"):
         calibrate_stick(list(rig), obs.frame, obs.camera, obs.xy)
+
+
+# --- primas calibrate stick ---------------------------------------------------------------
+
+
+def test_cli_stick(rig, tmp_path, capsys):
+    from core.cli import main
+    from core.formats.calibration_toml import load_calibration, save_calibration
+    from core.formats.observations_csv import write_observations
+
+    save_calibration(tmp_path / "intr.toml", rig)
+    w = _wand(rig, 500, seed=21)
+    write_observations(tmp_path / "wand.csv", w.to_observations(identified=False))
+    out = tmp_path / "stick.toml"
+    assert main(["calibrate", "stick", str(tmp_path / "wand.csv"), "--distances", "0.2,0.3",
+                 "--intrinsics", str(tmp_path / "intr.toml"), "--out", str(out)]) == 0
+    assert "differential accuracy 1 :" in capsys.readouterr().out
+    cal = load_calibration(out)
+    assert cal.metadata["method"] == "stick" and accuracy(cal, rig)["one_in"] > 20_000
+    # nominal focal length instead of internal parameters
+    out2 = tmp_path / "stick_f.toml"
+    assert main(["calibrate", "stick", str(tmp_path / "wand.csv"), "--focal", "950",
+                 "--size", "1280,1024", "--out", str(out2)]) == 0
+    cal2 = load_calibration(out2)
+    for c, t in zip(cal2, rig, strict=True):
+        assert abs(c.K[0, 0] / t.K[0, 0] - 1) < 1e-3
+    # bad input
+    for argv, message in [
+        ([], "stick needs the internal parameters"),
+        (["--focal", "950"], "needs the image size"),
+        (["--focal", "950", "--size", "1280,1024", "--distances", "0.2,x"],
+         "--distances must be metres"),
+        (["--intrinsics", str(tmp_path / "intr.toml"), "--distances", "0.25,0.25"],
+         "must differ by more than 10 %"),
+    ]:
+        assert main(["calibrate", "stick", str(tmp_path / "wand.csv"), "--out",
+                     str(tmp_path / "bad.toml"), *argv]) == 2
+        assert message in capsys.readouterr().err

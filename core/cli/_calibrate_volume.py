@@ -157,9 +157,9 @@ def calibrate_stick_cmd(args, obs):
 
 def _object(path, obs, what):
     """Marker names and coordinates of a marker,x,y,z file, and the observations' markers."""
-    from .calibrate import marker_indices, read_points_csv
+    from .calibrate import marker_indices, read_control_points
 
-    names, local = read_points_csv(path)
+    names, local = read_control_points(path)
     identified = obs.marker is not None and not np.any(obs.marker == "")
     marker = marker_indices(obs, names, what) if identified else None
     return names, local, marker
