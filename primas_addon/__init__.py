@@ -16,11 +16,12 @@ from . import (
     preferences,
     rig,
     rig_panel,
+    rotor_panel,
 )
 from .scene import operators as scene_operators
 
 _MODULES = (preferences, operators, panels, cameras_panel, calibration_panel, importer, rig, rig_panel,
-            scene_operators, live)
+            scene_operators, live, rotor_panel)
 
 
 def register():

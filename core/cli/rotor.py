@@ -19,6 +19,7 @@ INPUT is one of
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -88,37 +89,103 @@ def _observations(path: Path, cameras):
     return numbers, obs.frame, index[obs.camera], obs.xy
 
 
-def run(args) -> int:
+@dataclass
+class RotorRun:
+    """The outcome of :func:`rotor_analysis`: the angles, the input's frame numbers and
+    rate, the flap peaks per blade (None: too short), the written files and the notes."""
+
+    result: object
+    frames: np.ndarray
+    rate: float
+    peaks: list
+    paths: dict
+    notes: list = field(default_factory=list)
+
+    def mean_flap_deg(self) -> list:
+        """Mean flap angle per blade (NaN for a blade never seen)."""
+        return [float(np.mean(x[np.isfinite(x)])) if np.isfinite(x).any() else float("nan")
+                for x in self.result.flap_deg.T]
+
+    def summary(self) -> str:
+        return (f"rotor {self.result.rotation_hz:.4f} Hz over {len(self.frames)} frames; mean "
+                "flap " + ", ".join(f"blade {b + 1} {f:.3f}°"
+                                   for b, f in enumerate(self.mean_flap_deg())))
+
+
+def parse_orders(text: str) -> tuple:
+    """Harmonic orders from ``"1,2,3"``."""
+    try:
+        return tuple(int(k) for k in str(text).split(","))
+    except ValueError:
+        raise InputError(f"--orders must be comma-separated integers; got {text!r}") from None
+
+
+def parse_up(text) -> np.ndarray:
+    """The unit up direction from ``"X,Y,Z"`` (or three numbers)."""
+    try:
+        up = np.array([float(v) for v in (text.split(",") if isinstance(text, str) else text)])
+    except (TypeError, ValueError):
+        up = np.zeros(0)
+    if up.shape != (3,) or not np.linalg.norm(up) > 0:
+        raise InputError(f"--up must be three numbers X,Y,Z, not all zero; got {text!r}")
+    return up / np.linalg.norm(up)
+
+
+def rotor_analysis(input_path, out, *, calibration=None, rotor=None, rate=None,
+                   method: str = "weighted", orders=(1, 2, 3, 4), up=(0.0, 0.0, 1.0),
+                   plots: bool = True, log=None) -> RotorRun:
+    """What ``primas rotor`` does (see the module docstring), for the command and the panel.
+
+    Parameters
+    ----------
+    input_path : path
+        Rendered scene folder, 2-D observations ``.csv``, or ``.c3d``/``.trc`` of 3-D markers.
+    out : path
+        Output folder (created).
+    calibration : path, optional
+        Calibration TOML (required for 2-D input).
+    rotor : path, optional
+        Scene file with the rotor object; default the folder's ``scene.toml``, else
+        :data:`DEFAULT_ROTOR`.
+    rate : float, optional
+        Frames per second (default the C3D's, else the scene's).
+    method : str
+        Centre estimator for rendered images.
+    orders : sequence of int
+        Harmonics to mark.
+    up : (3,) array_like
+        The world's up direction (the azimuth's zero).
+    plots : bool
+        Write the figures.
+    log : callable, optional
+        ``log(text)`` for progress lines.
+
+    Raises
+    ------
+    core.errors.PrimasError
+        Unreadable or unsuitable input; nothing is written then.
+    """
     from ..formats.calibration_toml import load_calibration
     from ..rotor.analysis import analyze_rotor, layout_from_model
     from ..rotor.cameras import reconstruct_observations
     from ..rotor.report import flap_peaks, write_report
     from ..rotor.scene import read_rotor_scene
 
-    src = Path(args.input)
-    if not src.exists():
+    src = Path(input_path)
+    if not str(input_path).strip() or not src.exists():
         raise InputError(f"input {src} does not exist; give a rendered scene folder, a 2-D "
                          "observations CSV or a C3D of 3-D markers")
     kind = "folder" if src.is_dir() else src.suffix.lower()
     if kind not in ("folder", ".csv", ".c3d", ".trc"):
         raise InputError(f"cannot read {src.name}: INPUT must be a rendered scene folder, a 2-D "
                          "observations .csv, or a .c3d/.trc of 3-D markers")
-    rotor_file = Path(args.rotor) if args.rotor else (
+    rotor_file = Path(rotor) if rotor else (
         src / "scene.toml" if kind == "folder" else DEFAULT_ROTOR)
     model, scene_rate, _, _ = read_rotor_scene(rotor_file)
-    cameras = load_calibration(args.calibration) if args.calibration else None
+    cameras = load_calibration(calibration) if calibration else None
     if cameras is None and kind in ("folder", ".csv"):
         raise InputError("2-D input needs --calibration CAL.toml (the cameras that recorded it)")
-    try:
-        orders = tuple(int(k) for k in args.orders.split(","))
-    except ValueError:
-        raise InputError(f"--orders must be comma-separated integers; got {args.orders!r}") from None
-    try:
-        up = np.array([float(v) for v in args.up.split(",")])
-    except ValueError:
-        up = np.zeros(0)
-    if up.shape != (3,) or not np.linalg.norm(up) > 0:
-        raise InputError(f"--up must be three numbers X,Y,Z, not all zero; got {args.up!r}")
+    up = parse_up(up)
     if kind in (".c3d", ".trc"):
         from ..formats.markers3d import read_markers
         from ..take import up_axis_rotation
@@ -127,30 +194,36 @@ def run(args) -> int:
         Rz = up_axis_rotation(take.metadata)
         pts = [x[np.all(np.isfinite(x), axis=1)] @ Rz.T for x in take.xyz]
         numbers = take.frame_numbers()
-        rate = args.rate or take.rate
+        rate = rate or take.rate
     else:
-        numbers, frame, camera, xy = (_frames_from_images(src, cameras, args.method)
+        numbers, frame, camera, xy = (_frames_from_images(src, cameras, method)
                                       if kind == "folder" else _observations(src, cameras))
-        rate = args.rate or scene_rate
-        print(f"reconstructing {len(numbers)} frames of {len(cameras)} cameras ...",
-              file=sys.stderr)
+        rate = rate or scene_rate
+        if log is not None:
+            log(f"reconstructing {len(numbers)} frames of {len(cameras)} cameras ...")
         rec = reconstruct_observations(cameras, frame - numbers[0], camera, xy,
                                        n_frames=len(numbers))
         pts = [p.xyz for p in rec]
     volume = cameras.metadata.get("calibrated_volume") if cameras is not None else None
-    result = analyze_rotor(pts, rate, layout_from_model(model), up=up / np.linalg.norm(up),
+    result = analyze_rotor(pts, rate, layout_from_model(model), up=up,
                            calibrated_volume=volume, diameter=model.diameter)
     if volume is None:
         result.notes.append("the calibration records no calibrated volume: the rotor was not "
                             "checked to lie inside it")
-    peaks = flap_peaks(result, rate, orders)
-    paths = write_report(args.out, result, numbers, rate, peaks=peaks, calibration=cameras,
-                         source=src.name, plots=not args.no_plots)
-    flap = [np.mean(x[np.isfinite(x)]) if np.isfinite(x).any() else np.nan
-            for x in result.flap_deg.T]
-    print(f"rotor {result.rotation_hz:.4f} Hz over {len(numbers)} frames; mean flap "
-          + ", ".join(f"blade {b + 1} {f:.3f}°" for b, f in enumerate(flap))
-          + f"; wrote {paths['angles']} and {paths['report']}")
-    for n in result.notes:
+    peaks = flap_peaks(result, rate, tuple(orders))
+    paths = write_report(out, result, numbers, rate, peaks=peaks, calibration=cameras,
+                         source=src.name, plots=plots)
+    return RotorRun(result, np.asarray(numbers), float(rate), peaks, paths, list(result.notes))
+
+
+def run(args) -> int:
+    def log(text):
+        print(text, file=sys.stderr)
+
+    done = rotor_analysis(args.input, args.out, calibration=args.calibration, rotor=args.rotor,
+                          rate=args.rate, method=args.method, orders=parse_orders(args.orders),
+                          up=args.up, plots=not args.no_plots, log=log)
+    print(f"{done.summary()}; wrote {done.paths['angles']} and {done.paths['report']}")
+    for n in done.notes:
         print(f"note: {n}", file=sys.stderr)
     return 0
