@@ -20,7 +20,13 @@ stays under ~90 s on the shared 2-core machine):
    CRC, NaN rate in a control message, camera out of range, centres outside the image)
    sent at the host: it must not crash and must count every one.
 
-Run: ``.venv/bin/python benchmarks/bench_live.py [--seconds S]``.
+The processing baseline is the host's own work per frame in this process, without the
+network (:meth:`core.live.host.Host.handle` of the six packets until the frame is
+published), with the tracker-guided reconstruction and, as its baseline, without
+(:func:`core.reconstruct_frame` on every frame); thread CPU time.
+
+Run: ``.venv/bin/python benchmarks/bench_live.py [--seconds S] [--only six,video,faults,
+malformed]``.
 """
 
 from __future__ import annotations
@@ -43,16 +49,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from core.figure import load_figure  # noqa: E402
 from core.formats.calibration_toml import load_calibration  # noqa: E402
-from core.labelling import Labeller  # noqa: E402
+from core.live.host import Host  # noqa: E402
 from core.live.node import read_replay  # noqa: E402
 from core.live.protocol import WELCOME, Control, pack_control  # noqa: E402
 from core.markerset import load_markerset  # noqa: E402
-from core.matching import prepare_cameras  # noqa: E402
-from core.packing import pack_frame  # noqa: E402
-from core.reconstruct import reconstruct_frame  # noqa: E402
+from core.packing import FRAME_HOST_CLOCK, pack_frame  # noqa: E402
 from core.synth.live import live_scene, write_marker_video  # noqa: E402
-from core.tracking import Tracker  # noqa: E402
 
 PRIMAS = [sys.executable, "-m", "core.cli"]
 STAGE = "live"
@@ -129,8 +133,12 @@ def _parse_host(out: str) -> dict:
     vals = [float(v) for v in re.findall(r"p(?:50|99)=([-\w.]+)", lat)]
     res.update(complete_p50=vals[0], complete_p99=vals[1], incomplete_p50=vals[2],
                incomplete_p99=vals[3])
-    res.update({k: int(v) for k, v in re.findall(r" (late|duplicate|errors|shed)=(\d+)",
-                                                  lat)})
+    res.update({k: int(v) for k, v in re.findall(
+        r" (late|duplicate|errors|shed|socket_drops)=(\d+)", lat)})
+    parts = next(line for line in lines if line.startswith("latency_parts_ms"))
+    vals = [float(v) for v in re.findall(r"p(?:50|99)=([-\w.]+)", parts)]
+    res.update(gather_p50=vals[0], gather_p99=vals[1], process_p50=vals[2],
+               process_p99=vals[3])
     pts = next(line for line in lines if line.startswith("points_per_frame"))
     res.update({f"points_{k}": float(v) for k, v in re.findall(r"(\w+)=([\d.]+)", pts)})
     res["cameras"] = [dict((k, int(v)) for k, v in re.findall(r"(\w+)=(\d+)", line))
@@ -141,7 +149,8 @@ def _parse_host(out: str) -> dict:
 def _host(scene, port, seconds, *extra, report=None):
     """A host; ``report``: seconds between its statistics lines (None: quiet)."""
     return _Host(["--calibration", str(scene.calibration), "--listen", f"127.0.0.1:{port}",
-                  "--markerset", str(scene.markerset), "--duration", str(seconds),
+                  "--markerset", str(scene.markerset), "--figure", "builtin",
+                  "--duration", str(seconds),
                   *(["--quiet"] if report is None else ["--report-every", str(report)]),
                   *extra])
 
@@ -152,25 +161,45 @@ def _node(scene, c, port, *extra):
 
 
 def _finish(host, nodes, timeout):
+    """The host's figures, with ``node_skipped``: frames the nodes skipped (behind their
+    schedule by more than they catch up; a killed node's are unknown)."""
+    skipped = 0
     for n in nodes:
-        n.wait(timeout)
-    return host.finish(timeout)
+        out, _ = n.communicate(timeout=timeout)
+        last = out.strip().splitlines()[-1:] if out else []
+        if last and last[0].startswith("sent="):
+            skipped += int(dict(kv.split("=") for kv in last[0].split())["skipped"])
+    res = host.finish(timeout)
+    res["node_skipped"] = skipped
+    return res
 
 
-def processing_baseline(scene, n_frames=300):
-    """p50/p99 (ms) of reconstruct + track + label per frame, in-process."""
-    cams = prepare_cameras(load_calibration(scene.calibration))
+def processing_baseline(scene, n_frames=None, *, guided=True):
+    """p50/p99 (ms) of the host's work per frame in this process, without the network:
+    :meth:`Host.handle` of the six cameras' packets (decoding, validation, grouping) up to
+    the published frame (reconstruction, tracking, labelling), thread CPU time (the
+    machine is shared: wall time would count the other processes' turns)."""
+    cams = load_calibration(scene.calibration)
     reps = [read_replay(p)[1] for p in scene.replays]
-    tracker = Tracker(rate=scene.rate)
-    labeller = Labeller(load_markerset(scene.markerset))
+    n = len(reps[0]) if n_frames is None else min(n_frames, len(reps[0]))
+    packets = [[pack_frame(r[f], camera=c, frame=f, timestamp_us=f * 10_000,
+                           flags=FRAME_HOST_CLOCK) for c, r in enumerate(reps)]
+               for f in range(n)]
+    now = [0]
+    host = Host(cams, markerset=load_markerset(scene.markerset), figure=load_figure(),
+                rate=scene.rate, guided=guided, max_lag=0, clock=lambda: now[0])
+    for cs in host.camera_stats:
+        cs.last_us = 0  # all six cameras are live from the start
     times = []
-    for f in range(min(n_frames, len(reps[0]))):
-        t0 = time.perf_counter()
-        pts = reconstruct_frame(cams, [r[f] for r in reps])
-        ids = tracker.step(pts.xyz, pts.residual, pts.cameras)
-        labeller.step(ids, pts.xyz)
-        times.append(time.perf_counter() - t0)
-    return np.percentile(np.array(times) * 1e3, [50, 99])
+    for f in range(n):
+        now[0] = f * 10_000
+        t0 = time.thread_time()
+        for p in packets[f]:
+            host.handle(p, now[0])
+        times.append(time.thread_time() - t0)
+    if host.stats.frames != n or host.stats.incomplete:
+        raise RuntimeError(f"in-process host published {host.stats.frames} of {n} frames")
+    return np.percentile(np.array(times[1:]) * 1e3, [50, 99])  # frame 0: first labels
 
 
 def run_six(scene, seconds, *, loss=0.0, kill=None):
@@ -283,97 +312,147 @@ def run_video(tmp, n_frames):
     return out
 
 
-def main(seconds: float = 6.0) -> list[dict]:
+def _six_rows(scene, seconds):
+    n_frames = int(seconds * 100)
+    g50, g99 = processing_baseline(scene)
+    u50, u99 = processing_baseline(scene, guided=False)
+    load0 = os.getloadavg()
+    r = run_six(scene, seconds)
+    load1 = os.getloadavg()
+    expected = n_frames
+    return [
+        dict(stage=STAGE, figure="in-process host work per frame p50 (6 packets -> "
+             "published)", value=g50, baseline=u50, ratio=g50 / u50,
+             unit="ms CPU (baseline: the same unguided, reconstruct_frame per frame)"),
+        dict(stage=STAGE, figure="in-process host work per frame p99", value=g99,
+             baseline=u99, ratio=g99 / u99, unit="ms CPU (baseline: unguided)"),
+        dict(stage=STAGE, figure=f"6 nodes x 40 markers @100 Hz, {seconds:g} s: frames "
+             "published", value=r["frames"], baseline=expected,
+             ratio=r["frames"] / expected, unit="frames (baseline: 100 Hz x duration)"),
+        dict(stage=STAGE, figure="6 nodes: frames lost at the host", value=r["lost"],
+             baseline=0, ratio=None,
+             unit=f"frames (goal 0; of them shed by an overloaded host {r['shed']}; "
+                  f"datagrams dropped by the kernel {r.get('socket_drops', 0)}; frames "
+                  f"skipped by the nodes {r['node_skipped']})"),
+        dict(stage=STAGE, figure="6 nodes: incomplete frames", value=r["incomplete"],
+             baseline=0, ratio=None, unit=f"frames (late packets {r['late']})"),
+        dict(stage=STAGE, figure="6 nodes: send->publish latency p50 (complete)",
+             value=r["complete_p50"], baseline=g50, ratio=r["complete_p50"] / g50,
+             unit="ms (baseline: in-process host work p50)"),
+        dict(stage=STAGE, figure="6 nodes: send->publish latency p99 (complete)",
+             value=r["complete_p99"], baseline=5.0, ratio=r["complete_p99"] / 5.0,
+             unit=f"ms (baseline: 5 ms goal; in-process p99 {g99:.2f} ms)"),
+        dict(stage=STAGE, figure="6 nodes: latency p99 parts: host (last packet -> "
+             "published)", value=r["process_p99"], baseline=r["gather_p99"],
+             ratio=r["process_p99"] / max(r["gather_p99"], 1e-9),
+             unit=f"ms (baseline: nodes+network, earliest send -> last packet in; p50 "
+                  f"{r['process_p50']:.2f} / {r['gather_p50']:.2f})"),
+        dict(stage=STAGE, figure="6 nodes: host CPU share (whole process life)",
+             value=r["host_cpu_share"], baseline=1.0, ratio=r["host_cpu_share"],
+             unit="of one core (includes start-up and the lead)"),
+        dict(stage=STAGE, figure="6 nodes: load average (1 min) before / after the run",
+             value=load1[0], baseline=load0[0], ratio=load1[0] / max(load0[0], 1e-9),
+             unit="(2 cores shared with other jobs)"),
+    ]
+
+
+def _video_rows(tmp):
+    v = run_video(tmp, 300)
+    rows = []
+    for label in ("paced", "unpaced"):
+        s = v[label]
+        rate = s["sent"] / s["seconds"]
+        base = 100.0 if label == "paced" else v["decode_hz"]
+        rows.append(dict(stage=STAGE, figure=f"video node 640x480 30 markers, {label}: "
+                         "sustained rate", value=rate, baseline=base, ratio=rate / base,
+                         unit="frames/s sent (baseline: " + (
+                             "100 Hz target" if label == "paced" else
+                             "cv2 decode alone") + f"; skipped {s['skipped']})"))
+        rows.append(dict(stage=STAGE, figure=f"video node, {label}: CPU share",
+                         value=s["cpu"] / s["seconds"], baseline=1.0,
+                         ratio=s["cpu"] / s["seconds"],
+                         unit="of one core (process time / wall, streaming loop)"))
+    return rows
+
+
+def _fault_rows(scene, seconds):
+    expected = int(seconds * 100)
+    f = run_six(scene, seconds, loss=0.05, kill=2)
+    cams = f["cameras"]
+    others = np.mean([c["packets"] for i, c in enumerate(cams) if i != 2])
+    return [
+        dict(stage=STAGE, figure="faults (5 % loss, camera 2 killed+restarted): frames "
+             "published", value=f["frames"], baseline=expected,
+             ratio=f["frames"] / expected, unit="frames; host alive to the end"),
+        dict(stage=STAGE, figure="faults: incomplete frames", value=f["incomplete"],
+             baseline=f["frames"], ratio=f["incomplete"] / max(f["frames"], 1),
+             unit="frames (baseline: all published)"),
+        dict(stage=STAGE, figure="faults: frames lost at the host", value=f["lost"],
+             baseline=0, ratio=None, unit=f"frames (shed {f['shed']})"),
+        dict(stage=STAGE, figure="faults: points per incomplete frame",
+             value=f["points_incomplete"], baseline=f["points_complete"],
+             ratio=f["points_incomplete"] / max(f["points_complete"], 1e-9),
+             unit="points (baseline: per complete frame)"),
+        dict(stage=STAGE, figure="faults: camera 2 packets / others' mean",
+             value=cams[2]["packets"], baseline=others, ratio=cams[2]["packets"] / others,
+             unit=f"packets (restarts seen {cams[2]['restarts']}; resumed)"),
+        dict(stage=STAGE, figure="faults: latency p50/p99 complete", value=f["complete_p99"],
+             baseline=5.0, ratio=f["complete_p99"] / 5.0,
+             unit=f"ms p99 (p50 {f['complete_p50']:.2f} ms; baseline 5 ms goal)"),
+        dict(stage=STAGE, figure="faults: latency p50/p99 incomplete",
+             value=f["incomplete_p99"], baseline=10.0, ratio=f["incomplete_p99"] / 10.0,
+             unit=f"ms p99 (p50 {f['incomplete_p50']:.2f} ms; baseline: 10 ms deadline)"),
+    ]
+
+
+def _malformed_rows(scene):
+    m = run_malformed(scene)
+    return [
+        dict(stage=STAGE, figure="100 000 malformed packets: counted malformed",
+             value=m["malformed"], baseline=100_000, ratio=m["malformed"] / 100_000,
+             unit=f"packets (received {m['received']}, frames {m['frames']}, host alive "
+                  f"{m['alive']}, sent in {m['send_s']:.1f} s)"),
+    ]
+
+
+SCENARIOS = ("six", "video", "faults", "malformed")
+
+
+def main(seconds: float = 6.0, only=SCENARIOS) -> list[dict]:
+    """The rows of the scenarios named in ``only`` (default all, see :data:`SCENARIOS`)."""
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
         n_frames = int(seconds * 100)
         scene = live_scene(Path(tmp) / "scene", n_frames, seed=3)
-        b50, b99 = processing_baseline(scene)
-        load = os.getloadavg()[0]
-
-        r = run_six(scene, seconds)
-        expected = n_frames
-        rows += [
-            dict(stage=STAGE, figure=f"6 nodes x 40 markers @100 Hz, {seconds:g} s: frames "
-                 "published", value=r["frames"], baseline=expected,
-                 ratio=r["frames"] / expected, unit="frames (baseline: 100 Hz x duration)"),
-            dict(stage=STAGE, figure="6 nodes: frames lost at the host", value=r["lost"],
-                 baseline=0, ratio=None,
-                 unit=f"frames (goal 0; of them shed by an overloaded host {r['shed']})"),
-            dict(stage=STAGE, figure="6 nodes: incomplete frames", value=r["incomplete"],
-                 baseline=0, ratio=None, unit=f"frames (late packets {r['late']})"),
-            dict(stage=STAGE, figure="6 nodes: send->publish latency p50 (complete)",
-                 value=r["complete_p50"], baseline=b50, ratio=r["complete_p50"] / b50,
-                 unit="ms (baseline: in-process processing p50)"),
-            dict(stage=STAGE, figure="6 nodes: host CPU share (whole process life)",
-                 value=r["host_cpu_share"], baseline=1.0, ratio=r["host_cpu_share"],
-                 unit="of one core (includes start-up and the lead)"),
-            dict(stage=STAGE, figure="6 nodes: send->publish latency p99 (complete)",
-                 value=r["complete_p99"], baseline=5.0, ratio=r["complete_p99"] / 5.0,
-                 unit=f"ms (baseline: 5 ms goal; in-process p99 {b99:.2f} ms)"),
-        ]
-
-        v = run_video(tmp, 300)
-        for label in ("paced", "unpaced"):
-            s = v[label]
-            rate = s["sent"] / s["seconds"]
-            base = 100.0 if label == "paced" else v["decode_hz"]
-            rows.append(dict(stage=STAGE, figure=f"video node 640x480 30 markers, {label}: "
-                             "sustained rate", value=rate, baseline=base, ratio=rate / base,
-                             unit="frames/s sent (baseline: " + (
-                                 "100 Hz target" if label == "paced" else
-                                 "cv2 decode alone") + f"; skipped {s['skipped']})"))
-            rows.append(dict(stage=STAGE, figure=f"video node, {label}: CPU share",
-                             value=s["cpu"] / s["seconds"], baseline=1.0,
-                             ratio=s["cpu"] / s["seconds"],
-                             unit="of one core (process time / wall, streaming loop)"))
-
-        f = run_six(scene, seconds, loss=0.05, kill=2)
-        cams = f["cameras"]
-        others = np.mean([c["packets"] for i, c in enumerate(cams) if i != 2])
-        rows += [
-            dict(stage=STAGE, figure="faults (5 % loss, camera 2 killed+restarted): frames "
-                 "published", value=f["frames"], baseline=expected,
-                 ratio=f["frames"] / expected, unit="frames; host alive to the end"),
-            dict(stage=STAGE, figure="faults: incomplete frames", value=f["incomplete"],
-                 baseline=f["frames"], ratio=f["incomplete"] / max(f["frames"], 1),
-                 unit="frames (baseline: all published)"),
-            dict(stage=STAGE, figure="faults: frames lost at the host", value=f["lost"],
-                 baseline=0, ratio=None, unit=f"frames (shed {f['shed']})"),
-            dict(stage=STAGE, figure="faults: points per incomplete frame",
-                 value=f["points_incomplete"], baseline=f["points_complete"],
-                 ratio=f["points_incomplete"] / max(f["points_complete"], 1e-9),
-                 unit="points (baseline: per complete frame)"),
-            dict(stage=STAGE, figure="faults: camera 2 packets / others' mean",
-                 value=cams[2]["packets"], baseline=others, ratio=cams[2]["packets"] / others,
-                 unit=f"packets (restarts seen {cams[2]['restarts']}; resumed)"),
-            dict(stage=STAGE, figure="faults: latency p50/p99 complete", value=f["complete_p99"],
-                 baseline=5.0, ratio=f["complete_p99"] / 5.0,
-                 unit=f"ms p99 (p50 {f['complete_p50']:.2f} ms; baseline 5 ms goal)"),
-            dict(stage=STAGE, figure="faults: latency p50/p99 incomplete",
-                 value=f["incomplete_p99"], baseline=10.0, ratio=f["incomplete_p99"] / 10.0,
-                 unit=f"ms p99 (p50 {f['incomplete_p50']:.2f} ms; baseline: 10 ms deadline)"),
-        ]
-
-        m = run_malformed(scene)
-        rows += [
-            dict(stage=STAGE, figure="100 000 malformed packets: counted malformed",
-                 value=m["malformed"], baseline=100_000, ratio=m["malformed"] / 100_000,
-                 unit=f"packets (received {m['received']}, frames {m['frames']}, host alive "
-                      f"{m['alive']}, sent in {m['send_s']:.1f} s)"),
-        ]
-        rows.append(dict(stage=STAGE, figure="load average during the run", value=load,
-                         baseline=2.0, ratio=load / 2.0, unit="(2 cores)"))
+        if "six" in only:
+            rows += _six_rows(scene, seconds)
+        if "video" in only:
+            rows += _video_rows(tmp)
+        if "faults" in only:
+            rows += _fault_rows(scene, seconds)
+        if "malformed" in only:
+            rows += _malformed_rows(scene)
+        load = os.getloadavg()
+        rows.append(dict(stage=STAGE, figure="load average at the end (1, 5 min)",
+                         value=load[0], baseline=2.0, ratio=load[0] / 2.0,
+                         unit=f"(2 cores; 5-min {load[1]:.2f})"))
     return rows
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=6.0)
+    parser.add_argument("--only", default=",".join(SCENARIOS),
+                        help=f"comma-separated scenarios of {', '.join(SCENARIOS)} "
+                             "(default all)")
     args = parser.parse_args()
+    only = tuple(x.strip() for x in args.only.split(",") if x.strip())
+    unknown = set(only) - set(SCENARIOS)
+    if unknown:
+        parser.error(f"unknown scenarios {sorted(unknown)}; choose from {', '.join(SCENARIOS)}")
     from run_all import format_table
 
     t0 = time.time()
-    table = main(args.seconds)
+    table = main(args.seconds, only)
     print(format_table(table))
     print(f"total {time.time() - t0:.0f} s")

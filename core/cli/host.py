@@ -1,5 +1,5 @@
 """``primas host --calibration CAL.toml --listen 127.0.0.1:PORT [--markerset MS.toml]
-[--record TAKE] [--osc HOST:PORT]``: the live reconstruction host.
+[--record TAKE] [--osc HOST:PORT] [--figure FIG.toml]``: the live reconstruction host.
 
 Receives the camera nodes' packets, groups them by frame with a deadline, reconstructs,
 tracks and labels each frame (:class:`core.live.host.Host`), sends it as an OSC bundle and
@@ -10,6 +10,7 @@ the last line is ``received=N malformed=N frames=N incomplete=N lost=N``.
 from __future__ import annotations
 
 import signal
+import socket
 import sys
 import threading
 
@@ -37,9 +38,16 @@ def add_arguments(parser) -> None:
                         help="stop waiting for a camera silent for S seconds")
     parser.add_argument("--lead", type=float, default=1.0, metavar="S",
                         help="frame 0 is S seconds after the first node joins")
-    parser.add_argument("--max-lag", type=float, default=0.1, metavar="S",
-                        help="drop frames more than S seconds old when the host falls behind "
-                             "(0: never; default 0.1)")
+    parser.add_argument("--figure", default=None, metavar="FIG.toml",
+                        help="the figure the marker set is on (labels the markers of hinge "
+                             "segments; 'builtin': the built-in figure)")
+    parser.add_argument("--max-lag", type=float, default=2.0, metavar="S",
+                        help="last resort when the host cannot keep up: drop frames more "
+                             "than S seconds old (0: never; default 2); later frames are "
+                             "processed late, their latency says so")
+    parser.add_argument("--unguided", action="store_true",
+                        help="match every frame from scratch instead of starting from the "
+                             "tracker's predictions")
     parser.add_argument("--matcher", default="plane", help="matcher of the reconstruction")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds")
@@ -57,10 +65,15 @@ def run(args) -> int:
 
     cameras = load_calibration(args.calibration)
     markerset = load_markerset(args.markerset) if args.markerset else None
-    host = Host(cameras, markerset=markerset, rate=args.rate,
+    figure = None
+    if args.figure:
+        from ..figure import load_figure
+
+        figure = load_figure(None if args.figure == "builtin" else args.figure)
+    host = Host(cameras, markerset=markerset, figure=figure, rate=args.rate,
                 deadline=None if args.deadline is None else args.deadline / 1e3,
                 camera_timeout=args.camera_timeout, lead=args.lead, matcher=args.matcher,
-                max_lag=args.max_lag)
+                max_lag=args.max_lag, guided=not args.unguided)
     listen = parse_address(args.listen)
     sock = bind_udp(*listen)
     stop = threading.Event()
@@ -77,8 +90,9 @@ def run(args) -> int:
             print(f"recovered the crashed take into {recorder.recovered}; recording to "
                   f"{recorder.path}", file=sys.stderr, flush=True)
         host.subscribe(recorder)
-    print(f"listening on {listen[0]}:{sock.getsockname()[1]} for {host.n_cameras} cameras",
-          file=sys.stderr, flush=True)
+    buffer = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    print(f"listening on {listen[0]}:{sock.getsockname()[1]} for {host.n_cameras} cameras "
+          f"(receive buffer {buffer} bytes)", file=sys.stderr, flush=True)
     report = None if args.quiet else (lambda line: print(line, flush=True))
     try:
         host.serve(sock, stop=stop, duration=args.duration, report=report,
@@ -94,8 +108,12 @@ def run(args) -> int:
     s = host.summary()
     print(f"latency_ms complete p50={s['complete_p50_ms']:.3f} p99={s['complete_p99_ms']:.3f}"
           f" incomplete p50={s['incomplete_p50_ms']:.3f} p99={s['incomplete_p99_ms']:.3f} "
-          f"late={s['late']} duplicate={s['duplicate']} errors={s['errors']} shed={s['shed']}",
+          f"late={s['late']} duplicate={s['duplicate']} errors={s['errors']} shed={s['shed']} "
+          f"socket_drops={s['socket_drops']}",
           flush=True)
+    print(f"latency_parts_ms complete gather p50={s['gather_p50_ms']:.3f} "
+          f"p99={s['gather_p99_ms']:.3f} process p50={s['process_p50_ms']:.3f} "
+          f"p99={s['process_p99_ms']:.3f}", flush=True)
     print(f"points_per_frame complete={s['points_complete']:.1f} "
           f"incomplete={s['points_incomplete']:.1f}", flush=True)
     for i, cam in enumerate(s["cameras"]):

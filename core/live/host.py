@@ -28,7 +28,10 @@ every centre inside that camera's image, frame number within ``max_ahead`` frame
 newest published one. Anything else is counted as malformed (by reason) and dropped.
 
 Latency is ``published − capture stamp`` of the frame's earliest camera when the nodes stamp
-with the host clock, else ``published − arrival`` of its first packet (microseconds).
+with the host clock, else ``published − arrival`` of its first packet (microseconds). For
+complete frames it is also kept in two parts: *gather*, from that start to the arrival of
+the frame's last packet (the nodes, their scheduling and the network), and *process*, from
+there to the publication (the host).
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from ..matching import prepare_cameras
 from ..packing import FRAME_HOST_CLOCK, MAX_PACKET
 from ..reconstruct import reconstruct_frame
 from ..tracking import Tracker
+from .guided import guided_reconstruct
 from .protocol import (
     BYE,
     HELLO,
@@ -149,6 +153,7 @@ class HostStats:
     control: int = 0
     errors: int = 0
     shed: int = 0
+    socket_drops: int = 0
     last_error: str = ""
     reasons: collections.Counter = field(default_factory=collections.Counter)
 
@@ -159,10 +164,10 @@ class HostStats:
 
 
 class _Pending:
-    __slots__ = ("frame", "first_us", "points", "stamps", "host_clock")
+    __slots__ = ("frame", "first_us", "last_us", "points", "stamps", "host_clock")
 
     def __init__(self, frame, n_cameras, now):
-        self.frame, self.first_us = frame, now
+        self.frame, self.first_us, self.last_us = frame, now, now
         self.points = [None] * n_cameras
         self.stamps = np.full(n_cameras, -1, np.int64)
         self.host_clock = True
@@ -207,13 +212,18 @@ class Host:
         rejected (a garbled or foreign stream cannot push the host's window away).
     matcher : str
         Passed to :func:`core.reconstruct_frame`, with ``reconstruct_options``.
+    guided : bool
+        Reconstruct with the tracker's predictions (:func:`core.live.guided.
+        guided_reconstruct`: the tracked markers found by projection, only the other image
+        points matched); False: :func:`core.reconstruct_frame` on every frame.
     tracker_options, labeller_options : dict, optional
     max_lag : float or None
-        Load shedding: a frame whose earliest host-clock stamp is more than ``max_lag``
-        seconds old when its turn comes (the host has fallen behind the nodes and its
-        socket holds a backlog) is dropped unprocessed, counted in ``stats.shed`` and
-        ``stats.lost``, so that latency stays bounded on an overloaded machine. None or 0:
-        never drop.
+        Load shedding, a last resort: a frame whose earliest host-clock stamp is more than
+        ``max_lag`` seconds old when its turn comes (the host has fallen that far behind the
+        nodes and its socket holds a backlog) is dropped unprocessed, counted in
+        ``stats.shed`` and ``stats.lost``. A frame less late is processed late (its latency
+        says so): the default, 2 s, sheds only on a host that cannot keep up at all. None
+        or 0: never drop.
     clock : callable
         Host clock in µs (default :func:`core.live.protocol.clock_us`).
     """
@@ -222,7 +232,8 @@ class Host:
                  deadline: float | None = None, camera_timeout: float = 0.5,
                  lead: float = 1.0, max_ahead: int = 10_000, matcher: str = "plane",
                  reconstruct_options=None, tracker_options=None, labeller_options=None,
-                 max_lag: float | None = 0.1, clock=clock_us, history: int = 100_000):
+                 max_lag: float | None = 2.0, guided: bool = True, clock=clock_us,
+                 history: int = 100_000):
         if not (np.isfinite(rate) and 0 < rate <= 10_000):
             raise InputError(f"rate must be a positive number of Hz up to 10000; got {rate}")
         self.cameras = cameras
@@ -237,6 +248,7 @@ class Host:
         self.max_ahead = int(max_ahead)
         self.max_lag_us = int((max_lag or 0.0) * 1e6)
         self.matcher, self.reconstruct_options = matcher, dict(reconstruct_options or {})
+        self.guided = bool(guided)
         self.tracker = Tracker(rate=self.rate, **(tracker_options or {}))
         self.markerset = markerset
         self.labeller = (Labeller(markerset, figure, **(labeller_options or {}))
@@ -253,6 +265,10 @@ class Host:
         self._subscribers: list = []
         self._lock = threading.Lock()
         self.latency_complete = collections.deque(maxlen=history)
+        # complete frames' latency in two parts: the last packet's arrival after the
+        # earliest stamp (the nodes and the network), the publication after that (the host)
+        self.gather_complete = collections.deque(maxlen=history)
+        self.process_complete = collections.deque(maxlen=history)
         self.latency_incomplete = collections.deque(maxlen=history)
         self._window_complete: list[int] = []
         self._window_incomplete: list[int] = []
@@ -358,6 +374,7 @@ class Host:
             self.stats.duplicate += 1
             return None
         pending.points[c] = xy
+        pending.last_us = now
         pending.stamps[c] = header.timestamp_us
         pending.host_clock &= bool(header.flags & FRAME_HOST_CLOCK)
         if self._ready(pending, now):
@@ -415,8 +432,13 @@ class Host:
             return
         notes = []
         try:
-            points = reconstruct_frame(self.prepared, pending.points, matcher=self.matcher,
-                                       **self.reconstruct_options)
+            if self.guided:
+                points = guided_reconstruct(self.prepared, pending.points,
+                                            self.tracker.predict()[1], matcher=self.matcher,
+                                            **self.reconstruct_options)
+            else:
+                points = reconstruct_frame(self.prepared, pending.points,
+                                           matcher=self.matcher, **self.reconstruct_options)
             xyz, residual, cams = points.xyz, points.residual, points.cameras
             notes = points.notes
             ids = self.tracker.step(xyz, residual, cams)
@@ -440,6 +462,8 @@ class Host:
         self._points[int(live.complete)] += len(xyz)
         if live.complete:
             self.latency_complete.append(latency)
+            self.gather_complete.append(pending.last_us - start)
+            self.process_complete.append(published - pending.last_us)
             self._window_complete.append(latency)
         else:
             self.stats.incomplete += 1
@@ -462,12 +486,16 @@ class Host:
         # while the host's thread appends
         c50, c99 = _percentiles(list(self.latency_complete))
         i50, i99 = _percentiles(list(self.latency_incomplete))
+        g50, g99 = _percentiles(list(self.gather_complete))
+        p50, p99 = _percentiles(list(self.process_complete))
         s = self.stats
         return dict(received=s.received, malformed=s.malformed, frames=s.frames,
                     incomplete=s.incomplete, lost=s.lost, late=s.late, duplicate=s.duplicate,
-                    shed=s.shed,
+                    shed=s.shed, socket_drops=s.socket_drops,
                     errors=s.errors, last_error=s.last_error, complete_p50_ms=c50 / 1e3, complete_p99_ms=c99 / 1e3,
                     incomplete_p50_ms=i50 / 1e3, incomplete_p99_ms=i99 / 1e3,
+                    gather_p50_ms=g50 / 1e3, gather_p99_ms=g99 / 1e3,
+                    process_p50_ms=p50 / 1e3, process_p99_ms=p99 / 1e3,
                     reasons=dict(s.reasons),
                     points_complete=self._points[1] / max(s.frames - s.incomplete, 1),
                     points_incomplete=self._points[0] / max(s.incomplete, 1),
@@ -485,6 +513,7 @@ class Host:
         rates = " ".join(f"{cs.rate:.0f}" for cs in self.camera_stats)
         counts = " ".join(str(cs.markers) for cs in self.camera_stats)
         return (f"{self.stats.line()} late={self.stats.late} shed={self.stats.shed} "
+                f"socket_drops={self.stats.socket_drops} "
                 f"latency_ms complete p50={c50 / 1e3:.2f} p99={c99 / 1e3:.2f} incomplete "
                 f"p50={i50 / 1e3:.2f} p99={i99 / 1e3:.2f} rate_hz=[{rates}] "
                 f"markers=[{counts}]")
@@ -495,41 +524,50 @@ class Host:
         """Receive on ``sock`` until ``stop`` is set, ``duration`` seconds passed or
         ``max_packets`` datagrams arrived; ``report(line)`` every ``report_every`` s.
 
+        Whatever the socket holds is taken before deadlines are judged, so a host that was
+        not scheduled for a while processes the packets that arrived meanwhile late instead
+        of publishing their frames as incomplete. Datagrams the kernel dropped for a full
+        receive buffer are counted in ``stats.socket_drops`` (Linux, ``SO_RXQ_OVFL``).
         Pending frames are published before returning.
         """
         stop = stop if stop is not None else threading.Event()
+        receive = _receiver(sock, self.stats)
         start = self.clock()
         end = None if duration is None else start + int(duration * 1e6)
         next_report = start + int(report_every * 1e6)
         last_report = start
-        count = 0
-        while not stop.is_set() and (max_packets is None or count < max_packets):
+        count, closed = 0, False
+        while not (stop.is_set() or closed) and (max_packets is None or count < max_packets):
             now = self.clock()
             if end is not None and now >= end:
                 break
             wake = min(x for x in (self.next_deadline_us(), next_report, end, now + 100_000)
                        if x is not None)
-            sock.settimeout(max(wake - now, 50) / 1e6)
-            try:
-                data, addr = sock.recvfrom(MAX_PACKET + 1)
-            except (TimeoutError, socket.timeout):
-                data = None
-            except OSError as exc:
-                if stop.is_set() or sock.fileno() < 0:
-                    break  # closed under us: the owner is shutting down
-                self.stats.errors += 1  # e.g. an ICMP error reported on the socket
-                self.stats.last_error = f"receive: {exc}"
-                data = None
-            now = self.clock()
-            if data is not None:
+            timeout = max(wake - now, 50) / 1e6
+            for _ in range(_DRAIN):
+                if max_packets is not None and count >= max_packets:
+                    break
+                try:
+                    data, addr = receive(timeout)
+                except OSError as exc:
+                    if stop.is_set() or sock.fileno() < 0:
+                        closed = True  # closed under us: the owner is shutting down
+                        break
+                    self.stats.errors += 1  # e.g. an ICMP error reported on the socket
+                    self.stats.last_error = f"receive: {exc}"
+                    break
+                if data is None:
+                    break
                 count += 1
-                reply = self.handle(data, now)
+                reply = self.handle(data, self.clock())
                 if reply is not None:
                     try:
                         sock.sendto(reply, addr)
                     except OSError:
                         self.stats.errors += 1
-            self.poll()
+                timeout = 0.0  # drain what is queued, then judge the deadlines
+            now = self.clock()
+            self.poll(now)
             if now >= next_report:
                 line = self.second_report((now - last_report) / 1e6)
                 if report is not None:
@@ -537,6 +575,37 @@ class Host:
                 last_report, next_report = now, now + int(report_every * 1e6)
         self._publish_through(max(self._pending, default=-1), self.clock())
         return self.stats
+
+
+#: Datagrams taken from the socket at most before the deadlines are judged again.
+_DRAIN = 1000
+#: ``SO_RXQ_OVFL`` (Linux): the kernel attaches its count of dropped datagrams to each one.
+_SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)
+
+
+def _receiver(sock, stats):
+    """``receive(timeout) -> (data, address)`` or ``(None, None)`` when nothing arrived
+    within ``timeout`` seconds (0: only what is queued); keeps ``stats.socket_drops``."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, _SO_RXQ_OVFL, 1)
+        space = socket.CMSG_SPACE(4)
+    except (OSError, AttributeError):
+        space = 0
+
+    def receive(timeout):
+        sock.settimeout(timeout if timeout > 0 else 0.0)
+        try:
+            if not space:
+                return sock.recvfrom(MAX_PACKET + 1)
+            data, ancillary, _flags, addr = sock.recvmsg(MAX_PACKET + 1, space)
+        except (TimeoutError, socket.timeout, BlockingIOError):
+            return None, None
+        for level, kind, value in ancillary:
+            if level == socket.SOL_SOCKET and kind == _SO_RXQ_OVFL and len(value) >= 4:
+                stats.socket_drops = int.from_bytes(value[:4], "little")
+        return data, addr
+
+    return receive
 
 
 def parse_address(text: str, *, default_host: str = "127.0.0.1") -> tuple[str, int]:

@@ -14,8 +14,8 @@ Indexed sources are paced: frame ``k`` (the ``k``-th of the source) is sent at
 ``epoch + k / fps`` on the host clock, so nodes started at different times, or restarted,
 send the same frame numbers at the same moments (a restarted node resumes at the current
 frame, not at 0). A node falling behind by more than ``max_behind`` frames (default 5;
-a second's worth for video files, where skipping saves no decoding) skips ahead; less
-behind, it sends the late frames at once.
+a second's worth for video files and replays, where skipping saves no work) skips ahead;
+less behind, it sends the late frames at once.
 
 Each image goes through :func:`core.centres.detect_markers`; the packet
 (:func:`core.packing.pack_markers`, with quality bytes) is stamped with the host-clock
@@ -93,9 +93,15 @@ def read_replay(path):
 
 
 class ReplaySource:
-    """Indexed source of precomputed centres (``replay:FILE.csv``)."""
+    """Indexed source of precomputed centres (``replay:FILE.csv``).
 
-    indexed, images, cheap_skip = True, False, True
+    A replay stands for a camera whose frames are captured whatever the node does; sending
+    a late frame costs no more than skipping it, so a node that was not scheduled for a
+    while catches up (a second behind at most, as a video) instead of losing frames
+    (``cheap_skip`` False).
+    """
+
+    indexed, images, cheap_skip = True, False, False
 
     def __init__(self, path):
         self.frames, self.points = read_replay(path)
