@@ -30,7 +30,8 @@ from .matching import (
     prepare_cameras,
 )
 
-__all__ = ["Points3D", "forward_intersection", "projection_jacobian", "reconstruct_frame"]
+__all__ = ["Points3D", "forward_intersection", "projection_jacobian", "reconstruct_frame",
+           "frame_refiner", "points_from_rows"]
 
 
 @dataclass(eq=False)
@@ -263,6 +264,21 @@ def reconstruct_frame(cameras, points_by_camera, *, matcher: str = "plane", min_
         return Points3D.empty(C, notes + [
             f"only {', '.join(seeing)} saw markers; at least {max(2, min_rays)} cameras "
             "must see a marker to reconstruct it"])
+    refine = frame_refiner(prepared, iterations=iterations, gate_px=gate_px,
+                           sigma_px=sigma_px)
+    rows, X, residual, cov = match_frame(prepared, frame, match, gate_px=gate_px,
+                                         min_rays=min_rays, two_pass=two_pass, refine=refine,
+                                         **options)
+    return points_from_rows(frame, rows, X, residual, cov, min_rays=min_rays)
+
+
+def frame_refiner(prepared: PreparedCameras, *, iterations: int = 1, gate_px: float = 1.0,
+                  sigma_px: float | None = None):
+    """The ``refine`` of :func:`core.matching.resolve` that :func:`reconstruct_frame` uses:
+    :func:`forward_intersection` of hypothesis rows ``(K, C)`` (global point indices of a
+    :class:`~core.matching.FrameObservations`, ``-1`` unused), rays beyond ``gate_px``
+    dropped. ``refine(frame, rows) -> (rows, X (K, 3), residual (K,), covariance (K, 3, 3))``.
+    """
     def refine(fr, rows):
         mask = rows >= 0
         safe = np.where(mask, rows, 0)
@@ -271,9 +287,15 @@ def reconstruct_frame(cameras, points_by_camera, *, matcher: str = "plane", min_
             gate_px=gate_px, sigma_px=sigma_px)
         return np.where(mask, rows, -1), X, residual, cov
 
-    rows, X, residual, cov = match_frame(prepared, frame, match, gate_px=gate_px,
-                                         min_rays=min_rays, two_pass=two_pass, refine=refine,
-                                         **options)
+    return refine
+
+
+def points_from_rows(frame, rows, X, residual, cov, *, min_rays: int = 2) -> Points3D:
+    """:class:`Points3D` of matched rows ``(M, C)`` (global point indices of ``frame``) with
+    their points ``(M, 3)``, residuals ``(M,)`` and covariances ``(M, 3, 3)``; rows with
+    fewer than ``min_rays`` rays are left out, indices turned into rows of the input arrays.
+    """
+    C = len(frame.offsets) - 1
     notes = list(dict.fromkeys(frame.notes))  # the matcher may have added some
     if len(rows) == 0:
         return Points3D.empty(C, notes + ["no correspondences were confirmed"])
