@@ -480,13 +480,15 @@ class Labeller:
             if len(chosen) + len(missing) - level - 1 >= need:
                 dfs(level + 1, chosen)  # this marker hidden
             m = missing[level]
-            for c in allowed[level]:
-                if any(c == cc for _, cc in chosen):
-                    continue
-                if all(abs(d_cc[c, cc] - nom[m, mm]) < tol[m, mm] for mm, cc in chosen):
-                    chosen.append((m, c))
-                    dfs(level + 1, chosen)
-                    chosen.pop()
+            # the candidates not chosen yet whose distances to the chosen ones fit (one
+            # vectorised test per chosen marker, in the order of allowed[level])
+            fits = allowed[level]
+            for mm, cc in chosen:
+                fits = fits[(fits != cc) & (np.abs(d_cc[fits, cc] - nom[m, mm]) < tol[m, mm])]
+            for c in fits.tolist():
+                chosen.append((m, c))
+                dfs(level + 1, chosen)
+                chosen.pop()
 
         dfs(0, [])
         if not solutions or nodes > self.max_nodes:
