@@ -12,11 +12,27 @@ same run: the same frames triangulated with the markers' true identities
 (:func:`core.calibration.report.triangulate`, no matching) — the floor for any matcher.
 
 Usage: ``.venv/bin/python benchmarks/bench_rotor.py [--sigma PX]`` (or ``run_all.py rotor``).
+
+The image path (``--render DIR``, :func:`render_main`): two full rotations of
+``assets/scenes/rotor.toml`` (100 frames at 50 Hz, 4 cameras, 1280 × 1024, 16 samples,
+markers of 2–4 px radius) rendered through headless Blender by ``primas render`` (skipped
+when ``DIR/render.json`` exists), then measured: the centre noise on the renders against
+their exact image centres (:func:`core.synth.image_truth.rendered_centre_errors`), a stick
+calibration from a rod carried through the rotor disk — projected through the rendered
+cameras with that measured noise (the rod itself is not rendered) — and its 1 : N of the
+diameter, then ``primas rotor DIR --calibration STICK.toml --out DIR/analysis`` (the same
+function, :func:`core.cli.rotor.rotor_analysis`): the reconstructed rotor markers against
+``markers.csv`` and the flap angle per blade against the scene's truth. The same analysis
+with the true cameras is the baseline (calibration error excluded).
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -96,6 +112,96 @@ def main(sigma_px: float = SIGMA) -> list[dict]:
     ]
 
 
+SCENE = Path(__file__).resolve().parents[1] / "assets" / "scenes" / "rotor.toml"
+
+
+def _render(folder: Path, samples) -> float:
+    """``primas render`` of the rotor scene into ``folder`` (unless already complete)."""
+    if (folder / "render.json").exists():
+        return float("nan")
+    cmd = [sys.executable, "-m", "core.cli", "render", str(SCENE), "--out", str(folder)]
+    if samples:
+        cmd += ["--samples", str(samples)]
+    t = time.perf_counter()
+    subprocess.run(cmd, cwd=SCENE.parents[2], check=True)
+    return time.perf_counter() - t
+
+
+def _marker_errors(points, folder: Path, frames):
+    """Distances (m) of each reconstructed point to the nearest true marker of its frame,
+    and the fraction of true markers with a point within 2 cm."""
+    from core.scene import read_markers_csv
+
+    truth = read_markers_csv(folder / "markers.csv")
+    d, found, total = [], 0, 0
+    for f, p in zip(frames, points, strict=True):
+        X = truth[int(f)][1]
+        if len(p):
+            d.append(cKDTree(X).query(p)[0])
+            found += int(np.sum(cKDTree(p).query(X)[0] < 0.02))
+        total += len(X)
+    return np.concatenate(d), found / total
+
+
+def render_main(folder, *, samples=None) -> list[dict]:
+    """The image-path rows (see the module docstring) for the rendered folder ``folder``."""
+    from core.cli.rotor import rotor_analysis
+    from core.formats.calibration_toml import load_calibration, save_calibration
+    from core.rotor.scene import read_rotor_scene
+    from core.synth.image_truth import rendered_centre_errors
+
+    folder = Path(folder)
+    t_render = _render(folder, samples)
+    info = json.loads((folder / "render.json").read_text())
+    truth_cams = load_calibration(folder / "calibration.toml")
+    model, rate, start, _ = read_rotor_scene(folder / "scene.toml")
+    err, missed = rendered_centre_errors(folder)
+    noise = float(np.sqrt(np.mean(err ** 2)))  # per axis
+    rod = observe_markers(truth_cams, rod_recording(model, 600, seed=1), sigma_px=noise, seed=2)
+    cal, _ = calibrate_rotor_cameras(list(truth_cams), rod.frame, rod.camera, rod.xy,
+                                     surveyed=truth_cams[0])
+    save_calibration(folder / "stick_calibration.toml", cal)
+    acc = calibration_accuracy(cal, truth_cams, model)
+    frames = np.asarray(info["frames"])
+    flap_truth = simulate(model, int(frames.max() - start + 1), rate=rate).flap_deg[frames - start]
+    rows, stage = [], (f"rotor renders: {len(frames)} frames ({len(frames) * model.rate_hz / rate:g}"
+                       f" rotations) x {len(info['cameras'])} cameras, {info['samples']} spp")
+    figures = {}
+    for name, calib in (("stick", folder / "stick_calibration.toml"),
+                        ("true cameras", folder / "calibration.toml")):
+        t, run = _timed(lambda c=calib, n=name: rotor_analysis(
+            folder, folder / f"analysis_{n.split()[0]}", calibration=c))
+        d, found = _marker_errors(run.points, folder, run.frames)
+        near = d[d < 0.05]
+        flap = np.sqrt(np.nanmean((run.result.flap_deg - flap_truth) ** 2, axis=0))
+        figures[name] = dict(t=t, rms=1e3 * float(np.sqrt(np.mean(near ** 2))), found=found,
+                             stray=int(np.sum(d >= 0.05)), flap=flap,
+                             gaps=float(np.mean(~np.isfinite(run.result.flap_deg))))
+    s, b = figures["stick"], figures["true cameras"]
+    rows += [
+        dict(stage=stage, figure="render s per image", value=info["seconds_per_image"],
+             baseline=float("nan") if np.isnan(t_render) else t_render / (
+                 len(frames) * len(info["cameras"])), ratio=float("nan"),
+             unit="s (baseline: wall time per image incl. Blender start; nan: reused)"),
+        dict(stage=stage, figure="centre noise on renders (per axis)", value=noise,
+             baseline=SIGMA, ratio=noise / SIGMA,
+             unit=f"px over {len(err)} marker images, {missed} missed (baseline: the bench's 0.04)"),
+        dict(stage=stage, figure="calibration 1 : N of diameter (points)",
+             value=acc["point_one_in"], baseline=20_000.0, ratio=acc["point_one_in"] / 20_000,
+             unit="N (target: > 20 000)"),
+        dict(stage=stage, figure="primas rotor on the folder s", value=s["t"],
+             baseline=b["t"], ratio=s["t"] / b["t"], unit="s (baseline: true cameras)"),
+        dict(stage=stage, figure="rotor marker RMS error", value=s["rms"], baseline=b["rms"],
+             ratio=s["rms"] / b["rms"], unit=f"mm (target 1.5; baseline: true cameras; "
+             f"{s['found']:.1%} of markers found, {s['stray']} points > 5 cm off)"),
+    ]
+    for k, (x, y) in enumerate(zip(s["flap"], b["flap"], strict=True)):
+        rows.append(dict(stage=stage, figure=f"flap RMS error blade {k + 1}", value=float(x),
+                         baseline=float(y), ratio=float(x / y),
+                         unit=f"deg (target 0.05; baseline: true cameras; gaps {s['gaps']:.1%})"))
+    return rows
+
+
 if __name__ == "__main__":
     import argparse
 
@@ -103,4 +209,10 @@ if __name__ == "__main__":
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sigma", type=float, default=SIGMA, help="centre noise (px)")
-    print(format_table(main(parser.parse_args().sigma)))
+    parser.add_argument("--render", metavar="DIR", default=None,
+                        help="the image path instead: render two rotations into DIR (unless "
+                             "DIR/render.json exists) and measure them")
+    parser.add_argument("--samples", type=int, default=None,
+                        help="with --render: samples per pixel (default the scene's 16)")
+    a = parser.parse_args()
+    print(format_table(render_main(a.render, samples=a.samples) if a.render else main(a.sigma)))

@@ -92,7 +92,8 @@ def _observations(path: Path, cameras):
 @dataclass
 class RotorRun:
     """The outcome of :func:`rotor_analysis`: the angles, the input's frame numbers and
-    rate, the flap peaks per blade (None: too short), the written files and the notes."""
+    rate, the flap peaks per blade (None: too short), the written files, the notes and the
+    3-D points analysed (one ``(N_f, 3)`` array per frame)."""
 
     result: object
     frames: np.ndarray
@@ -100,6 +101,7 @@ class RotorRun:
     peaks: list
     paths: dict
     notes: list = field(default_factory=list)
+    points: list = field(default_factory=list)
 
     def mean_flap_deg(self) -> list:
         """Mean flap angle per blade (NaN for a blade never seen)."""
@@ -213,7 +215,8 @@ def rotor_analysis(input_path, out, *, calibration=None, rotor=None, rate=None,
     peaks = flap_peaks(result, rate, tuple(orders))
     paths = write_report(out, result, numbers, rate, peaks=peaks, calibration=cameras,
                          source=src.name, plots=plots)
-    return RotorRun(result, np.asarray(numbers), float(rate), peaks, paths, list(result.notes))
+    return RotorRun(result, np.asarray(numbers), float(rate), peaks, paths, list(result.notes),
+                    pts)
 
 
 def run(args) -> int:
