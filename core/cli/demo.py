@@ -185,7 +185,9 @@ def _pipeline(args, work: Path, progress: _Progress, t0: float) -> dict:
     names = list(scene_cameras(scene).names)
     plate_frames = stages.plate_frames(scene)
     runs = {o.type: o for o in scene.objects}
-    shared = [f for t in ("wand", "lframe", "figure") for f in runs[t].frame_range]
+    tools = [f for t in ("wand", "lframe") for f in runs[t].frame_range]
+    performance = list(runs["figure"].frame_range)
+    shared = tools + performance
     total = sum(map(len, plate_frames.values())) + len(shared) * len(names)
     done = [0]
 
@@ -197,7 +199,9 @@ def _pipeline(args, work: Path, progress: _Progress, t0: float) -> dict:
     parts = [stages.detect_folder(renders, [n], fs, threshold=level, progress=step)
              for n, fs in plate_frames.items()]
     parts = [p.reorder_cameras(names) for p in parts]
-    parts.append(stages.detect_folder(renders, names, shared, threshold=level, progress=step))
+    parts.append(stages.detect_folder(renders, names, tools, threshold=level, progress=step))
+    parts.append(stages.detect_folder(renders, names, performance, threshold=level,
+                                      whole_only=stages.full_level(scene), progress=step))
     obs = _merge(parts, names)
     progress.finish()
 

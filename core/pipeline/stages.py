@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import CalibrationError, ImageError, InputError
 from ..formats.observations_csv import Observations2D
 
-__all__ = ["DEMO_SCENE", "FIGURE_MARKER_RADIUS", "demo_scene", "detection_threshold", "plate_frames", "detect_folder", "SessionCalibration",
+__all__ = ["DEMO_SCENE", "FIGURE_MARKER_RADIUS", "demo_scene", "full_level", "detection_threshold", "plate_frames", "detect_folder", "SessionCalibration",
            "calibrate_session", "Reconstruction", "reconstruct_take", "solve_bones",
            "score_calibration", "score_markers", "score_bones"]
 
@@ -45,10 +45,11 @@ DEMO_SCENE = Path(__file__).resolve().parents[2] / "assets" / "scenes" / "demo6.
 
 QUICK = {"cameras": 4, "plate": 3, "wand": 60, "figure": 40}
 FULL = {"plate": 5}
-FIGURE_MARKER_RADIUS = 0.012
-"""The figure's marker radius (m): the marker set places marker centres 12 mm outside the
-body's surface, so larger spheres would sink into the occluding body and their images'
-centres would be pulled off the true centres by millimetres."""
+FIGURE_MARKER_RADIUS = 0.017
+"""The figure's marker radius (m): 2.5 px or more in every camera of the demo (933 px focal
+length, at most 6.3 m away). The marker set places marker centres 25 mm outside the body's
+surface (on a base, 8 mm clear of the skin), so the spheres do not sink into the occluding
+body, whose cut would pull their images' centres off the true centres."""
 
 
 def demo_scene(*, quick: bool = False, path=DEMO_SCENE):
@@ -85,10 +86,16 @@ def demo_scene(*, quick: bool = False, path=DEMO_SCENE):
     return scene_from_dict(doc)
 
 
+def full_level(scene) -> float:
+    """The grey value of a fully covered pixel in the 16-bit renders (the markers'
+    ``brightness`` of full scale): what a user reads off an image of a marker close up."""
+    return scene.brightness * 65535
+
+
 def detection_threshold(scene) -> float:
     """Comparator level for the 16-bit renders: 30 % of a fully covered pixel's value
-    (the markers' ``brightness``), low enough for the faint peaks of small far markers."""
-    return 0.3 * scene.brightness * 65535
+    (:func:`full_level`), low enough for the faint peaks of small far markers."""
+    return 0.3 * full_level(scene)
 
 
 def plate_frames(scene) -> dict:
@@ -111,7 +118,8 @@ def plate_frames(scene) -> dict:
 
 
 def detect_folder(folder, camera_names, frames, *, threshold: float | None = None,
-                  method: str = "weighted", progress=None) -> Observations2D:
+                  method: str = "weighted", whole_only: float | None = None,
+                  progress=None) -> Observations2D:
     """Marker centres in the images ``folder/CAMERA/NNNNNN.png`` of the given frames.
 
     Parameters
@@ -124,6 +132,10 @@ def detect_folder(folder, camera_names, frames, *, threshold: float | None = Non
         Comparator level (raw counts); default :func:`core.centres.detect_markers`'s.
     method : str
         Centre estimator.
+    whole_only : float, optional
+        The grey value of a fully covered pixel (raw counts): keep only whole marker images
+        (:func:`core.pipeline.shape.whole_blobs`, components above 5 % of it), dropping those
+        cut by an occluder or touching another image. None: keep every blob.
     progress : callable, optional
         ``progress(done, total)`` after every image.
 
@@ -135,6 +147,7 @@ def detect_folder(folder, camera_names, frames, *, threshold: float | None = Non
     import cv2
 
     from ..centres import detect_markers
+    from .shape import whole_blobs
 
     folder = Path(folder)
     frames = list(frames)
@@ -147,6 +160,8 @@ def detect_folder(folder, camera_names, frames, *, threshold: float | None = Non
                 raise ImageError(f"image {path} is missing or unreadable; render the scene again")
             found = detect_markers(image, threshold=threshold, method=method, drop_border=True)
             xy = np.asarray(found.xy, float).reshape(-1, 2)
+            if whole_only is not None:
+                xy = xy[whole_blobs(image, xy, low=0.05 * whole_only, full=whole_only)]
             parts.append((np.full(len(xy), f), np.full(len(xy), ci), xy))
             done += 1
             if progress is not None:
@@ -319,11 +334,19 @@ def _labelled_xyz(take, labels) -> np.ndarray:
     return out
 
 
-def solve_bones(take, figure, markerset, mapping):
+def solve_bones(take, figure, markerset, mapping, *, gate_m: float = 0.006, passes: int = 2,
+                max_spline_gap: int = 5):
     """Gap-filled markers solved onto the figure's skeleton.
 
     The rig is calibrated on the marker set's nominal positions in the rest pose (the
-    figure's static pose, whose bone transforms are the rest frames).
+    figure's static pose, whose bone transforms are the rest frames). A marker sample
+    farther than ``gate_m`` from where its rigid bone's solved pose puts it (a wrong label,
+    or a gap filled across one) is dropped and the bones solved again, up to ``passes``
+    times; a bone left with fewer than three consistent markers on a frame is not solved
+    there (the solution says so rather than posing it from inconsistent markers). Gaps of up
+    to ``max_spline_gap`` frames are bridged by splines (longer ones by the segment's rigid
+    body, :func:`core.gaps.fill_gaps`): over 10 frames (0.1 s) a spline through a swinging
+    arm's marker strays by centimetres, which a three-marker bone's fit cannot detect.
 
     Returns
     -------
@@ -336,12 +359,36 @@ def solve_bones(take, figure, markerset, mapping):
     from ..markerset import markers_world
     from ..rig import Skeleton, calibrate, solve
 
-    filled = fill_gaps(take, markerset, figure=figure)
+    filled = fill_gaps(take, markerset, figure=figure, max_spline_gap=max_spline_gap)
     skeleton = Skeleton.from_figure(figure)
     labels = list(markerset.names)
     static = markers_world(markerset, figure, static_pose(figure).transforms)[0]
     cal = calibrate(mapping, skeleton, labels, static)
-    return solve(cal, _labelled_xyz(filled, labels)), filled
+    xyz = _labelled_xyz(filled, labels)
+    solution = solve(cal, xyz)
+    for _ in range(passes):
+        bad = _rigid_outliers(cal, solution, xyz, gate_m)
+        if not bad.any():
+            break
+        xyz[bad] = np.nan
+        solution = solve(cal, xyz)
+    return solution, filled
+
+
+def _rigid_outliers(cal, solution, xyz, gate_m: float) -> np.ndarray:
+    """``(F, K)`` bool: samples of rigid bones' markers farther than ``gate_m`` from where
+    the solved bone puts them (``W_s`` applied to the calibrated local positions)."""
+    bad = np.zeros(xyz.shape[:2], bool)
+    names = list(cal.skeleton.names)
+    for bone in cal.mapping.bones:
+        if bone.solve != "rigid":
+            continue
+        s, cols = names.index(bone.bone), np.asarray(cal.columns[bone.bone])
+        W = solution.world[:, s]
+        pred = np.einsum("fij,kj->fki", W[:, :3, :3], cal.local[bone.bone]) + W[:, None, :3, 3]
+        d = np.linalg.norm(pred - xyz[:, cols], axis=2)
+        bad[:, cols] |= np.isfinite(d) & (d > gate_m)
+    return bad
 
 
 def _rotation_angle_deg(Ra, Rb) -> np.ndarray:
