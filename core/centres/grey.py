@@ -399,8 +399,10 @@ def _interpolated(ctx, name, *, column_y: bool):
         raise InputError(f"{name!r}: edge must be 'area' or 'linear'; got {edge!r}")
     if windows is not None:
         with np.errstate(divide="ignore", invalid="ignore"):
-            rows, cols = _window_run_ends(windows, level, edge == "linear")
-        return _centres_from_run_ends(n, rows, cols, column_y, level)
+            xy, radius, rms = _window_centres(windows, level, n, column_y, edge == "linear")
+            circularity = 1.0 - rms / radius
+        return xy, {"edge_radius": radius, "edge_rms": rms, "circularity": circularity,
+                    "crossing_level": level}
     blob, y, x, v = px.blob, px.y, px.x, px.value
     if len(v) == 0:
         nan = np.full(n, np.nan)
@@ -426,63 +428,100 @@ def _interpolated(ctx, name, *, column_y: bool):
     return _centres_from_run_ends(n, rows, cols, column_y, level)
 
 
-def _window_run_ends(windows, level, linear):
-    """:func:`_run_ends` on dense windows, for rows and columns.
+def _comparable(level, dtype):
+    """``(K,)`` bounds ``b`` with ``v > b`` equal to ``v > level`` for values ``v`` of
+    ``dtype``: for unsigned integers ``floor(level)`` in a type that holds it, which
+    spares converting every value to float for the comparison."""
+    if dtype.kind != "u":
+        return level
+    bound = np.floor(level)
+    if bound.min() >= 0 and bound.max() <= np.iinfo(dtype).max:
+        return bound.astype(dtype)
+    return np.clip(bound, -1, np.iinfo(dtype).max + 1).astype(np.int64)
+
+
+def _window_centres(windows, level, n, column_y, linear):
+    """:func:`_run_ends` and :func:`_centres_from_run_ends` on dense windows, in one pass.
 
     On a window stack flattened to ``(K S S,)`` a cell's row neighbours are at ``± 1`` and
     its column neighbours at ``± S``; the windows' empty margin (see
     :class:`~core.blobs.BlobWindows`) keeps the two cells beyond each run end inside the
-    window or empty. All four kinds of run end (row starts and ends, column starts and
-    ends) are handled as one array. Returns, for rows and for columns, ``(starts, ends)``,
-    each ``(blob, y, x, sub-pixel end)`` of the run ends in raster order within each blob.
+    window or empty. The four kinds of run end (row starts and ends, column starts and
+    ends) are found as one array and summed per window and direction with signed weights
+    (``+`` at ends, ``-`` at starts), in window coordinates. Returns ``xy`` ``(n, 2)`` and
+    the edge points' mean distance from the centre and its RMS deviation, ``(n,)`` each.
     """
-    kinds = [[], [], [], []]
+    xy = np.full((n, 2), np.nan)
+    radius, rms = np.full(n, np.nan), np.full(n, np.nan)
     for win in windows:
         k, s = len(win.blob), win.size
+        cells = k * s * s
         values = win.values.reshape(-1)
         sel = win.selected.reshape(-1)
         lev = level[win.blob]
-        above = (win.values.reshape(k, -1) > lev[:, None]).reshape(-1) & sel
-        found, steps = [], (-1, 1, -s, s)
-        for step in steps:  # the run's end cell is above, its neighbour beyond it is not
-            end = above.copy()
-            if step < 0:
-                end[-step:] &= ~above[:step]
-            else:
-                end[:-step] &= ~above[step:]
-            found.append(np.flatnonzero(end))
-        i = np.concatenate(found)
-        counts = [len(f) for f in found]
-        step = np.repeat(steps, counts)
-        window, cell = np.divmod(i, s * s)
-        r, c = np.divmod(cell, s)
-        y, x = win.origin[window, 1] + r, win.origin[window, 0] + c
-        rows = len(found[0]) + len(found[1])
-        pos = np.concatenate([x[:rows], y[rows:]])
-        sign = np.sign(step)
+        padded = np.zeros(cells + 2 * s, dtype=bool)  # above the level, s empty cells around
+        above = padded[s:-s]
+        np.greater(win.values.reshape(k, -1), _comparable(lev, values.dtype)[:, None],
+                   out=above.reshape(k, -1))
+        above &= sel
+        steps = np.array([-1, 1, -s, s])  # row starts, row ends, column starts, column ends
+        ends = np.empty((4, cells), dtype=bool)
+        for j, step in enumerate(steps):  # the end cell is above, the one beyond it is not
+            np.greater(above, padded[s + step:s + step + cells], out=ends[j])
+        i = np.flatnonzero(ends)  # (integer division by a scalar is fast, divmod is not)
+        kind = i // cells
+        i -= kind * cells
+        line = i // s
+        c = i - line * s
+        window = line // s
+        r = line - window * s
+        is_col = kind >= 2
+        sign = 2.0 * (kind & 1) - 1.0
+        along = np.where(is_col, r, c)
+        across = np.where(is_col, c, r)
+        step = steps[kind]
         if linear:
-            v = values.astype(np.float64)
-            grid_v = np.where(sel, v, np.nan)
-            nb = grid_v[i + step]
-            sub = np.where(np.isnan(nb), pos + 0.5 * sign,
-                           pos + sign * (v[i] - lev[window]) / (v[i] - nb))
+            v = values[i].astype(np.float64)
+            beyond = i + step
+            with np.errstate(divide="ignore", invalid="ignore"):
+                sub = np.where(sel[beyond], along + sign * (v - lev[window]) / (v - values[beyond]),
+                               along + 0.5 * sign)
         else:
             # fills (as _clipped_fills) only of the run's end cell and the two beyond it
             contrast = win.plateau - win.background
-            inv = np.where(contrast > 0, 1.0 / contrast, 0.0)[window]
-            bg = win.background[window]
-            cells = np.concatenate([i, i + step, i + 2 * step])
-            f = (values[cells] - np.tile(bg, 3)) * np.tile(inv, 3)
-            np.clip(f, 0.0, 1.0, out=f)
-            f *= sel[cells]
-            m = len(i)
-            sub = pos - 0.5 * sign + sign * (f[:m] + f[m:2 * m] + f[2 * m:])
-        bounds = np.cumsum([0, *counts])
-        for kind, a, b in zip(kinds, bounds[:-1], bounds[1:], strict=True):
-            kind.append((win.blob[window[a:b]], y[a:b], x[a:b], sub[a:b]))
-    ends = [tuple(np.concatenate(parts) for parts in zip(*kind, strict=True)) if len(kind) > 1
-            else kind[0] for kind in kinds]
-    return (ends[0], ends[1]), (ends[2], ends[3])
+            inv = 1.0 / np.where(contrast > 0, contrast, np.inf)
+            near = i + step * np.array([[0], [1], [2]])
+            f = values[near] - win.background[window]
+            f *= inv[window]
+            np.maximum(f, 0.0, out=f)
+            np.minimum(f, 1.0, out=f)
+            f *= sel[near]
+            sub = f.sum(axis=0)
+            sub -= 0.5
+            sub *= sign
+            sub += along
+        # equation (1) with sub-pixel ends: Σ mid·len = Σ (hi² − lo²)/2, Σ len = Σ hi − Σ lo
+        key = window + k * is_col
+        signed = sign * sub
+        chord = np.bincount(key, weights=signed, minlength=2 * k)
+        centre = 0.5 * np.bincount(key, weights=signed * sub, minlength=2 * k) / chord
+        if not column_y:  # Y of the rows' chords
+            centre[k:] = np.bincount(key, weights=signed * across, minlength=2 * k)[:k] / chord[:k]
+        local = centre.reshape(2, k).T
+        bad = ~np.isfinite(local).all(axis=1)
+        # quality: distances of the interpolated edge points (all run ends) from the centre
+        d2 = (sub - centre[key]) ** 2
+        d2 += (across - np.concatenate([centre[k:], centre[:k]])[key]) ** 2
+        d = np.sqrt(d2)
+        count = np.bincount(window, minlength=k)
+        mean = np.bincount(window, weights=d, minlength=k) / count
+        var = np.bincount(window, weights=d2, minlength=k) / count - mean * mean
+        mean[bad] = var[bad] = np.nan
+        local[bad] = np.nan
+        xy[win.blob] = local + win.origin
+        radius[win.blob] = mean
+        rms[win.blob] = np.sqrt(np.maximum(var, 0.0))
+    return xy, radius, rms
 
 
 def _centres_from_run_ends(n, rows, cols, column_y, level):
