@@ -390,12 +390,16 @@ def component_boxes(mask: np.ndarray) -> np.ndarray:
     contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return np.zeros((0, 4), dtype=np.int64)
-    rects = np.array(list(map(cv2.boundingRect, reversed(contours))), dtype=np.int64)
+    contours = contours[::-1]
+    lengths = np.fromiter(map(len, contours), np.int64, count=len(contours))
+    points = np.concatenate(contours).reshape(-1, 2)
+    starts = np.zeros(len(contours), np.int64)
+    np.cumsum(lengths[:-1], out=starts[1:])
+    rects = np.empty((len(contours), 4), np.int64)
+    rects[:, :2] = np.minimum.reduceat(points, starts, axis=0)
+    rects[:, 2:] = np.maximum.reduceat(points, starts, axis=0)
     outer = hierarchy[0][::-1, 3] < 0  # holes' contours have a parent
-    if not outer.all():
-        rects = rects[outer]
-    rects[:, 2:] += rects[:, :2] - 1  # (x, y, w, h) -> inclusive corners
-    return rects
+    return rects if outer.all() else rects[outer]
 
 
 def _meeting(boxes) -> np.ndarray:
@@ -493,12 +497,18 @@ def extract_blobs(
         low = cv2.threshold(src, level, 1, cv2.THRESH_BINARY)[1]
     else:
         low = cv2.compare(src, level, cv2.CMP_GT)
+    columns = pooled and low.shape[1] % 2 == 0
+    if columns:  # and pairs of columns: a 16-bit view of two cells is non-zero if either is
+        low = cv2.compare(low.view(np.uint16), 0, cv2.CMP_GT)
     boxes = component_boxes(low)
     if len(boxes) == 0:
         return general
     if pooled:  # row pairs to rows
         boxes[:, 1] *= 2
         boxes[:, 3] = 2 * boxes[:, 3] + 1
+    if columns:
+        boxes[:, 0] *= 2
+        boxes[:, 2] = 2 * boxes[:, 2] + 1
     grown = np.empty_like(boxes)  # by a pixel (the 3 × 3 neighbourhood), in the image
     grown[:, :2] = np.maximum(boxes[:, :2] - 1, 0)
     grown[:, 2] = np.minimum(boxes[:, 2] + 1, w - 1)

@@ -267,8 +267,9 @@ def detect_markers(
     def maximum():
         return float(np.maximum.reduce((data if pairs is None else pairs).ravel()))
 
-    # the background reference for the default selection level: a sparse sample's minimum
-    lo = float(np.minimum.reduce(data[::4], axis=0)[::4].min())
+    # the background reference for the default selection level: the minimum of a sparse
+    # sample (every 8th row, every 4th column of those rows' minima)
+    lo = float(np.minimum.reduce(data[::8], axis=0)[::4].min())
     hi = None
     if threshold is None:
         hi = maximum()

@@ -161,8 +161,11 @@ def weighted(ctx):
 
 def _cell_coords(size):
     """``(3, S²)`` column, row and 1 of each cell of an ``S × S`` window, flattened."""
-    rows, cols = np.divmod(np.arange(size * size, dtype=np.float64), size)
-    return np.stack([cols, rows, np.ones(size * size)])
+    cells = np.empty((3, size, size))
+    cells[0] = np.arange(size, dtype=np.float64)
+    cells[1] = cells[0, 0][:, None]
+    cells[2] = 1.0
+    return cells.reshape(3, -1)
 
 
 def _weighted_windows(ctx):
@@ -382,6 +385,9 @@ class _Levels:
 
     def __init__(self, windows, n):
         self.n_blobs = n
+        if len(windows) == 1 and len(windows[0].blob) == n:  # one stack (in blob order)
+            self.background, self.plateau = windows[0].background, windows[0].plateau
+            return
         self.background, self.plateau = np.zeros(n), np.zeros(n)
         for win in windows:
             self.background[win.blob] = win.background
@@ -487,16 +493,16 @@ def _window_centres(windows, level, n, column_y, linear):
                 sub = np.where(sel[beyond], along + sign * (v - lev[window]) / (v - values[beyond]),
                                along + 0.5 * sign)
         else:
-            # fills (as _clipped_fills) only of the run's end cell and the two beyond it
+            # fills (as _clipped_fills) of every cell (cheaper than gathering the three cells
+            # at each run end first: gathers are slow on a cold cache), then those three
             contrast = win.plateau - win.background
             inv = 1.0 / np.where(contrast > 0, contrast, np.inf)
-            near = i + step * np.array([[0], [1], [2]])
-            f = values[near] - win.background[window]
-            f *= inv[window]
-            np.maximum(f, 0.0, out=f)
-            np.minimum(f, 1.0, out=f)
-            f *= sel[near]
-            sub = f.sum(axis=0)
+            fill = win.values.reshape(k, -1) - win.background[:, None]
+            fill *= inv[:, None]
+            np.maximum(fill, 0.0, out=fill)
+            np.minimum(fill, 1.0, out=fill)
+            fill *= win.selected.reshape(k, -1)
+            sub = fill.reshape(-1)[i + step * np.array([[0], [1], [2]])].sum(axis=0)
             sub -= 0.5
             sub *= sign
             sub += along
