@@ -43,7 +43,7 @@ def add_arguments(parser) -> None:
                              "segments; 'builtin': the built-in figure)")
     parser.add_argument("--max-lag", type=float, default=2.0, metavar="S",
                         help="last resort when the host cannot keep up: drop frames more "
-                             "than S seconds old (0: never; default 2); later frames are "
+                             "than S seconds old (0: never; default 2); frames less late are "
                              "processed late, their latency says so")
     parser.add_argument("--unguided", action="store_true",
                         help="match every frame from scratch instead of starting from the "

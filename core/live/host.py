@@ -20,6 +20,16 @@ without all calibrated cameras counts as *incomplete* (its latency is kept apart
 numbers skipped between published frames count as *lost*, and so do frames dropped
 unprocessed because the host fell more than ``max_lag`` behind (*shed*).
 
+Processing
+----------
+Each published frame is reconstructed with the tracker's predictions
+(:func:`core.live.guided.guided_reconstruct`: the tracked markers found by projecting their
+predicted positions, only the image points left over matched as :func:`core.reconstruct_frame`
+would), then tracked and labelled. The receive loop (:meth:`Host.serve`) takes everything the
+socket holds before it judges deadlines, so a host that was not scheduled for a while
+completes the frames whose packets arrived meanwhile (late, with that latency) instead of
+publishing them incomplete.
+
 Validation
 ----------
 Every datagram is decoded with :func:`core.live.protocol.decode_packet` (size, magic,
@@ -38,7 +48,6 @@ from __future__ import annotations
 
 import collections
 import re
-import socket
 import threading
 from dataclasses import dataclass, field
 
@@ -47,7 +56,7 @@ import numpy as np
 from ..errors import InputError, PrimasError, ProtocolError
 from ..labelling import Labeller
 from ..matching import prepare_cameras
-from ..packing import FRAME_HOST_CLOCK, MAX_PACKET
+from ..packing import FRAME_HOST_CLOCK
 from ..reconstruct import reconstruct_frame
 from ..tracking import Tracker
 from .guided import guided_reconstruct
@@ -63,8 +72,12 @@ from .protocol import (
     decode_packet,
     pack_control,
 )
+from .udp import bind_udp, parse_address, receiver
 
 __all__ = ["LiveFrame", "Host", "HostStats", "CameraStats", "bind_udp", "parse_address"]
+
+#: Datagrams taken from the socket at most before the deadlines are judged again.
+_DRAIN = 1000
 
 
 @dataclass(eq=False)
@@ -531,7 +544,7 @@ class Host:
         Pending frames are published before returning.
         """
         stop = stop if stop is not None else threading.Event()
-        receive = _receiver(sock, self.stats)
+        receive = receiver(sock, self.stats)
         start = self.clock()
         end = None if duration is None else start + int(duration * 1e6)
         next_report = start + int(report_every * 1e6)
@@ -575,63 +588,3 @@ class Host:
                 last_report, next_report = now, now + int(report_every * 1e6)
         self._publish_through(max(self._pending, default=-1), self.clock())
         return self.stats
-
-
-#: Datagrams taken from the socket at most before the deadlines are judged again.
-_DRAIN = 1000
-#: ``SO_RXQ_OVFL`` (Linux): the kernel attaches its count of dropped datagrams to each one.
-_SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)
-
-
-def _receiver(sock, stats):
-    """``receive(timeout) -> (data, address)`` or ``(None, None)`` when nothing arrived
-    within ``timeout`` seconds (0: only what is queued); keeps ``stats.socket_drops``."""
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, _SO_RXQ_OVFL, 1)
-        space = socket.CMSG_SPACE(4)
-    except (OSError, AttributeError):
-        space = 0
-
-    def receive(timeout):
-        sock.settimeout(timeout if timeout > 0 else 0.0)
-        try:
-            if not space:
-                return sock.recvfrom(MAX_PACKET + 1)
-            data, ancillary, _flags, addr = sock.recvmsg(MAX_PACKET + 1, space)
-        except (TimeoutError, socket.timeout, BlockingIOError):
-            return None, None
-        for level, kind, value in ancillary:
-            if level == socket.SOL_SOCKET and kind == _SO_RXQ_OVFL and len(value) >= 4:
-                stats.socket_drops = int.from_bytes(value[:4], "little")
-        return data, addr
-
-    return receive
-
-
-def parse_address(text: str, *, default_host: str = "127.0.0.1") -> tuple[str, int]:
-    """``"HOST:PORT"`` or ``"PORT"`` → ``(host, port)``."""
-    host, _, port = str(text).rpartition(":")
-    try:
-        number = int(port)
-    except ValueError:
-        raise InputError(f"address {text!r} must be HOST:PORT (e.g. 127.0.0.1:9000)") from None
-    if not 0 <= number <= 65535:
-        raise InputError(f"port {number} in {text!r} must be between 0 and 65535")
-    return host or default_host, number
-
-
-def bind_udp(host: str = "127.0.0.1", port: int = 0, *, buffer: int = 4 << 20):
-    """A UDP socket bound to ``host:port`` (port 0: any free one) with a large receive
-    buffer."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, buffer)
-    except OSError:
-        pass
-    try:
-        sock.bind((host, port))
-    except OSError as exc:
-        sock.close()
-        raise InputError(f"cannot listen on {host}:{port} ({exc.strerror}); choose a free "
-                         "port") from None
-    return sock
