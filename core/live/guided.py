@@ -159,15 +159,17 @@ def guided_reconstruct(cameras, points_by_camera, predicted=None, *, search_px: 
     for part in parts:
         used[part[0][part[0] >= 0]] = True
     rest = np.flatnonzero(~used)
-    sub = frame.subset(rest)
-    if np.count_nonzero(sub.counts()) >= max(2, min_rays):
-        r2, X2, res2, cov2 = match_frame(prepared, sub, matcher, gate_px=gate_px,
-                                         min_rays=min_rays, two_pass=two_pass, refine=refine,
-                                         **options)
+    if np.count_nonzero(np.bincount(frame.camera[rest], minlength=C)) >= max(2, min_rays):
+        r2, X2, res2, cov2 = match_frame(prepared, frame.subset(rest), matcher,
+                                         gate_px=gate_px, min_rays=min_rays,
+                                         two_pass=two_pass, refine=refine, **options)
         parts.append((np.where(r2 >= 0, rest[np.maximum(r2, 0)], -1), X2, res2, cov2))
     parts = [p for p in parts if len(p[0])]
     if not parts:
         return points_from_rows(frame, np.zeros((0, C), np.int64), None, None, None)
-    rows, X, residual, cov = (np.concatenate([p[k] for p in parts]) for k in range(4))
+    if len(parts) == 1:
+        rows, X, residual, cov = parts[0]
+    else:
+        rows, X, residual, cov = (np.concatenate([p[k] for p in parts]) for k in range(4))
     return points_from_rows(frame, rows.reshape(-1, C), X.reshape(-1, 3), residual,
                             cov.reshape(-1, 3, 3), min_rays=min_rays)
