@@ -53,7 +53,8 @@ def test_observations_csv(tmp_path, rig, capsys):
     out = tmp_path / "out"
     assert main(["rotor", str(csv_path), "--calibration", str(cal), "--out", str(out),
                  "--rotor", str(SCENE)]) == 0
-    assert "rotor 1.00" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert printed.startswith("rotor ") and abs(float(printed.split()[1]) - 1.0) < 1e-3
     rows, flap = _angles(out / "angles.csv")
     assert rows[0]["frame"] == "100" and len(rows) == 600
     err = np.sqrt(np.nanmean((flap - tr.flap_deg) ** 2, axis=0))

@@ -56,6 +56,39 @@ def test_exact_markers_give_exact_angles():
     assert np.abs(res.nacelle_displacement).max() > 0.005
 
 
+def test_biased_nacelle_marker_is_dropped():
+    """A nacelle marker partly hidden (its centre biased by 8 mm in 30 % of the frames, the
+    first among them) is left out of those frames' nacelle fits and of the reference
+    shape: the angles stay exact, not tilted with the marker's bias."""
+    from core.rotor.analysis import nacelle_poses
+
+    m = RotorModel()
+    tr = simulate(m, 200, rate=RATE)
+    X = tr.markers.copy()
+    k = np.flatnonzero(tr.kind == "nacelle")[1]
+    X[:60, k] += [0.0, 0.0, 0.008]
+    res = analyze_rotor(list(X), RATE, layout_from_model(m))
+    np.testing.assert_allclose(res.flap_deg, tr.flap_deg, atol=1e-9)
+    assert res.notes == []
+    static = [np.isin(np.arange(X.shape[1]), np.flatnonzero(tr.kind == "nacelle"))] * len(X)
+    R, _, ok, _ = nacelle_poses(list(X), static, fit_tol=1.0)  # nothing dropped: tilted
+    assert ok.all()
+    tilt = [np.degrees(np.arccos(np.clip((np.trace(R[f].T @ tr.nacelle_R[f] @ tr.nacelle_R[0].T)
+                                          - 1) / 2, -1, 1))) for f in range(60, 200)]
+    assert min(tilt) > 0.05
+    # three markers only, one of them biased in frames 20-79: no consistent fit there, the
+    # pose is interpolated and said to be
+    X = tr.markers.copy()
+    X[20:80, k] += [0.0, 0.0, 0.008]
+    three = [x[np.arange(len(x)) != np.flatnonzero(tr.kind == "nacelle")[0]] for x in X]
+    res3 = analyze_rotor(three, RATE, layout_from_model(m))
+    assert any("nacelle pose not measured in 60 frames" in n for n in res3.notes), res3.notes
+    err = np.abs(res3.flap_deg - tr.flap_deg)
+    # the tower's slope is not followed through the gap (and the axis fitted over every
+    # frame takes some of that): marked, and off by less than the slope itself
+    assert err[np.r_[0:20, 80:200]].max() < 0.02 and err[20:80].max() < 0.1
+
+
 def test_three_blades_yawed_and_tilted():
     m = RotorModel(blades=paper_blades(3), yaw_deg=30.0, tilt_deg=6.0, rate_hz=1.4,
                    azimuth0_deg=77.0)

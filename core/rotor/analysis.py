@@ -152,10 +152,34 @@ def _static_mask(frames, tol):
     return out
 
 
-def nacelle_poses(frames, static, *, match_tol: float = 0.05):
+def _robust_kabsch(P, Q, tol):
+    """Kabsch fit of ``P ≈ R Q + T`` dropping the worst point while a residual exceeds
+    ``tol`` and more than 3 remain; ``(R, T, kept mask)``, or None when the fit of the
+    last 3 still leaves a residual above ``tol``."""
+    keep = np.ones(len(P), bool)
+    while True:
+        R, T = _kabsch(P[keep], Q[keep])
+        res = np.linalg.norm(P - (Q @ R.T + T), axis=1)
+        worst = np.argmax(np.where(keep, res, -1.0))
+        if res[worst] <= tol:
+            return R, T, keep
+        if keep.sum() <= 3:
+            return None
+        keep[worst] = False
+
+
+def nacelle_poses(frames, static, *, match_tol: float = 0.05, fit_tol: float = 0.003):
     """Nacelle poses ``R (F, 3, 3)``, ``T (F, 3)``, ``ok (F,)`` and the reference markers
-    ``Q (K, 3)`` from the static points of each frame (``static`` masks); frames with fewer
-    than 3 matched markers get the pose interpolated from their neighbours (``ok`` False)."""
+    ``Q (K, 3)`` from the static points of each frame (``static`` masks).
+
+    Each frame's pose is the least-squares rigid fit of its static points to ``Q`` (Kabsch),
+    with points more than ``fit_tol`` (m) off the fit dropped one by one (a marker partly
+    hidden or merged with another image is biased, not noisy); frames with fewer than 3
+    consistent markers get the pose interpolated from their neighbours (``ok`` False).
+    ``Q`` starts as the static points of the frame with the most of them and is then each
+    marker's median position in the nacelle frame over the fitted frames, dropped or not
+    (one refit: a marker biased in that first frame but not in most is put right).
+    """
     F = len(frames)
     counts = np.array([m.sum() for m in static])
     R = np.repeat(np.eye(3)[None], F, axis=0)
@@ -165,20 +189,32 @@ def nacelle_poses(frames, static, *, match_tol: float = 0.05):
         return R, T, ok, np.zeros((0, 3))
     ref = int(np.argmax(counts))
     Q = frames[ref][static[ref]]
-    tree = cKDTree(Q)
-    rv = np.zeros((F, 3))
-    for f in range(F):
-        P = frames[f][static[f]]
-        if len(P) < 3:
-            continue
-        d, k = tree.query(P, distance_upper_bound=match_tol)
-        good = np.isfinite(d)
-        if good.sum() < 3 or len(np.unique(k[good])) < good.sum():
-            continue
-        R[f], T[f] = _kabsch(P[good], Q[k[good]])
-        ok[f] = True
-        w = np.array([R[f][2, 1] - R[f][1, 2], R[f][0, 2] - R[f][2, 0], R[f][1, 0] - R[f][0, 1]])
-        rv[f] = 0.5 * w  # small rotations: the rotation vector
+    for final in (False, True):
+        tree = cKDTree(Q)
+        seen = [[] for _ in Q]
+        rv = np.zeros((F, 3))
+        ok[:] = False
+        for f in range(F):
+            P = frames[f][static[f]]
+            if len(P) < 3:
+                continue
+            d, k = tree.query(P, distance_upper_bound=match_tol)
+            good = np.isfinite(d)
+            if good.sum() < 3 or len(np.unique(k[good])) < good.sum():
+                continue
+            fit = _robust_kabsch(P[good], Q[k[good]], fit_tol)
+            if fit is None:
+                continue
+            R[f], T[f], kept = fit
+            ok[f] = True
+            for j, x in zip(k[good], P[good], strict=True):  # dropped ones too
+                seen[j].append((x - T[f]) @ R[f])
+            w = np.array([R[f][2, 1] - R[f][1, 2], R[f][0, 2] - R[f][2, 0],
+                          R[f][1, 0] - R[f][0, 1]])
+            rv[f] = 0.5 * w  # small rotations: the rotation vector
+        if final or not ok.any():
+            break
+        Q = np.array([np.median(x, axis=0) if x else q for x, q in zip(seen, Q, strict=True)])
     if ok.sum() and not ok.all():
         from .model import rotation_vectors
 
@@ -427,7 +463,8 @@ def analyze_rotor(frames, rate: float, layout: RotorLayout, *, up=(0.0, 0.0, 1.0
         notes.append("no nacelle markers found (points that stay put): the world is taken as "
                      "the nacelle frame, tower motion is not removed")
     elif not n_ok.all():
-        notes.append(f"nacelle markers missing in {np.sum(~n_ok)} frames: its pose interpolated")
+        notes.append(f"nacelle pose not measured in {np.sum(~n_ok)} frames (fewer than 3 "
+                     "consistent nacelle markers): interpolated")
     local = [(f - Tn[i]) @ Rn[i] for i, f in enumerate(frames)]  # Rᵀ (X − T)
     moving = [p[~m] for p, m in zip(local, static, strict=True)]
     allm = np.concatenate(moving + [np.zeros((0, 3))])

@@ -27,7 +27,8 @@ Geometry (world = Blender's, metres, Z up)
   radius of its own tells each blade apart.
 * Hub: ``hub_markers`` markers equally spaced on a ring of ``hub_radius`` in the plane through
   ``c`` normal to ``a``, turning with ``ψ`` (not with the blades' lead-lag). Nacelle: four
-  markers fixed to the nacelle (non-coplanar).
+  markers on brackets just upwind of the nacelle's front face, where the upwind cameras
+  see them past the nacelle box (:meth:`RotorModel.nacelle_local`).
 * Prescribed motions are sums of harmonics of the blade's own azimuth, ``Σ A_k cos(k ψ_b +
   φ_k)`` (degrees), i.e. peaks at ``k`` times the rotor frequency ("kP"). The tower top
   moves by ``δ(t) = Σ (A_fa f̂ + A_ss ŝ) cos(2π f t + φ)`` (fore-aft along the horizontal axis,
@@ -169,10 +170,16 @@ class RotorModel:
             np.r_[self.axis_rest()[:2], 0.0]
 
     def nacelle_local(self) -> np.ndarray:
-        """(4, 3) nacelle markers at rest (world coordinates)."""
+        """(4, 3) nacelle markers at rest (world coordinates): on brackets about 2 m × 1.1 m
+        (across × up) just upwind of the nacelle box's front face (0.64 m behind the hub,
+        so 6–19 cm before the face). There every upwind camera sees them past the box (on
+        its sides or top, the box hides them from the cameras on the other side or below),
+        and their spread measures the nacelle's small rotations (the tower top's slope, up
+        to ~0.05°): with a 0.84 m square on the front face the flap error doubled. The
+        layout is not symmetric, so two-camera matches of it are less often ambiguous."""
         a, u, v = self.plane_basis()
         c = np.asarray(self.hub, float)
-        rel = [(-1.0, 0.65, 0.3), (-1.0, -0.65, 0.3), (-2.6, 0.65, -0.2), (-2.2, 0.0, 0.75)]
+        rel = [(-0.64, 1.0, 0.6), (-0.5, -0.95, 0.55), (-0.55, 0.9, -0.6), (-0.64, -1.0, -0.5)]
         return np.array([c + x * a + y * v + z * u for x, y, z in rel])
 
     def marker_layout(self):
