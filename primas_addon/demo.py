@@ -24,37 +24,21 @@ from .scene.cameras import apply_camera_params
 from .scene.render import render_scene
 
 
-def render_session(desc, out_dir, *, progress=None) -> dict:
-    """Render ``desc`` (a ``core.scene.Scene``) into ``out_dir``.
+def render_session(desc, out_dir, *, progress=None, truth_2d: bool = False) -> dict:
+    """Render ``desc`` (a ``core.scene.Scene``) into ``out_dir`` in one build.
 
-    Returns the ``render.json`` summaries: ``{"shared": ..., "plate": {camera: ...}}``;
-    ``progress(done, total)`` is called after every image.
+    Every camera renders every frame of the recordings other than the plate, and its own
+    plate poses. Returns the ``render.json`` summary; ``progress(done, total)`` is called
+    after every image; ``truth_2d`` writes ``image_truth.csv`` too.
     """
     plates = plate_frames(desc)
     plate_runs = {f for o in desc.objects if o.type == "plate" for f in o.frame_range}
     shared = [f for f in range(desc.frame_start, desc.frame_end + 1) if f not in plate_runs]
-    names = list(plates)
-    total = len(shared) * len(names) + sum(len(fs) for fs in plates.values())
-    done = [0]
-
-    def step(_done, _total):
-        done[0] += 1
-        if progress is not None:
-            progress(done[0], total)
-
-    summaries = {"plate": {}}
-    for name, frames in plates.items():
-        if frames:
-            summaries["plate"][name] = _render(desc, out_dir, [name], frames, step)
-    summaries["shared"] = _render(desc, out_dir, names, shared, step)
-    return summaries
-
-
-def _render(desc, out_dir, cameras, frames, progress):
+    shots = {name: sorted(set(frames) | set(shared)) for name, frames in plates.items()}
     bscene = bpy.data.scenes.new(f"{desc.name} render")
     try:
-        return render_scene(desc, out_dir, cameras=cameras, frames=frames, progress=progress,
-                            bscene=bscene)
+        return render_scene(desc, out_dir, shots=shots, progress=progress, bscene=bscene,
+                            truth_2d=truth_2d)
     finally:
         _remove_scene(bscene)
 

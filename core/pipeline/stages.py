@@ -43,6 +43,8 @@ __all__ = ["DEMO_SCENE", "FIGURE_MARKER_RADIUS", "demo_scene", "full_level", "de
 DEMO_SCENE = Path(__file__).resolve().parents[2] / "assets" / "scenes" / "demo6.toml"
 """The demo's capture session: 6 cameras, plate, wand, L-frame and the figure's walk."""
 
+WHOLE_LOW = 0.1
+"""Components for the whole-image check are the pixels above this fraction of full coverage."""
 QUICK = {"cameras": 4, "plate": 3, "wand": 60, "figure": 40}
 FULL = {"plate": 5}
 FIGURE_MARKER_RADIUS = 0.017
@@ -161,7 +163,7 @@ def detect_folder(folder, camera_names, frames, *, threshold: float | None = Non
             found = detect_markers(image, threshold=threshold, method=method, drop_border=True)
             xy = np.asarray(found.xy, float).reshape(-1, 2)
             if whole_only is not None:
-                xy = xy[whole_blobs(image, xy, low=0.05 * whole_only, full=whole_only)]
+                xy = xy[whole_blobs(image, xy, low=WHOLE_LOW * whole_only, full=whole_only)]
             parts.append((np.full(len(xy), f), np.full(len(xy), ci), xy))
             done += 1
             if progress is not None:

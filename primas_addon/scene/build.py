@@ -42,6 +42,9 @@ def _material(name: str, strength: float):
     out = nodes.new("ShaderNodeOutputMaterial")
     mat.node_tree.links.new(emit.outputs["Emission"], out.inputs["Surface"])
     mat.diffuse_color = (strength,) * 3 + (1.0,)
+    # nothing is lit (no BSDF anywhere, no bounces): keep the emitters' triangles out of
+    # Cycles' light tree, which would be rebuilt on every frame for nothing
+    mat.cycles.emission_sampling = "NONE"
     return mat
 
 

@@ -15,7 +15,7 @@ Output of :func:`render_scene` in ``DIR``:
   distortion applied to the images);
 * ``markers.csv`` — ``frame,marker,x,y,z`` (metres): every marker centre at every frame of
   its object's run;
-* ``image_truth.csv`` — per rendered frame and camera, each marker image's true centre,
+* ``image_truth.csv`` (unless ``truth_2d=False``) — per rendered frame and camera, each marker image's true centre,
   semi-axes, hidden fraction and crowding (``core.synth.image_truth``);
 * ``CAMERA/NNNNNN.png`` — the images (frame number, 6 digits);
 * ``render.json`` — written last: frames, cameras, seconds per camera-frame. A directory
@@ -131,17 +131,21 @@ def _frame_markers(motions, frame):
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 
-def _render_frames(bs, built, desc, frame_list, wanted, out, maps, times, progress, crop):
+def _render_frames(bs, built, desc, shots, out, maps, times, progress, crop):
     names = [c.name for c in built["truth"]]
     objects = dict(zip(names, built["cameras"], strict=True))  # Blender may rename objects
     ideal = {c.name: padded_camera(c, built["padding"], built["oversample"])
              for c in built["truth"]}
-    done, total = 0, len(frame_list) * len(wanted)
-    for frame in frame_list:
+    done, total = 0, sum(len(fs) for fs in shots.values())
+    by_frame: dict = {}
+    for name, fs in shots.items():
+        for f in fs:
+            by_frame.setdefault(f, []).append(name)
+    for frame in sorted(by_frame):
         bs.frame_set(frame)
         bs.cycles.seed = desc.seed + frame
         X, r = _frame_markers(built["motions"], frame)
-        for name in wanted:
+        for name in by_frame[frame]:
             cam = ideal[name]
             box = sphere_images_box(cam, X, r) if crop else (0, 0, *cam.size)
             bs.camera = objects[name]
@@ -155,7 +159,7 @@ def _render_frames(bs, built, desc, frame_list, wanted, out, maps, times, progre
 
 
 def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, progress=None,
-                 bscene=None, crop: bool = True) -> dict:
+                 bscene=None, crop: bool = True, shots=None, truth_2d: bool = True) -> dict:
     """Build ``desc`` (a ``core.scene.Scene`` or a path to its TOML) and render it.
 
     Parameters
@@ -177,6 +181,12 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
         Render only the box around the markers' images (``core.sphere_image.sphere_images_box``;
         nothing else emits, so the rest is exactly black and the pixels inside are sampled
         exactly as in a full render), and skip images no marker reaches.
+    shots : dict, optional
+        Camera name → the frames to render for it (instead of every camera of ``cameras``
+        at every frame of ``frames``): one build for recordings that only some cameras
+        need (the plate poses filling each camera's view).
+    truth_2d : bool
+        Write ``image_truth.csv`` (costs ~20 ms per image).
 
     Returns
     -------
@@ -186,12 +196,20 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
     if isinstance(desc, (str, os.PathLike)):
         desc = core_scene.load_scene(desc)
     names = core_scene.scene_cameras(desc).names
-    wanted = names if cameras is None else list(cameras)
+    if shots is not None:
+        if cameras is not None or frames is not None:
+            raise InputError("give shots, or cameras and frames, not both")
+        shots = {name: list(fs) for name, fs in shots.items()}
+    else:
+        wanted = names if cameras is None else list(cameras)
+        every = list(range(desc.frame_start, desc.frame_end + 1) if frames is None else frames)
+        shots = {name: every for name in wanted}
+    wanted = list(shots)
     missing = [c for c in wanted if c not in names]
     if missing:
         raise InputError(f"no camera(s) {', '.join(missing)} in scene {desc.name!r}; it has "
                          f"{', '.join(names)}")
-    frame_list = list(range(desc.frame_start, desc.frame_end + 1) if frames is None else frames)
+    frame_list = sorted({f for fs in shots.values() for f in fs})
     bad = [f for f in frame_list if not desc.frame_start <= f <= desc.frame_end]
     if bad:
         raise InputError(f"frames {bad[:5]} are outside the scene's {desc.frame_start}.."
@@ -213,7 +231,13 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
     save_calibration(out / "calibration.toml", calibration)
     core_scene.write_markers_csv(out / "markers.csv", built["motions"])
     shot = core.CameraSet(tuple(c for c in calibration if c.name in wanted), calibration.metadata)
-    write_image_truth(out / "image_truth.csv", image_truth(built["motions"], shot, frame_list))
+    if truth_2d:
+        parts = [image_truth(built["motions"], core.CameraSet((cam,), shot.metadata),
+                             shots[cam.name]) for cam in shot]
+        write_image_truth(out / "image_truth.csv",
+                          {k: np.concatenate([p[k] for p in parts]) for k in parts[0]})
+    else:
+        (out / "image_truth.csv").unlink(missing_ok=True)
 
     padding = built["padding"]
     maps = {c.name: (distortion_maps(c, padding, oversample) if any(padding) else None)
@@ -225,11 +249,13 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
     if window is not None:  # animation is evaluated for the window's scene only
         window.scene = bs
     try:
-        _render_frames(bs, built, desc, frame_list, wanted, out, maps, times, progress, crop)
+        _render_frames(bs, built, desc, shots, out, maps, times, progress, crop)
     finally:
         if window is not None and shown is not None and shown != bs:
             window.scene = shown
-    summary = dict(scene=desc.name, cameras=wanted, frames=frame_list,
+    frames_of = ({} if all(fs == frame_list for fs in shots.values())
+                 else {"shots": {c: list(fs) for c, fs in shots.items()}})
+    summary = dict(scene=desc.name, cameras=wanted, frames=frame_list, **frames_of,
                    samples=int(samples), render_samples=int(bs.cycles.samples),
                    oversample=int(oversample), padding=list(padding), crop=bool(crop),
                    seconds_per_image=float(np.median(times)) if times else 0.0,
