@@ -6,8 +6,11 @@ stays under ~90 s on the shared 2-core machine):
 1. **6 replay nodes at 100 Hz, 40 markers each** (the built-in walk, :func:`core.synth.live.
    live_scene`): frames lost at the host (goal 0) and the latency from a node's send (its
    host-clock stamp) to the 3-D frame being published, p50/p99, for complete frames
-   (goal p99 < 5 ms). Baseline: the same frames' processing (reconstruct + track + label)
-   timed in this process without the network, p50/p99.
+   (goal p99 < 5 ms), and that latency's parts: the nodes and network (earliest send to
+   the frame's last packet in) and the host (last packet to published). Baseline: the
+   host's work per frame in this process (below). The host runs with ``--figure builtin``
+   (the scene's figure: the labeller's hinge markers). Frames the nodes skipped and
+   datagrams the kernel dropped are counted apart from those the host lost.
 2. **One node processing real 640 × 480 video at 100 Hz** (FFV1 file written with
    ``cv2.VideoWriter``, 30 markers, 300 frames): the rate it sustains and its CPU share
    (the node's process time over the wall time of its streaming loop); then unpaced (``--fps 10000 --no-skip``): the
