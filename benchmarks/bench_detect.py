@@ -6,9 +6,12 @@ threshold half the plateau (102 counts). Baseline, measured in the same run: Ope
 ``threshold`` + ``findContours`` (external, simple chain) + grey ``moments`` of each
 contour's bounding-rectangle ROI — the usual "find blobs with OpenCV" code.
 
-Figures: milliseconds per frame of ``detect_markers`` (median over ``REPEAT`` interleaved runs
-after warm-up, one frame), the RMS per-axis error against the truth over ``FRAMES`` frames, and
-the absolute budget: 6 cameras at 100 Hz on one core leave 1.6 ms per frame.
+Figures: milliseconds per frame of ``detect_markers`` (median over all calls of ``REPEAT``
+interleaved rounds after warm-up; in a round each method processes the ``FRAMES`` different
+frames one after the other, as a camera node does: new image data every call, the same code),
+the RMS per-axis error against the truth over the ``FRAMES`` frames, and the absolute budget:
+6 cameras at 100 Hz on one core leave 1.6 ms per frame. ``--same-frame`` processes one frame
+over and over instead (its image stays in the cache).
 
 Packing (the node's output, :mod:`core.packing`): the data rate of 30 markers at 100 Hz
 beside the paper's 30 markers × 4 bytes × 100 Hz = 12 kB/s, and the time to pack and to
@@ -34,7 +37,7 @@ RADIUS = 4.0
 NOISE = 0.01
 THRESHOLD = 0.5 * PLATEAU * 255
 FRAMES = 4
-REPEAT = 50
+REPEAT = 25
 WARMUP = 3
 BUDGET_MS = 1000.0 / (6 * 100)  # 6 cameras × 100 Hz on one core
 
@@ -68,21 +71,26 @@ def opencv_baseline(image, threshold=THRESHOLD):
     return out
 
 
-def time_ms(funcs: dict, repeat=REPEAT, warmup=WARMUP) -> dict:
+def time_ms(funcs: dict, repeat=REPEAT, warmup=WARMUP, inputs=None) -> dict:
     """Median wall time of each ``funcs[name]()`` in milliseconds.
 
-    The functions are timed in interleaved rounds (one call of each per round), so a load
-    change on the shared machine affects all of them alike and the ratios stay fair.
+    The functions are timed in interleaved rounds, so a load change on the shared machine
+    affects all of them alike and the ratios stay fair. In a round each function is called
+    once per input (``f(x)`` for each of ``inputs`` in turn, or ``f()`` once): consecutive
+    calls on new data, as a camera node makes them. The median is over all calls.
     """
+    args = [()] if inputs is None else [(x,) for x in inputs]
     for _ in range(warmup):
         for f in funcs.values():
-            f()
-    times = {name: np.empty(repeat) for name in funcs}
-    for i in range(repeat):
+            for arg in args:
+                f(*arg)
+    times = {name: [] for name in funcs}
+    for _ in range(repeat):
         for name, f in funcs.items():
-            t0 = time.perf_counter()
-            f()
-            times[name][i] = time.perf_counter() - t0
+            for arg in args:  # consecutive frames, as a camera node processes them
+                t0 = time.perf_counter()
+                f(*arg)
+                times[name].append(time.perf_counter() - t0)
     return {name: 1e3 * float(np.median(t)) for name, t in times.items()}
 
 
@@ -96,14 +104,14 @@ def _pooled_rms(found_per_frame, truths):
     return float(np.sqrt(np.mean(err**2))), missed
 
 
-def main(methods=None, repeat=REPEAT) -> list[dict]:
+def main(methods=None, repeat=REPEAT, same_frame=False) -> list[dict]:
     methods = list(ESTIMATORS) if methods is None else list(methods)
     frames, truths = make_frames()
     frame = frames[0]
-    funcs = {"opencv": lambda: opencv_baseline(frame)}
+    funcs = {"opencv": opencv_baseline}
     for m in methods:
-        funcs[m] = lambda m=m: detect_markers(frame, threshold=THRESHOLD, method=m)
-    timing = time_ms(funcs, repeat)
+        funcs[m] = lambda image, m=m: detect_markers(image, threshold=THRESHOLD, method=m)
+    timing = time_ms(funcs, repeat, inputs=frames[:1] if same_frame else frames)
     base_ms = timing["opencv"]
     base_rms, base_missed = _pooled_rms([opencv_baseline(f) for f in frames], truths)
     rows = [
@@ -167,4 +175,5 @@ def _packing_rows(markers, fastest_ms, repeat):
 if __name__ == "__main__":
     from run_all import format_table
 
-    print(format_table(main(sys.argv[1:] or None)))
+    args = [a for a in sys.argv[1:] if a != "--same-frame"]
+    print(format_table(main(args or None, same_frame="--same-frame" in sys.argv[1:])))

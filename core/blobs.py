@@ -9,11 +9,11 @@
 
 Each form is built on first use from whichever exists. The fast path reads the image only
 in OpenCV (the pixel-rate stages the camera hardware does at video rate): the maximum of
-each pair of rows, its threshold at the selection level, and contour tracing on that half
-image for the components' boxes. Then one indexing operation gathers an ``S × S`` square
-around every component into a stack with empty separator rows and columns, and all the
-rest is array operations on that small stack, done only for what is asked for (binary
-estimators never compute the grey selection or the background). One labelling of the
+each pair of rows, its threshold at the selection level, pairs of columns of that (a 16-bit
+view), and contour tracing on that quarter image for the components' boxes. Then one
+indexing operation gathers an ``S × S`` square around every component into a stack with
+empty separator rows and columns, and all the rest is array operations on that small
+stack, done only for what is asked for (binary estimators never compute the grey selection or the background). One labelling of the
 stack checks that each square holds one component with one comparator blob. Frames where
 that fails (touching markers), where components' neighbourhoods meet or blobs are large
 take the general path of :mod:`core.segments` and :mod:`core.selection`, which gives the
@@ -487,8 +487,9 @@ def extract_blobs(
     # the one-pass path pads with zeros, which must lie at or below the selection level
     if mode not in ("neighbours", "above") or not level >= 0:
         return general
-    # contours are traced on row pairs (their maximum): half the pixels to scan; a box
-    # then spans whole row pairs, and a pair may join components, which _cut tells apart
+    # contours are traced on 2 x 2 cells (row pairs' maximum, then pairs of columns): a
+    # quarter of the pixels to scan; a box then spans whole cells, and a cell may join
+    # components, which _cut tells apart
     if row_pairs is None:
         row_pairs = row_pair_max(image)
     pooled = row_pairs is not None

@@ -475,17 +475,18 @@ def _window_centres(windows, level, n, column_y, linear):
         for j, step in enumerate(steps):  # the end cell is above, the one beyond it is not
             np.greater(above, padded[s + step:s + step + cells], out=ends[j])
         i = np.flatnonzero(ends)  # (integer division by a scalar is fast, divmod is not)
-        kind = i // cells
-        i -= kind * cells
+        # the kinds come in blocks, in order: their bounds, then per point what its kind gives
+        counts = np.diff(np.searchsorted(i, np.arange(5) * cells))
+        i -= np.repeat(np.arange(4) * cells, counts)
         line = i // s
         c = i - line * s
         window = line // s
         r = line - window * s
-        is_col = kind >= 2
-        sign = 2.0 * (kind & 1) - 1.0
-        along = np.where(is_col, r, c)
-        across = np.where(is_col, c, r)
-        step = steps[kind]
+        rows = counts[0] + counts[1]
+        along = np.concatenate([c[:rows], r[rows:]])
+        across = np.concatenate([r[:rows], c[rows:]])
+        sign = np.repeat([-1.0, 1.0, -1.0, 1.0], counts)
+        step = np.repeat(steps, counts)
         if linear:
             v = values[i].astype(np.float64)
             beyond = i + step
@@ -493,21 +494,26 @@ def _window_centres(windows, level, n, column_y, linear):
                 sub = np.where(sel[beyond], along + sign * (v - lev[window]) / (v - values[beyond]),
                                along + 0.5 * sign)
         else:
-            # fills (as _clipped_fills) of every cell (cheaper than gathering the three cells
-            # at each run end first: gathers are slow on a cold cache), then those three
+            # fills (as _clipped_fills) of the run's end cell and the two beyond it
             contrast = win.plateau - win.background
             inv = 1.0 / np.where(contrast > 0, contrast, np.inf)
-            fill = win.values.reshape(k, -1) - win.background[:, None]
-            fill *= inv[:, None]
-            np.maximum(fill, 0.0, out=fill)
-            np.minimum(fill, 1.0, out=fill)
-            fill *= win.selected.reshape(k, -1)
-            sub = fill.reshape(-1)[i + step * np.array([[0], [1], [2]])].sum(axis=0)
+            near = i + step * np.array([[0], [1], [2]])
+            if values.dtype.kind == "u" and win.background.min() >= 0:
+                # unselected cells read as 0, at most the background: no fill
+                f = (values * sel)[near] - win.background[window]
+                f *= inv[window]
+            else:
+                f = values[near] - win.background[window]
+                f *= inv[window]
+                f *= sel[near]
+            np.maximum(f, 0.0, out=f)
+            np.minimum(f, 1.0, out=f)
+            sub = f.sum(axis=0)
             sub -= 0.5
             sub *= sign
             sub += along
         # equation (1) with sub-pixel ends: Σ mid·len = Σ (hi² − lo²)/2, Σ len = Σ hi − Σ lo
-        key = window + k * is_col
+        key = window + np.repeat([0, 0, k, k], counts)
         signed = sign * sub
         chord = np.bincount(key, weights=signed, minlength=2 * k)
         centre = 0.5 * np.bincount(key, weights=signed * sub, minlength=2 * k) / chord
@@ -516,9 +522,8 @@ def _window_centres(windows, level, n, column_y, linear):
         local = centre.reshape(2, k).T
         bad = ~np.isfinite(local).all(axis=1)
         # quality: distances of the interpolated edge points (all run ends) from the centre
-        d2 = (sub - centre[key]) ** 2
-        d2 += (across - np.concatenate([centre[k:], centre[:k]])[key]) ** 2
-        d = np.sqrt(d2)
+        d = np.hypot(sub - centre[key], across - np.concatenate([centre[k:], centre[:k]])[key])
+        d2 = d * d
         count = np.bincount(window, minlength=k)
         mean = np.bincount(window, weights=d, minlength=k) / count
         var = np.bincount(window, weights=d2, minlength=k) / count - mean * mean
