@@ -15,9 +15,10 @@ indexing operation gathers an ``S × S`` square around every component into a st
 empty separator rows and columns, and all the rest is array operations on that small
 stack, done only for what is asked for (binary estimators never compute the grey
 selection or the background). One labelling of the stack checks that each square holds
-one component with one comparator blob. Frames where that fails (touching markers), where components' neighbourhoods meet or blobs are large
-take the general path of :mod:`core.segments` and :mod:`core.selection`, which gives the
-same result (the tests compare the two).
+one component with one comparator blob. Frames where that fails (touching markers), where
+components' neighbourhoods meet or blobs are large take the general path of
+:mod:`core.segments` and :mod:`core.selection`, which gives the same result (the tests
+compare the two).
 """
 
 from __future__ import annotations
