@@ -336,16 +336,16 @@ def _labelled_xyz(take, labels) -> np.ndarray:
     return out
 
 
-def solve_bones(take, figure, markerset, mapping, *, gate_m: float = 0.006, passes: int = 2,
+def solve_bones(take, figure, markerset, mapping, *, gate_m: float = 0.006, passes: int = 3,
                 max_spline_gap: int = 5):
     """Gap-filled markers solved onto the figure's skeleton.
 
     The rig is calibrated on the marker set's nominal positions in the rest pose (the
-    figure's static pose, whose bone transforms are the rest frames). A marker sample
-    farther than ``gate_m`` from where its rigid bone's solved pose puts it (a wrong label,
-    or a gap filled across one) is dropped and the bones solved again, up to ``passes``
-    times; a bone left with fewer than three consistent markers on a frame is not solved
-    there (the solution says so rather than posing it from inconsistent markers). Gaps of up
+    figure's static pose, whose bone transforms are the rest frames). The marker sample
+    that fits its rigid bone worst, by more than ``gate_m`` (a wrong label, or a gap filled
+    across one; :func:`_rigid_outliers`), is dropped, for ``passes`` rounds; a bone left with
+    fewer than three markers on a frame is not solved there (the solution says so rather
+    than posing it from inconsistent markers). Gaps of up
     to ``max_spline_gap`` frames are bridged by splines (longer ones by the segment's rigid
     body, :func:`core.gaps.fill_gaps`): over 10 frames (0.1 s) a spline through a swinging
     arm's marker strays by centimetres, which a three-marker bone's fit cannot detect.
@@ -367,29 +367,50 @@ def solve_bones(take, figure, markerset, mapping, *, gate_m: float = 0.006, pass
     static = markers_world(markerset, figure, static_pose(figure).transforms)[0]
     cal = calibrate(mapping, skeleton, labels, static)
     xyz = _labelled_xyz(filled, labels)
-    solution = solve(cal, xyz)
     for _ in range(passes):
-        bad = _rigid_outliers(cal, solution, xyz, gate_m)
+        bad = _rigid_outliers(cal, xyz, gate_m)
         if not bad.any():
             break
         xyz[bad] = np.nan
-        solution = solve(cal, xyz)
-    return solution, filled
+    return solve(cal, xyz), filled
 
 
-def _rigid_outliers(cal, solution, xyz, gate_m: float) -> np.ndarray:
-    """``(F, K)`` bool: samples of rigid bones' markers farther than ``gate_m`` from where
-    the solved bone puts them (``W_s`` applied to the calibrated local positions)."""
+def _rigid_outliers(cal, xyz, gate_m: float) -> np.ndarray:
+    """``(F, K)`` bool: at most one sample per rigid bone and frame, the one that fits the
+    bone worst. With four or more of its markers present: the marker without which the
+    others fit the bone best (:func:`core.rig.solve.kabsch`), if that fit puts it more than
+    ``gate_m`` off. With three: the marker whose distances to both others
+    are more than ``gate_m`` off their nominal values (the calibrated local positions')."""
+    from ..rig.solve import kabsch
+
     bad = np.zeros(xyz.shape[:2], bool)
-    names = list(cal.skeleton.names)
     for bone in cal.mapping.bones:
         if bone.solve != "rigid":
             continue
-        s, cols = names.index(bone.bone), np.asarray(cal.columns[bone.bone])
-        W = solution.world[:, s]
-        pred = np.einsum("fij,kj->fki", W[:, :3, :3], cal.local[bone.bone]) + W[:, None, :3, 3]
-        d = np.linalg.norm(pred - xyz[:, cols], axis=2)
-        bad[:, cols] |= np.isfinite(d) & (d > gate_m)
+        cols, local = np.asarray(cal.columns[bone.bone]), cal.local[bone.bone]
+        obs = xyz[:, cols]
+        present = np.isfinite(obs).all(axis=2)
+        count = present.sum(axis=1)
+        miss, rest = np.zeros(present.shape), np.full(present.shape, np.inf)
+        for k in range(len(cols)):
+            others = obs.copy()
+            others[:, k] = np.nan
+            R, t, ok = kabsch(local, others)
+            pred = np.einsum("fij,kj->fki", R, local) + t[:, None]
+            err = np.linalg.norm(pred - obs, axis=2)
+            use = ok & present[:, k]
+            miss[:, k] = np.where(use, err[:, k], 0.0)
+            err[:, k] = np.nan
+            rest[:, k] = np.where(use, np.nan_to_num(err, nan=-1.0).max(axis=1), np.inf)
+        nominal = np.linalg.norm(local[:, None] - local[None], axis=2)
+        d = np.linalg.norm(obs[:, :, None] - obs[:, None], axis=3)
+        off = np.abs(np.nan_to_num(d - nominal, nan=0.0)) > gate_m
+        three = (count == 3)[:, None] & present & (off.sum(axis=2) == 2)
+        worst = np.argmin(rest, axis=1)  # the others fit best without it
+        four = (count >= 4) & (miss[np.arange(len(miss)), worst] > gate_m)
+        flag = three.copy()
+        flag[np.flatnonzero(four), worst[four]] = True
+        bad[:, cols] |= flag
     return bad
 
 
