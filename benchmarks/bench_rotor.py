@@ -143,6 +143,13 @@ def _marker_errors(points, folder: Path, frames):
     return np.concatenate(d), found / total
 
 
+def _amplitude_error(model, peaks) -> float:
+    """Largest relative error of the prescribed flap harmonics' amplitudes (nan: none)."""
+    errs = [abs(p.amplitude / amp - 1) for spec, pb in zip(model.blades, peaks, strict=True)
+            if pb is not None for (k, amp, _) in spec.flap for p in pb if p.order == k]
+    return max(errs) if errs else float("nan")
+
+
 def render_main(folder, *, samples=None) -> list[dict]:
     """The image-path rows (see the module docstring) for the rendered folder ``folder``."""
     from core.cli.rotor import rotor_analysis
@@ -176,7 +183,8 @@ def render_main(folder, *, samples=None) -> list[dict]:
         flap = np.sqrt(np.nanmean((run.result.flap_deg - flap_truth) ** 2, axis=0))
         figures[name] = dict(t=t, rms=1e3 * float(np.sqrt(np.mean(near ** 2))), found=found,
                              stray=int(np.sum(d >= 0.05)), flap=flap,
-                             gaps=float(np.mean(~np.isfinite(run.result.flap_deg))))
+                             gaps=float(np.mean(~np.isfinite(run.result.flap_deg))),
+                             amp=_amplitude_error(model, run.peaks))
     s, b = figures["stick"], figures["true cameras"]
     rows += [
         dict(stage=stage, figure="render s per image", value=info["seconds_per_image"],
@@ -195,6 +203,9 @@ def render_main(folder, *, samples=None) -> list[dict]:
              ratio=s["rms"] / b["rms"], unit=f"mm (target 1.5; baseline: true cameras; "
              f"{s['found']:.1%} of markers found, {s['stray']} points > 5 cm off)"),
     ]
+    rows.append(dict(stage=stage, figure="worst 1P-3P amplitude error (2 rotations)",
+                     value=100 * s["amp"], baseline=100 * b["amp"], ratio=s["amp"] / b["amp"],
+                     unit="% (target 5 over 20 rotations; baseline: true cameras)"))
     for k, (x, y) in enumerate(zip(s["flap"], b["flap"], strict=True)):
         rows.append(dict(stage=stage, figure=f"flap RMS error blade {k + 1}", value=float(x),
                          baseline=float(y), ratio=float(x / y),

@@ -111,7 +111,7 @@ def test_image_folder(tmp_path, rig):
     assert np.isfinite(flap).mean() > 0.9
     assert np.sqrt(np.nanmean((flap - tr.flap_deg) ** 2)) < 0.2
     # 0.6 rotations: no harmonics rather than meaningless ones
-    assert "no flap harmonics: the series spans 0.58 rotations" in (out / "report.md").read_text()
+    assert "no flap harmonics: the series spans 0.60 rotations" in (out / "report.md").read_text()
     assert (out / "peaks.csv").read_text().count("\n") == 1
 
 
@@ -141,7 +141,8 @@ def test_errors(tmp_path, rig, capsys):
 @pytest.mark.blender
 def test_rendered_rotor(tmp_path):
     """The image path: ``primas render`` of the rotor scene (5 frames, 4 cameras, Cycles),
-    then ``primas rotor`` on the folder, against the scene's truth."""
+    then ``primas rotor`` on the folder, against the scene's truth. The two-rotation run
+    (100 frames) is ``benchmarks/bench_rotor.py --render DIR`` (docs/rotor.md)."""
     import subprocess
     import sys
 
@@ -164,4 +165,4 @@ def test_rendered_rotor(tmp_path):
     _, flap = _angles(tmp_path / "a" / "angles.csv")
     print("rendered flap error per blade (deg):", np.sqrt(np.mean((flap - truth.flap_deg) ** 2, 0)))
     assert np.all(np.isfinite(flap))
-    assert np.all(np.sqrt(np.mean((flap - truth.flap_deg) ** 2, axis=0)) < 0.06)
+    assert np.all(np.sqrt(np.mean((flap - truth.flap_deg) ** 2, axis=0)) < 0.05)

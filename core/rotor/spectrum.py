@@ -72,12 +72,14 @@ def harmonic_peaks(x, rate: float, rotation_hz: float, *, orders=(1, 2, 3, 4),
     then carries no error from the peak's frequency, ~ 360° δf T), else at the peak.
 
     Raises :class:`InputError` for a series spanning fewer than ``min_rotations`` rotations
-    (the harmonics cannot be told apart: their fit would be meaningless).
+    (the harmonics cannot be told apart: their fit would be meaningless); ``n`` samples from
+    the first valid to the last span ``n / rate`` seconds (the DFT's record length).
     """
     x, ok = _valid(x, rate)
     if not rotation_hz > 0:
         raise InputError(f"rotation_hz must be positive; got {rotation_hz}")
-    span = (np.flatnonzero(ok)[-1] - np.flatnonzero(ok)[0]) / rate * rotation_hz
+    # the record's length as the DFT sees it (resolution rate / N): N samples span N / rate
+    span = (np.flatnonzero(ok)[-1] - np.flatnonzero(ok)[0] + 1) / rate * rotation_hz
     if span < min_rotations:
         raise InputError(f"the series spans {span:.2f} rotations; the harmonics need at least "
                          f"{min_rotations:g} (record longer)")
