@@ -142,6 +142,9 @@ def _parse_host(out: str) -> dict:
     vals = [float(v) for v in re.findall(r"p(?:50|99)=([-\w.]+)", parts)]
     res.update(gather_p50=vals[0], gather_p99=vals[1], process_p50=vals[2],
                process_p99=vals[3])
+    tail = next(line for line in lines if line.startswith("latency_tail_ms"))
+    res.update({f"complete_{k}": float(v) for k, v in
+                re.findall(r"(p90|p95|p99\.9|max|under_5ms)=([-\w.]+)", tail)})
     pts = next(line for line in lines if line.startswith("points_per_frame"))
     res.update({f"points_{k}": float(v) for k, v in re.findall(r"(\w+)=([\d.]+)", pts)})
     res["cameras"] = [dict((k, int(v)) for k, v in re.findall(r"(\w+)=(\d+)", line))
@@ -345,6 +348,10 @@ def _six_rows(scene, seconds):
         dict(stage=STAGE, figure="6 nodes: send->publish latency p99 (complete)",
              value=r["complete_p99"], baseline=5.0, ratio=r["complete_p99"] / 5.0,
              unit=f"ms (baseline: 5 ms goal; in-process p99 {g99:.2f} ms)"),
+        dict(stage=STAGE, figure="6 nodes: complete frames published within 5 ms of the send",
+             value=r["complete_under_5ms"], baseline=1.0, ratio=r["complete_under_5ms"],
+             unit=f"fraction (latency p90 {r['complete_p90']:.2f}, p95 {r['complete_p95']:.2f}"
+                  f", p99.9 {r['complete_p99.9']:.1f}, max {r['complete_max']:.1f} ms)"),
         dict(stage=STAGE, figure="6 nodes: latency p99 parts: host (last packet -> "
              "published)", value=r["process_p99"], baseline=r["gather_p99"],
              ratio=r["process_p99"] / max(r["gather_p99"], 1e-9),

@@ -114,6 +114,9 @@ def run(args) -> int:
     print(f"latency_parts_ms complete gather p50={s['gather_p50_ms']:.3f} "
           f"p99={s['gather_p99_ms']:.3f} process p50={s['process_p50_ms']:.3f} "
           f"p99={s['process_p99_ms']:.3f}", flush=True)
+    tail = " ".join(f"{k}={v:.3f}" for k, v in s["complete_tail_ms"].items())
+    print(f"latency_tail_ms complete {tail} under_5ms={s['complete_under_5ms']:.4f}",
+          flush=True)
     print(f"points_per_frame complete={s['points_complete']:.1f} "
           f"incomplete={s['points_incomplete']:.1f}", flush=True)
     for i, cam in enumerate(s["cameras"]):

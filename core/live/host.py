@@ -40,8 +40,9 @@ newest published one. Anything else is counted as malformed (by reason) and drop
 Latency is ``published − capture stamp`` of the frame's earliest camera when the nodes stamp
 with the host clock, else ``published − arrival`` of its first packet (microseconds). For
 complete frames it is also kept in two parts: *gather*, from that start to the arrival of
-the frame's last packet (the nodes, their scheduling and the network), and *process*, from
-there to the publication (the host).
+the frame's last packet at the socket (the nodes, their scheduling and the network; the
+kernel's receive time where it gives one, Linux), and *process*, from there to the
+publication (the host: waiting for its turn, then the work).
 """
 
 from __future__ import annotations
@@ -341,10 +342,12 @@ class Host:
         reasons = self.stats.reasons
         reasons[reason if reason in reasons or len(reasons) < 32 else "other"] += 1
 
-    def handle(self, data, now_us: int | None = None):
+    def handle(self, data, now_us: int | None = None, *, arrival_us: int | None = None):
         """Validate and take one datagram; returns the reply to send back, or None.
 
-        Never raises for bad input: malformed datagrams are counted and dropped.
+        ``arrival_us``: when it reached the socket (default ``now_us``), for the latency's
+        split into gather and process. Never raises for bad input: malformed datagrams are
+        counted and dropped.
         """
         now = self.clock() if now_us is None else int(now_us)
         self.stats.received += 1
@@ -387,7 +390,7 @@ class Host:
             self.stats.duplicate += 1
             return None
         pending.points[c] = xy
-        pending.last_us = now
+        pending.last_us = now if arrival_us is None else min(int(arrival_us), now)
         pending.stamps[c] = header.timestamp_us
         pending.host_clock &= bool(header.flags & FRAME_HOST_CLOCK)
         if self._ready(pending, now):
@@ -499,6 +502,9 @@ class Host:
         # while the host's thread appends
         c50, c99 = _percentiles(list(self.latency_complete))
         i50, i99 = _percentiles(list(self.latency_incomplete))
+        complete = np.asarray(list(self.latency_complete), np.float64) / 1e3
+        tail = (np.percentile(complete, [90, 95, 99.9, 100]) if len(complete)
+                else np.full(4, np.nan))
         g50, g99 = _percentiles(list(self.gather_complete))
         p50, p99 = _percentiles(list(self.process_complete))
         s = self.stats
@@ -507,6 +513,10 @@ class Host:
                     shed=s.shed, socket_drops=s.socket_drops,
                     errors=s.errors, last_error=s.last_error, complete_p50_ms=c50 / 1e3, complete_p99_ms=c99 / 1e3,
                     incomplete_p50_ms=i50 / 1e3, incomplete_p99_ms=i99 / 1e3,
+                    complete_tail_ms=dict(zip(("p90", "p95", "p99.9", "max"),
+                                              tail.tolist(), strict=True)),
+                    complete_under_5ms=float(np.mean(complete < 5.0)) if len(complete)
+                    else float("nan"),
                     gather_p50_ms=g50 / 1e3, gather_p99_ms=g99 / 1e3,
                     process_p50_ms=p50 / 1e3, process_p99_ms=p99 / 1e3,
                     reasons=dict(s.reasons),
@@ -561,7 +571,7 @@ class Host:
                 if max_packets is not None and count >= max_packets:
                     break
                 try:
-                    data, addr = receive(timeout)
+                    data, addr, arrival = receive(timeout)
                 except OSError as exc:
                     if stop.is_set() or sock.fileno() < 0:
                         closed = True  # closed under us: the owner is shutting down
@@ -572,7 +582,7 @@ class Host:
                 if data is None:
                     break
                 count += 1
-                reply = self.handle(data, self.clock())
+                reply = self.handle(data, self.clock(), arrival_us=arrival)
                 if reply is not None:
                     try:
                         sock.sendto(reply, addr)
