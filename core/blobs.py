@@ -29,6 +29,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from . import compiled
 from .segments import Segments, find_segments, merge_segments, segment_pixels
 from .selection import BlobPixels, bytes_per_frame, merge_pixels, select_pixels
 
@@ -124,9 +125,17 @@ class _Stack:
             return self.comp
         return self._get("low", lambda: _above(self.values, self.level))
 
+    def _statistics(self) -> None:
+        """Dilation, ring background and plateau in one compiled pass, where numba is."""
+        if compiled.AVAILABLE and "dilated" not in self._cache:
+            dilated, background, plateau = compiled.window_statistics(
+                self.values, self.low, self.level)
+            self._cache.update(dilated=dilated, background=background, plateau=plateau)
+
     @property
     def dilated(self) -> np.ndarray:
         """The 3 × 3 dilation of :attr:`low` (separators kept False)."""
+        self._statistics()
         return self._get("dilated", lambda: _dilate(self.low))
 
     @property
@@ -140,6 +149,7 @@ class _Stack:
     @property
     def plateau(self) -> np.ndarray:
         # every cell above the level is the blob's own and selected: the window maximum
+        self._statistics()
         return self._get("plateau", lambda: self.values.reshape(len(self), -1).max(axis=1)
                          .astype(np.float64))
 
@@ -147,6 +157,7 @@ class _Stack:
     def background(self) -> np.ndarray:
         if self.given_background is not None:
             return np.full(len(self), float(self.given_background))
+        self._statistics()
         return self._get("background", lambda: _ring_background(
             self.values, self.dilated ^ self.low, self.level))
 

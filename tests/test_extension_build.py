@@ -24,12 +24,14 @@ core = importlib.import_module("bl_ext.user_default.primas.core")
 import numpy as np
 img = np.zeros((40, 40), np.uint8); img[10:14, 20:24] = 200
 found = core.detect_markers(img, method="weighted").xy.tolist()
+compiled = importlib.import_module("bl_ext.user_default.primas.core.compiled").AVAILABLE
 site = [p for p in sys.path if p.endswith("site-packages") and ".local" in p and profile in p]
 print(json.dumps({
     "result": sorted(result),
     "enabled": "bl_ext.user_default.primas" in bpy.context.preferences.addons,
     "operator": hasattr(bpy.ops.primas, "detect_markers"),
     "found": found,
+    "compiled": compiled,
     "bundled": sorted(n for s in site for n in os.listdir(s)),
 }))
 """
@@ -71,3 +73,4 @@ def test_zip_installs_and_enables_in_a_fresh_profile(linux_zip, tmp_path):
     assert report["enabled"] and report["operator"]
     assert report["found"] == [[21.5, 11.5]]
     assert "scipy" in report["bundled"] and "cv2" in report["bundled"]
+    assert "numba" in report["bundled"] and report["compiled"]  # the kernels run in Blender

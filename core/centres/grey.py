@@ -43,6 +43,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .. import compiled
 from ..errors import InputError
 
 __all__ = ["weighted", "weighted_boundary", "interpolated", "interpolated_rows"]
@@ -169,23 +170,30 @@ def _cell_coords(size):
 
 
 def _weighted_windows(ctx):
-    """:func:`weighted` on the dense windows: per window one weight array and one product
-    with the cells' coordinates (``Σ w c, Σ w r, Σ w``)."""
+    """:func:`weighted` on the dense windows (compiled where numba is, else
+    :func:`_weighted_arrays`)."""
     n = ctx.n_blobs
     xy = np.full((n, 2), np.nan)
     total, contrast = np.zeros(n), np.zeros(n)
+    centres = compiled.weighted_windows if compiled.AVAILABLE else _weighted_arrays
     for win in ctx.windows():
-        k = len(win.blob)
-        w = win.values.reshape(k, -1).astype(np.float64)
-        w -= win.background[:, None]
-        np.maximum(w, 0.0, out=w)
-        w *= win.selected.reshape(k, -1)
-        sums = np.einsum("ij,kj->ik", w, _cell_coords(win.size))
-        ok = sums[:, 2] > 0
-        xy[win.blob[ok]] = win.origin[ok] + sums[ok, :2] / sums[ok, 2:]
-        total[win.blob] = sums[:, 2]
+        xy[win.blob], total[win.blob] = centres(win)
         contrast[win.blob] = win.plateau - win.background
     return xy, {"peak": contrast, "sum": total}
+
+
+def _weighted_arrays(win):
+    """Weighted centroids ``(K, 2)`` (NaN without weight) and ``Σ w`` ``(K,)`` of a window
+    stack: one weight array and one product with the cells' coordinates."""
+    k = len(win.blob)
+    w = win.values.reshape(k, -1).astype(np.float64)
+    w -= win.background[:, None]
+    np.maximum(w, 0.0, out=w)
+    w *= win.selected.reshape(k, -1)
+    sums = np.einsum("ij,kj->ik", w, _cell_coords(win.size))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy = np.where(sums[:, 2:] > 0, win.origin + sums[:, :2] / sums[:, 2:], np.nan)
+    return xy, sums[:, 2]
 
 
 def _covered_offset(fill, a, b):
@@ -405,7 +413,12 @@ def _interpolated(ctx, name, *, column_y: bool):
         raise InputError(f"{name!r}: edge must be 'area' or 'linear'; got {edge!r}")
     if windows is not None:
         with np.errstate(divide="ignore", invalid="ignore"):
-            xy, radius, rms = _window_centres(windows, level, n, column_y, edge == "linear")
+            if compiled.AVAILABLE:
+                xy, radius, rms = _compiled_centres(windows, level, n, column_y,
+                                                    edge == "linear")
+            else:
+                xy, radius, rms = _window_centres(windows, level, n, column_y,
+                                                  edge == "linear")
             circularity = 1.0 - rms / radius
         return xy, {"edge_radius": radius, "edge_rms": rms, "circularity": circularity,
                     "crossing_level": level}
@@ -444,6 +457,21 @@ def _comparable(level, dtype):
     if bound.min() >= 0 and bound.max() <= np.iinfo(dtype).max:
         return bound.astype(dtype)
     return np.clip(bound, -1, np.iinfo(dtype).max + 1).astype(np.int64)
+
+
+def _compiled_centres(windows, level, n, column_y, linear):
+    """:func:`_window_centres` by the compiled kernel of :mod:`core.centres.compiled`."""
+    if len(windows) == 1 and len(windows[0].blob) == n:  # one stack (in blob order)
+        xy, radius, variance = compiled.interpolated_windows(
+            windows[0], level, linear=linear, column_y=column_y)
+        return xy, radius, np.sqrt(np.maximum(variance, 0.0))
+    xy = np.full((n, 2), np.nan)
+    radius, rms = np.full(n, np.nan), np.full(n, np.nan)
+    for win in windows:
+        xy[win.blob], radius[win.blob], variance = compiled.interpolated_windows(
+            win, level[win.blob], linear=linear, column_y=column_y)
+        rms[win.blob] = np.sqrt(np.maximum(variance, 0.0))
+    return xy, radius, rms
 
 
 def _window_centres(windows, level, n, column_y, linear):
