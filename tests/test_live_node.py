@@ -60,10 +60,10 @@ class _Capture:
         self.packets = []
         inner = self.host.handle
 
-        def handle(data, now_us=None):
+        def handle(data, now_us=None, **options):
             if data[:2] == b"PM":
                 self.packets.append(decode_packet(data)[1])
-            return inner(data, now_us)
+            return inner(data, now_us, **options)
 
         self.host.handle = handle
         self.sock = bind_udp("127.0.0.1", 0)
