@@ -1,5 +1,6 @@
 """Compiled per-window kernels (numba) of the blob windows and the grey estimators, with the
-same results as the array code of :mod:`core.blobs` and :mod:`core.centres.grey`.
+same results as the array code of :mod:`core.blob_stack`, :mod:`core.centres.grey` and
+:mod:`core.centres.interpolated`.
 
 The array code runs a few dozen numpy operations per frame over all windows at once; on
 the bench frame (50 markers, radius 4) that is most of the time after OpenCV's stages,
@@ -13,7 +14,7 @@ False and the estimators use the array code.
 The kernels follow the array code's conventions exactly: cells beyond a window's edge are
 empty (the windows' margin guarantees that nothing of the blob lies there), unselected
 cells are empty for the fills and never above the level, and a run's sub-pixel ends come
-from the ``"area"`` or ``"linear"`` edge model of :func:`core.centres.grey.interpolated`.
+from the ``"area"`` or ``"linear"`` edge model of :func:`core.centres.interpolated.interpolated`.
 """
 
 from __future__ import annotations
@@ -192,8 +193,8 @@ if AVAILABLE:
 
 def window_statistics(values, low, level):
     """The 3 × 3 dilation of ``low``, the ring background and the plateau of each window
-    of a :class:`core.blobs` stack (compiled :func:`core.blobs._dilate`,
-    :func:`core.blobs._ring_background` and the window maximum).
+    of a :class:`core.blob_stack.WindowStack` (compiled :func:`core.blob_stack._dilate`,
+    :func:`core.blob_stack._ring_background` and the window maximum).
 
     Parameters
     ----------
@@ -210,7 +211,7 @@ def window_statistics(values, low, level):
         Separators left False.
     background, plateau : (K,) float64
     """
-    from .blobs import MARGIN
+    from .blob_stack import MARGIN
 
     k = len(values)
     dilated = np.empty(values.shape, dtype=bool)

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from core import compiled
-from core.blobs import _dilate, _ring_background, extract_blobs
-from core.centres import detect_markers, grey
+from core.blob_stack import _dilate, _ring_background
+from core.blobs import extract_blobs
+from core.centres import detect_markers, grey, interpolated
 from core.synth.disks import render_disks
 
 pytestmark = pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
@@ -90,7 +91,7 @@ def test_kernels_on_degenerate_windows():
             xy, radius, variance = compiled.interpolated_windows(
                 win, level, linear=linear, column_y=column_y)
             with np.errstate(divide="ignore", invalid="ignore"):
-                ref_xy, ref_radius, ref_rms = grey._window_centres(
+                ref_xy, ref_radius, ref_rms = interpolated._window_centres(
                     [win], level, len(win.blob), column_y, linear)
             np.testing.assert_array_equal(np.isnan(xy), np.isnan(ref_xy))
             np.testing.assert_allclose(xy, ref_xy, atol=1e-9)

@@ -5,7 +5,8 @@ import pytest
 
 from core.blobs import extract_blobs, find_blobs_general
 from core.centres import BlobContext
-from core.centres.grey import interpolated, interpolated_rows, weighted
+from core.centres.grey import weighted
+from core.centres.interpolated import interpolated, interpolated_rows
 from core.image import as_grey
 from core.synth.disks import render_disks
 

@@ -39,8 +39,8 @@ ESTIMATORS = {
     "ring": "binary:ring_fit",
     "weighted": "grey:weighted",
     "weighted-boundary": "grey:weighted_boundary",
-    "interpolated": "grey:interpolated",
-    "interpolated-rows": "grey:interpolated_rows",
+    "interpolated": "interpolated:interpolated",
+    "interpolated-rows": "interpolated:interpolated_rows",
     "model": "model:model_fit",
 }
 
