@@ -97,6 +97,22 @@ def test_2d_observations_from_the_panel(bpy_module, panel, files, empty_scene, t
     assert bag.fcurves.find('["azimuth_deg"]') is not None
 
 
+def test_the_panel_draws_settings_and_figures(bpy_module, panel, files, empty_scene,
+                                              tmp_path):
+    from test_calibration_panel import _draw  # the UILayout stand-in that checks names
+
+    bpy = bpy_module
+    drawn = _draw(bpy.types.PRIMAS_PT_rotor, bpy.context)
+    assert ("operator", "primas.rotor_analysis") in drawn
+    assert not [x for x in drawn if x[0] == "label"]  # no figures yet
+    _settings(empty_scene, input=files.dir / "rotor.c3d", output=tmp_path / "o")
+    assert bpy.ops.primas.rotor_analysis() == {"FINISHED"}
+    labels = [t for kind, t in _draw(bpy.types.PRIMAS_PT_rotor, bpy.context) if kind == "label"]
+    figures = json.loads(empty_scene.primas_rotor.figures)
+    assert labels == [t for t, _ in panel.figure_lines(figures)]
+    assert labels[-1] == f"report: {tmp_path / 'o' / 'report.md'}"
+
+
 def test_c3d_from_the_panel(bpy_module, panel, files, empty_scene, tmp_path):
     bpy = bpy_module
     out = tmp_path / "c3d"
