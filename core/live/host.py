@@ -397,13 +397,13 @@ class Host:
             self._publish_through(header.frame, now)
         return None
 
-    def _live(self, now: int) -> np.ndarray:
-        return np.array([cs.last_us is not None and now - cs.last_us <= self.timeout_us
-                         for cs in self.camera_stats])
-
     def _ready(self, pending: _Pending, now: int) -> bool:
-        have = pending.stamps >= 0
-        return bool(np.all(have | ~self._live(now)))
+        """Every live camera has delivered (plain Python: six cameras, once per packet)."""
+        timeout = self.timeout_us
+        for xy, cs in zip(pending.points, self.camera_stats, strict=True):
+            if xy is None and cs.last_us is not None and now - cs.last_us <= timeout:
+                return False
+        return True
 
     def _publish_through(self, frame: int, now: int) -> None:
         for f in sorted(k for k in self._pending if k <= frame):
