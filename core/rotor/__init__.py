@@ -6,7 +6,7 @@
   carried through the rotor disk, stick calibration and its accuracy over the disk,
   reconstruction of every frame;
 - :mod:`.analysis` — rotor axis, azimuth, blade identity, flap, lead-lag and torsion from
-  unlabelled 3-D markers, gaps marked;
+  unlabelled 3-D markers, gaps marked (the nacelle's pose per frame: :mod:`.nacelle`);
 - :mod:`.spectrum` — spectra over many rotations with the 1P, 2P… peaks and blade phases;
 - :mod:`.report` — angles.csv, peaks, report.md and the plots of the paper's figs. 8 and 9;
 - :mod:`.scene` — the rotor as an object of a synthetic capture scene (``primas render``).
