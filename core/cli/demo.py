@@ -2,7 +2,8 @@
 
 1. builds the capture session of ``assets/scenes/demo6.toml`` in headless Blender and
    renders it (plate, wand, L-frame and the figure's walk; :mod:`primas_addon.demo`);
-2. detects the marker centres in every image;
+2. detects the marker centres in every image (in the performance only whole marker images:
+   a marker cut by the body or touching another image is dropped, :mod:`core.pipeline.shape`);
 3. calibrates from the recordings alone: internal parameters from the plate, external ones
    and the scale from the wand, the floor from the L-frame;
 4. matches, reconstructs, tracks and labels the walk;

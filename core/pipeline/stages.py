@@ -2,6 +2,7 @@
 
 1. :func:`detect_folder` — marker centres in every image of a rendered folder
    (``CAMERA/NNNNNN.png``) → :class:`core.formats.observations_csv.Observations2D`;
+   optionally only whole marker images (:func:`core.pipeline.shape.whole_blobs`);
 2. :func:`calibrate_session` — from the recordings alone: the internal parameters of each
    camera from its own plate poses (:func:`core.calibration.plate.calibrate_plate`), the
    external parameters and the scale from the wand
