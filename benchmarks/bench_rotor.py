@@ -119,7 +119,7 @@ def _render(folder: Path, samples) -> float:
     """``primas render`` of the rotor scene into ``folder`` (unless already complete)."""
     if (folder / "render.json").exists():
         return float("nan")
-    cmd = [sys.executable, "-m", "core.cli", "render", str(SCENE), "--out", str(folder)]
+    cmd = [sys.executable, "-m", "core.cli", "render", str(SCENE), "--out", str(folder), "--quiet"]
     if samples:
         cmd += ["--samples", str(samples)]
     t = time.perf_counter()
