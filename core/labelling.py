@@ -342,7 +342,10 @@ class Labeller:
                 self._label_hinges(ids, xyz, self._positions(ids, xyz, on), free)
             failed = ids[eligible & (self.labels_of(ids) < 0)]
             self._tries[failed] += 1
-            self._retry[failed] = self._frame + np.minimum(2 ** (self._tries[failed] - 1), 16)
+            # the exponent capped before the power: 2 ** 63 and beyond overflow int64 (a
+            # track failing 64 times would otherwise be retried every frame)
+            wait = 2 ** np.minimum(self._tries[failed] - 1, 4)
+            self._retry[failed] = self._frame + wait
         labels = self.labels_of(ids)
         labels[~on] = -1
         return labels
