@@ -165,3 +165,24 @@ def test_a_frame_late_by_less_than_max_lag_is_processed_late_not_shed(scene, rep
     assert [g.frame for g in got] == list(range(10)) and host.stats.shed == 0
     assert all(g.latency_us >= 300_000 and len(g.xyz) == 40 for g in got)
     assert host.stats.lost == 0 and len(host.gather_complete) == 10
+
+
+def test_an_unlabellable_track_is_retried_every_16_frames_however_long_the_take():
+    # the live host runs for hours: a track the labeller never labels (a stray reflection)
+    # must cost a try every 16 frames, also after 64 failures (2 ** 63 overflowed int64)
+    from core.labelling import Labeller
+
+    labeller = Labeller(load_markerset())
+    tries = []
+    search = labeller._label_groups
+
+    def counted(*args):
+        tries.append(labeller._frame)
+        return search(*args)
+
+    labeller._label_groups = counted
+    stray = np.array([[5.0, 5.0, 5.0]])
+    for _ in range(1300):
+        labeller.step(np.array([7]), stray)
+    late = [f for f in tries if f >= 1100]
+    assert np.all(np.diff(tries[5:]) == 16) and 12 <= len(late) <= 13
