@@ -96,6 +96,28 @@ def test_cropped_renders_equal_full_ones(addon, small_render, tmp_path):
             assert np.array_equal(full, cropped), (cam, frame)
 
 
+def test_shots_render_each_camera_its_own_frames_in_one_build(addon, small_render, tmp_path):
+    """``shots`` renders only the listed camera-frames, the same pixels as a full render,
+    with the 2-D truth of exactly those images."""
+    path, out, _ = small_render
+    shots = {"bent": [0, 2], "close": [3]}
+    summary = _render_module(addon).render_scene(path, tmp_path, shots=shots)
+    assert summary["shots"] == shots and summary["frames"] == [0, 2, 3]
+    assert not (tmp_path / "plain").exists()
+    for cam, frames in shots.items():
+        assert sorted(p.name for p in (tmp_path / cam).iterdir()) == [f"{f:06d}.png"
+                                                                       for f in frames]
+        for f in frames:
+            mine = cv2.imread(str(tmp_path / cam / f"{f:06d}.png"), cv2.IMREAD_UNCHANGED)
+            full = cv2.imread(str(out / cam / f"{f:06d}.png"), cv2.IMREAD_UNCHANGED)
+            assert np.array_equal(mine, full), (cam, f)
+    truth = read_image_truth(tmp_path / "image_truth.csv")
+    assert set(zip(truth["camera"], truth["frame"].tolist(), strict=True)) == {
+        ("bent", 0), ("bent", 2), ("close", 3)}
+    with pytest.raises(Exception, match="not both"):
+        _render_module(addon).render_scene(path, tmp_path, shots=shots, frames=[0])
+
+
 def test_calibration_is_the_described_cameras(small_render):
     path, out, _ = small_render
     want = scene_cameras(load_scene(path))
