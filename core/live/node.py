@@ -275,9 +275,10 @@ def _await_reply(sock, clock: ClockSync, session: int, seq: int, wait: float) ->
     return False
 
 
-def _take_replies(sock, clock: ClockSync, session: int, *, max_rtt_us: int = 20_000) -> None:
+def _take_replies(sock, clock: ClockSync, session: int, *, max_rtt_us: int = 2_000) -> None:
     """Take the SYNC replies waiting on the socket (never blocks); replies that took longer
-    than ``max_rtt_us`` are ignored (they say little about the offset)."""
+    than ``max_rtt_us`` are ignored (they say little about the offset: a reply read only
+    after the node slept is as late as the sleep)."""
     sock.setblocking(False)
     try:
         while True:
@@ -318,7 +319,7 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
              frames: int | None = None, duration: float | None = None, loss: float = 0.0,
              seed: int | None = None, stop=None, detect=None, log=None,
              join_tries: int = 50, skip_late: bool = True, max_behind: int = 5,
-             resync: float = 2.0) -> NodeStats:
+             resync: float = 2.0, sync_wait: float = 0.003) -> NodeStats:
     """Stream ``source`` to the host at ``address`` as camera ``camera``.
 
     Parameters
@@ -341,8 +342,10 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
     join_tries : int
         HELLOs (0.2 s apart) before running unsynchronised on the node's own clock.
     resync : float
-        Seconds between clock re-synchronisations while streaming (a SYNC sent, its reply
-        taken when it arrives, so the estimate follows clock drift).
+        Seconds between clock re-synchronisations while streaming (so the estimate
+        follows clock drift): a SYNC sent after a frame and its reply awaited for up to
+        ``sync_wait`` seconds; a reply later than that is not used (its round trip would
+        include the node's own sleep).
     skip_late : bool
         An indexed source more than ``max_behind`` frames behind its schedule skips to the
         current frame (live behaviour); less behind, it catches up by sending at once.
@@ -440,8 +443,14 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
                     try:
                         sock.send(pack_control(Control(SYNC, camera, seq, session,
                                                        clock_us())))
+                        # wait for the reply (the frame is out; the next is a period
+                        # away): one read later its round trip would be a frame period
+                        # long and the offset off by half of that
+                        _await_reply(sock, clock, session, seq, sync_wait)
                     except OSError:
                         stats.errors += 1
+                    finally:
+                        sock.settimeout(None)
                     next_sync = time.monotonic() + resync
             if log is not None and time.monotonic() >= next_log:
                 log(f"camera={camera} frame={number} {stats.line()}")
