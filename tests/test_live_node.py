@@ -57,12 +57,13 @@ class _Capture:
 
     def __init__(self, n_cameras=1):
         self.host = Host(_cameras(n_cameras), rate=100.0, lead=0.1)
-        self.packets = []
+        self.packets, self.arrivals = [], []
         inner = self.host.handle
 
         def handle(data, now_us=None, **options):
             if data[:2] == b"PM":
                 self.packets.append(decode_packet(data)[1])
+                self.arrivals.append(options.get("arrival_us") or now_us)
             return inner(data, now_us, **options)
 
         self.host.handle = handle
@@ -174,3 +175,21 @@ def test_node_command_reports_a_bad_source(tmp_path):
                              "127.0.0.1:9"], cwd=ROOT, capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 2 and "not a device index" in result.stderr
+
+
+def test_resynchronised_stamps_stay_on_the_host_clock(tmp_path):
+    # node and host share this machine's clock, so a stamp must be just before its packet
+    # reaches the host; many re-syncs (the join's samples long out of the window) must
+    # not shift the stamps (a reply read a frame period late made them half of it early)
+    frames = np.arange(120)
+    path = write_replay(tmp_path / "cam.csv", frames, [np.array([[10.0 + f % 7, 20.0]])
+                                                       for f in frames])
+    capture = _Capture()
+    try:
+        stats = run_node(f"replay:{path}", 0, capture.address, fps=100.0, resync=0.05)
+    finally:
+        capture.close()
+    assert stats.synced and stats.sent == 120
+    later = [(a - h.timestamp_us) / 1e3 for (h, _, _), a in
+             zip(capture.packets, capture.arrivals, strict=True)][60:]  # after ~12 re-syncs
+    assert -0.5 < np.median(later) < 1.5  # ms from the stamp to the socket
