@@ -185,28 +185,17 @@ def test_quick_demo_writes_every_output(quick_demo):
     assert (out / "report.html").read_text().count("data:image/png;base64") >= 8
 
 
-QUICK_SCORES = ("calibration_one_in", "marker_rms_mm", "bone_error_deg")
+QUICK_SCORES = ("calibration_one_in", "marker_rms_mm", "labelled_fraction", "bone_error_deg")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("key", QUICK_SCORES)
 def test_quick_demo_reaches_the_quick_target(quick_demo, key):
     """The issue's quick targets, measured by the run against the scene's own truth:
-    better than 1 : 3 000, under 2 mm, under 2 deg RMS (the time target is the
-    benchmark's; a test does not time)."""
+    better than 1 : 3 000, under 2 mm, at least 99 % correctly labelled, under 2 deg RMS
+    (the time target is the benchmark's; a test does not time)."""
     status, out = quick_demo
     assert status == 0
     doc = json.loads((out / "summary.json").read_text())
     target = report.check_targets(doc, "quick")[key]
     assert target["met"], f"{key} = {doc[key]} (target {target['target']})"
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="4 cameras see ~65 % of the quick walk's marker-frames "
-                   "in two or more whole images; a segment seen with fewer than three markers "
-                   "cannot be identified, so ~7 % of the reconstructed marker-frames stay "
-                   "unlabelled (no wrong labels); the full run's 6 cameras label them")
-def test_quick_demo_labels_99_percent_of_the_marker_frames(quick_demo):
-    status, out = quick_demo
-    doc = json.loads((out / "summary.json").read_text())
-    assert report.check_targets(doc, "quick")["labelled_fraction"]["met"], doc["labelled_fraction"]

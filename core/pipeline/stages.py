@@ -38,7 +38,7 @@ from ..errors import CalibrationError, ImageError, InputError
 from ..formats.observations_csv import Observations2D
 
 __all__ = ["DEMO_SCENE", "FIGURE_MARKER_RADIUS", "demo_scene", "full_level", "detection_threshold", "plate_frames", "detect_folder", "SessionCalibration",
-           "calibrate_session", "Reconstruction", "reconstruct_take", "solve_bones",
+           "calibrate_session", "TRACKING", "Reconstruction", "reconstruct_take", "solve_bones",
            "score_calibration", "score_markers", "score_bones"]
 
 DEMO_SCENE = Path(__file__).resolve().parents[2] / "assets" / "scenes" / "demo6.toml"
@@ -47,6 +47,10 @@ DEMO_SCENE = Path(__file__).resolve().parents[2] / "assets" / "scenes" / "demo6.
 WHOLE_LOW = 0.1
 """Components for the whole-image check are the pixels above this fraction of full coverage."""
 QUICK = {"cameras": 4, "plate": 3, "wand": 60, "figure": 40}
+QUICK_RING = {"height": 3.5, "azimuth": 75.0}
+"""Where the quick session's 4 cameras hang: higher than the full ring's 6 (they look over
+the body at more of the markers) and turned so that none looks along the diagonals of the
+walk (4 cameras 90 degrees apart leave a marker on the figure's side to one camera there)."""
 FULL = {"plate": 5}
 FIGURE_MARKER_RADIUS = 0.017
 """The figure's marker radius (m): 2.5 px or more in every camera of the demo (933 px focal
@@ -64,14 +68,15 @@ def demo_scene(*, quick: bool = False, path=DEMO_SCENE):
       markers sit on posts; a black rod through a sphere's centre hides part of its image
       and shifts its centre along the rod by up to ~0.1 px here);
     * the figure's markers of :data:`FIGURE_MARKER_RADIUS`;
-    * with ``quick``, 4 cameras, 60 wand frames and 40 performance frames.
+    * with ``quick``, 4 cameras (placed as :data:`QUICK_RING`), 60 wand frames and 40
+      performance frames.
     """
     from ..scene import scene_from_dict
 
     doc = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     sizes = QUICK if quick else FULL
     if quick:
-        doc["cameras"]["ring"]["count"] = sizes["cameras"]
+        doc["cameras"]["ring"].update(count=sizes["cameras"], **QUICK_RING)
     for obj in doc.get("objects", []):
         kind = obj["type"]
         if kind == "plate":
@@ -290,12 +295,22 @@ class Reconstruction:
     image_residuals: dict
 
 
+TRACKING = {"gate": 0.03, "max_gap": 10, "confirm": 2}
+"""The tracker's settings for the demo (:class:`core.tracking.Tracker`): a marker hidden
+for up to 10 frames (0.1 s: a wrist passing behind the body) is taken back by its track
+within 3 cm of the prediction, and a track is confirmed on its second sample. With few
+cameras a marker often reappears where its segment shows fewer than three markers, which
+the labeller cannot identify afresh; carried by its track it keeps its label (quick run:
+99.4 % labelled instead of 98.4 %, no wrong label in either run)."""
+
+
 def reconstruct_take(cameras, obs: Observations2D, frames, *, rate: float, markerset=None,
-                     figure=None, progress=None, **options) -> Reconstruction:
+                     figure=None, progress=None, tracking=None, **options) -> Reconstruction:
     """Match, intersect, track and label the frames ``frames`` of ``obs``.
 
     ``cameras`` is the calibration (its order is the observations' camera index);
-    ``options`` go to :func:`core.reconstruct.reconstruct_frame` (e.g. ``gate_px``).
+    ``tracking`` the tracker's options (default :data:`TRACKING`); ``options`` go to
+    :func:`core.reconstruct.reconstruct_frame` (e.g. ``gate_px``).
     """
     from ..labelling import take_from_points
     from ..matching import prepare_cameras
@@ -322,7 +337,7 @@ def reconstruct_take(cameras, obs: Observations2D, frames, *, rate: float, marke
             progress(k + 1, len(frames))
     take = take_from_points([p.xyz for p in points], [p.residual for p in points],
                             [p.cameras for p in points], rate=rate, markerset=markerset,
-                            figure=figure)
+                            figure=figure, tracking=TRACKING if tracking is None else tracking)
     residuals = {n: np.concatenate(r) if r else np.zeros(0) for n, r in residuals.items()}
     return Reconstruction(take, frames, points, residuals)
 
