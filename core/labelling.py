@@ -228,6 +228,7 @@ class Labeller:
         self._holder = np.full(n, -1, np.int64)  # by marker
         self.new_labels: list[tuple[int, int]] = []
         """``(track id, marker)`` pairs labelled in the last step."""
+        self._deferred = None  # (ids, xyz, on) of a step whose search is deferred
 
     def _hinge_circles(self, markerset, figure):
         """Per hinge marker: (marker, parent group, centre, axis, h0, r0) in the parent frame."""
@@ -302,7 +303,7 @@ class Labeller:
             self._label_of[track_id] = -1
             self._retry[track_id], self._tries[track_id] = self._frame, 0
 
-    def step(self, ids, xyz) -> np.ndarray:
+    def step(self, ids, xyz, *, defer: bool = False) -> np.ndarray:
         """Label the frame's tracked points.
 
         Parameters
@@ -311,12 +312,19 @@ class Labeller:
             Track id of each point (-1: on no track; such points are not labelled).
         xyz : (N, 3) array_like
             Positions (metres).
+        defer : bool
+            Carry and check the labels now, and leave the search for the unlabelled tracks
+            that are due (steps 3 to 6) to :meth:`finish`, called once the frame has been
+            used (a live host publishes first): what it finds counts from the next frame
+            on, the labels returned being the carried and checked ones. The state after
+            :meth:`finish` is the same as after an undeferred step.
 
         Returns
         -------
         (N,) int64
             Marker index (into ``markerset.names``) of each point, -1 where unlabelled.
         """
+        self.finish()  # a deferred search not finished yet: its frame's state is unchanged
         ids = np.asarray(ids, np.int64)
         xyz = np.asarray(xyz, np.float64).reshape(-1, 3)
         if ids.shape != (len(xyz),):
@@ -330,6 +338,19 @@ class Labeller:
             self._tries = np.concatenate([self._tries, np.zeros(grow, np.int64)])
         on = (ids >= 0) & np.isfinite(xyz).all(axis=1)
         self._check(ids, xyz, on)
+        self._deferred = (ids, xyz, on)
+        if not defer:
+            self.finish()
+        labels = self.labels_of(ids)
+        labels[~on] = -1
+        return labels
+
+    def finish(self) -> None:
+        """Run the search that :meth:`step` with ``defer=True`` left (nothing otherwise)."""
+        if self._deferred is None:
+            return
+        ids, xyz, on = self._deferred
+        self._deferred = None
         labels = self.labels_of(ids)
         # unlabelled tracks are tried when new, then after 1, 2, 4, ... 16 frames; a try
         # uses every unlabelled track of the frame
@@ -346,9 +367,6 @@ class Labeller:
             # track failing 64 times would otherwise be retried every frame)
             wait = 2 ** np.minimum(self._tries[failed] - 1, 4)
             self._retry[failed] = self._frame + wait
-        labels = self.labels_of(ids)
-        labels[~on] = -1
-        return labels
 
     def _positions(self, ids, xyz, on):
         pos = np.full((len(self.markerset), 3), np.nan)
