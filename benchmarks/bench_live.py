@@ -180,11 +180,13 @@ def _finish(host, nodes, timeout):
     return res
 
 
-def processing_baseline(scene, n_frames=None, *, guided=True):
-    """p50/p99 (ms) of the host's work per frame in this process, without the network:
-    :meth:`Host.handle` of the six cameras' packets (decoding, validation, grouping) up to
-    the published frame (reconstruction, tracking, labelling), thread CPU time (the
-    machine is shared: wall time would count the other processes' turns)."""
+def processing_baseline(scene, n_frames=None, *, guided=True, defer=True):
+    """The host's work per frame in this process, without the network, in thread CPU time
+    (the machine is shared: wall time would count the other processes' turns):
+    :meth:`Host.handle` of the six cameras' packets (decoding, validation, grouping,
+    reconstruction, tracking, labelling) up to the published frame, and up to the end of
+    the frame's work (the labeller's deferred search). Returns ``(p50, p99)`` of both
+    (ms)."""
     cams = load_calibration(scene.calibration)
     reps = [read_replay(p)[1] for p in scene.replays]
     n = len(reps[0]) if n_frames is None else min(n_frames, len(reps[0]))
@@ -193,19 +195,24 @@ def processing_baseline(scene, n_frames=None, *, guided=True):
                for f in range(n)]
     now = [0]
     host = Host(cams, markerset=load_markerset(scene.markerset), figure=load_figure(),
-                rate=scene.rate, guided=guided, max_lag=0, clock=lambda: now[0])
+                rate=scene.rate, guided=guided, defer_search=defer, max_lag=0,
+                clock=lambda: now[0])
     for cs in host.camera_stats:
         cs.last_us = 0  # all six cameras are live from the start
-    times = []
+    published, total = [], []
+    host.subscribe(lambda _: published.append(time.thread_time()))
     for f in range(n):
         now[0] = f * 10_000
         t0 = time.thread_time()
         for p in packets[f]:
             host.handle(p, now[0])
-        times.append(time.thread_time() - t0)
+        total.append(time.thread_time() - t0)
+        published[-1] -= t0
     if host.stats.frames != n or host.stats.incomplete:
         raise RuntimeError(f"in-process host published {host.stats.frames} of {n} frames")
-    return np.percentile(np.array(times[1:]) * 1e3, [50, 99])  # frame 0: first labels
+    # frames 0 to 2: the first labels (every segment searched)
+    return (np.percentile(np.array(published[3:]) * 1e3, [50, 99]),
+            np.percentile(np.array(total[3:]) * 1e3, [50, 99]))
 
 
 def run_six(scene, seconds, *, loss=0.0, kill=None):
@@ -320,8 +327,8 @@ def run_video(tmp, n_frames):
 
 def _six_rows(scene, seconds):
     n_frames = int(seconds * 100)
-    g50, g99 = processing_baseline(scene)
-    u50, u99 = processing_baseline(scene, guided=False)
+    (g50, g99), (w50, w99) = processing_baseline(scene)
+    _, (u50, u99) = processing_baseline(scene, guided=False, defer=False)
     load0 = os.getloadavg()
     r = run_six(scene, seconds)
     load1 = os.getloadavg()
@@ -329,9 +336,13 @@ def _six_rows(scene, seconds):
     return [
         dict(stage=STAGE, figure="in-process host work per frame p50 (6 packets -> "
              "published)", value=g50, baseline=u50, ratio=g50 / u50,
-             unit="ms CPU (baseline: the same unguided, reconstruct_frame per frame)"),
-        dict(stage=STAGE, figure="in-process host work per frame p99", value=g99,
-             baseline=u99, ratio=g99 / u99, unit="ms CPU (baseline: unguided)"),
+             unit="ms CPU (baseline: all the work, unguided, search not deferred)"),
+        dict(stage=STAGE, figure="in-process host work per frame p99 (-> published)",
+             value=g99, baseline=u99, ratio=g99 / u99, unit="ms CPU (baseline: as above)"),
+        dict(stage=STAGE, figure="in-process host work per frame p50 / p99 (all of it)",
+             value=w99, baseline=u99, ratio=w99 / u99,
+             unit=f"ms CPU p99, with the deferred search (p50 {w50:.3f}; baseline: "
+                  f"unguided p99, p50 {u50:.3f})"),
         dict(stage=STAGE, figure=f"6 nodes x 40 markers @100 Hz, {seconds:g} s: frames "
              "published", value=r["frames"], baseline=expected,
              ratio=r["frames"] / expected, unit="frames (baseline: 100 Hz x duration)"),

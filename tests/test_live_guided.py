@@ -186,3 +186,26 @@ def test_an_unlabellable_track_is_retried_every_16_frames_however_long_the_take(
         labeller.step(np.array([7]), stray)
     late = [f for f in tries if f >= 1100]
     assert np.all(np.diff(tries[5:]) == 16) and 12 <= len(late) <= 13
+
+
+def test_a_deferred_label_search_only_delays_new_labels_by_one_frame(scene, replays, prepared):
+    from core.figure import load_figure
+    from core.labelling import Labeller
+
+    markerset, figure = load_markerset(scene.markerset), load_figure()
+    now, later = Labeller(markerset, figure), Labeller(markerset, figure)
+    tracker = Tracker(rate=scene.rate)
+    rng = np.random.default_rng(1)
+    delayed = 0
+    for f in range(len(replays[0])):
+        points = reconstruct_frame(prepared, [r[f] for r in replays])
+        xyz = points.xyz[rng.random(len(points)) > (0.3 if f % 40 == 20 else 0.0)]
+        ids = tracker.step(xyz)
+        a = now.step(ids, xyz)
+        b = later.step(ids, xyz, defer=True)
+        new = np.isin(ids, [t for t, _ in now.new_labels])
+        assert np.array_equal(b[~new], a[~new]) and np.all(b[new] == -1)
+        later.finish()
+        assert later.new_labels == now.new_labels  # the same search, after the frame
+        delayed += new.sum()
+    assert delayed >= 30  # the first labels and those after every knock-out

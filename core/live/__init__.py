@@ -5,6 +5,7 @@ labels, publishes (callbacks, OSC) and records each 3-D frame (paper sections 2.
 * :mod:`.node` — sources (devices, video files, image folders, streams, replays) → packets.
 * :mod:`.host` — :class:`Host`: grouping with deadlines, reconstruction, statistics.
 * :mod:`.guided` — reconstruction of a frame from the tracker's predictions.
+* :mod:`.stats` — the host's counters and latency figures.
 * :mod:`.udp` — the host's socket: binding, addresses, receiving with the kernel's drops.
 * :mod:`.recorder` — crash-safe recording to C3D.
 * :mod:`.osc` — OSC 1.0 bundles, one per frame.

@@ -73,6 +73,7 @@ from .protocol import (
     decode_packet,
     pack_control,
 )
+from .stats import CameraStats, HostStats, percentiles
 from .udp import bind_udp, parse_address, receiver
 
 __all__ = ["LiveFrame", "Host", "HostStats", "CameraStats", "bind_udp", "parse_address"]
@@ -141,42 +142,6 @@ class LiveFrame:
         return out
 
 
-@dataclass
-class CameraStats:
-    """Per-camera reception figures (``rate`` and ``markers`` over the last second)."""
-
-    packets: int = 0
-    markers: int = 0
-    rate: float = 0.0
-    lost: int = 0
-    late: int = 0
-    restarts: int = 0
-    last_us: int | None = None
-    window: int = 0
-
-
-@dataclass
-class HostStats:
-    received: int = 0
-    malformed: int = 0
-    frames: int = 0
-    incomplete: int = 0
-    lost: int = 0
-    late: int = 0
-    duplicate: int = 0
-    control: int = 0
-    errors: int = 0
-    shed: int = 0
-    socket_drops: int = 0
-    last_error: str = ""
-    reasons: collections.Counter = field(default_factory=collections.Counter)
-
-    def line(self) -> str:
-        """``received=N malformed=N frames=N incomplete=N lost=N``."""
-        return (f"received={self.received} malformed={self.malformed} frames={self.frames} "
-                f"incomplete={self.incomplete} lost={self.lost}")
-
-
 class _Pending:
     __slots__ = ("frame", "first_us", "last_us", "points", "stamps", "host_clock")
 
@@ -191,13 +156,6 @@ def _reason(exc) -> str:
     """A short category of a ProtocolError's message (numbers and quoted bytes removed)."""
     text = re.sub(r"b'.*?'|b\".*?\"|\(.*?\)|[0-9]+", "N", str(exc).split(";")[0])
     return text[:48]
-
-
-def _percentiles(values) -> tuple[float, float]:
-    if len(values) == 0:
-        return float("nan"), float("nan")
-    p50, p99 = np.percentile(np.asarray(values, np.float64), [50, 99])
-    return float(p50), float(p99)
 
 
 class Host:
@@ -226,6 +184,11 @@ class Host:
         rejected (a garbled or foreign stream cannot push the host's window away).
     matcher : str
         Passed to :func:`core.reconstruct_frame`, with ``reconstruct_options``.
+    defer_search : bool
+        Publish each frame with the labels carried and checked, and run the labeller's
+        search for unlabelled tracks (:meth:`core.labelling.Labeller.step` with ``defer``)
+        after publishing: labels it finds count from the next frame, and the frames it
+        runs on (every 16th while a track stays unlabelled) are not held back by it.
     guided : bool
         Reconstruct with the tracker's predictions (:func:`core.live.guided.
         guided_reconstruct`: the tracked markers found by projection, only the other image
@@ -246,7 +209,8 @@ class Host:
                  deadline: float | None = None, camera_timeout: float = 0.5,
                  lead: float = 1.0, max_ahead: int = 10_000, matcher: str = "plane",
                  reconstruct_options=None, tracker_options=None, labeller_options=None,
-                 max_lag: float | None = 2.0, guided: bool = True, clock=clock_us,
+                 max_lag: float | None = 2.0, guided: bool = True,
+                 defer_search: bool = True, clock=clock_us,
                  history: int = 100_000):
         if not (np.isfinite(rate) and 0 < rate <= 10_000):
             raise InputError(f"rate must be a positive number of Hz up to 10000; got {rate}")
@@ -262,7 +226,7 @@ class Host:
         self.max_ahead = int(max_ahead)
         self.max_lag_us = int((max_lag or 0.0) * 1e6)
         self.matcher, self.reconstruct_options = matcher, dict(reconstruct_options or {})
-        self.guided = bool(guided)
+        self.guided, self.defer_search = bool(guided), bool(defer_search)
         self.tracker = Tracker(rate=self.rate, **(tracker_options or {}))
         self.markerset = markerset
         self.labeller = (Labeller(markerset, figure, **(labeller_options or {}))
@@ -458,8 +422,8 @@ class Host:
             xyz, residual, cams = points.xyz, points.residual, points.cameras
             notes = points.notes
             ids = self.tracker.step(xyz, residual, cams)
-            labels = (self.labeller.step(ids, xyz) if self.labeller is not None
-                      else np.full(len(xyz), -1, np.int64))
+            labels = (self.labeller.step(ids, xyz, defer=self.defer_search)
+                      if self.labeller is not None else np.full(len(xyz), -1, np.int64))
         except PrimasError as exc:
             self.stats.errors += 1
             self.stats.last_error = f"frame {pending.frame}: {exc}"
@@ -493,6 +457,12 @@ class Host:
             except Exception as exc:  # noqa: BLE001 - a subscriber must never stop the host
                 self.stats.errors += 1
                 self.stats.last_error = f"subscriber {callback!r}: {exc!r}"
+        if self.labeller is not None:
+            try:
+                self.labeller.finish()  # the deferred label search, after publishing
+            except PrimasError as exc:
+                self.stats.errors += 1
+                self.stats.last_error = f"frame {pending.frame}: {exc}"
 
     # ---------------------------------------------------------------- reports
     def summary(self) -> dict:
@@ -500,13 +470,13 @@ class Host:
         per-camera figures."""
         # list() copies a deque atomically: another thread (Blender's panel) may call this
         # while the host's thread appends
-        c50, c99 = _percentiles(list(self.latency_complete))
-        i50, i99 = _percentiles(list(self.latency_incomplete))
+        c50, c99 = percentiles(list(self.latency_complete))
+        i50, i99 = percentiles(list(self.latency_incomplete))
         complete = np.asarray(list(self.latency_complete), np.float64) / 1e3
         tail = (np.percentile(complete, [90, 95, 99.9, 100]) if len(complete)
                 else np.full(4, np.nan))
-        g50, g99 = _percentiles(list(self.gather_complete))
-        p50, p99 = _percentiles(list(self.process_complete))
+        g50, g99 = percentiles(list(self.gather_complete))
+        p50, p99 = percentiles(list(self.process_complete))
         s = self.stats
         return dict(received=s.received, malformed=s.malformed, frames=s.frames,
                     incomplete=s.incomplete, lost=s.lost, late=s.late, duplicate=s.duplicate,
@@ -530,8 +500,8 @@ class Host:
         """One line of figures for the last ``elapsed`` seconds (and resets that window)."""
         for cs in self.camera_stats:
             cs.rate, cs.window = cs.window / max(elapsed, 1e-9), 0
-        c50, c99 = _percentiles(self._window_complete)
-        i50, i99 = _percentiles(self._window_incomplete)
+        c50, c99 = percentiles(self._window_complete)
+        i50, i99 = percentiles(self._window_incomplete)
         self._window_complete, self._window_incomplete = [], []
         rates = " ".join(f"{cs.rate:.0f}" for cs in self.camera_stats)
         counts = " ".join(str(cs.markers) for cs in self.camera_stats)
