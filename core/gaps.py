@@ -2,7 +2,7 @@
 
 A marker hidden for a few frames is filled by a cubic spline through its own samples on
 both sides of the gap. A longer gap is filled from the other markers of its segment: where
-at least three of them are seen, the rigid transform (Kabsch, :func:`core.labelling.rigid_fit`)
+at least three of them are seen, the rigid transform (Kabsch, :func:`core.segment_fit.rigid_fit`)
 of the segment's marker template onto them places the missing marker. The template is
 learnt from the take (the mean shape, after rigid alignment, of the frames where all of the
 segment's markers are seen) or, failing that, the marker set's nominal positions. With the
@@ -21,7 +21,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from .errors import InputError
-from .labelling import joint_links, rigid_fit
+from .segment_fit import joint_links, rigid_fit
 
 __all__ = ["gap_runs", "spline_fill", "segment_template", "rigid_fill", "fill_gaps"]
 
@@ -235,7 +235,7 @@ def fill_gaps(take, markerset=None, *, figure=None, max_spline_gap: int = 10,
         frame shows a whole segment, the nominal positions.
     figure : core.figure.Figure, optional
         The figure of the marker set: the joints a segment shares with its neighbours
-        (:func:`core.labelling.joint_links`), placed by the neighbours' own markers, count
+        (:func:`core.segment_fit.joint_links`), placed by the neighbours' own markers, count
         as points of the rigid fit, so three-marker segments are filled too (two markers
         and a joint, or one marker and two joints).
     max_spline_gap : int
