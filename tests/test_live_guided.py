@@ -54,8 +54,9 @@ def test_guided_equals_unguided_where_the_tracker_predicts(scene, replays, prepa
         tracker.step(guided.xyz)
         a, b = _by_rows(full), _by_rows(guided)
         same += set(a) == set(b)
-        for key in set(a) & set(b):  # the same rays through the same refinement
-            assert np.abs(a[key] - b[key]).max() < 1e-9
+        for key in set(a) & set(b):  # the same rays through the same refinement, which
+            # stops at its tolerance from another start: equal to 10 nm
+            assert np.abs(a[key] - b[key]).max() < 1e-8
         truth = scene.truth[f][np.isfinite(scene.truth[f, :, 0])]
         assert len(guided) == len(truth) == 40
         d = np.linalg.norm(guided.xyz[:, None] - truth[None], axis=2).min(axis=1)

@@ -27,8 +27,10 @@ from .scenes import capture_rig
 
 __all__ = ["LiveScene", "live_scene", "write_replay", "write_marker_video", "HIDDEN_FOR_40"]
 
-#: Markers left out of the 46 of ``primas_body`` to leave 40 (fingers, thumbs, halluces).
-HIDDEN_FOR_40 = ("LFIN", "RFIN", "LTHA", "RTHA", "LHLX", "RHLX")
+#: Markers left out of the 46 of ``primas_body`` to leave 40: the one-marker hands and toes
+#: (fingers, halluces) and one each of the four-marker trunk and head (every rigid segment
+#: keeps three, so it can still be labelled and solved).
+HIDDEN_FOR_40 = ("LFIN", "RFIN", "LHLX", "RHLX", "STRN", "RBHD")
 
 
 def write_replay(path, frames, points) -> Path:
