@@ -85,6 +85,27 @@ def test_quick_scene_is_the_small_session():
                                                         "lframe": 1, "figure": 150}
 
 
+@pytest.mark.parametrize("quick", [True, False])
+def test_figure_markers_image_at_2_5_px_or_more_in_every_camera(quick):
+    """Issue 8: markers sized to image at a radius of at least 2.5 px — the minor
+    semi-axis of every figure marker's sphere image, every frame, every camera that sees
+    it inside the image."""
+    from core.scene import scene_cameras, scene_markers
+    from core.sphere_image import sphere_image_axes
+
+    scene = stages.demo_scene(quick=quick)
+    cameras = scene_cameras(scene)
+    (motion,) = [m for o, m in scene_markers(scene, cameras) if o.type == "figure"]
+    X = motion.markers.reshape(-1, 3)
+    smallest = []
+    for cam in cameras:
+        axes, xy = sphere_image_axes(cam, X, motion.radius), cam.project(X)
+        inside = ((xy >= 0) & (xy < cam.size)).all(axis=1) & np.isfinite(axes).all(axis=1)
+        assert inside.sum() > 0.3 * len(X)
+        smallest.append(axes[inside, 1].min())
+    assert 2.5 <= min(smallest) < 4.0
+
+
 def _disks(centres, radius, *, shape=(60, 80), full=50000.0):
     from core.synth.disks import disk_coverage
 

@@ -52,11 +52,13 @@ QUICK_RING = {"height": 3.5, "azimuth": 75.0}
 the body at more of the markers) and turned so that none looks along the diagonals of the
 walk (4 cameras 90 degrees apart leave a marker on the figure's side to one camera there)."""
 FULL = {"plate": 5}
-FIGURE_MARKER_RADIUS = 0.017
-"""The figure's marker radius (m): 2.5 px or more in every camera of the demo (933 px focal
-length, at most 6.3 m away). The marker set places marker centres 25 mm outside the body's
-surface (on a base, 8 mm clear of the skin), so the spheres do not sink into the occluding
-body, whose cut would pull their images' centres off the true centres."""
+FIGURE_MARKER_RADIUS = 0.0172
+"""The figure's marker radius (m): the smallest that images at 2.5 px or more in every
+camera of the demo (933 px focal length; smallest images 2.51 px in the quick session, 2.57
+px in the full one: tests/test_demo.py); larger markers merge more often. The marker set
+places marker centres 25 mm outside the body's surface (on a base, 7.8 mm clear of the
+skin), so the spheres do not sink into the occluding body, whose cut would pull their
+images' centres off the true centres."""
 
 
 def demo_scene(*, quick: bool = False, path=DEMO_SCENE):
