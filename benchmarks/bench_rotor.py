@@ -49,6 +49,7 @@ from core.rotor.cameras import (
 )
 from core.rotor.model import RotorModel, simulate
 from core.rotor.report import flap_peaks
+from core.rotor.spectrum import harmonic_peaks
 
 RATE = 50.0
 ROTATIONS = 20
@@ -88,6 +89,13 @@ def main(sigma_px: float = SIGMA) -> list[dict]:
     err = np.concatenate([cKDTree(truth.markers[f]).query(p)[0] for f, p in enumerate(xyz)])
     amp_err = max(abs(p.amplitude / amp - 1) for b, spec in enumerate(model.blades)
                   for (_, amp, _), p in zip(spec.flap, peaks[b], strict=True))
+    freq_err = max(abs(p.frequency / (k * model.rate_hz) - 1) for b, spec in enumerate(model.blades)
+                   for (k, _, _), p in zip(spec.flap, peaks[b], strict=True))
+    # the blades' phase shift at 1P (blade 2 against blade 1), wrapped to (-180, 180]
+    shift = (peaks[1][0].phase_deg - peaks[0][0].phase_deg + 180.0) % 360.0 - 180.0
+    true_peaks = [harmonic_peaks(truth.flap_deg[:, b], RATE, model.rate_hz, orders=(1,))
+                  for b in range(truth.flap_deg.shape[1])]
+    true_shift = (true_peaks[1][0].phase_deg - true_peaks[0][0].phase_deg + 180.0) % 360.0 - 180.0
     stage = f"rotor {ROTATIONS} rotations, {sigma_px:g} px"
     return [
         dict(stage=stage, figure="stick calibration s", value=t_cal, baseline=BUDGET_S,
@@ -109,6 +117,10 @@ def main(sigma_px: float = SIGMA) -> list[dict]:
              baseline=0.05, ratio=float(flap_rms.max()) / 0.05, unit="deg (target: 0.05)"),
         dict(stage=stage, figure="worst peak amplitude error", value=100 * amp_err,
              baseline=5.0, ratio=100 * amp_err / 5.0, unit="% (target: 5)"),
+        dict(stage=stage, figure="worst peak frequency error", value=100 * freq_err,
+             baseline=1.0, ratio=100 * freq_err, unit="% (target: 1)"),
+        dict(stage=stage, figure="blade 2 vs blade 1 phase at 1P", value=shift,
+             baseline=true_shift, ratio=None, unit="deg (baseline: the same from the true flap angles)"),
     ]
 
 
