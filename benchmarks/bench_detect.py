@@ -7,7 +7,8 @@ threshold half the plateau (102 counts). Baseline, measured in the same run: Ope
 contour's bounding-rectangle ROI — the usual "find blobs with OpenCV" code.
 
 Figures: milliseconds per frame of ``detect_markers`` (median over all calls of ``REPEAT``
-interleaved rounds after warm-up; in a round each method processes the ``FRAMES`` different
+rounds after warm-up, each method in rounds of its own interleaved with the baseline, whose
+time in those rounds is its baseline; in a round each processes the ``FRAMES`` different
 frames one after the other, as a camera node does: new image data every call, the same code),
 the RMS per-axis error against the truth over the ``FRAMES`` frames, and the absolute budget:
 6 cameras at 100 Hz on one core leave 1.6 ms per frame. ``--same-frame`` processes one frame
@@ -40,6 +41,7 @@ FRAMES = 4
 REPEAT = 25
 WARMUP = 3
 BUDGET_MS = 1000.0 / (6 * 100)  # 6 cameras × 100 Hz on one core
+SLOW = ("bewri", "ring", "model")  # per-blob Python loops: fewer rounds
 
 
 def make_frames(n=FRAMES, seed=2026):
@@ -108,11 +110,16 @@ def main(methods=None, repeat=REPEAT, same_frame=False) -> list[dict]:
     methods = list(ESTIMATORS) if methods is None else list(methods)
     frames, truths = make_frames()
     frame = frames[0]
-    funcs = {"opencv": opencv_baseline}
+    inputs = frames[:1] if same_frame else frames
+    # each method in rounds of its own with the baseline (so a slow method's long loops
+    # never sit between another method and its baseline)
+    timing, paired = {}, {}
     for m in methods:
-        funcs[m] = lambda image, m=m: detect_markers(image, threshold=THRESHOLD, method=m)
-    timing = time_ms(funcs, repeat, inputs=frames[:1] if same_frame else frames)
-    base_ms = timing["opencv"]
+        t = time_ms({"opencv": opencv_baseline,
+                     m: lambda image, m=m: detect_markers(image, threshold=THRESHOLD, method=m)},
+                    repeat if m not in SLOW else max(3, repeat // 5), inputs=inputs)
+        timing[m], paired[m] = t[m], t["opencv"]
+    base_ms = float(np.median(list(paired.values())))
     base_rms, base_missed = _pooled_rms([opencv_baseline(f) for f in frames], truths)
     rows = [
         dict(stage="detect", figure="opencv baseline ms/frame", value=base_ms,
@@ -125,8 +132,8 @@ def main(methods=None, repeat=REPEAT, same_frame=False) -> list[dict]:
         rms, missed = _pooled_rms(
             [detect_markers(f, threshold=THRESHOLD, method=m).xy for f in frames], truths)
         rows += [
-            dict(stage="detect", figure=f"{m} ms/frame", value=ms, baseline=base_ms,
-                 ratio=ms / base_ms, unit="ms (baseline: opencv)"),
+            dict(stage="detect", figure=f"{m} ms/frame", value=ms, baseline=paired[m],
+                 ratio=ms / paired[m], unit="ms (baseline: opencv, in the same rounds)"),
             dict(stage="detect", figure=f"{m} vs 1.6 ms budget", value=ms, baseline=BUDGET_MS,
                  ratio=ms / BUDGET_MS, unit="ms (6 cam x 100 Hz)"),
             dict(stage="detect", figure=f"{m} RMS error", value=rms, baseline=base_rms,

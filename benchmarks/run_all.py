@@ -1,6 +1,6 @@
 """Run every benchmark (``benchmarks/bench_*.py``) and print one combined table.
 
-Each module defines ``main() -> list[dict]``; a row is
+Each module defines ``main() -> list[dict]`` and runs in a process of its own; a row is
 ``dict(stage, figure, value, baseline, ratio, unit)`` where ``baseline`` was measured in
 the same run (or is a fixed budget, e.g. 1.6 ms per frame) and ``ratio = value / baseline``.
 
@@ -13,7 +13,9 @@ Usage::
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
+import subprocess
 import sys
 import time
 import traceback
@@ -91,6 +93,24 @@ def check_rows(rows, source) -> list[dict]:
     return list(rows)
 
 
+def run_isolated(path: Path) -> list[dict]:
+    """``main()`` of one benchmark in a process of its own (one benchmark's state — bpy
+    loaded with its threads, warm caches, a fragmented heap — must not time another's),
+    its rows passed back as JSON."""
+    code = ("import json, sys; sys.path[:0] = [sys.argv[1], sys.argv[2]]; "
+            "from run_all import check_rows, load; from pathlib import Path; "
+            "p = Path(sys.argv[3]); rows = check_rows(load(p).main(), p.name); "
+            "print('\\n@@rows ' + json.dumps(rows, default=float))")
+    run = subprocess.run([sys.executable, "-c", code, str(ROOT), str(HERE), str(path)],
+                         capture_output=True, text=True, cwd=ROOT)
+    sys.stderr.write(run.stderr)
+    marker = run.stdout.rfind("\n@@rows ")
+    if run.returncode != 0 or marker < 0:
+        raise RuntimeError(f"{path.name} exited with {run.returncode}: "
+                           f"{run.stderr.strip().splitlines()[-1:] or run.stdout[-300:]}")
+    return json.loads(run.stdout[marker + len("\n@@rows "):])
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     rows, failed = [], []
@@ -98,7 +118,7 @@ def main(argv=None) -> int:
         start = time.perf_counter()
         print(f"running {path.name} ...", file=sys.stderr, flush=True)
         try:
-            rows.extend(check_rows(load(path).main(), path.name))
+            rows.extend(run_isolated(path))
         except Exception:  # a broken benchmark must not hide the others
             traceback.print_exc()
             failed.append(path.name)
