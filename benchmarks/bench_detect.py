@@ -12,7 +12,9 @@ time in those rounds is its baseline; in a round each processes the ``FRAMES`` d
 frames one after the other, as a camera node does: new image data every call, the same code),
 the RMS per-axis error against the truth over the ``FRAMES`` frames, and the absolute budget:
 6 cameras at 100 Hz on one core leave 1.6 ms per frame. ``--same-frame`` processes one frame
-over and over instead (its image stays in the cache).
+over and over instead (its image stays in the cache); ``--threads=1`` turns OpenCV's thread
+pool off for the baseline and the estimators alike (one core each, as a camera node would
+run).
 
 Packing (the node's output, :mod:`core.packing`): the data rate of 30 markers at 100 Hz
 beside the paper's 30 markers × 4 bytes × 100 Hz = 12 kB/s, and the time to pack and to
@@ -182,5 +184,8 @@ def _packing_rows(markers, fastest_ms, repeat):
 if __name__ == "__main__":
     from run_all import format_table
 
-    args = [a for a in sys.argv[1:] if a != "--same-frame"]
+    args = [a for a in sys.argv[1:] if a != "--same-frame" and not a.startswith("--threads=")]
+    for a in sys.argv[1:]:  # --threads=N: OpenCV's thread pool for both (1: one core each)
+        if a.startswith("--threads="):
+            cv2.setNumThreads(int(a.split("=", 1)[1]))
     print(format_table(main(args or None, same_frame="--same-frame" in sys.argv[1:])))
