@@ -63,7 +63,6 @@ Marker names are ``OBJECT.MARKER``: ``plate.m00 … plate.m47`` (grid order), ``
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -72,6 +71,7 @@ import numpy as np
 from .blender_camera import blender_to_camera, extrinsics_to_matrix_world
 from .camera import Camera, CameraSet
 from .errors import FileFormatError, InputError
+from .formats import read_toml
 from .rotor.scene import ROTOR_KEYS
 
 __all__ = [
@@ -329,12 +329,7 @@ def scene_from_dict(doc: dict) -> Scene:
 def load_scene(path) -> Scene:
     """Read and validate a scene description file."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"scene file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FileFormatError(f"{path} is not valid TOML: {exc}") from exc
+    doc = read_toml(path, "scene file")
     try:
         return scene_from_dict(doc)
     except FileFormatError as exc:

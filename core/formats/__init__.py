@@ -9,11 +9,24 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
+import tomllib
 from pathlib import Path
 
-from ..errors import InputError
+from ..errors import FileFormatError, InputError
 
-__all__ = ["atomic_write"]
+__all__ = ["atomic_write", "read_toml"]
+
+
+def read_toml(path, what: str) -> dict:
+    """The TOML document at ``path``; ``what`` names the file in the errors (e.g. "scene
+    file"): InputError when it does not exist, FileFormatError when it is not TOML."""
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{what} {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise FileFormatError(f"{path} is not valid TOML: {exc}") from exc
 
 
 @contextlib.contextmanager

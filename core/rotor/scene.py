@@ -17,12 +17,12 @@ of a scene file without the scene code.
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import FileFormatError, InputError
+from ..errors import FileFormatError
+from ..formats import read_toml
 from .model import RotorModel, paper_blades, simulate
 
 __all__ = ["ROTOR_KEYS", "model_from_params", "rotor_object_motion", "rotor_parts",
@@ -117,12 +117,7 @@ def read_rotor_scene(path):
     """``(RotorModel, rate, first_frame, params)`` of the rotor object of scene file
     ``path`` (read directly, without the scene module's validation)."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"scene file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FileFormatError(f"{path} is not valid TOML: {exc}") from exc
+    doc = read_toml(path, "scene file")
     head = doc.get("scene", {})
     rotors = [o for o in doc.get("objects", []) if isinstance(o, dict) and o.get("type") == "rotor"]
     if len(rotors) != 1:
