@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from . import compiled
 from .segments import Segments
 from .selection import BlobPixels
 
@@ -104,9 +103,11 @@ class WindowStack:
 
     def _statistics(self) -> None:
         """Dilation, ring background and plateau in one compiled pass, where numba is."""
+        from . import compiled  # imports numba: only once grey values are asked for
+
         if compiled.AVAILABLE and "dilated" not in self._cache:
             dilated, background, plateau = compiled.window_statistics(
-                self.values, self.low, self.level)
+                self.values, self.low, self.level, inner=self.values.shape[1] - MARGIN)
             self._cache.update(dilated=dilated, background=background, plateau=plateau)
 
     @property

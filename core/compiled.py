@@ -44,9 +44,7 @@ def _edge_sum(fill, r, c, dr, dc, size):
 
 def _end_position(values, selected, k, fill, r, c, dr, dc, size, level, linear):
     """Sub-pixel position, along ``(dr, dc)``, of the run end at ``(r, c)`` of window
-    ``k`` (the run lies on the side opposite to ``(dr, dc)``). Takes the whole stack and
-    ``k``, not the window's views: views made in this hot loop would cost reference
-    counting."""
+    ``k`` (the run lies on the side opposite to ``(dr, dc)``)."""
     along = c if dc != 0 else r
     sign = float(dr + dc)
     if not linear:
@@ -191,7 +189,7 @@ if AVAILABLE:
     _weighted_windows = _jit(_weighted_windows)
 
 
-def window_statistics(values, low, level):
+def window_statistics(values, low, level, *, inner: int):
     """The 3 × 3 dilation of ``low``, the ring background and the plateau of each window
     of a :class:`core.blob_stack.WindowStack` (compiled :func:`core.blob_stack._dilate`,
     :func:`core.blob_stack._ring_background` and the window maximum).
@@ -204,6 +202,8 @@ def window_statistics(values, low, level):
         Cells above the selection level.
     level : float
         The selection level.
+    inner : int
+        ``S``, the window side without the separators.
 
     Returns
     -------
@@ -211,13 +211,11 @@ def window_statistics(values, low, level):
         Separators left False.
     background, plateau : (K,) float64
     """
-    from .blob_stack import MARGIN
-
     k = len(values)
     dilated = np.empty(values.shape, dtype=bool)
     background = np.full(k, float(level))
     plateau = np.empty(k)
-    _window_statistics(values, low, values.shape[1] - MARGIN, dilated, background, plateau)
+    _window_statistics(values, low, inner, dilated, background, plateau)
     return dilated, background, plateau
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from core import compiled
-from core.blob_stack import _dilate, _ring_background
+from core.blob_stack import MARGIN, _dilate, _ring_background
 from core.blobs import extract_blobs
 from core.centres import detect_markers, grey, interpolated
 from core.synth.disks import render_disks
@@ -68,7 +68,8 @@ def _stack(image, level):
 def test_window_statistics_equal_dilation_ring_background_and_plateau():
     image, _ = _frame(noise=0.02)
     stack = _stack(image, 30.0)
-    dilated, background, plateau = compiled.window_statistics(stack.values, stack.low, 30.0)
+    dilated, background, plateau = compiled.window_statistics(
+        stack.values, stack.low, 30.0, inner=stack.values.shape[1] - MARGIN)
     expected = _dilate(stack.low)
     np.testing.assert_array_equal(dilated, expected)
     np.testing.assert_array_equal(

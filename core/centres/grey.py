@@ -39,7 +39,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from .. import compiled
 from ..errors import InputError
 
 __all__ = ["weighted", "weighted_boundary"]
@@ -171,6 +170,8 @@ def _weighted_windows(ctx):
     n = ctx.n_blobs
     xy = np.full((n, 2), np.nan)
     total, contrast = np.zeros(n), np.zeros(n)
+    from .. import compiled  # imports numba: only once a grey estimator runs
+
     centres = compiled.weighted_windows if compiled.AVAILABLE else _weighted_arrays
     for win in ctx.windows():
         xy[win.blob], total[win.blob] = centres(win)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import compiled
 from ..errors import InputError
 from .grey import _check_options, _clipped_fills, _pixels
 
@@ -150,6 +149,8 @@ def _interpolated(ctx, name, *, column_y: bool):
         raise InputError(f"{name!r}: edge must be 'area' or 'linear'; got {edge!r}")
     if windows is not None:
         with np.errstate(divide="ignore", invalid="ignore"):
+            from .. import compiled  # imports numba: only once a grey estimator runs
+
             if compiled.AVAILABLE:
                 xy, radius, rms = _compiled_centres(windows, level, n, column_y,
                                                     edge == "linear")
@@ -197,11 +198,9 @@ def _comparable(level, dtype):
 
 
 def _compiled_centres(windows, level, n, column_y, linear):
-    """:func:`_window_centres` by the compiled kernel of :mod:`core.centres.compiled`."""
-    if len(windows) == 1 and len(windows[0].blob) == n:  # one stack (in blob order)
-        xy, radius, variance = compiled.interpolated_windows(
-            windows[0], level, linear=linear, column_y=column_y)
-        return xy, radius, np.sqrt(np.maximum(variance, 0.0))
+    """:func:`_window_centres` by the compiled kernel of :mod:`core.compiled`."""
+    from .. import compiled
+
     xy = np.full((n, 2), np.nan)
     radius, rms = np.full(n, np.nan), np.full(n, np.nan)
     for win in windows:
