@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 from bench_detect import NOISE, RADIUS, make_frames, opencv_baseline, time_ms
 
+from core import compiled_scan
 from core.blobs import component_boxes, extract_blobs, row_pair_max
 from core.centres import BlobContext, _resolve, detect_markers
 from core.fig3 import PLATEAU
@@ -46,8 +47,11 @@ def stages(frame, truth) -> dict:
     pairs, threshold, level = _levels(frame)
     grey = as_grey(frame)
 
-    def contours():  # the pixel-rate stages of extract_blobs, on the row pairs as there
+    def contours():  # the pixel-rate stages of extract_blobs without numba, on row pairs
         return component_boxes(cv2.threshold(pairs, level, 1, cv2.THRESH_BINARY)[1])
+
+    def scan():  # the pixel-rate stage of extract_blobs: the compiled scan
+        return compiled_scan.find_components(frame, threshold, level)
 
     def extract():
         return extract_blobs(frame, threshold=threshold, level=level, row_pairs=pairs)
@@ -63,7 +67,8 @@ def stages(frame, truth) -> dict:
     out = {
         "opencv baseline": lambda: opencv_baseline(frame),
         "as_grey + default levels": lambda: (as_grey(frame), _levels(frame)),
-        "threshold + findContours + boxes (row pairs)": contours,
+        "compiled scan: runs, components, boxes": scan,
+        "threshold + findContours + boxes (row pairs; no numba)": contours,
         "extract (one pass)": extract,
         "extract + windows (masks, background)": lambda: extract().windows,
         "extract + windows + pixels (CSR)": lambda: (lambda b: (b.windows, b.pixels))(extract()),

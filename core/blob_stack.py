@@ -16,7 +16,8 @@ import numpy as np
 from .segments import Segments
 from .selection import BlobPixels
 
-__all__ = ["MARGIN", "BlobWindows", "WindowStack", "cut_windows", "several_blobs"]
+__all__ = ["MARGIN", "BlobWindows", "WindowStack", "above_level", "cut_windows", "several_blobs",
+           "window_index"]
 
 #: Empty rows and columns after each window (see :class:`BlobWindows`).
 MARGIN = 2
@@ -99,7 +100,7 @@ class WindowStack:
         """Cells above the selection level (the component itself)."""
         if self.level == self.threshold:
             return self.comp
-        return self._get("low", lambda: _above(self.values, self.level))
+        return self._get("low", lambda: above_level(self.values, self.level))
 
     def _statistics(self) -> None:
         """Dilation, ring background and plateau in one compiled pass, where numba is."""
@@ -209,7 +210,7 @@ class WindowStack:
         return total + (value_bytes * int(np.count_nonzero(mask)) if grey else 0)
 
 
-def _above(values: np.ndarray, level: float) -> np.ndarray:
+def above_level(values: np.ndarray, level: float) -> np.ndarray:
     """``values > level`` (``level >= 0``); integer values are compared with an integer of
     their own type (``v > level`` is ``v > floor(level)`` for integers), which avoids a
     conversion of every value to float."""
@@ -275,6 +276,15 @@ def _ring_background(values, ring, level):
     return np.divide(total, count, out=first, where=count > 0)
 
 
+def window_index(corner, size, width) -> np.ndarray:
+    """``(K, S + M, S + M)`` int64 flat image indices ``y W + x`` of the cells of the
+    ``S × S`` windows at ``corner`` (``(K, 2)`` x, y) of an image ``width`` wide; the
+    separator rows and columns repeat the last row's and column's indices."""
+    at = np.minimum(np.arange(size + MARGIN), size - 1)
+    index = (corner[:, 1] * width + corner[:, 0])[:, None] + ((at * width)[:, None] + at).ravel()
+    return index.reshape(len(corner), size + MARGIN, size + MARGIN)
+
+
 def cut_windows(image, corner, size, edge, threshold, level, mode, background, joined, grown):
     """The :class:`WindowStack` of the squares at ``corner`` (``(K, 2)`` x, y), with the cells
     outside ``grown`` zeroed unless it is None (None if no square holds a comparator
@@ -284,11 +294,8 @@ def cut_windows(image, corner, size, edge, threshold, level, mode, background, j
     each window."""
     h, w = image.shape
     k = len(corner)
-    # the separator row and column re-read the last ones (and are zeroed below)
-    at = np.minimum(np.arange(size + MARGIN), size - 1)
-    index = (corner[:, 1] * w + corner[:, 0])[:, None] + ((at * w)[:, None] + at).ravel()
-    index = index.reshape(k, size + MARGIN, size + MARGIN)
-    values = image.ravel().take(index)
+    index = window_index(corner, size, w)
+    values = image.ravel().take(index)  # the separators re-read the last row and column
     if grown is None:
         values.reshape(k, -1)[:] *= _inner_cells(size)  # the separators
     else:  # the cells outside each grown box, separators included
@@ -299,7 +306,7 @@ def cut_windows(image, corner, size, edge, threshold, level, mode, background, j
             stop = grown[:, axis + 2] - corner[:, axis]
             inside.append((cells >= start[:, None]) & (cells <= stop[:, None]))
         values *= inside[0][:, :, None] & inside[1][:, None, :]
-    comp = _above(values, threshold)
+    comp = above_level(values, threshold)
     # blobs are numbered in raster order of their first comparator pixel
     flat = comp.reshape(k, -1)
     first = flat.argmax(axis=1)

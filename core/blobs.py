@@ -7,18 +7,22 @@
 - :class:`BlobWindows`: each blob's surroundings cut out as one window of a dense
   ``(K, S, S)`` stack, on which grey estimators run with a handful of array operations.
 
-Each form is built on first use from whichever exists. The fast path reads the image only
-in OpenCV (the pixel-rate stages the camera hardware does at video rate): the maximum of
-each pair of rows, its threshold at the selection level, pairs of columns of that (a 16-bit
-view), and contour tracing on that quarter image for the components' boxes. Then one
-indexing operation gathers an ``S × S`` square around every component into a stack with
-empty separator rows and columns, and all the rest is array operations on that small
-stack, done only for what is asked for (binary estimators never compute the grey
-selection or the background). One labelling of the stack checks that each square holds
-one component with one comparator blob. Frames where that fails (touching markers), where
-components' neighbourhoods meet or blobs are large take the general path of
-:mod:`core.segments` and :mod:`core.selection`, which gives the same result (the tests
-compare the two).
+Each form is built on first use from whichever exists. The fast path reads the image
+once, in the pixel-rate stage the camera hardware does at video rate: the compiled scan
+of :mod:`core.compiled_scan` compares the rows with the selection level and the
+comparator threshold into runs and joins them into exact 8-connected components, with
+their boxes and the number of comparator blobs in each. Each isolated component with one
+comparator blob is cut out as an ``S × S`` square holding its box grown by a pixel, in a
+stack with empty separator rows and columns, and all the rest is array operations or
+compiled kernels on that small stack, done only for what is asked for (binary estimators
+never compute the grey selection or the background). Without numba the components come
+from OpenCV instead: contour tracing on 2 × 2 cells (the maximum of each pair of rows,
+thresholded, then pairs of columns as a 16-bit view), squares gathered by one indexing
+operation and one labelling of the stack to check that each square holds one component
+with one comparator blob. Components whose neighbourhoods meet, components holding
+several comparator blobs (touching markers) take the general path of
+:mod:`core.segments` and :mod:`core.selection` on crops; crowded frames and large blobs
+take it on the whole image. It gives the same result (the tests compare the paths).
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from .blob_stack import MARGIN, BlobWindows, cut_windows
+from .blob_stack import MARGIN, BlobWindows, WindowStack, above_level, cut_windows, window_index
 from .segments import Segments, find_segments, merge_segments, segment_pixels
 from .selection import BlobPixels, bytes_per_frame, merge_pixels, select_pixels
 
@@ -243,9 +247,14 @@ def extract_blobs(
     # the one-pass path pads with zeros, which must lie at or below the selection level
     if mode not in ("neighbours", "above") or not level >= 0:
         return general
-    # contours are traced on 2 x 2 cells (row pairs' maximum, then pairs of columns): a
-    # quarter of the pixels to scan; a box then spans whole cells, and a cell may join
-    # components, which cut_windows tells apart
+    from . import compiled_scan  # imports numba
+
+    found = compiled_scan.find_components(image, threshold, level)
+    if found is not None:
+        return _from_components(general, found)
+    # without the compiled scan, contours are traced on 2 x 2 cells (row pairs' maximum,
+    # then pairs of columns): a quarter of the pixels to scan; a box then spans whole
+    # cells, and a cell may join components, which cut_windows tells apart
     if row_pairs is None:
         row_pairs = row_pair_max(image)
     pooled = row_pairs is not None
@@ -266,22 +275,13 @@ def extract_blobs(
     if columns:
         boxes[:, 0] *= 2
         boxes[:, 2] = 2 * boxes[:, 2] + 1
-    grown = np.empty_like(boxes)  # by a pixel (the 3 × 3 neighbourhood), in the image
-    grown[:, :2] = np.maximum(boxes[:, :2] - 1, 0)
-    grown[:, 2] = np.minimum(boxes[:, 2] + 1, w - 1)
-    grown[:, 3] = np.minimum(boxes[:, 3] + 1, h - 1)
-    extent = grown[:, 2:] - grown[:, :2]
-    size = int(extent.max()) + 1
-    if size > MAX_WINDOW or size > min(h, w):
+    squares = _squares(boxes, h, w)
+    if squares is None:
         return general
+    grown, size, corner, edge = squares
     meeting = _meeting(grown)  # those take the general path, on crops
-    if np.count_nonzero(meeting) > max(4, len(grown) // 4):  # a crowded frame
+    if _crowded(meeting):
         return general
-    # squares around the grown boxes, moved inside the image
-    corner = np.minimum(np.maximum(grown[:, :2] - (size - 1 - extent) // 2, 0),
-                        [w - size, h - size])
-    edge = (boxes[:, 0] == 0) | (boxes[:, 1] == 0) | (boxes[:, 2] == w - 1) | (
-        boxes[:, 3] == h - 1)
     stack = None
     if not meeting.all():
         alone = np.flatnonzero(~meeting)
@@ -294,13 +294,75 @@ def extract_blobs(
             stack, several = cut_windows(*args, grown[alone])
         if several.any():  # touching markers and the like: on crops too
             meeting[alone[stack.box[several]]] = True
-            if np.count_nonzero(meeting) > max(4, len(grown) // 4):
+            if _crowded(meeting):
                 return general
             stack = stack.take(np.flatnonzero(~several)) if not several.all() else None
     if stack is None and not meeting.any():  # nothing above the threshold
         return general
     if not meeting.any():
         return Blobs((h, w), threshold, level, mode, background, image, stack=stack)
+    return _with_crops(general, stack, grown, meeting)
+
+
+def _squares(boxes, h, w):
+    """For components' ``boxes`` (``(K, 4)`` inclusive) in an ``h × w`` image: the boxes
+    grown by a pixel (the 3 × 3 neighbourhood) within the image, the side ``S`` of the
+    windows (the largest grown box), the corners ``(K, 2)`` of the ``S × S`` squares
+    around the grown boxes moved inside the image, and ``(K,)`` bool: the box reaches
+    the image edge. None where a window would exceed :data:`MAX_WINDOW` or the image."""
+    grown = np.empty_like(boxes)
+    grown[:, :2] = np.maximum(boxes[:, :2] - 1, 0)
+    grown[:, 2] = np.minimum(boxes[:, 2] + 1, w - 1)
+    grown[:, 3] = np.minimum(boxes[:, 3] + 1, h - 1)
+    extent = grown[:, 2:] - grown[:, :2]
+    size = int(extent.max()) + 1
+    if size > MAX_WINDOW or size > min(h, w):
+        return None
+    corner = np.minimum(np.maximum(grown[:, :2] - (size - 1 - extent) // 2, 0),
+                        [w - size, h - size])
+    edge = (boxes[:, 0] == 0) | (boxes[:, 1] == 0) | (boxes[:, 2] == w - 1) | (
+        boxes[:, 3] == h - 1)
+    return grown, size, corner, edge
+
+
+def _crowded(meeting) -> bool:
+    """Too many components meet others for crops to pay: the whole frame takes the
+    general path."""
+    return np.count_nonzero(meeting) > max(4, len(meeting) // 4)
+
+
+def _from_components(general, found):
+    """The one-pass :class:`Blobs` from the compiled scan's exact components
+    (:func:`core.compiled_scan.find_components`): every isolated component with one
+    comparator blob becomes a window holding its grown box; components whose grown boxes
+    meet, or that hold several comparator blobs (touching markers), take the general path
+    on crops; components with no comparator pixel are not markers."""
+    from . import compiled_scan
+
+    image, (h, w) = general._image, general.shape
+    if len(found.boxes) == 0:
+        return general
+    squares = _squares(found.boxes, h, w)
+    if squares is None:
+        return general
+    grown, size, corner, edge = squares
+    meeting = _meeting(grown) | (found.blobs > 1)
+    if _crowded(meeting):
+        return general
+    alone = np.flatnonzero(~meeting & (found.blobs > 0))
+    stack = None
+    if len(alone):
+        # blobs are numbered in raster order of their first comparator pixel
+        alone = alone[np.argsort(found.first[alone], kind="stable")]
+        values = compiled_scan.cut_grown(image, corner[alone], grown[alone], size, MARGIN)
+        stack = WindowStack(values, window_index(corner[alone], size, w),
+                            above_level(values, general.threshold), edge[alone], w,
+                            general.threshold, general.level, general.mode,
+                            general._background)
+    if not meeting.any():
+        return general if stack is None else Blobs(
+            (h, w), general.threshold, general.level, general.mode, general._background,
+            image, stack=stack)
     return _with_crops(general, stack, grown, meeting)
 
 

@@ -201,6 +201,10 @@ def label_segments(
     n_seg = len(y)
     if n_seg == 0:
         return np.zeros(0, dtype=np.int32), 0
+    from . import compiled_scan  # imports numba
+
+    if compiled_scan.AVAILABLE:
+        return compiled_scan.label_runs(y, x1, x2)
     top, left = int(y.min()), int(x1.min())
     rows, cols = int(y.max()) - top + 1, int(x2.max()) - left + 1
     if rows * cols <= _SMALL_AREA:  # a small area: label its pixels with OpenCV

@@ -7,6 +7,19 @@ from core.blobs import extract_blobs, find_blobs_general
 from core.synth.disks import render_disks
 
 FIELDS_SEG = ("y", "x2", "dx", "blob")
+
+
+@pytest.fixture(autouse=True, params=["compiled", "contours"])
+def front_end(request, monkeypatch):
+    """Every test with both ways of finding the components: the compiled scan and, as
+    without numba, OpenCV's contours on 2 × 2 cells."""
+    from core import compiled_scan
+
+    if request.param == "compiled" and not compiled_scan.AVAILABLE:
+        pytest.skip("numba is not installed")
+    if request.param == "contours":
+        monkeypatch.setattr(compiled_scan, "AVAILABLE", False)
+    return request.param
 FIELDS_PIX = ("y", "x", "value", "blob", "ptr", "above", "plateau", "background")
 
 

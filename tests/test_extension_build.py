@@ -25,13 +25,14 @@ import numpy as np
 img = np.zeros((40, 40), np.uint8); img[10:14, 20:24] = 200
 found = core.detect_markers(img, method="weighted").xy.tolist()
 compiled = importlib.import_module("bl_ext.user_default.primas.core.compiled").AVAILABLE
+scan = importlib.import_module("bl_ext.user_default.primas.core.compiled_scan").AVAILABLE
 site = [p for p in sys.path if p.endswith("site-packages") and ".local" in p and profile in p]
 print(json.dumps({
     "result": sorted(result),
     "enabled": "bl_ext.user_default.primas" in bpy.context.preferences.addons,
     "operator": hasattr(bpy.ops.primas, "detect_markers"),
     "found": found,
-    "compiled": compiled,
+    "compiled": compiled and scan,
     "bundled": sorted(n for s in site for n in os.listdir(s)),
 }))
 """

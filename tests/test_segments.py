@@ -150,9 +150,11 @@ def test_touching_blobs_share_a_low_region():
 
 @pytest.mark.parametrize("density", [0.05, 0.3, 0.6])
 def test_both_labelling_routes_agree(density, monkeypatch):
-    # small images are scanned whole and labelled on a mask by OpenCV
+    # without numba, small images are scanned whole and labelled on a mask by OpenCV
     import core.segments as segments
+    from core import compiled_scan
 
+    monkeypatch.setattr(compiled_scan, "AVAILABLE", False)
     rng = np.random.default_rng(4)
     img = (rng.random((70, 90)) < density).astype(np.uint8)
     y, x1, x2 = segments_from_mask(img)
@@ -164,3 +166,21 @@ def test_both_labelling_routes_agree(density, monkeypatch):
     graph = segments.label_segments(y, x1, x2, img.shape[1])
     assert small[1] == graph[1] > 1
     assert np.array_equal(small[0], graph[0])
+
+
+@pytest.mark.parametrize("density", [0.05, 0.3, 0.6])
+@pytest.mark.parametrize("width", [90, 3000])
+def test_compiled_labelling_equals_opencvs_and_the_graphs(density, width, monkeypatch):
+    import core.segments as segments
+    from core import compiled_scan
+
+    if not compiled_scan.AVAILABLE:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(5)
+    img = (rng.random((70, width)) < density).astype(np.uint8)
+    y, x1, x2 = segments_from_mask(img)
+    compiled = segments.label_segments(y, x1, x2, img.shape[1])
+    monkeypatch.setattr(compiled_scan, "AVAILABLE", False)
+    arrays = segments.label_segments(y, x1, x2, img.shape[1])  # mask or graph by the area
+    assert compiled[1] == arrays[1] > 1
+    assert np.array_equal(compiled[0], arrays[0])

@@ -258,11 +258,10 @@ def detect_markers(
     if selection not in SELECTION_MODES:
         raise InputError(f"selection must be one of {SELECTION_MODES}; got {selection!r}")
     estimate = _resolve(method)
-    # the row-pair maximum, which extract_blobs traces contours on, halves the search
-    # for the maximum (reductions over flat data and over rows first are several times
-    # faster here); the maximum is only needed for the default threshold or a sample
-    # minimum above the threshold
-    pairs = row_pair_max(data)
+    # the maximum is only needed for the default threshold or a sample minimum above the
+    # threshold; the row-pair maximum halves its search (reductions over flat data and
+    # over rows first are several times faster here), and extract_blobs may reuse it
+    pairs = row_pair_max(data) if threshold is None else None
 
     def maximum():
         return float(np.maximum.reduce((data if pairs is None else pairs).ravel()))

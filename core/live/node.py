@@ -348,8 +348,9 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
         include the node's own sleep).
     skip_late : bool
         An indexed source more than ``max_behind`` frames behind its schedule skips to the
-        current frame (live behaviour); less behind, it catches up by sending at once.
-        False sends every frame, late ones as fast as it can.
+        current frame (live behaviour); less behind, it catches up by sending at once. It
+        also starts at the host's current frame, and a file's frames before it count as
+        skipped. False sends every frame from the first, late ones as fast as it can.
     """
     from ..centres import detect_markers
 
@@ -374,7 +375,13 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
         cpu0 = time.process_time()
         next_log = start + 1.0
         next_sync, seq = start + resync, 1000
-        k = max(0, frame_slot(clock.host_now(), epoch, rate)) if source.indexed else 0
+        # an indexed source starts at the host's current frame (live behaviour), unless
+        # every frame is to be sent
+        k = max(0, frame_slot(clock.host_now(), epoch, rate)) if (
+            source.indexed and skip_late) else 0
+        if source.n_frames is not None:  # a file's frames before the host's current one
+            stats.skipped = min(k, source.n_frames)
+            k = stats.skipped
         last_frame = -1
         while not stop.is_set():
             if sent_limit is not None and stats.sent + stats.dropped >= sent_limit:

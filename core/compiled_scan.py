@@ -1,0 +1,327 @@
+"""Compiled video-digital coordinate conversion (numba): the image's rows compared with the
+selection level and the comparator threshold into run-length segments, grouped into
+8-connected components, as the camera hardware of paper section 2.1 does at pixel rate.
+
+:func:`find_components` reads every pixel once, in blocks whose maximum is taken with SIMD
+instructions: a block at or below the level (nearly all of a marker image) costs a few
+instructions per 64 pixels, and only the blocks that hold marker pixels are scanned pixel
+by pixel for their runs. The runs of adjacent rows are joined by union-find (8-connected),
+so the components come out exact, with their bounding boxes, the number of comparator
+blobs inside each (more than one: touching markers, which need the general path) and the
+image position of each one's first comparator pixel (blobs are numbered in that raster
+order). :func:`cut_grown` cuts the windows of a :class:`core.blob_stack.WindowStack`.
+
+numba compiles the kernels on first use and caches them on disk; without numba
+:data:`AVAILABLE` is False and :func:`core.blobs.extract_blobs` traces contours with OpenCV
+instead (same blobs, the tests compare the two).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:
+    import numba
+except ImportError:  # extract_blobs falls back to OpenCV's contours
+    numba = None
+
+__all__ = ["AVAILABLE", "MAX_RUNS", "Components", "cut_grown", "find_components", "label_runs"]
+
+#: True when the kernels can be compiled (numba is installed).
+AVAILABLE = numba is not None
+
+#: Most runs one frame may hold for the compiled scan (more: a frame of noise or glare,
+#: which the caller hands to the general path).
+MAX_RUNS = 1 << 16
+
+#: Pixels per block whose maximum decides whether the block is looked into, and per
+#: sub-block of such a block whose maximum decides whether it is scanned pixel by pixel.
+_BLOCK = 256
+_SUB_BLOCK = 32
+
+
+def _block_max(row, start, stop):
+    """Maximum of ``row[start:stop]`` (a loop over a slice, which LLVM turns into SIMD)."""
+    block = row[start:stop]
+    top = block[0]
+    for i in range(stop - start):
+        v = block[i]
+        top = v if v > top else top
+    return top
+
+
+def _scan_rows(flat, h, w, low, high, binary, ry, rx0, rx1, cy, cx0, cx1, cowner):
+    """Runs of ``flat > low`` of each row, and within them the runs of ``flat > high``
+    (the comparator's; the same runs when ``binary``). Returns their counts, or -1 where
+    a buffer is full. Blocks of :data:`_BLOCK` pixels, then sub-blocks of
+    :data:`_SUB_BLOCK`, are skipped where their maximum is at or below ``low``."""
+    cap = len(ry)
+    n = 0
+    m = 0
+    for y in range(h):
+        row = flat[y * w:(y + 1) * w]
+        x = 0  # the first pixel of the row not yet scanned
+        for b in range(0, w, _BLOCK):
+            stop = min(b + _BLOCK, w)
+            if stop <= x or _block_max(row, b, stop) <= low:
+                continue
+            for s in range(b, stop, _SUB_BLOCK):
+                e = min(s + _SUB_BLOCK, stop)
+                if e <= x or _block_max(row, s, e) <= low:
+                    continue
+                j = max(s, x)
+                while j < e:
+                    if row[j] <= low:
+                        j += 1
+                        continue
+                    start = j
+                    while j < w and row[j] > low:
+                        j += 1
+                    if n == cap:
+                        return -1, -1
+                    ry[n] = y
+                    rx0[n] = start
+                    rx1[n] = j - 1
+                    if binary:
+                        cy[n] = y
+                        cx0[n] = start
+                        cx1[n] = j - 1
+                        cowner[n] = n
+                        m += 1
+                    else:
+                        i = start
+                        while i < j:
+                            if row[i] <= high:
+                                i += 1
+                                continue
+                            first = i
+                            while i < j and row[i] > high:
+                                i += 1
+                            if m == cap:
+                                return -1, -1
+                            cy[m] = y
+                            cx0[m] = first
+                            cx1[m] = i - 1
+                            cowner[m] = n
+                            m += 1
+                    n += 1
+                x = j
+    return n, m
+
+
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+def _join_rows(ry, rx0, rx1, n, parent):
+    """Union-find of runs in raster order: runs of adjacent rows that overlap or touch
+    diagonally (8-connected) join; every set's root is its first run."""
+    for i in range(n):
+        parent[i] = i
+    prev_start = 0
+    prev_end = 0
+    i = 0
+    while i < n:
+        y = ry[i]
+        j = i
+        while j < n and ry[j] == y:
+            j += 1
+        if prev_end > prev_start and ry[prev_start] == y - 1:
+            p = prev_start
+            for r in range(i, j):
+                while p < prev_end and rx1[p] < rx0[r] - 1:
+                    p += 1
+                q = p
+                while q < prev_end and rx0[q] <= rx1[r] + 1:
+                    a = _root(parent, r)
+                    b = _root(parent, q)
+                    if a < b:
+                        parent[b] = a
+                    elif b < a:
+                        parent[a] = b
+                    q += 1
+        prev_start = i
+        prev_end = j
+        i = j
+
+
+def _components(flat, h, w, low, high, binary, cap):
+    ry = np.empty(cap, np.int32)
+    rx0 = np.empty(cap, np.int32)
+    rx1 = np.empty(cap, np.int32)
+    cy = np.empty(cap, np.int32)
+    cx0 = np.empty(cap, np.int32)
+    cx1 = np.empty(cap, np.int32)
+    cowner = np.empty(cap, np.int32)
+    n, m = _scan_rows(flat, h, w, low, high, binary, ry, rx0, rx1, cy, cx0, cx1, cowner)
+    if n < 0:
+        return np.zeros((0, 4), np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), False
+    parent = np.empty(max(n, m), np.int32)
+    _join_rows(ry, rx0, rx1, n, parent)
+    label = np.empty(n, np.int32)
+    k = 0
+    for i in range(n):  # roots come first in their sets: labels in raster order
+        r = _root(parent, i)
+        if r == i:
+            label[i] = k
+            k += 1
+        else:
+            label[i] = label[r]
+    boxes = np.empty((k, 4), np.int64)
+    boxes[:, 0] = w
+    boxes[:, 1] = h
+    boxes[:, 2] = -1
+    boxes[:, 3] = -1
+    for i in range(n):
+        c = label[i]
+        boxes[c, 0] = min(boxes[c, 0], rx0[i])
+        boxes[c, 1] = min(boxes[c, 1], ry[i])
+        boxes[c, 2] = max(boxes[c, 2], rx1[i])
+        boxes[c, 3] = max(boxes[c, 3], ry[i])
+    blobs = np.zeros(k, np.int64)
+    first = np.full(k, -1, np.int64)
+    if not binary:
+        _join_rows(cy, cx0, cx1, m, parent)
+    for i in range(m):
+        c = label[cowner[i]]
+        if first[c] < 0:
+            first[c] = np.int64(cy[i]) * w + cx0[i]
+        if _root(parent, i) == i:  # (when binary, the runs' own sets)
+            blobs[c] += 1
+    return boxes, blobs, first, True
+
+
+def _label_runs(y, x1, x2, labels):
+    n = len(y)
+    parent = np.empty(n, np.int32)
+    _join_rows(y, x1, x2, n, parent)
+    k = 0
+    for i in range(n):
+        r = _root(parent, i)
+        if r == i:
+            labels[i] = k
+            k += 1
+        else:
+            labels[i] = labels[r]
+    return k
+
+
+def _cut_grown(flat, w, corner, grown, size, margin, out):
+    for k in range(len(corner)):
+        x0 = corner[k, 0]
+        y0 = corner[k, 1]
+        for r in range(size + margin):
+            y = y0 + r
+            inside_row = r < size and grown[k, 1] <= y <= grown[k, 3]
+            for c in range(size + margin):
+                x = x0 + c
+                if inside_row and c < size and grown[k, 0] <= x <= grown[k, 2]:
+                    out[k, r, c] = flat[y * w + x]
+                else:
+                    out[k, r, c] = 0
+
+
+if AVAILABLE:
+    _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+    _block_max = _jit(_block_max)
+    _scan_rows = _jit(_scan_rows)
+    _root = _jit(_root)
+    _join_rows = _jit(_join_rows)
+    _components = _jit(_components)
+    _cut_grown = _jit(_cut_grown)
+    _label_runs = _jit(_label_runs)
+
+
+class Components:
+    """The 8-connected components of ``image > level`` (see :func:`find_components`).
+
+    Attributes
+    ----------
+    boxes : (K, 4) int64
+        ``[x_min, y_min, x_max, y_max]`` (inclusive), in raster order of the components'
+        first pixels.
+    blobs : (K,) int64
+        Comparator blobs (8-connected sets of pixels above the threshold) in each.
+    first : (K,) int64
+        Flat image index ``y W + x`` of each one's first comparator pixel in raster order
+        (-1 where it has none).
+    """
+
+    __slots__ = ("boxes", "blobs", "first")
+
+    def __init__(self, boxes, blobs, first):
+        self.boxes, self.blobs, self.first = boxes, blobs, first
+
+
+def _integer_bound(level: float, dtype) -> int:
+    """``v > level`` is ``v > floor(level)`` for integers ``v`` (``level >= 0``)."""
+    return min(math.floor(level), np.iinfo(dtype).max)
+
+
+def find_components(image: np.ndarray, threshold: float, level: float) -> Components | None:
+    """The components of ``image > level`` and the comparator blobs of ``image > threshold``
+    inside them (compiled, one read of the image).
+
+    Parameters
+    ----------
+    image : (H, W) uint8 or uint16 ndarray, C-contiguous
+        Raw counts.
+    threshold : float
+        Comparator level (``value > threshold``), ``>= level``.
+    level : float
+        Selection level, ``>= 0``; components are 8-connected sets of pixels above it.
+
+    Returns
+    -------
+    Components or None
+        None where the kernels cannot run (no numba, another dtype, a view that is not
+        C-contiguous) or the frame holds more than :data:`MAX_RUNS` runs.
+    """
+    if not AVAILABLE or image.dtype not in (np.uint8, np.uint16) or image.ndim != 2 or (
+            not image.flags.c_contiguous) or image.size == 0:
+        return None
+    h, w = image.shape
+    low = _integer_bound(level, image.dtype)
+    high = _integer_bound(threshold, image.dtype)
+    boxes, blobs, first, complete = _components(
+        image.ravel(), h, w, image.dtype.type(low), image.dtype.type(high), low == high,
+        MAX_RUNS)
+    return Components(boxes, blobs, first) if complete else None
+
+
+def cut_grown(image, corner, grown, size, margin):
+    """``(K, S + M, S + M)`` windows of ``image``: the ``S × S`` squares at ``corner``
+    (``(K, 2)`` x, y, inside the image) holding the pixels of each ``grown`` box
+    (``(K, 4)`` inclusive), every other cell 0 (the ``M`` separator rows and columns
+    included)."""
+    out = np.empty((len(corner), size + margin, size + margin), image.dtype)
+    _cut_grown(image.ravel(), image.shape[1], np.ascontiguousarray(corner, np.int64),
+               np.ascontiguousarray(grown, np.int64), int(size), int(margin), out)
+    return out
+
+
+def label_runs(y, x1, x2) -> tuple[np.ndarray, int]:
+    """8-connected blobs of raster-ordered runs (compiled
+    :func:`core.segments.label_segments`).
+
+    Parameters
+    ----------
+    y, x1, x2 : (L,) int ndarray
+        Row and first and last column of each run, in raster order.
+
+    Returns
+    -------
+    labels : (L,) int32
+        Blob of each run, numbered in raster order of the blobs' first runs.
+    n : int
+        Number of blobs.
+    """
+    labels = np.empty(len(y), np.int32)
+    n = _label_runs(np.ascontiguousarray(y, np.int32), np.ascontiguousarray(x1, np.int32),
+                    np.ascontiguousarray(x2, np.int32), labels)
+    return labels, int(n)
