@@ -67,6 +67,12 @@ class Blobs:
         return self._stack is not None
 
     @property
+    def windows_native(self) -> bool:
+        """True when windows are the cheapest form: a stack cut in one pass holds the
+        blobs, or some of them (the rest from crops)."""
+        return self._stack is not None
+
+    @property
     def n_blobs(self) -> int:
         if self._stack is not None:
             return len(self._stack)
@@ -384,8 +390,7 @@ def _with_crops(general, stack, grown, meeting):
     group = np.unique(group, return_inverse=True)[1]
     n_groups = group.max() + 1
     grey = b.level < b.threshold  # else only segments are needed
-    segments = [] if stack is None else [stack.segments((h, w))]
-    pixels = [] if stack is None or not grey else [stack.pixels()]
+    segments, pixels = [], []
     for i in range(n_groups):
         boxes = g[group == i]
         x0, y0 = boxes[:, :2].min(axis=0)
@@ -405,8 +410,87 @@ def _with_crops(general, stack, grown, meeting):
         segments.append(replace(seg, y=seg.y + np.int32(y0), x2=seg.x2 + np.int32(x0),
                                 shape=(h, w)))
     merged, labels = merge_segments(segments, (h, w))
-    return Blobs((h, w), b.threshold, b.level, b.mode, b._background, image, merged,
-                 merge_pixels(pixels, labels, merged.n_blobs) if grey else None)
+    crops = Blobs((h, w), b.threshold, b.level, b.mode, b._background, image, merged,
+                  merge_pixels(pixels, labels, merged.n_blobs) if grey else None)
+    return crops if stack is None else _MixedBlobs(crops, stack)
+
+
+class _MixedBlobs(Blobs):
+    """The blobs of a one-pass ``stack`` and of the general path on crops (``crops``, a
+    :class:`Blobs` with segments and, for grey selections, pixels), numbered together in
+    raster order of their first comparator pixels. Each part gives what it has: windows
+    from both (the stack's cut in one pass), areas and border flags from both; segments
+    and pixels are merged on first use."""
+
+    def __init__(self, crops: Blobs, stack):
+        super().__init__(crops.shape, crops.threshold, crops.level, crops.mode,
+                         crops._background, crops._image, stack=stack)
+        self._crops = crops
+        k = len(stack)
+        first = stack.comp.reshape(k, -1).argmax(axis=1)  # flat image index of the first
+        stack_key = stack.index.reshape(k, -1)[np.arange(k), first]  # comparator pixel
+        seg = crops.segments
+        start = np.unique(seg.blob, return_index=True)[1]
+        crop_key = seg.y[start].astype(np.int64) * self.shape[1] + seg.x1[start]
+        order = np.argsort(np.concatenate([stack_key, crop_key]), kind="stable")
+        position = np.empty(len(order), np.int64)
+        position[order] = np.arange(len(order))
+        self._position = (position[:k], position[k:])  # of the stack's, the crops' blobs
+
+    @property
+    def one_pass(self) -> bool:
+        return False
+
+    @property
+    def n_blobs(self) -> int:
+        return len(self._stack) + self._crops.n_blobs
+
+    @property
+    def segments(self) -> Segments:
+        if self._segments is None:
+            self._segments = merge_segments(
+                [self._stack.segments(self.shape), self._crops.segments], self.shape)[0]
+        return self._segments
+
+    @property
+    def pixels(self) -> BlobPixels:
+        if self._pixels is None:
+            self._pixels = merge_pixels([self._stack.pixels(), self._crops.pixels],
+                                        list(self._position), self.n_blobs)
+        return self._pixels
+
+    @property
+    def windows(self) -> list[BlobWindows]:
+        if self._windows is None:
+            at_stack, at_crops = self._position
+            self._windows = [replace(self._stack.windows(), blob=at_stack)] + [
+                replace(w, blob=at_crops[w.blob]) for w in self._crops.windows]
+        return self._windows
+
+    def _per_blob(self, of_stack, of_crops) -> np.ndarray:
+        out = np.empty(self.n_blobs, dtype=np.result_type(of_stack, of_crops))
+        out[self._position[0]] = of_stack
+        out[self._position[1]] = of_crops
+        return out
+
+    def areas(self) -> np.ndarray:
+        return self._per_blob(self._stack.areas(), self._crops.areas())
+
+    def touches_border(self) -> np.ndarray:
+        return self._per_blob(self._stack.touches_border(self.shape),
+                              self._crops.touches_border())
+
+    def bytes_per_frame(self, *, grey: bool, value_bytes: int = 1) -> int:
+        # runs never span two blobs, so the parts' volumes add up
+        return self._stack.bytes_per_frame(grey=grey, value_bytes=value_bytes) + (
+            self._crops.bytes_per_frame(grey=grey, value_bytes=value_bytes))
+
+    def select(self, keep_blobs) -> Blobs:
+        keep_blobs = np.asarray(keep_blobs, dtype=bool)
+        grey = self.level < self.threshold
+        return Blobs(self.shape, self.threshold, self.level, self.mode, self._background,
+                     self._image, self.segments.select(keep_blobs),
+                     self.pixels.select(keep_blobs) if grey else None)
 
 
 

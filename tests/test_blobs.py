@@ -204,8 +204,8 @@ def test_close_pairs_take_the_general_path_on_crops_only(seed, mode):
                          (img / 255.0, 0.4, 0.1)):
         for level in (lv, t):  # grey and comparator-only selections
             fast = extract_blobs(image, threshold=t, level=level, mode=mode)
-            if level < t:  # the pairs' neighbourhoods meet: merged from crops
-                assert not fast.one_pass and fast._segments is not None
+            if level < t:  # the pairs' neighbourhoods meet: those from crops
+                assert not fast.one_pass
             _same(fast, find_blobs_general(image, threshold=t, level=level, mode=mode))
 
 
@@ -223,6 +223,50 @@ def test_detect_markers_gives_the_general_paths_results(method, monkeypatch):
     monkeypatch.setattr(centres, "extract_blobs", general)
     slow = centres.detect_markers(img, method=method)
     assert len(fast) == len(slow) > 10
+    np.testing.assert_allclose(fast.xy, slow.xy, rtol=0, atol=1e-9)
+    for k in fast.quality:
+        np.testing.assert_allclose(np.asarray(fast.quality[k], float),
+                                   np.asarray(slow.quality[k], float), rtol=1e-9, atol=1e-9)
+    assert fast.bytes_per_frame == slow.bytes_per_frame
+
+
+def _isolated_and_a_pair(seed=0):
+    """A grid of isolated markers and, away from them, two touching markers (one component
+    above the selection level, two comparator blobs) and a pair whose grown boxes meet."""
+    rng = np.random.default_rng(seed)
+    centres = [(30.0 + 45 * i + rng.random(), 30.0 + 45 * j + rng.random())
+               for i in range(6) for j in range(4)]
+    centres += [(300.0, 200.0), (309.3, 201.0), (340.0, 260.0), (352.0, 262.0)]
+    return render_disks((300, 400), centres, 4.0, bits=8, noise=0.01, background=0.05,
+                        rng=seed)
+
+
+@pytest.mark.parametrize("mode", ["neighbours", "above"])
+def test_a_touching_pair_among_isolated_markers_mixes_both_paths(mode, front_end):
+    img = _isolated_and_a_pair()
+    fast = extract_blobs(img, threshold=102, level=25, mode=mode)
+    assert not fast.one_pass and fast.windows_native  # the pairs from crops, the rest cut
+    general = find_blobs_general(img, threshold=102, level=25, mode=mode)
+    assert fast.n_blobs == general.n_blobs == 28
+    _same(fast, general)
+    keep = np.arange(fast.n_blobs) % 4 != 1
+    _same(fast.select(keep), general.select(keep))
+
+
+@pytest.mark.parametrize("method", ["centroid", "weighted", "interpolated", "model"])
+def test_detect_markers_on_mixed_paths_gives_the_general_paths_results(method, monkeypatch):
+    import core.centres as centres
+
+    img = _isolated_and_a_pair(1)
+    fast = centres.detect_markers(img, method=method)
+
+    def general(data, *, threshold, level, mode, background, row_pairs=None):
+        return find_blobs_general(data, threshold=threshold, level=level, mode=mode,
+                                  background=background)
+
+    monkeypatch.setattr(centres, "extract_blobs", general)
+    slow = centres.detect_markers(img, method=method)
+    assert len(fast) == len(slow) == 28
     np.testing.assert_allclose(fast.xy, slow.xy, rtol=0, atol=1e-9)
     for k in fast.quality:
         np.testing.assert_allclose(np.asarray(fast.quality[k], float),

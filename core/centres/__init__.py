@@ -127,10 +127,10 @@ class BlobContext:
 
     @property
     def windows_native(self) -> bool:
-        """True when the blobs were cut out as windows in one pass: :meth:`windows` is
-        then the cheapest form (:meth:`pixels` is derived from it; on the general path it
-        is the other way round)."""
-        return self.blobs.one_pass
+        """True when the blobs, or most of them, were cut out as windows in one pass:
+        :meth:`windows` is then the cheapest form (:meth:`pixels` is derived from it; on
+        the general path it is the other way round)."""
+        return self.blobs.windows_native
 
 
 @dataclass(frozen=True, eq=False)
