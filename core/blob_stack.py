@@ -75,17 +75,19 @@ class WindowStack:
     ``[k, S:]`` and columns ``[:, S:]`` are zero. So on the flat stack a cell's
     row neighbours up to ``± M`` and its column neighbours up to ``± M (S + M)`` never
     belong to another window, and the stack reshaped to ``(K (S + M), S + M)`` is an image
-    in which windows never touch. ``index`` holds each cell's flat image index. The
+    in which windows never touch. ``corner`` is each window's first cell ``(x, y)`` in the
+    image and ``index`` (computed on first use) each cell's flat image index. The
     masks, background and plateau are computed on first use.
     """
 
-    def __init__(self, values, index, comp, edge, width, threshold, level, mode, background):
-        self.values, self.index, self.comp = values, index, comp
+    def __init__(self, values, corner, comp, edge, width, threshold, level, mode, background,
+                 index=None):
+        self.values, self.corner, self.comp = values, corner, comp
         self.edge = edge  # (K,) the component's box reaches the image edge
         self.width, self.threshold, self.level, self.mode = width, threshold, level, mode
         self.given_background = background
         self.box = np.arange(len(values))  # the box (of those cut) of each window
-        self._cache = {}
+        self._cache = {} if index is None else {"index": index}
 
     def __len__(self) -> int:
         return len(self.values)
@@ -94,6 +96,13 @@ class WindowStack:
         if name not in self._cache:
             self._cache[name] = make()
         return self._cache[name]
+
+    @property
+    def index(self) -> np.ndarray:
+        """``(K, S + M, S + M)`` int64 flat image index of every cell (see
+        :func:`window_index`)."""
+        return self._get("index", lambda: window_index(
+            self.corner, self.values.shape[1] - MARGIN, self.width))
 
     @property
     def low(self) -> np.ndarray:
@@ -143,12 +152,11 @@ class WindowStack:
     @property
     def origin(self) -> np.ndarray:
         """``(x, y)`` of each window's first cell, ``(K, 2)`` int64."""
-        y0, x0 = np.divmod(self.index[:, 0, 0], self.width)
-        return np.column_stack([x0, y0])
+        return self.corner
 
     def take(self, keep: np.ndarray) -> WindowStack:
         """The windows ``keep`` (indices, increasing), caches included."""
-        out = WindowStack(self.values[keep], self.index[keep], self.comp[keep], self.edge[keep],
+        out = WindowStack(self.values[keep], self.corner[keep], self.comp[keep], self.edge[keep],
                      self.width, self.threshold, self.level, self.mode,
                      self.given_background)
         out._cache = {k: v[keep] for k, v in self._cache.items()}
@@ -322,7 +330,8 @@ def cut_windows(image, corner, size, edge, threshold, level, mode, background, j
             key = np.where(lit, key, h * w)
         order = np.argsort(key, kind="stable")[:n_lit]
         values, index, comp, edge = values[order], index[order], comp[order], edge[order]
-    stack = WindowStack(values, index, comp, edge, w, threshold, level, mode, background)
+        corner = corner[order]
+    stack = WindowStack(values, corner, comp, edge, w, threshold, level, mode, background, index)
     stack.box = order
     # one component above the selection level per window (unless the boxes guarantee
     # it), and one comparator blob in it (unless the two are the same)

@@ -32,7 +32,7 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from .blob_stack import MARGIN, BlobWindows, WindowStack, above_level, cut_windows, window_index
+from .blob_stack import MARGIN, BlobWindows, WindowStack, above_level, cut_windows
 from .segments import Segments, find_segments, merge_segments, segment_pixels
 from .selection import BlobPixels, bytes_per_frame, merge_pixels, select_pixels
 
@@ -348,12 +348,11 @@ def _from_components(general, found):
     image, (h, w) = general._image, general.shape
     if len(found.boxes) == 0:
         return general
-    squares = _squares(found.boxes, h, w)
+    squares = compiled_scan.squares(found, (h, w), MAX_WINDOW)
     if squares is None:
         return general
-    grown, size, corner, edge = squares
-    meeting = _meeting(grown) | (found.blobs > 1)
-    if _crowded(meeting):
+    grown, size, corner, edge, meeting, crowded = squares
+    if crowded:
         return general
     alone = np.flatnonzero(~meeting & (found.blobs > 0))
     stack = None
@@ -361,7 +360,7 @@ def _from_components(general, found):
         # blobs are numbered in raster order of their first comparator pixel
         alone = alone[np.argsort(found.first[alone], kind="stable")]
         values = compiled_scan.cut_grown(image, corner[alone], grown[alone], size, MARGIN)
-        stack = WindowStack(values, window_index(corner[alone], size, w),
+        stack = WindowStack(values, corner[alone],
                             above_level(values, general.threshold), edge[alone], w,
                             general.threshold, general.level, general.mode,
                             general._background)

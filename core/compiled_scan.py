@@ -27,7 +27,8 @@ try:
 except ImportError:  # extract_blobs falls back to OpenCV's contours
     numba = None
 
-__all__ = ["AVAILABLE", "MAX_RUNS", "Components", "cut_grown", "find_components", "label_runs"]
+__all__ = ["AVAILABLE", "MAX_RUNS", "Components", "cut_grown", "find_components", "label_runs",
+           "squares"]
 
 #: True when the kernels can be compiled (numba is installed).
 AVAILABLE = numba is not None
@@ -211,6 +212,43 @@ def _label_runs(y, x1, x2, labels):
     return k
 
 
+def _squares(boxes, blobs, h, w, max_window, limit, grown, corner, edge, meeting):
+    k = len(boxes)
+    size = 0
+    for i in range(k):
+        grown[i, 0] = max(boxes[i, 0] - 1, 0)
+        grown[i, 1] = max(boxes[i, 1] - 1, 0)
+        grown[i, 2] = min(boxes[i, 2] + 1, w - 1)
+        grown[i, 3] = min(boxes[i, 3] + 1, h - 1)
+        size = max(size, grown[i, 2] - grown[i, 0] + 1, grown[i, 3] - grown[i, 1] + 1)
+        edge[i] = (boxes[i, 0] == 0 or boxes[i, 1] == 0 or boxes[i, 2] == w - 1
+                   or boxes[i, 3] == h - 1)
+    if size > max_window or size > min(h, w):
+        return -1, 0
+    for i in range(k):
+        for a in range(2):
+            extent = grown[i, a + 2] - grown[i, a]
+            at = max(grown[i, a] - (size - 1 - extent) // 2, 0)
+            corner[i, a] = min(at, (w if a == 0 else h) - size)
+    n = 0
+    for i in range(k):
+        if blobs[i] > 1 and not meeting[i]:
+            meeting[i] = True
+            n += 1
+    for i in range(k):  # a sweep: the grown boxes' tops do not decrease
+        j = i + 1
+        while j < k and grown[j, 1] <= grown[i, 3]:
+            if grown[j, 0] <= grown[i, 2] and grown[i, 0] <= grown[j, 2]:
+                for m in (i, j):
+                    if not meeting[m]:
+                        meeting[m] = True
+                        n += 1
+            j += 1
+        if n > limit:  # crowded: no need to look further
+            break
+    return size, n
+
+
 def _cut_grown(flat, w, corner, grown, size, margin, out):
     for k in range(len(corner)):
         x0 = corner[k, 0]
@@ -234,6 +272,7 @@ if AVAILABLE:
     _join_rows = _jit(_join_rows)
     _components = _jit(_components)
     _cut_grown = _jit(_cut_grown)
+    _squares = _jit(_squares)
     _label_runs = _jit(_label_runs)
 
 
@@ -292,6 +331,34 @@ def find_components(image: np.ndarray, threshold: float, level: float) -> Compon
         image.ravel(), h, w, image.dtype.type(low), image.dtype.type(high), low == high,
         MAX_RUNS)
     return Components(boxes, blobs, first) if complete else None
+
+
+def squares(found: Components, shape, max_window: int):
+    """The windows' geometry for the components ``found`` in an image of ``shape``
+    (compiled :func:`core.blobs._squares` and :func:`core.blobs._meeting`).
+
+    Returns
+    -------
+    None, or (grown, size, corner, edge, meeting, crowded)
+        None where a window would exceed ``max_window`` or the image. ``grown`` (K, 4):
+        the boxes grown by a pixel within the image; ``size``: the window side ``S``;
+        ``corner`` (K, 2): the ``S × S`` squares around the grown boxes, inside the image;
+        ``edge`` (K,) bool: the box reaches the image edge; ``meeting`` (K,) bool: the
+        grown box meets another one or the component holds several comparator blobs;
+        ``crowded``: more than ``max(4, K // 4)`` meet (``meeting`` is then incomplete).
+    """
+    h, w = shape
+    k = len(found.boxes)
+    grown = np.empty((k, 4), np.int64)
+    corner = np.empty((k, 2), np.int64)
+    edge = np.empty(k, np.bool_)
+    meeting = np.zeros(k, np.bool_)
+    limit = max(4, k // 4)
+    size, n = _squares(found.boxes, found.blobs, h, w, int(max_window), limit, grown, corner,
+                       edge, meeting)
+    if size < 0:
+        return None
+    return grown, int(size), corner, edge, meeting, n > limit
 
 
 def cut_grown(image, corner, grown, size, margin):

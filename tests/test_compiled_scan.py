@@ -121,3 +121,28 @@ def test_comparator_only_selection_takes_the_one_pass_path():
         np.testing.assert_array_equal(fast.segments.y, general.segments.y)
         np.testing.assert_array_equal(fast.segments.x2, general.segments.x2)
         np.testing.assert_array_equal(fast.segments.blob, general.segments.blob)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_squares_equal_the_array_code(seed):
+    from core.blobs import MAX_WINDOW, _crowded, _meeting, _squares
+
+    rng = np.random.default_rng(seed)
+    shape = (int(rng.integers(30, 200)), int(rng.integers(30, 300)))
+    image = np.zeros(shape, np.uint8)
+    for _ in range(int(rng.integers(1, 40))):  # squares of 1-8 px, some touching or at edges
+        y, x, s = rng.integers(0, shape[0]), rng.integers(0, shape[1]), rng.integers(1, 9)
+        image[y:y + s, x:x + s] = rng.choice([80, 200])
+    found = find_components(image, 150, 50)
+    got = compiled_scan.squares(found, shape, MAX_WINDOW)
+    want = _squares(found.boxes, *shape)
+    if want is None:
+        assert got is None
+        return
+    grown, size, corner, edge, meeting, crowded = got
+    for a, b in zip((grown, size, corner, edge), want, strict=True):
+        np.testing.assert_array_equal(a, b)
+    expected = _meeting(grown) | (found.blobs > 1)
+    assert crowded == _crowded(expected)
+    if not crowded:
+        np.testing.assert_array_equal(meeting, expected)
