@@ -341,17 +341,16 @@ def _from_components(general, found):
     """The one-pass :class:`Blobs` from the compiled scan's exact components
     (:func:`core.compiled_scan.find_components`): every isolated component with one
     comparator blob becomes a window holding its grown box; components whose grown boxes
-    meet, or that hold several comparator blobs (touching markers), take the general path
-    on crops; components with no comparator pixel are not markers."""
+    meet, that hold several comparator blobs (touching markers) or are too large for a
+    window take the general path on crops; components with no comparator pixel are not
+    markers."""
     from . import compiled_scan
 
     image, (h, w) = general._image, general.shape
     if len(found.boxes) == 0:
         return general
-    squares = compiled_scan.squares(found, (h, w), MAX_WINDOW)
-    if squares is None:
-        return general
-    grown, size, corner, edge, meeting, crowded = squares
+    grown, size, corner, edge, meeting, crowded = compiled_scan.squares(found, (h, w),
+                                                                        MAX_WINDOW)
     if crowded:
         return general
     alone = np.flatnonzero(~meeting & (found.blobs > 0))
@@ -389,21 +388,25 @@ def _with_crops(general, stack, grown, meeting):
     group = np.unique(group, return_inverse=True)[1]
     n_groups = group.max() + 1
     grey = b.level < b.threshold  # else only segments are needed
+    from . import compiled_select  # imports numba
     segments, pixels = [], []
     for i in range(n_groups):
         boxes = g[group == i]
         x0, y0 = boxes[:, :2].min(axis=0)
         x1, y1 = boxes[:, 2:].max(axis=0)
         crop = image[y0:y1 + 1, x0:x1 + 1]
-        seg = find_segments(crop, b.threshold)
+        found = compiled_select.crop_blobs(crop, b.threshold, b.level, b.mode, b._background,
+                                           grey)
+        seg = find_segments(crop, b.threshold) if found is None else found[0]
         # the crop's blobs that start in the group's boxes (others are parts of others)
         first = np.unique(seg.blob, return_index=True)[1]  # each blob's first segment
         fx, fy = seg.x1[first] + x0, seg.y[first] + y0
         keep = ((boxes[:, 0] <= fx[:, None]) & (fx[:, None] <= boxes[:, 2]) & (
             boxes[:, 1] <= fy[:, None]) & (fy[:, None] <= boxes[:, 3])).any(axis=1)
         if grey:
-            px = select_pixels(crop, seg, level=b.level, mode=b.mode,
-                               background=b._background).select(keep)
+            px = found[1] if found is not None else select_pixels(
+                crop, seg, level=b.level, mode=b.mode, background=b._background)
+            px = px.select(keep)
             pixels.append(replace(px, y=px.y + y0, x=px.x + x0))
         seg = seg.select(keep)
         segments.append(replace(seg, y=seg.y + np.int32(y0), x2=seg.x2 + np.int32(x0),

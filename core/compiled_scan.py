@@ -214,25 +214,17 @@ def _label_runs(y, x1, x2, labels):
 
 def _squares(boxes, blobs, h, w, max_window, limit, grown, corner, edge, meeting):
     k = len(boxes)
-    size = 0
+    largest = min(max_window, h, w)
+    n = 0
     for i in range(k):
         grown[i, 0] = max(boxes[i, 0] - 1, 0)
         grown[i, 1] = max(boxes[i, 1] - 1, 0)
         grown[i, 2] = min(boxes[i, 2] + 1, w - 1)
         grown[i, 3] = min(boxes[i, 3] + 1, h - 1)
-        size = max(size, grown[i, 2] - grown[i, 0] + 1, grown[i, 3] - grown[i, 1] + 1)
         edge[i] = (boxes[i, 0] == 0 or boxes[i, 1] == 0 or boxes[i, 2] == w - 1
                    or boxes[i, 3] == h - 1)
-    if size > max_window or size > min(h, w):
-        return -1, 0
-    for i in range(k):
-        for a in range(2):
-            extent = grown[i, a + 2] - grown[i, a]
-            at = max(grown[i, a] - (size - 1 - extent) // 2, 0)
-            corner[i, a] = min(at, (w if a == 0 else h) - size)
-    n = 0
-    for i in range(k):
-        if blobs[i] > 1 and not meeting[i]:
+        side = max(grown[i, 2] - grown[i, 0], grown[i, 3] - grown[i, 1]) + 1
+        if blobs[i] > 1 or side > largest:  # touching markers, or too large for a window
             meeting[i] = True
             n += 1
     for i in range(k):  # a sweep: the grown boxes' tops do not decrease
@@ -245,7 +237,16 @@ def _squares(boxes, blobs, h, w, max_window, limit, grown, corner, edge, meeting
                         n += 1
             j += 1
         if n > limit:  # crowded: no need to look further
-            break
+            return 0, n
+    size = 0  # the windows' side: the largest grown box cut
+    for i in range(k):
+        if not meeting[i] and blobs[i] > 0:
+            size = max(size, grown[i, 2] - grown[i, 0] + 1, grown[i, 3] - grown[i, 1] + 1)
+    for i in range(k):
+        for a in range(2):
+            extent = grown[i, a + 2] - grown[i, a]
+            at = max(grown[i, a] - (size - 1 - extent) // 2, 0)
+            corner[i, a] = min(at, (w if a == 0 else h) - size)
     return size, n
 
 
@@ -335,29 +336,31 @@ def find_components(image: np.ndarray, threshold: float, level: float) -> Compon
 
 def squares(found: Components, shape, max_window: int):
     """The windows' geometry for the components ``found`` in an image of ``shape``
-    (compiled :func:`core.blobs._squares` and :func:`core.blobs._meeting`).
+    (compiled; as :func:`core.blobs._squares` and :func:`core.blobs._meeting`, except that
+    the windows are sized by the components they will hold and a component too large for
+    a window is set aside like meeting ones, not the whole frame).
 
     Returns
     -------
-    None, or (grown, size, corner, edge, meeting, crowded)
-        None where a window would exceed ``max_window`` or the image. ``grown`` (K, 4):
-        the boxes grown by a pixel within the image; ``size``: the window side ``S``;
-        ``corner`` (K, 2): the ``S × S`` squares around the grown boxes, inside the image;
-        ``edge`` (K,) bool: the box reaches the image edge; ``meeting`` (K,) bool: the
-        grown box meets another one or the component holds several comparator blobs;
-        ``crowded``: more than ``max(4, K // 4)`` meet (``meeting`` is then incomplete).
+    grown, size, corner, edge, meeting, crowded
+        ``grown`` (K, 4): the boxes grown by a pixel within the image; ``meeting`` (K,)
+        bool: the grown box meets another one, the component holds several comparator
+        blobs, or its grown box is wider or taller than ``max_window`` or the image's
+        smaller side; ``size``: the window side ``S``, the largest grown box of the others
+        with a comparator pixel (0 if none); ``corner`` (K, 2): the ``S × S`` squares
+        around the grown boxes, inside the image (meaningful for those); ``edge`` (K,)
+        bool: the box reaches the image edge; ``crowded``: more than ``max(4, K // 4)``
+        are set aside (``meeting`` is then incomplete).
     """
     h, w = shape
     k = len(found.boxes)
     grown = np.empty((k, 4), np.int64)
-    corner = np.empty((k, 2), np.int64)
+    corner = np.zeros((k, 2), np.int64)
     edge = np.empty(k, np.bool_)
     meeting = np.zeros(k, np.bool_)
     limit = max(4, k // 4)
     size, n = _squares(found.boxes, found.blobs, h, w, int(max_window), limit, grown, corner,
                        edge, meeting)
-    if size < 0:
-        return None
     return grown, int(size), corner, edge, meeting, n > limit
 
 

@@ -123,26 +123,35 @@ def test_comparator_only_selection_takes_the_one_pass_path():
         np.testing.assert_array_equal(fast.segments.blob, general.segments.blob)
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_squares_equal_the_array_code(seed):
-    from core.blobs import MAX_WINDOW, _crowded, _meeting, _squares
+@pytest.mark.parametrize("seed", range(8))
+def test_squares_lay_out_the_windows(seed):
+    from core.blobs import MAX_WINDOW, _meeting
 
     rng = np.random.default_rng(seed)
     shape = (int(rng.integers(30, 200)), int(rng.integers(30, 300)))
     image = np.zeros(shape, np.uint8)
-    for _ in range(int(rng.integers(1, 40))):  # squares of 1-8 px, some touching or at edges
-        y, x, s = rng.integers(0, shape[0]), rng.integers(0, shape[1]), rng.integers(1, 9)
+    for _ in range(int(rng.integers(1, 40))):  # squares, some touching, at edges or large
+        y, x = rng.integers(0, shape[0]), rng.integers(0, shape[1])
+        s = rng.integers(1, 9) if rng.random() < 0.9 else rng.integers(30, 60)
         image[y:y + s, x:x + s] = rng.choice([80, 200])
     found = find_components(image, 150, 50)
-    got = compiled_scan.squares(found, shape, MAX_WINDOW)
-    want = _squares(found.boxes, *shape)
-    if want is None:
-        assert got is None
+    grown, size, corner, edge, meeting, crowded = compiled_scan.squares(found, shape,
+                                                                        MAX_WINDOW)
+    boxes = found.boxes
+    np.testing.assert_array_equal(grown[:, :2], np.maximum(boxes[:, :2] - 1, 0))
+    np.testing.assert_array_equal(grown[:, 2:], np.minimum(boxes[:, 2:] + 1,
+                                                           [shape[1] - 1, shape[0] - 1]))
+    np.testing.assert_array_equal(edge, (boxes[:, :2] == 0).any(axis=1) | (
+        boxes[:, 2] == shape[1] - 1) | (boxes[:, 3] == shape[0] - 1))
+    side = (grown[:, 2:] - grown[:, :2]).max(axis=1) + 1
+    expected = _meeting(grown) | (found.blobs > 1) | (side > min(MAX_WINDOW, *shape))
+    assert crowded == (np.count_nonzero(expected) > max(4, len(boxes) // 4))
+    if crowded:
         return
-    grown, size, corner, edge, meeting, crowded = got
-    for a, b in zip((grown, size, corner, edge), want, strict=True):
-        np.testing.assert_array_equal(a, b)
-    expected = _meeting(grown) | (found.blobs > 1)
-    assert crowded == _crowded(expected)
-    if not crowded:
-        np.testing.assert_array_equal(meeting, expected)
+    np.testing.assert_array_equal(meeting, expected)
+    cut = ~meeting & (found.blobs > 0)
+    assert size == (side[cut].max() if cut.any() else 0)
+    if cut.any():  # each cut square holds its grown box and lies inside the image
+        c, g = corner[cut], grown[cut]
+        assert (c >= 0).all() and (c + size <= [shape[1], shape[0]]).all()
+        assert (c <= g[:, :2]).all() and (g[:, 2:] < c + size).all()

@@ -1,0 +1,241 @@
+"""Compiled general path for small crops (numba): the comparator's segments and the data
+selector's pixels of every blob in a crop, the results of :func:`core.segments.find_segments`
+and :func:`core.selection.select_pixels` (modes ``"neighbours"`` and ``"above"``) without
+their few hundred array operations.
+
+:func:`core.blobs.extract_blobs` cuts crops around markers whose neighbourhoods meet or
+that touch (one component above the selection level holding several comparator blobs);
+such crops are a few dozen pixels on a side, so a dense label grid is cheap. The rules are
+:mod:`core.selection`'s exactly: a low blob (8-connected pixels above the selection level)
+is kept when it holds a comparator blob; the ``"neighbours"`` selection is its 3 × 3
+dilation; a selected pixel belongs to the low blob of its first neighbour above the level
+in the order centre, left, right, then the row above and the row below (each centre, left,
+right); in a low blob shared by several blobs, a pixel goes to the blob with the nearest
+comparator run (``dy² + max(|x − x_mid| − dX / 2, 0)²``, ties to the lower blob number);
+the background is the ring's trimmed mean (:func:`core.selection.ring_background`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import compiled_scan
+from .segments import Segments
+from .selection import BlobPixels
+
+__all__ = ["crop_blobs"]
+
+
+def _label_sets(parent, n, out):
+    """Label each of ``n`` union-find entries by its set, sets numbered in the order of
+    their first entries; returns the number of sets."""
+    k = 0
+    for i in range(n):
+        r = compiled_scan._root(parent, i)
+        if r == i:
+            out[i] = k
+            k += 1
+        else:
+            out[i] = out[r]
+    return k
+
+
+def _crop(flat, h, w, low, high, level, neighbours, background, given):
+    cap = h * ((w + 1) // 2) + 1
+    ry = np.empty(cap, np.int32)
+    rx0 = np.empty(cap, np.int32)
+    rx1 = np.empty(cap, np.int32)
+    cy = np.empty(cap, np.int32)
+    cx0 = np.empty(cap, np.int32)
+    cx1 = np.empty(cap, np.int32)
+    cowner = np.empty(cap, np.int32)
+    n, m = compiled_scan._scan_rows(flat, h, w, low, high, False, ry, rx0, rx1, cy, cx0, cx1,
+                                    cowner)
+    parent = np.empty(max(n, m, 1), np.int32)
+    compiled_scan._join_rows(ry, rx0, rx1, n, parent)
+    llab = np.empty(n, np.int32)
+    n_low = _label_sets(parent, n, llab)
+    compiled_scan._join_rows(cy, cx0, cx1, m, parent)
+    cblob = np.empty(m, np.int32)
+    n_blobs = _label_sets(parent, m, cblob)
+    # the low blob of each blob, its owner (the last blob in raster order) and sharing
+    owner = np.full(n_low, -1, np.int64)
+    blob_low = np.empty(n_blobs, np.int64)
+    count = np.zeros(n_low, np.int64)
+    for i in range(m):
+        lo = llab[cowner[i]]
+        owner[lo] = cblob[i]
+        blob_low[cblob[i]] = lo
+    for b in range(n_blobs):
+        count[blob_low[b]] += 1
+    shared = np.empty(n_blobs, np.bool_)
+    for b in range(n_blobs):
+        shared[b] = count[blob_low[b]] > 1
+    # kept low pixels on a grid with a margin of one cell
+    grid = np.full((h + 2, w + 2), -1, np.int64)
+    for r in range(n):
+        if owner[llab[r]] >= 0:
+            for x in range(rx0[r], rx1[r] + 1):
+                grid[ry[r] + 1, x + 1] = llab[r]
+    mid = np.empty(m)  # the comparator runs' midpoints and half lengths, for sharing
+    half = np.empty(m)
+    for i in range(m):
+        mid[i] = 0.5 * (cx0[i] + cx1[i])
+        half[i] = 0.5 * (cx1[i] - cx0[i] + 1)
+    py = np.empty(h * w, np.int64)
+    px = np.empty(h * w, np.int64)
+    pb = np.empty(h * w, np.int64)
+    ring_sum = np.zeros(n_blobs)  # "above": the ring is not stored, so summed here
+    ring_n = np.zeros(n_blobs, np.int64)
+    p = 0
+    for y in range(h):
+        for x in range(w):
+            lo = -1
+            for dy in (0, -1, 1):
+                for dx in (0, -1, 1):
+                    if lo < 0:
+                        lo = grid[y + 1 + dy, x + 1 + dx]
+            if lo < 0:
+                continue
+            inside = grid[y + 1, x + 1] >= 0
+            if not neighbours and not inside:
+                v = float(flat[y * w + x])
+                if v <= level:  # the outer ring of the "above" selection
+                    ring_sum[owner[lo]] += v
+                    ring_n[owner[lo]] += 1
+                continue
+            b = owner[lo]
+            if count[lo] > 1:
+                best = np.inf
+                for c in range(n_blobs):
+                    if blob_low[c] != lo:
+                        continue
+                    d_min = np.inf
+                    for i in range(m):
+                        if cblob[i] == c:
+                            ddy = y - cy[i]
+                            ddx = max(abs(x - mid[i]) - half[i], 0.0)
+                            d_min = min(d_min, ddy * ddy + ddx * ddx)
+                    if d_min < best:
+                        best = d_min
+                        b = c
+            py[p] = y
+            px[p] = x
+            pb[p] = b
+            p += 1
+    # grouped by blob, raster order within each (a stable counting sort)
+    ptr = np.zeros(n_blobs + 1, np.int64)
+    for i in range(p):
+        ptr[pb[i] + 1] += 1
+    for b in range(n_blobs):
+        ptr[b + 1] += ptr[b]
+    fill = ptr[:-1].copy()
+    oy = np.empty(p, np.int64)
+    ox = np.empty(p, np.int64)
+    ob = np.empty(p, np.int64)
+    value = np.empty(p)
+    above = np.empty(p, np.bool_)
+    for i in range(p):
+        j = fill[pb[i]]
+        fill[pb[i]] += 1
+        oy[j] = py[i]
+        ox[j] = px[i]
+        ob[j] = pb[i]
+        value[j] = float(flat[py[i] * w + px[i]])
+        above[j] = value[j] > level
+    plateau = np.zeros(n_blobs)
+    bg = np.empty(n_blobs)
+    for b in range(n_blobs):
+        top = -np.inf
+        total = 0.0
+        k = 0
+        for j in range(ptr[b], ptr[b + 1]):
+            top = max(top, value[j])
+            if neighbours and not above[j]:
+                total += value[j]
+                k += 1
+        if ptr[b + 1] > ptr[b]:
+            plateau[b] = max(top, 0.0)
+        if given:
+            bg[b] = background
+            continue
+        if not neighbours:
+            total = ring_sum[b]
+            k = ring_n[b]
+        first = total / max(k, 1)
+        limit = first + 0.25 * (level - first)
+        total2 = 0.0
+        k2 = 0
+        if neighbours:
+            for j in range(ptr[b], ptr[b + 1]):
+                if not above[j] and value[j] <= limit:
+                    total2 += value[j]
+                    k2 += 1
+        else:
+            for y in range(h):
+                for x in range(w):
+                    if grid[y + 1, x + 1] >= 0:
+                        continue
+                    lo = -1
+                    for dy in (0, -1, 1):
+                        for dx in (0, -1, 1):
+                            if lo < 0:
+                                lo = grid[y + 1 + dy, x + 1 + dx]
+                    if lo >= 0 and owner[lo] == b:
+                        v = float(flat[y * w + x])
+                        if v <= level and v <= limit:
+                            total2 += v
+                            k2 += 1
+        bg[b] = total2 / k2 if k2 > 0 else first
+    return (cy[:m].copy(), cx0[:m].copy(), cx1[:m].copy(), cblob, n_blobs, oy, ox, value, ob,
+            ptr, above, bg, plateau, shared)
+
+
+if compiled_scan.AVAILABLE:
+    import numba
+
+    _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+    _label_sets = _jit(_label_sets)
+    _crop = _jit(_crop)
+
+
+def crop_blobs(crop, threshold: float, level: float, mode: str,
+               background: float | None, grey: bool):
+    """Segments and selected pixels of the blobs of a small crop (compiled
+    :func:`core.segments.find_segments` and :func:`core.selection.select_pixels`).
+
+    Parameters
+    ----------
+    crop : (h, w) uint8 or uint16 ndarray
+    threshold, level : float
+        Comparator threshold and selection level (``0 <= level <= threshold``).
+    mode : {"neighbours", "above"}
+    background : float, optional
+        Known background (else the ring's trimmed mean per blob).
+    grey : bool
+        Whether the pixels are wanted.
+
+    Returns
+    -------
+    (Segments, BlobPixels or None), or None
+        None where the kernel does not apply (no numba, another dtype or mode).
+    """
+    if not compiled_scan.AVAILABLE or crop.dtype not in (np.uint8, np.uint16) or (
+            mode not in ("neighbours", "above")) or crop.size == 0 or not level >= 0:
+        return None
+    crop = np.ascontiguousarray(crop)
+    h, w = crop.shape
+    top = np.iinfo(crop.dtype).max
+    low = crop.dtype.type(min(math.floor(level), top))
+    high = crop.dtype.type(min(math.floor(threshold), top))
+    given = background is not None
+    (y, x1, x2, blob, n, py, px, value, pblob, ptr, above, bg, plateau, shared) = _crop(
+        crop.ravel(), h, w, low, high, float(level), mode == "neighbours",
+        float(background) if given else 0.0, given)
+    segments = Segments(y, x2, x2 - x1 + 1, blob, int(n), (h, w))
+    if not grey:
+        return segments, None
+    return segments, BlobPixels(py, px, value, pblob, ptr, above, bg, plateau, shared, mode,
+                                float(level))
