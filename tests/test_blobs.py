@@ -272,3 +272,15 @@ def test_detect_markers_on_mixed_paths_gives_the_general_paths_results(method, m
         np.testing.assert_allclose(np.asarray(fast.quality[k], float),
                                    np.asarray(slow.quality[k], float), rtol=1e-9, atol=1e-9)
     assert fast.bytes_per_frame == slow.bytes_per_frame
+
+
+def test_a_large_reflection_is_set_aside_not_the_whole_frame(front_end):
+    centres = [(30.0 + 45 * i, 30.0 + 45 * j) for i in range(6) for j in range(4)]
+    img = render_disks((300, 400), centres + [(330.0, 240.0)], [4.0] * 24 + [30.0], bits=8,
+                       noise=0.01, background=0.05, rng=2)
+    fast = extract_blobs(img, threshold=102, level=25)
+    if front_end == "compiled":  # the reflection from a crop, the markers cut in one pass
+        assert fast.windows_native and not fast.one_pass
+    general = find_blobs_general(img, threshold=102, level=25)
+    assert fast.n_blobs == general.n_blobs == 25
+    _same(fast, general)
