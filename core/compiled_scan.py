@@ -53,9 +53,22 @@ def _block_max(row, start, stop):
     return top
 
 
-def _scan_rows(flat, h, w, low, high, binary, ry, rx0, rx1, cy, cx0, cx1, cowner):
+def _next_run(row, start, stop, limit, bound):
+    """The first run of ``row > bound`` that starts in ``[start, stop)`` and may extend to
+    ``limit``: ``(first, end)``, ``end`` exclusive; ``first == stop`` where there is none."""
+    i = start
+    while i < stop and row[i] <= bound:
+        i += 1
+    first = i
+    if i < stop:
+        while i < limit and row[i] > bound:
+            i += 1
+    return first, i
+
+
+def _scan_rows(flat, h, w, low, high, ry, rx0, rx1, cy, cx0, cx1, cowner):
     """Runs of ``flat > low`` of each row, and within them the runs of ``flat > high``
-    (the comparator's; the same runs when ``binary``). Returns their counts, or -1 where
+    (the comparator's; the same runs where ``high == low``). Returns their counts, or -1 where
     a buffer is full. Blocks of :data:`_BLOCK` pixels, then sub-blocks of
     :data:`_SUB_BLOCK`, are skipped where their maximum is at or below ``low``."""
     cap = len(ry)
@@ -74,39 +87,26 @@ def _scan_rows(flat, h, w, low, high, binary, ry, rx0, rx1, cy, cx0, cx1, cowner
                     continue
                 j = max(s, x)
                 while j < e:
-                    if row[j] <= low:
-                        j += 1
-                        continue
-                    start = j
-                    while j < w and row[j] > low:
-                        j += 1
+                    start, j = _next_run(row, j, e, w, low)
+                    if start == e:
+                        break
                     if n == cap:
                         return -1, -1
                     ry[n] = y
                     rx0[n] = start
                     rx1[n] = j - 1
-                    if binary:
-                        cy[n] = y
-                        cx0[n] = start
-                        cx1[n] = j - 1
-                        cowner[n] = n
+                    i = start  # the comparator runs inside (the same where high == low)
+                    while i < j:
+                        first, i = _next_run(row, i, j, j, high)
+                        if first == j:
+                            break
+                        if m == cap:
+                            return -1, -1
+                        cy[m] = y
+                        cx0[m] = first
+                        cx1[m] = i - 1
+                        cowner[m] = n
                         m += 1
-                    else:
-                        i = start
-                        while i < j:
-                            if row[i] <= high:
-                                i += 1
-                                continue
-                            first = i
-                            while i < j and row[i] > high:
-                                i += 1
-                            if m == cap:
-                                return -1, -1
-                            cy[m] = y
-                            cx0[m] = first
-                            cx1[m] = i - 1
-                            cowner[m] = n
-                            m += 1
                     n += 1
                 x = j
     return n, m
@@ -151,28 +151,40 @@ def _join_rows(ry, rx0, rx1, n, parent):
         i = j
 
 
+def _label_sets(parent, n, out):
+    """Label each of ``n`` union-find entries by its set, the sets numbered in the order
+    of their first entries (roots come first in their sets: raster order for runs);
+    returns the number of sets."""
+    k = 0
+    for i in range(n):
+        r = _root(parent, i)
+        if r == i:
+            out[i] = k
+            k += 1
+        else:
+            out[i] = out[r]
+    return k
+
+
+def _scan(flat, h, w, low, high, cap):
+    """:func:`_scan_rows` into buffers of ``cap`` runs: ``(n, m, runs)``, ``runs`` the
+    ``(7, cap)`` int32 rows ``y, x0, x1`` of the low runs and ``y, x0, x1, owner`` of the
+    comparator runs."""
+    runs = np.empty((7, cap), np.int32)
+    n, m = _scan_rows(flat, h, w, low, high, runs[0], runs[1], runs[2], runs[3], runs[4],
+                      runs[5], runs[6])
+    return n, m, runs
+
+
 def _components(flat, h, w, low, high, binary, cap):
-    ry = np.empty(cap, np.int32)
-    rx0 = np.empty(cap, np.int32)
-    rx1 = np.empty(cap, np.int32)
-    cy = np.empty(cap, np.int32)
-    cx0 = np.empty(cap, np.int32)
-    cx1 = np.empty(cap, np.int32)
-    cowner = np.empty(cap, np.int32)
-    n, m = _scan_rows(flat, h, w, low, high, binary, ry, rx0, rx1, cy, cx0, cx1, cowner)
+    n, m, runs = _scan(flat, h, w, low, high, cap)
     if n < 0:
         return np.zeros((0, 4), np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), False
+    ry, rx0, rx1, cy, cx0, cowner = runs[0], runs[1], runs[2], runs[3], runs[4], runs[6]
     parent = np.empty(max(n, m), np.int32)
     _join_rows(ry, rx0, rx1, n, parent)
     label = np.empty(n, np.int32)
-    k = 0
-    for i in range(n):  # roots come first in their sets: labels in raster order
-        r = _root(parent, i)
-        if r == i:
-            label[i] = k
-            k += 1
-        else:
-            label[i] = label[r]
+    k = _label_sets(parent, n, label)
     boxes = np.empty((k, 4), np.int64)
     boxes[:, 0] = w
     boxes[:, 1] = h
@@ -187,7 +199,7 @@ def _components(flat, h, w, low, high, binary, cap):
     blobs = np.zeros(k, np.int64)
     first = np.full(k, -1, np.int64)
     if not binary:
-        _join_rows(cy, cx0, cx1, m, parent)
+        _join_rows(cy, cx0, runs[5], m, parent)
     for i in range(m):
         c = label[cowner[i]]
         if first[c] < 0:
@@ -201,15 +213,7 @@ def _label_runs(y, x1, x2, labels):
     n = len(y)
     parent = np.empty(n, np.int32)
     _join_rows(y, x1, x2, n, parent)
-    k = 0
-    for i in range(n):
-        r = _root(parent, i)
-        if r == i:
-            labels[i] = k
-            k += 1
-        else:
-            labels[i] = labels[r]
-    return k
+    return _label_sets(parent, n, labels)
 
 
 def _squares(boxes, blobs, h, w, max_window, limit, grown, corner, edge, meeting):
@@ -268,9 +272,12 @@ def _cut_grown(flat, w, corner, grown, size, margin, out):
 if AVAILABLE:
     _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
     _block_max = _jit(_block_max)
+    _next_run = _jit(_next_run)
     _scan_rows = _jit(_scan_rows)
     _root = _jit(_root)
     _join_rows = _jit(_join_rows)
+    _label_sets = _jit(_label_sets)
+    _scan = _jit(_scan)
     _components = _jit(_components)
     _cut_grown = _jit(_cut_grown)
     _squares = _jit(_squares)

@@ -28,38 +28,18 @@ from .selection import BlobPixels
 __all__ = ["crop_blobs"]
 
 
-def _label_sets(parent, n, out):
-    """Label each of ``n`` union-find entries by its set, sets numbered in the order of
-    their first entries; returns the number of sets."""
-    k = 0
-    for i in range(n):
-        r = compiled_scan._root(parent, i)
-        if r == i:
-            out[i] = k
-            k += 1
-        else:
-            out[i] = out[r]
-    return k
-
-
 def _crop(flat, h, w, low, high, level, neighbours, background, given):
-    cap = h * ((w + 1) // 2) + 1
-    ry = np.empty(cap, np.int32)
-    rx0 = np.empty(cap, np.int32)
-    rx1 = np.empty(cap, np.int32)
-    cy = np.empty(cap, np.int32)
-    cx0 = np.empty(cap, np.int32)
-    cx1 = np.empty(cap, np.int32)
-    cowner = np.empty(cap, np.int32)
-    n, m = compiled_scan._scan_rows(flat, h, w, low, high, False, ry, rx0, rx1, cy, cx0, cx1,
-                                    cowner)
+    # every run fits: a run and the pixel after it take two pixels at least
+    n, m, runs = compiled_scan._scan(flat, h, w, low, high, h * ((w + 1) // 2) + 1)
+    ry, rx0, rx1, cy, cx0, cx1, cowner = (runs[0], runs[1], runs[2], runs[3], runs[4],
+                                          runs[5], runs[6])
     parent = np.empty(max(n, m, 1), np.int32)
     compiled_scan._join_rows(ry, rx0, rx1, n, parent)
     llab = np.empty(n, np.int32)
-    n_low = _label_sets(parent, n, llab)
+    n_low = compiled_scan._label_sets(parent, n, llab)
     compiled_scan._join_rows(cy, cx0, cx1, m, parent)
     cblob = np.empty(m, np.int32)
-    n_blobs = _label_sets(parent, m, cblob)
+    n_blobs = compiled_scan._label_sets(parent, m, cblob)
     # the low blob of each blob, its owner (the last blob in raster order) and sharing
     owner = np.full(n_low, -1, np.int64)
     blob_low = np.empty(n_blobs, np.int64)
@@ -196,9 +176,7 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given):
 if compiled_scan.AVAILABLE:
     import numba
 
-    _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-    _label_sets = _jit(_label_sets)
-    _crop = _jit(_crop)
+    _crop = numba.njit(cache=True, nogil=True, error_model="numpy")(_crop)
 
 
 def crop_blobs(crop, threshold: float, level: float, mode: str,

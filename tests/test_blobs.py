@@ -209,11 +209,11 @@ def test_close_pairs_take_the_general_path_on_crops_only(seed, mode):
             _same(fast, find_blobs_general(image, threshold=t, level=level, mode=mode))
 
 
-@pytest.mark.parametrize("method", ["centroid", "ring", "weighted", "interpolated"])
-def test_detect_markers_gives_the_general_paths_results(method, monkeypatch):
+def _same_markers_as_the_general_path(img, method, monkeypatch):
+    """detect_markers on ``img`` gives what it gives with every blob from the general
+    path; returns the number of markers."""
     import core.centres as centres
 
-    img = _crowded_scene(1)
     fast = centres.detect_markers(img, method=method)
 
     def general(data, *, threshold, level, mode, background, row_pairs=None):
@@ -222,12 +222,18 @@ def test_detect_markers_gives_the_general_paths_results(method, monkeypatch):
 
     monkeypatch.setattr(centres, "extract_blobs", general)
     slow = centres.detect_markers(img, method=method)
-    assert len(fast) == len(slow) > 10
+    assert len(fast) == len(slow)
     np.testing.assert_allclose(fast.xy, slow.xy, rtol=0, atol=1e-9)
     for k in fast.quality:
         np.testing.assert_allclose(np.asarray(fast.quality[k], float),
                                    np.asarray(slow.quality[k], float), rtol=1e-9, atol=1e-9)
     assert fast.bytes_per_frame == slow.bytes_per_frame
+    return len(fast)
+
+
+@pytest.mark.parametrize("method", ["centroid", "ring", "weighted", "interpolated"])
+def test_detect_markers_gives_the_general_paths_results(method, monkeypatch):
+    assert _same_markers_as_the_general_path(_crowded_scene(1), method, monkeypatch) > 10
 
 
 def _isolated_and_a_pair(seed=0):
@@ -255,24 +261,8 @@ def test_a_touching_pair_among_isolated_markers_mixes_both_paths(mode, front_end
 
 @pytest.mark.parametrize("method", ["centroid", "weighted", "interpolated", "model"])
 def test_detect_markers_on_mixed_paths_gives_the_general_paths_results(method, monkeypatch):
-    import core.centres as centres
-
     img = _isolated_and_a_pair(1)
-    fast = centres.detect_markers(img, method=method)
-
-    def general(data, *, threshold, level, mode, background, row_pairs=None):
-        return find_blobs_general(data, threshold=threshold, level=level, mode=mode,
-                                  background=background)
-
-    monkeypatch.setattr(centres, "extract_blobs", general)
-    slow = centres.detect_markers(img, method=method)
-    assert len(fast) == len(slow) == 28
-    np.testing.assert_allclose(fast.xy, slow.xy, rtol=0, atol=1e-9)
-    for k in fast.quality:
-        np.testing.assert_allclose(np.asarray(fast.quality[k], float),
-                                   np.asarray(slow.quality[k], float), rtol=1e-9, atol=1e-9)
-    assert fast.bytes_per_frame == slow.bytes_per_frame
-
+    assert _same_markers_as_the_general_path(img, method, monkeypatch) == 28
 
 def test_a_large_reflection_is_set_aside_not_the_whole_frame(front_end):
     centres = [(30.0 + 45 * i, 30.0 + 45 * j) for i in range(6) for j in range(4)]

@@ -129,8 +129,13 @@ def test_node_streams_an_image_folder(tmp_path):
     for f, xy in enumerate(truth):
         cv2.imwrite(str(folder / f"f{f:04d}.png"), render_disks((480, 640), xy, 3.0))
     (folder / "notes.txt").write_text("not an image")
+    stats, packets = _stream(str(folder), fps=200.0, skip_late=False)
+    assert stats.sent == 12 and stats.skipped == 0 and stats.errors == 0
+    _check_centres(packets, truth)
+    # live behaviour: from the host's current frame, skipping when behind; every frame
+    # is sent or counted as skipped (all of them when joining 60 ms late on a busy machine)
     stats, packets = _stream(str(folder), fps=200.0)
-    assert stats.sent + stats.skipped == 12 and stats.sent >= 1  # skips when behind
+    assert stats.sent + stats.skipped == 12 and stats.errors == 0
     _check_centres(packets, truth)
 
 
