@@ -156,7 +156,8 @@ def _bench_bake(bpy, bake):
 
 
 def _bench_solve():
-    from core.figure import load_figure, static_pose, walk
+    from core.figure import load_figure, static_pose
+    from core.gait import walk
     from core.markerset import load_markerset, markers_world
     from core.rig import Skeleton, calibrate, load_mapping, solve
 

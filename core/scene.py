@@ -51,7 +51,7 @@ Objects and their motions (world = Blender's, metres, Z up; volume centre (0, 0,
   :data:`core.synth.volume.DEFAULT_LFRAME`), its origin marker's centre at ``position``, turned
   by ``yaw`` degrees about Z (so it defines the world frame); ``bar_radius > 0`` adds its
   black arms (same caveat as the wand's rod);
-* ``figure`` — the built-in figure (:func:`core.figure.walk` or ``static_pose``) with its
+* ``figure`` — the built-in figure (:func:`core.gait.walk` or ``static_pose``) with its
   marker set, dressed with black occluding capsules (the segments' radii);
 * ``scatter`` — ``count`` loose markers, re-scattered each frame (accuracy tests);
 * ``rotor`` — the paper's wind-turbine rotor (:mod:`core.rotor.scene`: keys
@@ -513,7 +513,8 @@ def _lframe(obj):
 
 
 def _figure(scene, obj):
-    from .figure import load_figure, static_pose, walk
+    from .figure import load_figure, static_pose
+    from .gait import walk
     from .markerset import load_markerset, markers_world
 
     p = obj.params

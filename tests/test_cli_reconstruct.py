@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from core.cli import main
-from core.figure import load_figure, walk
+from core.figure import load_figure
 from core.formats.calibration_toml import save_calibration
 from core.formats.markers3d import read_markers
 from core.formats.observations_csv import write_observations
+from core.gait import walk
 from core.markerset import load_markerset, markers_world
 from core.synth.rigs import observe, ring_rig
 from core.take import up_axis_rotation

@@ -132,7 +132,8 @@ def test_whole_blobs_keeps_whole_disks_and_drops_cut_and_touching_ones(radius):
 
 
 def test_solve_bones_leaves_a_bone_unsolved_rather_than_posing_it_from_a_bad_marker():
-    from core.figure import load_figure, walk
+    from core.figure import load_figure
+    from core.gait import walk
     from core.markerset import load_markerset, markers_world
     from core.rig import load_mapping
 

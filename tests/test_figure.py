@@ -13,8 +13,8 @@ from core.figure import (
     load_figure,
     roll_for_axis,
     static_pose,
-    walk,
 )
+from core.gait import walk
 from core.markerset import load_markerset
 
 SEGMENTS = (

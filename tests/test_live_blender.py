@@ -111,7 +111,8 @@ def test_live_markers_drive_the_mapped_armature(addon, live, bpy_module, empty_s
     is posed like them, drive the armature through the rig's Live Preview."""
     from scipy.spatial.transform import Rotation
 
-    from core.figure import load_figure, walk
+    from core.figure import load_figure
+    from core.gait import walk
 
     bpy = bpy_module
     frames, seed, name = 200, 5, "PRIMAS figure"

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from core.errors import FileFormatError, InputError
-from core.figure import load_figure, walk
+from core.figure import load_figure
+from core.gait import walk
 from core.markerset import DEFAULT_MARKERSET, SOLVE_MODES, load_markerset, markers_world
 
 

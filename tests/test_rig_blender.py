@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.figure import load_figure, walk
+from core.figure import load_figure
 from core.formats.markers3d import read_markers
+from core.gait import walk
 from core.markerset import load_markerset, markers_world
 from core.rig import BoneMapping, Mapping, load_mapping, save_mapping
 from core.take import Take

@@ -8,7 +8,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from core.errors import FileFormatError, InputError
-from core.figure import forward_kinematics, load_figure, static_pose, walk
+from core.figure import forward_kinematics, load_figure, static_pose
+from core.gait import walk
 from core.markerset import load_markerset, markers_world
 from core.rig import (
     BoneMapping,

@@ -6,7 +6,8 @@ import pytest
 from conftest import ROOT
 from core.calibration.grid import plate_coordinates
 from core.errors import FileFormatError, InputError
-from core.figure import load_figure, walk
+from core.figure import load_figure
+from core.gait import walk
 from core.markerset import load_markerset, markers_world
 from core.scene import (
     OBJECT_TYPES,

@@ -5,7 +5,8 @@ self-occlusion (its own body hides a third of the marker images), 0.05 px centre
 import numpy as np
 import pytest
 
-from core.figure import load_figure, walk
+from core.figure import load_figure
+from core.gait import walk
 from core.labelling import take_from_points
 from core.markerset import load_markerset, markers_world
 from core.reconstruct import reconstruct_frame

@@ -5,7 +5,7 @@ A *replay file* holds one camera's precomputed marker centres, a CSV with the he
 markers has no rows. ``primas node --source replay:FILE.csv`` plays it at a given rate.
 
 :func:`live_scene` makes the files of the built-in figure walking
-(:func:`core.figure.walk`) with its marker set (:data:`core.markerset.DEFAULT_MARKERSET`),
+(:func:`core.gait.walk`) with its marker set (:data:`core.markerset.DEFAULT_MARKERSET`),
 seen by the ring of :func:`core.synth.scenes.capture_rig`, with Gaussian centre noise,
 so that the host's reconstructions and labels can be compared with the true positions.
 """
@@ -19,8 +19,9 @@ import numpy as np
 
 from ..camera import CameraSet
 from ..errors import InputError
-from ..figure import load_figure, walk
+from ..figure import load_figure
 from ..formats.calibration_toml import save_calibration
+from ..gait import walk
 from ..markerset import DEFAULT_MARKERSET, load_markerset, markers_world
 from .rigs import observe
 from .scenes import capture_rig
@@ -142,7 +143,7 @@ def live_scene(folder, n_frames: int, *, n_cameras: int = 6, rate: float = 100.0
         The camera ring (:func:`core.synth.scenes.capture_rig`) is sized to the path: its
         floor square is the path's extent plus 1 m, so every camera sees every marker.
     walk_options : dict, optional
-        Passed to :func:`core.figure.walk` instead of the winding turn (``{}``: the
+        Passed to :func:`core.gait.walk` instead of the winding turn (``{}``: the
         default walk, as ``primas.build_figure`` bakes it).
     seed : int
     """

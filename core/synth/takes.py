@@ -5,7 +5,7 @@ array of points (metres), their residuals (px) and camera counts. The streams he
 the truth: which marker each point is (or ``-1`` for a ghost), the true marker positions and
 which markers were hidden.
 
-* :func:`walking_stream` — the built-in figure's walk (:func:`core.figure.walk`) with its
+* :func:`walking_stream` — the built-in figure's walk (:func:`core.gait.walk`) with its
   marker set: Gaussian noise, markers hidden for runs of frames (self-occlusion), markers
   missing for the whole take, and ghost points, both near real markers (the stray
   intersections of section 5.1 of the paper) and anywhere in the volume.
@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from ..figure import load_figure, walk
+from ..figure import load_figure
+from ..gait import walk
 from ..markerset import load_markerset, markers_world
 
 __all__ = ["PointStream", "walking_stream", "crossing_stream", "hide_runs", "label_score",
