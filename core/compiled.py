@@ -7,8 +7,7 @@ the bench frame (50 markers, radius 4) that is most of the time after OpenCV's s
 because each operation's fixed cost and its passes over the window stack dominate, not
 the arithmetic.
 A kernel visits each window's cells once, as the camera's hardware would. numba compiles
-the kernels on first use and caches them on disk (next to this file, or numba's cache
-directory where that is read-only); where numba is not installed, :data:`AVAILABLE` is
+the kernels on first use and caches them on disk (see :mod:`core.jit`); where numba is not installed, :data:`AVAILABLE` is
 False and the estimators use the array code.
 
 The kernels follow the array code's conventions exactly: cells beyond a window's edge are
@@ -21,15 +20,12 @@ from __future__ import annotations
 
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # the estimators fall back to their array code
-    numba = None
+from . import jit
 
 __all__ = ["AVAILABLE", "interpolated_windows", "weighted_windows", "window_statistics"]
 
 #: True when the kernels can be compiled (numba is installed).
-AVAILABLE = numba is not None
+AVAILABLE = jit.AVAILABLE
 
 
 def _edge_sum(fill, r, c, dr, dc, size):
@@ -180,13 +176,8 @@ def _weighted_windows(values, selected, background, out):
         out[k, 2] = sw
 
 
-if AVAILABLE:
-    _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-    _edge_sum = _jit(_edge_sum)
-    _end_position = _jit(_end_position)
-    _interpolated_windows = _jit(_interpolated_windows)
-    _window_statistics = _jit(_window_statistics)
-    _weighted_windows = _jit(_weighted_windows)
+jit.compile_kernels(globals(), ["_edge_sum", "_end_position", "_interpolated_windows",
+                                 "_window_statistics", "_weighted_windows"])
 
 
 def window_statistics(values, low, level, *, inner: int):

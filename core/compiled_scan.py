@@ -11,9 +11,9 @@ blobs inside each (more than one: touching markers, which need the general path)
 image position of each one's first comparator pixel (blobs are numbered in that raster
 order). :func:`cut_grown` cuts the windows of a :class:`core.blob_stack.WindowStack`.
 
-numba compiles the kernels on first use and caches them on disk; without numba
-:data:`AVAILABLE` is False and :func:`core.blobs.extract_blobs` traces contours with OpenCV
-instead (same blobs, the tests compare the two).
+numba compiles the kernels on first use and caches them on disk (:mod:`core.jit`); without
+numba :data:`AVAILABLE` is False and :func:`core.blobs.extract_blobs` traces contours with
+OpenCV instead (same blobs, the tests compare the two).
 """
 
 from __future__ import annotations
@@ -22,16 +22,13 @@ import math
 
 import numpy as np
 
-try:
-    import numba
-except ImportError:  # extract_blobs falls back to OpenCV's contours
-    numba = None
+from . import jit
 
 __all__ = ["AVAILABLE", "MAX_RUNS", "Components", "cut_grown", "find_components", "label_runs",
            "squares"]
 
 #: True when the kernels can be compiled (numba is installed).
-AVAILABLE = numba is not None
+AVAILABLE = jit.AVAILABLE
 
 #: Most runs one frame may hold for the compiled scan (more: a frame of noise or glare,
 #: which the caller hands to the general path).
@@ -269,19 +266,9 @@ def _cut_grown(flat, w, corner, grown, size, margin, out):
                     out[k, r, c] = 0
 
 
-if AVAILABLE:
-    _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
-    _block_max = _jit(_block_max)
-    _next_run = _jit(_next_run)
-    _scan_rows = _jit(_scan_rows)
-    _root = _jit(_root)
-    _join_rows = _jit(_join_rows)
-    _label_sets = _jit(_label_sets)
-    _scan = _jit(_scan)
-    _components = _jit(_components)
-    _cut_grown = _jit(_cut_grown)
-    _squares = _jit(_squares)
-    _label_runs = _jit(_label_runs)
+jit.compile_kernels(globals(), ["_block_max", "_next_run", "_scan_rows", "_root", "_join_rows",
+                                 "_label_sets", "_scan", "_components", "_cut_grown", "_squares",
+                                 "_label_runs"])
 
 
 class Components:

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from . import compiled_scan
+from . import compiled_scan, jit
 from .segments import Segments
 from .selection import BlobPixels
 
@@ -173,10 +173,7 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given):
             ptr, above, bg, plateau, shared)
 
 
-if compiled_scan.AVAILABLE:
-    import numba
-
-    _crop = numba.njit(cache=True, nogil=True, error_model="numpy")(_crop)
+jit.compile_kernels(globals(), ["_crop"])
 
 
 def crop_blobs(crop, threshold: float, level: float, mode: str,
