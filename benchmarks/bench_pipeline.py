@@ -80,25 +80,30 @@ def stages(frame, truth) -> dict:
         out[f"{m} estimator alone"] = lambda e=estimate, c=ctx: e(c)
     for m in METHODS:
         out[f"detect_markers {m}"] = lambda m=m: detect_markers(frame, method=m)
-    paired = with_touching_pair(frame, truth)
-    for m in METHODS[1:]:
-        out[f"detect_markers {m}, + a touching pair (crops)"] = lambda m=m: detect_markers(
-            paired, method=m)
+    for n in (1, 20):
+        paired = with_touching_pairs(frame, truth, n)
+        for m in METHODS[1:]:
+            out[f"detect_markers {m}, + {n} touching pair(s) (crops)"] = (
+                lambda m=m, image=paired: detect_markers(image, method=m))
     return out
 
 
-def with_touching_pair(frame, truth):
-    """``frame`` plus two markers 9.3 px apart (one component above the selection level,
-    two comparator blobs), away from the others: that pair takes the general path."""
+def with_touching_pairs(frame, truth, n=1):
+    """``frame`` plus ``n`` pairs of markers 9.3 px apart (each one component above the
+    selection level, two comparator blobs), away from the others: those take the general
+    path on crops."""
     h, w = frame.shape
     rng = np.random.default_rng(7)
-    while True:
+    taken = list(truth)
+    pairs = []
+    while len(pairs) < 2 * n:
         x, y = rng.uniform(20, w - 30), rng.uniform(20, h - 20)
-        if np.min(np.hypot(truth[:, 0] - x, truth[:, 1] - y)) > 30:
-            break
-    pair = render_disks(frame.shape, [(x, y), (x + 9.3, y + 1.0)], RADIUS, plateau=PLATEAU,
-                        bits=8, noise=NOISE, rng=rng)
-    return np.maximum(frame, pair)
+        if np.min(np.hypot(*(np.array(taken) - (x, y)).T)) > 30:
+            pairs += [(x, y), (x + 9.3, y + 1.0)]
+            taken.append((x, y))
+    drawn = render_disks(frame.shape, pairs, RADIUS, plateau=PLATEAU, bits=8, noise=NOISE,
+                         rng=rng)
+    return np.maximum(frame, drawn)
 
 
 def main(repeat=REPEAT) -> list[dict]:

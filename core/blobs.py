@@ -21,8 +21,11 @@ thresholded, then pairs of columns as a 16-bit view), squares gathered by one in
 operation and one labelling of the stack to check that each square holds one component
 with one comparator blob. Components whose neighbourhoods meet, components holding
 several comparator blobs (touching markers) take the general path of
-:mod:`core.segments` and :mod:`core.selection` on crops; crowded frames and large blobs
-take it on the whole image. It gives the same result (the tests compare the paths).
+:mod:`core.segments` and :mod:`core.selection` on crops (with the compiled scan, also
+components too large for a window, and all crops in one compiled pass of
+:mod:`core.compiled_select`); frames with more than :data:`MAX_CROPS` such components
+(without numba: more than a quarter of them, or a large blob) take it on the whole image.
+It gives the same result (the tests compare the paths).
 """
 
 from __future__ import annotations
@@ -40,6 +43,11 @@ __all__ = ["Blobs", "BlobWindows", "extract_blobs", "component_boxes", "row_pair
 
 #: Largest window side (pixels) the one-pass path cuts; larger blobs take the general path.
 MAX_WINDOW = 40
+
+#: Most components the compiled path sets aside for crops (meeting, touching or large
+#: ones); a frame with more takes the general path whole. Each crop costs some 20-40 us
+#: of array glue, the general path a few milliseconds on a 1280 × 1024 frame.
+MAX_CROPS = 256
 
 #: Above this many boxes the isolation test sweeps instead of comparing all pairs.
 _PAIRWISE_LIMIT = 256
@@ -349,8 +357,8 @@ def _from_components(general, found):
     image, (h, w) = general._image, general.shape
     if len(found.boxes) == 0:
         return general
-    grown, size, corner, edge, meeting, crowded = compiled_scan.squares(found, (h, w),
-                                                                        MAX_WINDOW)
+    grown, size, corner, edge, meeting, crowded = compiled_scan.squares(
+        found, (h, w), MAX_WINDOW, MAX_CROPS)
     if crowded:
         return general
     alone = np.flatnonzero(~meeting & (found.blobs > 0))
@@ -389,6 +397,21 @@ def _with_crops(general, stack, grown, meeting):
     n_groups = group.max() + 1
     grey = b.level < b.threshold  # else only segments are needed
     from . import compiled_select  # imports numba
+
+    order = np.argsort(group, kind="stable")
+    members = g[order]
+    box_ptr = np.searchsorted(group[order], np.arange(n_groups + 1))
+    rects = np.column_stack([np.minimum.reduceat(members[:, 0], box_ptr[:-1]),
+                             np.minimum.reduceat(members[:, 1], box_ptr[:-1]),
+                             np.maximum.reduceat(members[:, 2], box_ptr[:-1]),
+                             np.maximum.reduceat(members[:, 3], box_ptr[:-1])])
+    found = compiled_select.group_blobs(image, rects, members, box_ptr, b.threshold, b.level,
+                                        b.mode, b._background, grey)
+    if found is not None:  # all groups in one compiled pass
+        merged, labels = merge_segments([found[0]], (h, w))
+        crops = Blobs((h, w), b.threshold, b.level, b.mode, b._background, image, merged,
+                      merge_pixels([found[1]], labels, merged.n_blobs) if grey else None)
+        return crops if stack is None else _MixedBlobs(crops, stack)
     segments, pixels = [], []
     for i in range(n_groups):
         boxes = g[group == i]

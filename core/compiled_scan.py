@@ -328,7 +328,7 @@ def find_components(image: np.ndarray, threshold: float, level: float) -> Compon
     return Components(boxes, blobs, first) if complete else None
 
 
-def squares(found: Components, shape, max_window: int):
+def squares(found: Components, shape, max_window: int, limit: int):
     """The windows' geometry for the components ``found`` in an image of ``shape``
     (compiled; as :func:`core.blobs._squares` and :func:`core.blobs._meeting`, except that
     the windows are sized by the components they will hold and a component too large for
@@ -343,8 +343,8 @@ def squares(found: Components, shape, max_window: int):
         smaller side; ``size``: the window side ``S``, the largest grown box of the others
         with a comparator pixel (0 if none); ``corner`` (K, 2): the ``S × S`` squares
         around the grown boxes, inside the image (meaningful for those); ``edge`` (K,)
-        bool: the box reaches the image edge; ``crowded``: more than ``max(4, K // 4)``
-        are set aside (``meeting`` is then incomplete).
+        bool: the box reaches the image edge; ``crowded``: more than ``limit`` are set
+        aside (``meeting`` is then incomplete).
     """
     h, w = shape
     k = len(found.boxes)
@@ -352,9 +352,8 @@ def squares(found: Components, shape, max_window: int):
     corner = np.zeros((k, 2), np.int64)
     edge = np.empty(k, np.bool_)
     meeting = np.zeros(k, np.bool_)
-    limit = max(4, k // 4)
-    size, n = _squares(found.boxes, found.blobs, h, w, int(max_window), limit, grown, corner,
-                       edge, meeting)
+    size, n = _squares(found.boxes, found.blobs, h, w, int(max_window), int(limit), grown,
+                       corner, edge, meeting)
     return grown, int(size), corner, edge, meeting, n > limit
 
 

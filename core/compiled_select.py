@@ -25,7 +25,7 @@ from . import compiled_scan, jit
 from .segments import Segments
 from .selection import BlobPixels
 
-__all__ = ["crop_blobs"]
+__all__ = ["crop_blobs", "group_blobs"]
 
 
 def _crop(flat, h, w, low, high, level, neighbours, background, given):
@@ -173,7 +173,124 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given):
             ptr, above, bg, plateau, shared)
 
 
-jit.compile_kernels(globals(), ["_crop"])
+def _groups(flat, width, rects, boxes, box_ptr, low, high, level, neighbours, background,
+            given):
+    """:func:`_crop` on each rectangle ``rects[g]`` of the image, keeping the blobs whose
+    first comparator pixel lies in one of the group's ``boxes[box_ptr[g]:box_ptr[g + 1]]``
+    (the others belong to other groups or windows), in image coordinates, blobs numbered
+    group by group."""
+    area = 0
+    for g in range(len(rects)):
+        area += (rects[g, 2] - rects[g, 0] + 1) * (rects[g, 3] - rects[g, 1] + 1)
+    sy = np.empty(area, np.int32)
+    sx2 = np.empty(area, np.int32)
+    sdx = np.empty(area, np.int32)
+    sb = np.empty(area, np.int32)
+    py = np.empty(area, np.int64)  # a crop's pixel is selected once at most
+    px = np.empty(area, np.int64)
+    pv = np.empty(area)
+    pb = np.empty(area, np.int64)
+    pa = np.empty(area, np.bool_)
+    bg = np.empty(area)
+    plateau = np.empty(area)
+    shared = np.empty(area, np.bool_)
+    n_seg = 0
+    n_px = 0
+    n_blobs = 0
+    for g in range(len(rects)):
+        x0, y0, x1, y1 = rects[g, 0], rects[g, 1], rects[g, 2], rects[g, 3]
+        h, w = y1 - y0 + 1, x1 - x0 + 1
+        sub = np.empty(h * w, flat.dtype)
+        for r in range(h):
+            sub[r * w:(r + 1) * w] = flat[(y0 + r) * width + x0:(y0 + r) * width + x1 + 1]
+        (cy, cx0, cx1, cblob, nb, oy, ox, value, ob, ptr, above, cbg, cplateau,
+         cshared) = _crop(sub, h, w, low, high, level, neighbours, background, given)
+        new = np.full(nb, -1, np.int64)
+        for i in range(len(cy)):  # runs in raster order: a blob's first is its first pixel
+            b = cblob[i]
+            if new[b] != -1:
+                continue
+            new[b] = -2
+            fx, fy = cx0[i] + x0, cy[i] + y0
+            for j in range(box_ptr[g], box_ptr[g + 1]):
+                if boxes[j, 0] <= fx <= boxes[j, 2] and boxes[j, 1] <= fy <= boxes[j, 3]:
+                    new[b] = -3
+                    break
+        for b in range(nb):  # kept ones in their order
+            if new[b] == -3:
+                new[b] = n_blobs
+                bg[n_blobs] = cbg[b]
+                plateau[n_blobs] = cplateau[b]
+                shared[n_blobs] = cshared[b]
+                n_blobs += 1
+            else:
+                new[b] = -1
+        for i in range(len(cy)):
+            if new[cblob[i]] >= 0:
+                sy[n_seg] = cy[i] + y0
+                sx2[n_seg] = cx1[i] + x0
+                sdx[n_seg] = cx1[i] - cx0[i] + 1
+                sb[n_seg] = new[cblob[i]]
+                n_seg += 1
+        for i in range(len(oy)):
+            if new[ob[i]] >= 0:
+                py[n_px] = oy[i] + y0
+                px[n_px] = ox[i] + x0
+                pv[n_px] = value[i]
+                pb[n_px] = new[ob[i]]
+                pa[n_px] = above[i]
+                n_px += 1
+    return (sy[:n_seg], sx2[:n_seg], sdx[:n_seg], sb[:n_seg], n_blobs, py[:n_px], px[:n_px],
+            pv[:n_px], pb[:n_px], pa[:n_px], bg[:n_blobs], plateau[:n_blobs],
+            shared[:n_blobs])
+
+
+jit.compile_kernels(globals(), ["_crop", "_groups"])
+
+
+def group_blobs(image, rects, boxes, box_ptr, threshold: float, level: float, mode: str,
+                background: float | None, grey: bool):
+    """Segments and selected pixels of the blobs of several crops of ``image`` at once
+    (what :func:`crop_blobs` gives for each, with the filter and the shift of
+    :func:`core.blobs._with_crops`).
+
+    Parameters
+    ----------
+    image : (H, W) uint8 or uint16 ndarray
+    rects : (G, 4) int
+        ``[x0, y0, x1, y1]`` (inclusive) of each crop.
+    boxes : (M, 4) int
+        The grown component boxes of the groups, group by group.
+    box_ptr : (G + 1,) int
+        Group ``g``'s boxes are ``boxes[box_ptr[g]:box_ptr[g + 1]]``; a crop's blob is
+        kept when its first comparator pixel lies in one of them.
+    threshold, level, mode, background, grey
+        As for :func:`crop_blobs`.
+
+    Returns
+    -------
+    (Segments, BlobPixels or None), or None
+        Image coordinates, blobs numbered group by group (segments and pixels in raster
+        order within each); None where the kernel does not apply.
+    """
+    if not compiled_scan.AVAILABLE or image.dtype not in (np.uint8, np.uint16) or (
+            mode not in ("neighbours", "above")) or not level >= 0 or (
+            not image.flags.c_contiguous):
+        return None
+    top = np.iinfo(image.dtype).max
+    low = image.dtype.type(min(math.floor(level), top))
+    high = image.dtype.type(min(math.floor(threshold), top))
+    given = background is not None
+    (y, x2, dx, blob, n, py, px, value, pblob, above, bg, plateau, shared) = _groups(
+        image.ravel(), image.shape[1], np.ascontiguousarray(rects, np.int64),
+        np.ascontiguousarray(boxes, np.int64), np.ascontiguousarray(box_ptr, np.int64), low,
+        high, float(level), mode == "neighbours", float(background) if given else 0.0, given)
+    segments = Segments(y, x2, dx, blob, int(n), image.shape)
+    if not grey:
+        return segments, None
+    ptr = np.searchsorted(pblob, np.arange(int(n) + 1))  # grouped by blob already
+    return segments, BlobPixels(py, px, value, pblob, ptr, above, bg, plateau, shared, mode,
+                                float(level))
 
 
 def crop_blobs(crop, threshold: float, level: float, mode: str,

@@ -123,7 +123,7 @@ def test_comparator_only_selection_takes_the_one_pass_path():
         np.testing.assert_array_equal(fast.segments.blob, general.segments.blob)
 
 
-@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("seed", range(12))
 def test_squares_lay_out_the_windows(seed):
     from core.blobs import MAX_WINDOW, _meeting
 
@@ -135,8 +135,9 @@ def test_squares_lay_out_the_windows(seed):
         s = rng.integers(1, 9) if rng.random() < 0.9 else rng.integers(30, 60)
         image[y:y + s, x:x + s] = rng.choice([80, 200])
     found = find_components(image, 150, 50)
+    limit = int(rng.integers(0, 12))  # most components set aside
     grown, size, corner, edge, meeting, crowded = compiled_scan.squares(found, shape,
-                                                                        MAX_WINDOW)
+                                                                        MAX_WINDOW, limit)
     boxes = found.boxes
     np.testing.assert_array_equal(grown[:, :2], np.maximum(boxes[:, :2] - 1, 0))
     np.testing.assert_array_equal(grown[:, 2:], np.minimum(boxes[:, 2:] + 1,
@@ -145,7 +146,7 @@ def test_squares_lay_out_the_windows(seed):
         boxes[:, 2] == shape[1] - 1) | (boxes[:, 3] == shape[0] - 1))
     side = (grown[:, 2:] - grown[:, :2]).max(axis=1) + 1
     expected = _meeting(grown) | (found.blobs > 1) | (side > min(MAX_WINDOW, *shape))
-    assert crowded == (np.count_nonzero(expected) > max(4, len(boxes) // 4))
+    assert crowded == (np.count_nonzero(expected) > limit)
     if crowded:
         return
     np.testing.assert_array_equal(meeting, expected)
