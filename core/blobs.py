@@ -41,12 +41,14 @@ from .selection import BlobPixels, bytes_per_frame, merge_pixels, select_pixels
 
 __all__ = ["Blobs", "BlobWindows", "extract_blobs", "component_boxes", "row_pair_max"]
 
-#: Largest window side (pixels) the one-pass path cuts; larger blobs take the general path.
+#: Largest window side (pixels) the one-pass path cuts; larger blobs take the general path
+#: (on crops where the compiled scan runs).
 MAX_WINDOW = 40
 
 #: Most components the compiled path sets aside for crops (meeting, touching or large
-#: ones); a frame with more takes the general path whole. Each crop costs some 20-40 us
-#: of array glue, the general path a few milliseconds on a 1280 × 1024 frame.
+#: ones); a frame with more takes the general path whole. On a 1280 × 1024 frame of 50
+#: markers (bench_pipeline), one touching pair adds about 0.4 ms and 20 pairs about
+#: 1.1 ms, the whole-image general path about 6 ms.
 MAX_CROPS = 256
 
 #: Above this many boxes the isolation test sweeps instead of comparing all pairs.
