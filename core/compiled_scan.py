@@ -2,14 +2,16 @@
 selection level and the comparator threshold into run-length segments, grouped into
 8-connected components, as the camera hardware of paper section 2.1 does at pixel rate.
 
-:func:`find_components` reads every pixel once, in blocks whose maximum is taken with SIMD
-instructions: a block at or below the level (nearly all of a marker image) costs a few
-instructions per 64 pixels, and only the blocks that hold marker pixels are scanned pixel
-by pixel for their runs. The runs of adjacent rows are joined by union-find (8-connected),
-so the components come out exact, with their bounding boxes, the number of comparator
-blobs inside each (more than one: touching markers, which need the general path) and the
-image position of each one's first comparator pixel (blobs are numbered in that raster
-order). :func:`cut_grown` cuts the windows of a :class:`core.blob_stack.WindowStack`.
+:func:`find_components` reads every pixel once, in blocks of a row whose maximum is taken
+with SIMD instructions: a block at or below the level (nearly all of a marker image) is
+skipped whole, and only the sub-blocks that hold marker pixels are scanned pixel by pixel
+for their runs. The runs of adjacent rows are joined by union-find (8-connected), so the
+components come out exact, with their bounding boxes, the number of comparator blobs
+inside each (more than one: touching markers, which need the general path) and the image
+position of each one's first comparator pixel (blobs are numbered in that raster order).
+On the 1280 × 1024 bench frame this takes about 0.1 ms, most of it reading the frame from
+memory. :func:`squares` lays out the windows of a :class:`core.blob_stack.WindowStack`
+and :func:`cut_grown` cuts them.
 
 numba compiles the kernels on first use and caches them on disk (:mod:`core.jit`); without
 numba :data:`AVAILABLE` is False and :func:`core.blobs.extract_blobs` traces contours with

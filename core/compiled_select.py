@@ -3,9 +3,11 @@ selector's pixels of every blob in a crop, the results of :func:`core.segments.f
 and :func:`core.selection.select_pixels` (modes ``"neighbours"`` and ``"above"``) without
 their few hundred array operations.
 
-:func:`core.blobs.extract_blobs` cuts crops around markers whose neighbourhoods meet or
-that touch (one component above the selection level holding several comparator blobs);
-such crops are a few dozen pixels on a side, so a dense label grid is cheap. The rules are
+:func:`core.blobs.extract_blobs` cuts crops around markers whose neighbourhoods meet, that
+touch (one component above the selection level holding several comparator blobs) or that
+are too large for a window; :func:`group_blobs` takes all of a frame's crops in one call.
+Such crops are mostly a few dozen pixels on a side, so a dense label grid is cheap. The
+rules are
 :mod:`core.selection`'s exactly: a low blob (8-connected pixels above the selection level)
 is kept when it holds a comparator blob; the ``"neighbours"`` selection is its 3 × 3
 dilation; a selected pixel belongs to the low blob of its first neighbour above the level
