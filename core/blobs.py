@@ -410,36 +410,37 @@ def _with_crops(general, stack, grown, meeting):
     found = compiled_select.group_blobs(image, rects, members, box_ptr, b.threshold, b.level,
                                         b.mode, b._background, grey)
     if found is not None:  # all groups in one compiled pass
-        merged, labels = merge_segments([found[0]], (h, w))
-        crops = Blobs((h, w), b.threshold, b.level, b.mode, b._background, image, merged,
-                      merge_pixels([found[1]], labels, merged.n_blobs) if grey else None)
-        return crops if stack is None else _MixedBlobs(crops, stack)
+        segments, pixels = [found[0]], [found[1]]
+    else:
+        segments, pixels = _crops_by_arrays(b, rects, members, box_ptr, grey)
+    merged, labels = merge_segments(segments, (h, w))
+    crops = Blobs((h, w), b.threshold, b.level, b.mode, b._background, image, merged,
+                  merge_pixels(pixels, labels, merged.n_blobs) if grey else None)
+    return crops if stack is None else _MixedBlobs(crops, stack)
+
+
+def _crops_by_arrays(b, rects, members, box_ptr, grey):
+    """What :func:`core.compiled_select.group_blobs` gives, a crop at a time with the array
+    code: lists of each crop's segments and (if ``grey``) pixels."""
+    image, (h, w) = b._image, b.shape
     segments, pixels = [], []
-    for i in range(n_groups):
-        boxes = g[group == i]
-        x0, y0 = boxes[:, :2].min(axis=0)
-        x1, y1 = boxes[:, 2:].max(axis=0)
+    for i, (x0, y0, x1, y1) in enumerate(rects):
+        boxes = members[box_ptr[i]:box_ptr[i + 1]]
         crop = image[y0:y1 + 1, x0:x1 + 1]
-        found = compiled_select.crop_blobs(crop, b.threshold, b.level, b.mode, b._background,
-                                           grey)
-        seg = find_segments(crop, b.threshold) if found is None else found[0]
+        seg = find_segments(crop, b.threshold)
         # the crop's blobs that start in the group's boxes (others are parts of others)
         first = np.unique(seg.blob, return_index=True)[1]  # each blob's first segment
         fx, fy = seg.x1[first] + x0, seg.y[first] + y0
         keep = ((boxes[:, 0] <= fx[:, None]) & (fx[:, None] <= boxes[:, 2]) & (
             boxes[:, 1] <= fy[:, None]) & (fy[:, None] <= boxes[:, 3])).any(axis=1)
         if grey:
-            px = found[1] if found is not None else select_pixels(
-                crop, seg, level=b.level, mode=b.mode, background=b._background)
-            px = px.select(keep)
+            px = select_pixels(crop, seg, level=b.level, mode=b.mode,
+                               background=b._background).select(keep)
             pixels.append(replace(px, y=px.y + y0, x=px.x + x0))
         seg = seg.select(keep)
         segments.append(replace(seg, y=seg.y + np.int32(y0), x2=seg.x2 + np.int32(x0),
                                 shape=(h, w)))
-    merged, labels = merge_segments(segments, (h, w))
-    crops = Blobs((h, w), b.threshold, b.level, b.mode, b._background, image, merged,
-                  merge_pixels(pixels, labels, merged.n_blobs) if grey else None)
-    return crops if stack is None else _MixedBlobs(crops, stack)
+    return segments, pixels
 
 
 class _MixedBlobs(Blobs):

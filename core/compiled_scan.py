@@ -27,7 +27,7 @@ import numpy as np
 from . import jit
 
 __all__ = ["AVAILABLE", "MAX_RUNS", "Components", "cut_grown", "find_components", "label_runs",
-           "squares"]
+           "integer_bound", "squares"]
 
 #: True when the kernels can be compiled (numba is installed).
 AVAILABLE = jit.AVAILABLE
@@ -294,7 +294,7 @@ class Components:
         self.boxes, self.blobs, self.first = boxes, blobs, first
 
 
-def _integer_bound(level: float, dtype) -> int:
+def integer_bound(level: float, dtype) -> int:
     """``v > level`` is ``v > floor(level)`` for integers ``v`` (``level >= 0``)."""
     return min(math.floor(level), np.iinfo(dtype).max)
 
@@ -322,8 +322,8 @@ def find_components(image: np.ndarray, threshold: float, level: float) -> Compon
             not image.flags.c_contiguous) or image.size == 0:
         return None
     h, w = image.shape
-    low = _integer_bound(level, image.dtype)
-    high = _integer_bound(threshold, image.dtype)
+    low = integer_bound(level, image.dtype)
+    high = integer_bound(threshold, image.dtype)
     boxes, blobs, first, complete = _components(
         image.ravel(), h, w, image.dtype.type(low), image.dtype.type(high), low == high,
         MAX_RUNS)

@@ -19,18 +19,19 @@ the background is the ring's trimmed mean (:func:`core.selection.ring_background
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from . import compiled_scan, jit
 from .segments import Segments
 from .selection import BlobPixels
 
-__all__ = ["crop_blobs", "group_blobs"]
+__all__ = ["group_blobs"]
 
 
 def _crop(flat, h, w, low, high, level, neighbours, background, given):
+    """Segments and selected pixels of the blobs of one ``h × w`` crop (``flat``, raster
+    order), as :func:`core.segments.find_segments` and :func:`core.selection.select_pixels`
+    give them."""
     # every run fits: a run and the pixel after it take two pixels at least
     n, m, runs = compiled_scan._scan(flat, h, w, low, high, h * ((w + 1) // 2) + 1)
     ry, rx0, rx1, cy, cx0, cx1, cowner = (runs[0], runs[1], runs[2], runs[3], runs[4],
@@ -69,9 +70,10 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given):
     py = np.empty(h * w, np.int64)
     px = np.empty(h * w, np.int64)
     pb = np.empty(h * w, np.int64)
-    ring_sum = np.zeros(n_blobs)  # "above": the ring is not stored, so summed here
-    ring_n = np.zeros(n_blobs, np.int64)
+    ring_v = np.empty(h * w)  # the ring: below-level pixels next to a kept low blob,
+    ring_b = np.empty(h * w, np.int64)  # in raster order, and the blob of each
     p = 0
+    n_ring = 0
     for y in range(h):
         for x in range(w):
             lo = -1
@@ -82,13 +84,12 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given):
             if lo < 0:
                 continue
             inside = grid[y + 1, x + 1] >= 0
-            if not neighbours and not inside:
-                v = float(flat[y * w + x])
-                if v <= level:  # the outer ring of the "above" selection
-                    ring_sum[owner[lo]] += v
-                    ring_n[owner[lo]] += 1
-                continue
             b = owner[lo]
+            if not inside and not neighbours:  # the outer ring of the "above" selection
+                ring_v[n_ring] = float(flat[y * w + x])
+                ring_b[n_ring] = b
+                n_ring += 1
+                continue
             if count[lo] > 1:
                 best = np.inf
                 for c in range(n_blobs):
@@ -107,6 +108,10 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given):
             px[p] = x
             pb[p] = b
             p += 1
+            if not inside:  # a stored neighbour below the level
+                ring_v[n_ring] = float(flat[y * w + x])
+                ring_b[n_ring] = b
+                n_ring += 1
     # grouped by blob, raster order within each (a stable counting sort)
     ptr = np.zeros(n_blobs + 1, np.int64)
     for i in range(p):
@@ -128,55 +133,34 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given):
         value[j] = float(flat[py[i] * w + px[i]])
         above[j] = value[j] > level
     plateau = np.zeros(n_blobs)
-    bg = np.empty(n_blobs)
     for b in range(n_blobs):
-        top = -np.inf
-        total = 0.0
-        k = 0
-        for j in range(ptr[b], ptr[b + 1]):
-            top = max(top, value[j])
-            if neighbours and not above[j]:
-                total += value[j]
-                k += 1
         if ptr[b + 1] > ptr[b]:
-            plateau[b] = max(top, 0.0)
-        if given:
-            bg[b] = background
-            continue
-        if not neighbours:
-            total = ring_sum[b]
-            k = ring_n[b]
-        first = total / max(k, 1)
-        limit = first + 0.25 * (level - first)
-        total2 = 0.0
-        k2 = 0
-        if neighbours:
+            top = value[ptr[b]]
             for j in range(ptr[b], ptr[b + 1]):
-                if not above[j] and value[j] <= limit:
-                    total2 += value[j]
-                    k2 += 1
-        else:
-            for y in range(h):
-                for x in range(w):
-                    if grid[y + 1, x + 1] >= 0:
-                        continue
-                    lo = -1
-                    for dy in (0, -1, 1):
-                        for dx in (0, -1, 1):
-                            if lo < 0:
-                                lo = grid[y + 1 + dy, x + 1 + dx]
-                    if lo >= 0 and owner[lo] == b:
-                        v = float(flat[y * w + x])
-                        if v <= level and v <= limit:
-                            total2 += v
-                            k2 += 1
-        bg[b] = total2 / k2 if k2 > 0 else first
+                top = max(top, value[j])
+            plateau[b] = max(top, 0.0)
+    bg = np.full(n_blobs, background)
+    if not given:  # the ring's trimmed mean (core.selection.ring_background)
+        total = np.zeros(n_blobs)
+        k = np.zeros(n_blobs, np.int64)
+        for i in range(n_ring):
+            total[ring_b[i]] += ring_v[i]
+            k[ring_b[i]] += 1
+        first = total / np.maximum(k, 1)
+        limit = first + 0.25 * (level - first)
+        total[:] = 0.0
+        k[:] = 0
+        for i in range(n_ring):
+            if ring_v[i] <= limit[ring_b[i]]:
+                total[ring_b[i]] += ring_v[i]
+                k[ring_b[i]] += 1
+        for b in range(n_blobs):
+            bg[b] = total[b] / k[b] if k[b] > 0 else first[b]
     return (cy[:m].copy(), cx0[:m].copy(), cx1[:m].copy(), cblob, n_blobs, oy, ox, value, ob,
             ptr, above, bg, plateau, shared)
 
 
-def _groups(flat, width, rects, boxes, box_ptr, low, high, level, neighbours, background,
-            given):
+def _groups(image, rects, boxes, box_ptr, low, high, level, neighbours, background, given):
     """:func:`_crop` on each rectangle ``rects[g]`` of the image, keeping the blobs whose
     first comparator pixel lies in one of the group's ``boxes[box_ptr[g]:box_ptr[g + 1]]``
     (the others belong to other groups or windows), in image coordinates, blobs numbered
@@ -202,31 +186,31 @@ def _groups(flat, width, rects, boxes, box_ptr, low, high, level, neighbours, ba
     for g in range(len(rects)):
         x0, y0, x1, y1 = rects[g, 0], rects[g, 1], rects[g, 2], rects[g, 3]
         h, w = y1 - y0 + 1, x1 - x0 + 1
-        sub = np.empty(h * w, flat.dtype)
+        sub = np.empty(h * w, image.dtype)
         for r in range(h):
-            sub[r * w:(r + 1) * w] = flat[(y0 + r) * width + x0:(y0 + r) * width + x1 + 1]
+            sub[r * w:(r + 1) * w] = image[y0 + r, x0:x1 + 1]
         (cy, cx0, cx1, cblob, nb, oy, ox, value, ob, ptr, above, cbg, cplateau,
          cshared) = _crop(sub, h, w, low, high, level, neighbours, background, given)
-        new = np.full(nb, -1, np.int64)
+        seen = np.zeros(nb, np.bool_)
+        kept = np.zeros(nb, np.bool_)
         for i in range(len(cy)):  # runs in raster order: a blob's first is its first pixel
             b = cblob[i]
-            if new[b] != -1:
+            if seen[b]:
                 continue
-            new[b] = -2
+            seen[b] = True
             fx, fy = cx0[i] + x0, cy[i] + y0
             for j in range(box_ptr[g], box_ptr[g + 1]):
                 if boxes[j, 0] <= fx <= boxes[j, 2] and boxes[j, 1] <= fy <= boxes[j, 3]:
-                    new[b] = -3
+                    kept[b] = True
                     break
-        for b in range(nb):  # kept ones in their order
-            if new[b] == -3:
+        new = np.full(nb, -1, np.int64)  # the kept ones' numbers, in their order
+        for b in range(nb):
+            if kept[b]:
                 new[b] = n_blobs
                 bg[n_blobs] = cbg[b]
                 plateau[n_blobs] = cplateau[b]
                 shared[n_blobs] = cshared[b]
                 n_blobs += 1
-            else:
-                new[b] = -1
         for i in range(len(cy)):
             if new[cblob[i]] >= 0:
                 sy[n_seg] = cy[i] + y0
@@ -252,9 +236,9 @@ jit.compile_kernels(globals(), ["_crop", "_groups"])
 
 def group_blobs(image, rects, boxes, box_ptr, threshold: float, level: float, mode: str,
                 background: float | None, grey: bool):
-    """Segments and selected pixels of the blobs of several crops of ``image`` at once
-    (what :func:`crop_blobs` gives for each, with the filter and the shift of
-    :func:`core.blobs._with_crops`).
+    """Segments and selected pixels of the blobs of several crops of ``image`` at once:
+    :func:`core.segments.find_segments` and :func:`core.selection.select_pixels` on each
+    crop, its blobs filtered and shifted as :func:`core.blobs._with_crops` does.
 
     Parameters
     ----------
@@ -266,43 +250,6 @@ def group_blobs(image, rects, boxes, box_ptr, threshold: float, level: float, mo
     box_ptr : (G + 1,) int
         Group ``g``'s boxes are ``boxes[box_ptr[g]:box_ptr[g + 1]]``; a crop's blob is
         kept when its first comparator pixel lies in one of them.
-    threshold, level, mode, background, grey
-        As for :func:`crop_blobs`.
-
-    Returns
-    -------
-    (Segments, BlobPixels or None), or None
-        Image coordinates, blobs numbered group by group (segments and pixels in raster
-        order within each); None where the kernel does not apply.
-    """
-    if not compiled_scan.AVAILABLE or image.dtype not in (np.uint8, np.uint16) or (
-            mode not in ("neighbours", "above")) or not level >= 0 or (
-            not image.flags.c_contiguous):
-        return None
-    top = np.iinfo(image.dtype).max
-    low = image.dtype.type(min(math.floor(level), top))
-    high = image.dtype.type(min(math.floor(threshold), top))
-    given = background is not None
-    (y, x2, dx, blob, n, py, px, value, pblob, above, bg, plateau, shared) = _groups(
-        image.ravel(), image.shape[1], np.ascontiguousarray(rects, np.int64),
-        np.ascontiguousarray(boxes, np.int64), np.ascontiguousarray(box_ptr, np.int64), low,
-        high, float(level), mode == "neighbours", float(background) if given else 0.0, given)
-    segments = Segments(y, x2, dx, blob, int(n), image.shape)
-    if not grey:
-        return segments, None
-    ptr = np.searchsorted(pblob, np.arange(int(n) + 1))  # grouped by blob already
-    return segments, BlobPixels(py, px, value, pblob, ptr, above, bg, plateau, shared, mode,
-                                float(level))
-
-
-def crop_blobs(crop, threshold: float, level: float, mode: str,
-               background: float | None, grey: bool):
-    """Segments and selected pixels of the blobs of a small crop (compiled
-    :func:`core.segments.find_segments` and :func:`core.selection.select_pixels`).
-
-    Parameters
-    ----------
-    crop : (h, w) uint8 or uint16 ndarray
     threshold, level : float
         Comparator threshold and selection level (``0 <= level <= threshold``).
     mode : {"neighbours", "above"}
@@ -314,22 +261,23 @@ def crop_blobs(crop, threshold: float, level: float, mode: str,
     Returns
     -------
     (Segments, BlobPixels or None), or None
-        None where the kernel does not apply (no numba, another dtype or mode).
+        Image coordinates, blobs numbered group by group (segments and pixels in raster
+        order within each); None where the kernel does not apply (no numba, another dtype
+        or mode).
     """
-    if not compiled_scan.AVAILABLE or crop.dtype not in (np.uint8, np.uint16) or (
-            mode not in ("neighbours", "above")) or crop.size == 0 or not level >= 0:
+    if not compiled_scan.AVAILABLE or image.dtype not in (np.uint8, np.uint16) or (
+            mode not in ("neighbours", "above")) or not level >= 0:
         return None
-    crop = np.ascontiguousarray(crop)
-    h, w = crop.shape
-    top = np.iinfo(crop.dtype).max
-    low = crop.dtype.type(min(math.floor(level), top))
-    high = crop.dtype.type(min(math.floor(threshold), top))
+    low = image.dtype.type(compiled_scan.integer_bound(level, image.dtype))
+    high = image.dtype.type(compiled_scan.integer_bound(threshold, image.dtype))
     given = background is not None
-    (y, x1, x2, blob, n, py, px, value, pblob, ptr, above, bg, plateau, shared) = _crop(
-        crop.ravel(), h, w, low, high, float(level), mode == "neighbours",
-        float(background) if given else 0.0, given)
-    segments = Segments(y, x2, x2 - x1 + 1, blob, int(n), (h, w))
+    (y, x2, dx, blob, n, py, px, value, pblob, above, bg, plateau, shared) = _groups(
+        image, np.ascontiguousarray(rects, np.int64), np.ascontiguousarray(boxes, np.int64),
+        np.ascontiguousarray(box_ptr, np.int64), low, high, float(level),
+        mode == "neighbours", float(background) if given else 0.0, given)
+    segments = Segments(y, x2, dx, blob, int(n), image.shape)
     if not grey:
         return segments, None
+    ptr = np.searchsorted(pblob, np.arange(int(n) + 1))  # grouped by blob already
     return segments, BlobPixels(py, px, value, pblob, ptr, above, bg, plateau, shared, mode,
                                 float(level))

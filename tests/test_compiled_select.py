@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from core import compiled_scan
-from core.compiled_select import crop_blobs
+from core.compiled_select import group_blobs
 from core.segments import find_segments
 from core.selection import select_pixels
 from core.synth.disks import render_disks
@@ -15,8 +15,15 @@ SEG = ("y", "x2", "dx", "blob")
 PIX = ("y", "x", "value", "blob", "ptr", "above", "background", "plateau", "shared")
 
 
+def _whole(crop, threshold, level, mode, background=None, grey=True):
+    """group_blobs with one crop, the whole image, every blob kept."""
+    h, w = crop.shape
+    rect = np.array([[0, 0, w - 1, h - 1]])
+    return group_blobs(crop, rect, rect, [0, 1], threshold, level, mode, background, grey)
+
+
 def _compare(crop, threshold, level, mode, background=None):
-    got = crop_blobs(crop, threshold, level, mode, background, True)
+    got = _whole(crop, threshold, level, mode, background)
     assert got is not None
     segments, pixels = got
     want = find_segments(crop, threshold)
@@ -57,6 +64,43 @@ def test_a_crop_without_blobs_and_what_it_leaves_alone():
     crop = np.full((5, 6), 30, np.uint8)
     segments, pixels = _compare(crop, 100, 40.0, "neighbours")
     assert segments.n_blobs == 0 and len(pixels) == 0
-    assert crop_blobs(crop.astype(np.float32), 100, 40.0, "neighbours", None, True) is None
-    assert crop_blobs(crop, 100, 40.0, "boundary", None, True) is None
-    assert crop_blobs(crop, 100, 40.0, "above", None, False)[1] is None
+    assert _whole(crop.astype(np.float32), 100, 40.0, "neighbours") is None
+    assert _whole(crop, 100, 40.0, "boundary") is None
+    assert _whole(crop, 100, 40.0, "above", grey=False)[1] is None
+
+
+@pytest.mark.parametrize("mode", ["neighbours", "above"])
+def test_several_crops_equal_the_array_code_crop_by_crop(mode):
+    from core.blobs import Blobs, _crops_by_arrays
+
+    rng = np.random.default_rng(9)
+    centres = rng.uniform(5, 115, (14, 2)) * [1.5, 1.0]
+    image = render_disks((120, 180), centres, 3.5, bits=8, noise=0.02, background=0.05,
+                         rng=9)
+    view = np.ones((120, 360), np.uint8)[:, ::2]  # a view that is not C-contiguous
+    view[:] = image
+    rects = np.array([[0, 0, 70, 60], [60, 40, 179, 119], [100, 0, 150, 30]])
+    members = np.array([[5, 5, 40, 30], [30, 20, 70, 60], [60, 40, 179, 119],
+                        [100, 0, 150, 30]])
+    box_ptr = np.array([0, 2, 3, 4])
+    b = Blobs(image.shape, 102, 25.5, mode, None, image)
+    want_seg, want_px = _crops_by_arrays(b, rects, members, box_ptr, True)
+    for img in (image, view):
+        seg, px = group_blobs(img, rects, members, box_ptr, 102, 25.5, mode, None, True)
+        assert seg.n_blobs == sum(p.n_blobs for p in want_px) > 3
+        for f in SEG:
+            np.testing.assert_array_equal(
+                getattr(seg, f), np.concatenate([getattr(w, f) + (o if f == "blob" else 0)
+                                                 for w, o in _offsets(want_seg)]), err_msg=f)
+        for f in ("y", "x", "value", "above", "background", "plateau", "shared"):
+            np.testing.assert_array_equal(
+                getattr(px, f), np.concatenate([getattr(w, f) for w in want_px]), err_msg=f)
+
+
+def _offsets(parts):
+    """Each part with the number of blobs before it."""
+    out, n = [], 0
+    for p in parts:
+        out.append((p, n))
+        n += p.n_blobs
+    return out
