@@ -156,10 +156,10 @@ def _bench_bake(bpy, bake):
 
 
 def _bench_solve():
-    from core.figure import load_figure, static_pose
-    from core.gait import walk
-    from core.markerset import load_markerset, markers_world
     from core.rig import Skeleton, calibrate, load_mapping, solve
+    from core.rig.figure import load_figure, static_pose
+    from core.rig.markerset import load_markerset, markers_world
+    from core.synth.gait import walk
 
     figure, markerset = load_figure(), load_markerset()
     xyz = markers_world(markerset, figure, walk(figure, frames=FRAMES).transforms)

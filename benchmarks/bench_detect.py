@@ -16,7 +16,7 @@ over and over instead (its image stays in the cache); ``--threads=1`` turns Open
 pool off for the baseline and the estimators alike (one core each, as a camera node would
 run).
 
-Packing (the node's output, :mod:`core.packing`): the data rate of 30 markers at 100 Hz
+Packing (the node's output, :mod:`core.live.packing`): the data rate of 30 markers at 100 Hz
 beside the paper's 30 markers × 4 bytes × 100 Hz = 12 kB/s, and the time to pack and to
 unpack (validate) one frame of the bench's 50 markers beside the fastest estimator's time.
 """
@@ -29,9 +29,10 @@ import time
 import cv2
 import numpy as np
 
-from core.centres import ESTIMATORS, detect_markers
-from core.fig3 import PLATEAU, rms_errors, scatter_disks
-from core.packing import data_rate, pack_markers, unpack_frame
+from core.demo.fig3 import PLATEAU, rms_errors, scatter_disks
+from core.detect.estimators.registry import ESTIMATORS
+from core.detect.processor import detect_markers
+from core.live.packing import data_rate, pack_markers, unpack_frame
 from core.synth.disks import render_disks
 
 SHAPE = (1024, 1280)

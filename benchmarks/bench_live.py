@@ -52,13 +52,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from core.figure import load_figure  # noqa: E402
 from core.formats.calibration_toml import load_calibration  # noqa: E402
 from core.live.host import Host  # noqa: E402
 from core.live.node import read_replay  # noqa: E402
+from core.live.packing import FRAME_HOST_CLOCK, pack_frame  # noqa: E402
 from core.live.protocol import WELCOME, Control, pack_control  # noqa: E402
-from core.markerset import load_markerset  # noqa: E402
-from core.packing import FRAME_HOST_CLOCK, pack_frame  # noqa: E402
+from core.rig.figure import load_figure  # noqa: E402
+from core.rig.markerset import load_markerset  # noqa: E402
 from core.synth.live import live_scene, write_marker_video  # noqa: E402
 
 PRIMAS = [sys.executable, "-m", "core.cli"]

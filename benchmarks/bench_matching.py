@@ -1,6 +1,6 @@
 """Matching + 3-D reconstruction speed and quality beside an OpenCV-style baseline.
 
-Scenes (:func:`core.synth.scenes.marker_scene`): 6 cameras on a ring around a 4 m volume,
+Scenes (:func:`core.synth.point_scenes.marker_scene`): 6 cameras on a ring around a 4 m volume,
 1280 × 1024, Brown–Conrady lenses, 0.05 px centre noise, 5 % of the images occluded,
 20 % of the markers in ghost-bait pairs. Each matcher runs through
 ``reconstruct_frame(prepared, points, matcher=...)`` (the live host's call, with the
@@ -33,9 +33,10 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from core.matching import matcher_names, prepare_cameras  # noqa: E402
-from core.reconstruct import reconstruct_frame  # noqa: E402
-from core.synth.scenes import marker_scene  # noqa: E402
+from core.reconstruct.frame import reconstruct_frame  # noqa: E402
+from core.reconstruct.geometry import prepare_cameras  # noqa: E402
+from core.reconstruct.matching import matcher_names
+from core.synth.point_scenes import marker_scene  # noqa: E402
 
 SIZES = (10, 20, 40, 80, 150, 300)
 GATE_PX = 2.0

@@ -21,11 +21,12 @@ import cv2
 import numpy as np
 from bench_detect import NOISE, RADIUS, make_frames, opencv_baseline, time_ms
 
-from core import compiled_scan
-from core.blobs import component_boxes, extract_blobs, row_pair_max
-from core.centres import BlobContext, _resolve, detect_markers
-from core.fig3 import PLATEAU
-from core.image import as_grey
+from core.demo.fig3 import PLATEAU
+from core.detect.blobs import component_boxes, extract_blobs, row_pair_max
+from core.detect.estimators.registry import resolve_estimator
+from core.detect.image import as_grey
+from core.detect.kernels import scan as compiled_scan
+from core.detect.processor import BlobContext, detect_markers
 from core.synth.disks import render_disks
 
 REPEAT = 200
@@ -76,7 +77,7 @@ def stages(frame, truth) -> dict:
         "extract + areas + border": lambda: (lambda b: (b.areas(), b.touches_border()))(extract()),
     }
     for m in METHODS:
-        estimate, ctx = _resolve(m), prepared(m)
+        estimate, ctx = resolve_estimator(m), prepared(m)
         out[f"{m} estimator alone"] = lambda e=estimate, c=ctx: e(c)
     for m in METHODS:
         out[f"detect_markers {m}"] = lambda m=m: detect_markers(frame, method=m)

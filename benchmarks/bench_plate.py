@@ -33,7 +33,8 @@ import numpy as np
 from core.calibration.bundle import Bundle
 from core.calibration.grid import plate_coordinates
 from core.calibration.plate import calibrate_plate
-from core.synth.rigs import express_in, observe, plate_poses, plate_recording, ring_rig
+from core.camera.model import express_in
+from core.synth.rigs import observe, plate_poses, plate_recording, ring_rig
 
 SIGMA = 0.05
 REPEAT = 3

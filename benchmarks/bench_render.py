@@ -16,7 +16,7 @@ Rows (``main()``):
   and multiplies by 20 (figure says so); ``--full`` renders all 100. Baseline: Workbench
   for the same images, extrapolated alike.
 * ``centre rms px r=R px N spp`` — weighted-centroid error against the sphere-image centre
-  (:mod:`core.sphere_image`), 60 markers in 2 frames at 640 × 480; baseline: the same frames
+  (:mod:`core.synth.sphere_image`), 60 markers in 2 frames at 640 × 480; baseline: the same frames
   rendered by Workbench. ``--accuracy`` adds marker sizes 2 and 5 px and 16/64/256 samples.
 
 Usage::
@@ -36,9 +36,9 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path[:0] = [str(HERE.parent), str(HERE)]
 
-from core.cli.render import render_module  # noqa: E402
-from core.scene import scene_from_dict  # noqa: E402
+from core.cli.render import blender  # noqa: E402
 from core.synth.image_truth import rendered_centre_errors  # noqa: E402
+from core.synth.scene import scene_from_dict  # noqa: E402
 
 STAGE = "render"
 
@@ -79,7 +79,7 @@ def _time_frames(bpy, bscene, frames, path):
 
 
 def _per_frame_rows(render, bpy, tmp):
-    from primas_checkout.primas_addon.scene.build import build_scene  # after render_module()
+    from primas_blender.primas_addon.scene.build import build_scene  # after blender()
 
     rows = []
     figure = [{"type": "figure", "frames": 3}]
@@ -159,8 +159,10 @@ def _accuracy_rows(render, bpy, tmp, sizes, sample_counts):
 
 
 def main(full: bool = False, accuracy: bool = False) -> list[dict]:
-    render = render_module()
+    blender()  # bpy and the add-on (primas_blender), or a message saying what is missing
     import bpy
+
+    from primas_blender.primas_addon.scene import render
 
     with tempfile.TemporaryDirectory(prefix="bench_render_") as d:
         tmp = Path(d)

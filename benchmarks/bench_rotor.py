@@ -21,7 +21,7 @@ their exact image centres (:func:`core.synth.image_truth.rendered_centre_errors`
 calibration from a rod carried through the rotor disk — projected through the rendered
 cameras with that measured noise (the rod itself is not rendered) — and its 1 : N of the
 diameter, then ``primas rotor DIR --calibration STICK.toml --out DIR/analysis`` (the same
-function, :func:`core.cli.rotor.rotor_analysis`): the reconstructed rotor markers against
+function, :func:`core.rotor.pipeline.rotor_analysis`): the reconstructed rotor markers against
 ``markers.csv`` and the flap angle per blade against the scene's truth. The same analysis
 with the true cameras is the baseline (calibration error excluded).
 """
@@ -39,17 +39,11 @@ from scipy.spatial import cKDTree
 
 from core.calibration.report import triangulate
 from core.rotor.analysis import analyze_rotor, layout_from_model
-from core.rotor.cameras import (
-    calibrate_rotor_cameras,
-    calibration_accuracy,
-    observe_markers,
-    reconstruct_observations,
-    rod_recording,
-    rotor_cameras,
-)
+from core.rotor.cameras import calibrate_rotor_cameras, reconstruct_observations
 from core.rotor.model import RotorModel, simulate
 from core.rotor.report import flap_peaks
 from core.rotor.spectrum import harmonic_peaks
+from core.synth.rotor import calibration_accuracy, observe_markers, rod_recording, rotor_cameras
 
 RATE = 50.0
 ROTATIONS = 20
@@ -142,7 +136,7 @@ def _render(folder: Path, samples) -> float:
 def _marker_errors(points, folder: Path, frames):
     """Distances (m) of each reconstructed point to the nearest true marker of its frame,
     and the fraction of true markers with a point within 2 cm."""
-    from core.scene import read_markers_csv
+    from core.synth.scene import read_markers_csv
 
     truth = read_markers_csv(folder / "markers.csv")
     d, found, total = [], 0, 0
@@ -164,8 +158,8 @@ def _amplitude_error(model, peaks) -> float:
 
 def render_main(folder, *, samples=None) -> list[dict]:
     """The image-path rows (see the module docstring) for the rendered folder ``folder``."""
-    from core.cli.rotor import rotor_analysis
     from core.formats.calibration_toml import load_calibration, save_calibration
+    from core.rotor.pipeline import rotor_analysis
     from core.rotor.scene import read_rotor_scene
     from core.synth.image_truth import rendered_centre_errors
 

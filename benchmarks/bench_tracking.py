@@ -22,11 +22,12 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from core.figure import load_figure
-from core.labelling import label_tracks, labelled_take
-from core.markerset import load_markerset
+from core.rig.figure import load_figure
+from core.rig.markerset import load_markerset
 from core.synth.takes import crossing_stream, label_score, walking_stream
-from core.tracking import track
+from core.track.labelling import label_tracks
+from core.track.takes import labelled_take
+from core.track.tracking import track
 
 DROPPED = ("LFHD", "RFHD", "LBHD", "RBHD", "LFIN", "RFIN")  # 46 - 6 = 40 markers
 GATE = 0.02

@@ -5,8 +5,9 @@ line it is ``core``. It therefore keeps no module-level mutable state and uses o
 relative imports.
 """
 
-from .camera import Camera, CameraSet
-from .centres import MarkerImages, detect_markers, estimator_names
+from .camera.model import Camera, CameraSet
+from .detect.estimators.registry import estimator_names
+from .detect.processor import MarkerImages, detect_markers
 from .errors import (
     CalibrationError,
     FileFormatError,
@@ -17,7 +18,7 @@ from .errors import (
     ReconstructionError,
 )
 from .formats.calibration_toml import load_calibration, save_calibration
-from .reconstruct import Points3D, reconstruct_frame
+from .reconstruct.frame import Points3D, reconstruct_frame
 
 __version__ = "0.1.0"
 

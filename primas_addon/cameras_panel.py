@@ -2,7 +2,7 @@
 
 ``primas.import_calibration`` creates (or updates) one Blender camera per camera of a
 calibration TOML in the collection "PRIMAS Cameras", through the exact conversion of
-``core.blender_camera``. ``primas.export_calibration`` writes the scene's (or the selected)
+``core.camera.blender``. ``primas.export_calibration`` writes the scene's (or the selected)
 Blender cameras to a calibration TOML — the ground truth of a synthetic scene.
 
 What Blender cannot hold is kept in custom properties:
@@ -27,7 +27,7 @@ from bpy.props import BoolProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from .. import core
-from ..core.blender_camera import blender_to_camera, camera_to_blender
+from ..core.camera.blender import blender_to_camera, camera_to_blender
 from ..core.formats.calibration_toml import load_calibration, save_calibration
 from .progress import progress
 from .scene.cameras import apply_camera_params, camera_params

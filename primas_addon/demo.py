@@ -14,8 +14,8 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..core.blender_camera import camera_to_blender
-from ..core.pipeline.stages import plate_frames
+from ..core.camera.blender import camera_to_blender
+from ..core.demo.setup import plate_frames
 from ..core.take import Take
 from . import bake
 from .importer import build_take, set_scene_rate
@@ -25,7 +25,7 @@ from .scene.render import render_scene
 
 
 def render_session(desc, out_dir, *, progress=None, truth_2d: bool = False) -> dict:
-    """Render ``desc`` (a ``core.scene.Scene``) into ``out_dir`` in one build.
+    """Render ``desc`` (a ``core.synth.scene.Scene``) into ``out_dir`` in one build.
 
     Every camera renders every frame of the recordings other than the plate, and its own
     plate poses. Returns the ``render.json`` summary; ``progress(done, total)`` is called
@@ -79,7 +79,7 @@ def write_capture_blend(path, *, cameras, take: Take, figure, truth_transforms, 
         The calibration (L-frame world).
     take : core.take.Take
         The labelled markers (frames 1..F).
-    figure : core.figure.Figure
+    figure : core.rig.figure.Figure
     truth_transforms : (F, S, 4, 4) array_like
         The figure's original segment transforms over the take's frames (world).
     solution : core.rig.Solution

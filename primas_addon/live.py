@@ -24,7 +24,7 @@ from ..core.errors import PrimasError
 from ..core.formats.calibration_toml import load_calibration
 from ..core.live.host import Host, bind_udp, parse_address
 from ..core.live.recorder import Recorder
-from ..core.markerset import load_markerset
+from ..core.rig.markerset import load_markerset
 
 COLLECTION = "PRIMAS Live"
 _POOL = 64

@@ -9,11 +9,11 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from bpy_extras.io_utils import ExportHelper
 
 from .. import core
-from ..core.figure import load_figure
 from ..core.formats.markers3d import write_markers
-from ..core.gait import walk
-from ..core.markerset import load_markerset, markers_world
 from ..core.rig import Skeleton, calibrate, check_mapping, load_mapping, solve
+from ..core.rig.figure import load_figure
+from ..core.rig.markerset import load_markerset, markers_world
+from ..core.synth.gait import walk
 from ..core.take import Take
 from . import bake
 from .importer import build_take, collection_positions, collection_take, set_scene_rate

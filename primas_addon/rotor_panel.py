@@ -1,7 +1,7 @@
 """The Rotor panel: ``primas rotor`` from Blender (wind-turbine rotor motion).
 
 ``primas.rotor_analysis`` gathers the panel's settings and calls
-:func:`core.cli.rotor.rotor_analysis` — the function the command runs — which writes
+:func:`core.rotor.pipeline.rotor_analysis` — the function the command runs — which writes
 ``angles.csv``, ``stations.csv``, ``peaks.csv``, ``report.md`` and the figures to the output
 folder. The operator reports the summary (rotor speed, mean flap per blade, notes) in
 Blender's UI, keeps the key figures for the panel (:func:`rotor_figures`, stored as JSON in
@@ -23,7 +23,7 @@ from bpy.props import (
 )
 
 from .. import core
-from ..core.cli.rotor import parse_orders, rotor_analysis
+from ..core.rotor.pipeline import parse_orders, rotor_analysis
 from . import bake
 from .progress import progress
 
@@ -31,7 +31,7 @@ EMPTY = "PRIMAS Rotor"
 
 
 def rotor_figures(run) -> dict:
-    """The key figures of a :class:`core.cli.rotor.RotorRun` the panel shows (JSON-storable)."""
+    """The key figures of a :class:`core.rotor.pipeline.RotorRun` the panel shows (JSON-storable)."""
     res = run.result
     flap = res.flap_deg
     blades = []
@@ -133,7 +133,7 @@ class PRIMAS_PG_rotor(bpy.types.PropertyGroup):
         del bpy.types.Scene.primas_rotor
 
     def arguments(self) -> tuple:
-        """``(input, output)`` and the keywords of :func:`core.cli.rotor.rotor_analysis`."""
+        """``(input, output)`` and the keywords of :func:`core.rotor.pipeline.rotor_analysis`."""
         path = bpy.path.abspath
 
         def optional(value):

@@ -8,12 +8,13 @@ comparison), random sub-pixel centres, per-axis RMS error against the rendered t
 import numpy as np
 import pytest
 
-from core.centres import detect_markers
-from core.centres.binary_bewri import feasible_mean
-from core.centres.binary_pixels import boundary_pixels, edge_points
+from core.detect.estimators.bewri import feasible_mean
+from core.detect.estimators.boundary import boundary_pixels, edge_points
+from core.detect.estimators.coverage import pixel_coverage
+from core.detect.processor import detect_markers
+from core.detect.segments import find_segments
 from core.errors import InputError
-from core.segments import find_segments
-from core.synth.disks import pixel_coverage, render_disks
+from core.synth.disks import render_disks
 
 BINARY = ("centroid", "circle", "bewri", "ring")
 

@@ -10,13 +10,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from conftest import ROOT
-from core.blender_camera import (
+from core.camera.blender import (
     blender_to_camera,
     camera_to_blender,
     extrinsics_to_matrix_world,
     matrix_world_to_extrinsics,
 )
-from core.camera import Camera
+from core.camera.model import Camera
 from core.errors import InputError
 
 RESOLUTIONS = [(640, 480), (1280, 1024), (480, 640), (1000, 1000)]

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from core.blobs import extract_blobs, find_blobs_general
+from core.detect.blobs import extract_blobs, find_blobs_general
 from core.synth.disks import render_disks
 
 FIELDS_SEG = ("y", "x2", "dx", "blob")
@@ -13,7 +13,7 @@ FIELDS_SEG = ("y", "x2", "dx", "blob")
 def front_end(request, monkeypatch):
     """Every test with both ways of finding the components: the compiled scan and, as
     without numba, OpenCV's contours on 2 × 2 cells."""
-    from core import compiled_scan
+    from core.detect.kernels import scan as compiled_scan
 
     if request.param == "compiled" and not compiled_scan.AVAILABLE:
         pytest.skip("numba is not installed")
@@ -167,7 +167,7 @@ def test_blob_order_follows_the_comparator_not_the_selection_level():
 
 @pytest.mark.parametrize("n", [2, 30, 300])
 def test_meeting_boxes_match_brute_force(n):
-    from core.blobs import _meeting
+    from core.detect.blobs import _meeting
 
     rng = np.random.default_rng(n)
     for trial in range(40):
@@ -212,7 +212,7 @@ def test_close_pairs_take_the_general_path_on_crops_only(seed, mode):
 def _same_markers_as_the_general_path(img, method, monkeypatch):
     """detect_markers on ``img`` gives what it gives with every blob from the general
     path; returns the number of markers."""
-    import core.centres as centres
+    import core.detect.processor as centres
 
     fast = centres.detect_markers(img, method=method)
 

@@ -11,7 +11,7 @@ from core.calibration.report import (
     summary,
     triangulate,
 )
-from core.camera import CameraSet
+from core.camera.model import CameraSet
 from core.synth.rigs import observe, ring_rig
 
 

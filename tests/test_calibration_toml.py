@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import core
-from core.camera import Camera, CameraSet
+from core.camera.model import Camera, CameraSet
 from core.errors import FileFormatError, InputError
 from core.formats.calibration_toml import (
     calibration_from_dict,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.camera import Camera, CameraSet, distort_normalized, undistort_normalized
+from core.camera.model import Camera, CameraSet, distort_normalized, undistort_normalized
 from core.errors import InputError
 
 W, H = 1280, 1024

@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from core.camera import Camera
+from core.camera.model import Camera
 from core.formats.calibration_toml import load_calibration, save_calibration
 from core.synth.rigs import ring_rig
 

@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from core.calibration.grid import plate_coordinates
+from core.camera.model import express_in
 from core.cli import main
 from core.formats.calibration_toml import load_calibration, save_calibration
 from core.formats.observations_csv import write_observations
 from core.synth.rigs import (
     control_object,
     control_recording,
-    express_in,
     plate_poses,
     plate_recording,
     ring_rig,

@@ -12,9 +12,9 @@ import cv2
 import numpy as np
 import pytest
 
-from core.centres import detect_markers
 from core.cli import main
-from core.filters import StaticMask
+from core.detect.masks import StaticMask
+from core.detect.processor import detect_markers
 from core.synth.disks import disk_coverage
 
 TRUTH = np.array([[30.3, 40.6], [100.1, 60.2], [70.7, 20.4]])

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from core.cli import main
-from core.figure import load_figure
 from core.formats.calibration_toml import save_calibration
 from core.formats.markers3d import read_markers
 from core.formats.observations_csv import write_observations
-from core.gait import walk
-from core.markerset import load_markerset, markers_world
+from core.rig.figure import load_figure
+from core.rig.markerset import load_markerset, markers_world
+from core.synth.gait import walk
 from core.synth.rigs import observe, ring_rig
 from core.take import up_axis_rotation
 
@@ -65,7 +65,7 @@ def test_unlabelled_tracks_without_a_marker_set(recording):
 
 def test_mismatched_cameras_and_bad_extension(recording, tmp_path, capsys):
     tmp, _, _ = recording
-    from core.camera import CameraSet
+    from core.camera.model import CameraSet
     from core.formats.calibration_toml import load_calibration
 
     cams = load_calibration(tmp / "cal.toml")

@@ -1,12 +1,13 @@
-"""The compiled per-window kernels (core.compiled) give the array code's results."""
+"""The compiled per-window kernels (core.detect.kernels.windows) give the array code's results."""
 
 import numpy as np
 import pytest
 
-from core import compiled
-from core.blob_stack import MARGIN, _dilate, _ring_background
-from core.blobs import extract_blobs
-from core.centres import detect_markers, grey, interpolated
+from core.detect.blobs import extract_blobs
+from core.detect.estimators import grey, interpolated
+from core.detect.kernels import windows as compiled
+from core.detect.processor import detect_markers
+from core.detect.windows import MARGIN, _dilate, _ring_background
 from core.synth.disks import render_disks
 
 pytestmark = pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")

@@ -1,12 +1,12 @@
-"""The compiled scan (core.compiled_scan) finds exactly OpenCV's 8-connected components."""
+"""The compiled scan (core.detect.kernels.scan) finds exactly OpenCV's 8-connected components."""
 
 import cv2
 import numpy as np
 import pytest
 
-from core import compiled_scan
-from core.blobs import extract_blobs, find_blobs_general
-from core.compiled_scan import MAX_RUNS, cut_grown, find_components
+from core.detect.blobs import extract_blobs, find_blobs_general
+from core.detect.kernels import scan as compiled_scan
+from core.detect.kernels.scan import MAX_RUNS, cut_grown, find_components
 
 pytestmark = pytest.mark.skipif(not compiled_scan.AVAILABLE, reason="numba is not installed")
 
@@ -125,7 +125,7 @@ def test_comparator_only_selection_takes_the_one_pass_path():
 
 @pytest.mark.parametrize("seed", range(12))
 def test_squares_lay_out_the_windows(seed):
-    from core.blobs import MAX_WINDOW, _meeting
+    from core.detect.blobs import MAX_WINDOW, _meeting
 
     rng = np.random.default_rng(seed)
     shape = (int(rng.integers(30, 200)), int(rng.integers(30, 300)))

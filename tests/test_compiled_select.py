@@ -1,12 +1,12 @@
-"""The compiled crop selection (core.compiled_select) gives the general path's results."""
+"""The compiled crop selection (core.detect.kernels.crops) gives the general path's results."""
 
 import numpy as np
 import pytest
 
-from core import compiled_scan
-from core.compiled_select import group_blobs
-from core.segments import find_segments
-from core.selection import select_pixels
+from core.detect.kernels import scan as compiled_scan
+from core.detect.kernels.crops import group_blobs
+from core.detect.segments import find_segments
+from core.detect.selection import select_pixels
 from core.synth.disks import render_disks
 
 pytestmark = pytest.mark.skipif(not compiled_scan.AVAILABLE, reason="numba is not installed")
@@ -71,7 +71,7 @@ def test_a_crop_without_blobs_and_what_it_leaves_alone():
 
 @pytest.mark.parametrize("mode", ["neighbours", "above"])
 def test_several_crops_equal_the_array_code_crop_by_crop(mode):
-    from core.blobs import Blobs, _crops_by_arrays
+    from core.detect.blobs import Blobs, _crops_by_arrays
 
     rng = np.random.default_rng(9)
     centres = rng.uniform(5, 115, (14, 2)) * [1.5, 1.0]

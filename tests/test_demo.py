@@ -6,9 +6,12 @@ import numpy as np
 import pytest
 
 from core.cli import main
+from core.demo import report
+from core.demo.scoring import score_bones, score_markers
+from core.demo.setup import demo_scene
 from core.errors import CalibrationError
-from core.pipeline import report, stages
 from core.rig import Solution
+from core.session.takes import solve_bones
 from core.take import Take
 
 
@@ -27,7 +30,7 @@ def test_score_markers_counts_labels_misses_and_errors():
     ghost = np.full((20, 1, 3), 9.0)  # an unlabelled track far from every marker
     take = Take(xyz=np.concatenate([xyz, ghost], axis=1),
                 labels=[f"M{j}" for j in range(5)] + ["track_7"], rate=100.0)
-    s = stages.score_markers(take, names, truth)
+    s = score_markers(take, names, truth)
     assert s["marker_frames"] == 100 and s["reconstructed"] == 97
     assert s["correct"] == 97 - 10 and s["wrong"] == 10
     assert s["labelled_fraction"] == pytest.approx(87 / 97)
@@ -39,7 +42,7 @@ def test_score_markers_counts_labels_misses_and_errors():
 def test_score_markers_refuses_a_truth_of_another_shape():
     take = Take(xyz=_truth(), labels=[f"M{j}" for j in range(5)], rate=100.0)
     with pytest.raises(Exception, match=r"\(20, 4, 3\)"):
-        stages.score_markers(take, [f"M{j}" for j in range(4)], _truth()[:, :4, :2])
+        score_markers(take, [f"M{j}" for j in range(4)], _truth()[:, :4, :2])
 
 
 def _rot_z(deg):
@@ -57,7 +60,7 @@ def test_score_bones_measures_the_angle_between_solved_and_true_bones():
     valid[9, 0] = False
     world[9, 0] = np.nan
     sol = Solution(world, valid, np.zeros((F, S, 4)), np.zeros((F, 3)))
-    s = stages.score_bones(sol, truth, ["a", "b", "c"])
+    s = score_bones(sol, truth, ["a", "b", "c"])
     assert s["bone_error_max_deg"] == pytest.approx(5.0)
     assert s["bone_error_deg"] == pytest.approx(np.sqrt((10 * 4 + 25) / 29))
     assert s["per_bone_rms_deg"]["b"] == pytest.approx(2.0)
@@ -77,7 +80,7 @@ def test_summary_has_the_issue_keys_and_checks_the_targets(tmp_path):
 
 
 def test_quick_scene_is_the_small_session():
-    quick, full = stages.demo_scene(quick=True), stages.demo_scene()
+    quick, full = demo_scene(quick=True), demo_scene()
     size = {o.type: o.frames for o in quick.objects}
     assert quick.cameras["ring"]["count"] == 4 and full.cameras["ring"]["count"] == 6
     assert size == {"plate": 3 * 4, "wand": 60, "lframe": 1, "figure": 40}
@@ -90,10 +93,10 @@ def test_figure_markers_image_at_2_5_px_or_more_in_every_camera(quick):
     """Issue 8: markers sized to image at a radius of at least 2.5 px — the minor
     semi-axis of every figure marker's sphere image, every frame, every camera that sees
     it inside the image."""
-    from core.scene import scene_cameras, scene_markers
-    from core.sphere_image import sphere_image_axes
+    from core.synth.scene import scene_cameras, scene_markers
+    from core.synth.sphere_image import sphere_image_axes
 
-    scene = stages.demo_scene(quick=quick)
+    scene = demo_scene(quick=quick)
     cameras = scene_cameras(scene)
     (motion,) = [m for o, m in scene_markers(scene, cameras) if o.type == "figure"]
     X = motion.markers.reshape(-1, 3)
@@ -114,7 +117,7 @@ def _disks(centres, radius, *, shape=(60, 80), full=50000.0):
 
 @pytest.mark.parametrize("radius", [2.5, 3.0, 4.5])
 def test_whole_blobs_keeps_whole_disks_and_drops_cut_and_touching_ones(radius):
-    from core.pipeline.shape import blob_shapes, whole_blobs
+    from core.detect.shape import blob_shapes, whole_blobs
 
     centres = np.array([[15.3, 20.7], [50.2, 20.1], [50.2 + 2 * radius + 0.4, 20.1],
                         [30.4, 45.4]])
@@ -132,10 +135,10 @@ def test_whole_blobs_keeps_whole_disks_and_drops_cut_and_touching_ones(radius):
 
 
 def test_solve_bones_leaves_a_bone_unsolved_rather_than_posing_it_from_a_bad_marker():
-    from core.figure import load_figure
-    from core.gait import walk
-    from core.markerset import load_markerset, markers_world
     from core.rig import load_mapping
+    from core.rig.figure import load_figure
+    from core.rig.markerset import load_markerset, markers_world
+    from core.synth.gait import walk
 
     figure, markerset = load_figure(), load_markerset()
     motion = walk(figure, frames=30, rate=100.0)
@@ -144,8 +147,8 @@ def test_solve_bones_leaves_a_bone_unsolved_rather_than_posing_it_from_a_bad_mar
     j = list(markerset.names).index("LASI")
     bad[10:20, j] += [0.0, 0.0, 0.03]  # a wrong sample (3 cm off) for 10 frames
     take = Take(xyz=bad, labels=list(markerset.names), rate=100.0)
-    solution, _ = stages.solve_bones(take, figure, markerset, load_mapping("primas_body"))
-    s = stages.score_bones(solution, motion.transforms, figure.names)
+    solution, _ = solve_bones(take, figure, markerset, load_mapping("primas_body"))
+    s = score_bones(solution, motion.transforms, figure.names)
     pelvis = figure.names.index("pelvis")
     assert solution.valid[:10, pelvis].all() and solution.valid[20:, pelvis].all()
     assert s["bone_error_max_deg"] < 0.1  # pelvis solved from its other three markers
@@ -163,9 +166,9 @@ class _Failing:
                                          (KeyboardInterrupt(), 130)])
 def test_a_failing_or_interrupted_run_names_the_stage_and_writes_no_results(
         tmp_path, monkeypatch, capsys, exc, status):
-    import core.cli.demo as demo
+    import core.cli.render as render
 
-    monkeypatch.setattr(demo, "_addon_demo", lambda: _Failing(exc))
+    monkeypatch.setattr(render, "blender", lambda: _Failing(exc))
     out = tmp_path / "demo"
     out.mkdir()
     (out / "summary.json").write_text("{}")  # a previous run's result stays as it was

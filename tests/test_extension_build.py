@@ -24,8 +24,8 @@ core = importlib.import_module("bl_ext.user_default.primas.core")
 import numpy as np
 img = np.zeros((40, 40), np.uint8); img[10:14, 20:24] = 200
 found = core.detect_markers(img, method="weighted").xy.tolist()
-compiled = importlib.import_module("bl_ext.user_default.primas.core.compiled").AVAILABLE
-scan = importlib.import_module("bl_ext.user_default.primas.core.compiled_scan").AVAILABLE
+compiled = importlib.import_module("bl_ext.user_default.primas.core.detect.kernels.windows").AVAILABLE
+scan = importlib.import_module("bl_ext.user_default.primas.core.detect.kernels.scan").AVAILABLE
 site = [p for p in sys.path if p.endswith("site-packages") and ".local" in p and profile in p]
 print(json.dumps({
     "result": sorted(result),
@@ -55,7 +55,7 @@ def linux_zip(tmp_path_factory):
 def test_zip_holds_the_package_and_wheels_but_not_tests(linux_zip):
     names = zipfile.ZipFile(linux_zip).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
-    assert "core/centres/__init__.py" in names and "primas_addon/operators.py" in names
+    assert "core/detect/processor.py" in names and "primas_addon/operators.py" in names
     assert not any(n.startswith(("tests/", "benchmarks/", ".ci/")) for n in names)
     wheels = [n for n in names if n.startswith("wheels/")]
     assert any("scipy" in n and "manylinux" in n for n in wheels)

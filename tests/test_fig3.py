@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from core.cli import main
+from core.demo.fig3 import disk_grid, fig3_rows, match_centres, rms_errors, scatter_disks, simulate
 from core.errors import InputError
-from core.fig3 import disk_grid, fig3_rows, match_centres, rms_errors, scatter_disks, simulate
 
 
 @pytest.fixture(scope="module")

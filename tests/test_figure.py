@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from core.errors import FileFormatError, InputError
-from core.figure import (
+from core.rig.figure import (
     blender_pose,
     bone_matrices,
     contact_points,
@@ -14,8 +14,8 @@ from core.figure import (
     roll_for_axis,
     static_pose,
 )
-from core.gait import walk
-from core.markerset import load_markerset
+from core.rig.markerset import load_markerset
+from core.synth.gait import walk
 
 SEGMENTS = (
     "pelvis spine1 spine2 spine3 neck head clavicle_L upper_arm_L forearm_L hand_L clavicle_R "
@@ -225,7 +225,7 @@ def test_feet_stay_on_the_floor_and_are_planted(figure, take):
     contacts = contact_points(figure, take.transforms)
     assert contacts[..., 2].min() > -0.01
     ms = load_markerset()
-    from core.markerset import markers_world
+    from core.rig.markerset import markers_world
 
     assert markers_world(ms, figure, take.transforms)[..., 2].min() > 0.0
     # the supporting contact barely moves while the pelvis travels at walking speed

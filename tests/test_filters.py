@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from core.centres import ESTIMATORS, detect_markers
+from core.detect.estimators.registry import ESTIMATORS
+from core.detect.masks import StaticMask
+from core.detect.processor import detect_markers
 from core.errors import FileFormatError, ImageError, InputError
-from core.filters import StaticMask
 from core.synth.disks import disk_coverage, render_disks
 
 SHAPE = (80, 120)

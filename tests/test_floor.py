@@ -12,8 +12,9 @@ from core.calibration.floor import (
     similarity,
     transform_cameras,
 )
+from core.camera.model import express_in
 from core.errors import CalibrationError, InputError
-from core.synth.rigs import express_in, observe
+from core.synth.rigs import observe
 from core.synth.volume import lframe_local, lframe_recording, volume_rig, wand_wave
 
 SIGMA = 0.02

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 
 from core.errors import InputError
-from core.figure import load_figure
-from core.gait import walk
-from core.gaps import fill_gaps, gap_runs, rigid_fill, segment_template, spline_fill
-from core.markerset import load_markerset, markers_world
+from core.rig.figure import load_figure
+from core.rig.markerset import load_markerset, markers_world
+from core.synth.gait import walk
 from core.synth.takes import hide_runs
 from core.take import Take
+from core.track.gaps import fill_gaps, gap_runs, rigid_fill, segment_template, spline_fill
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ the partly covered edge pixels that lie below the selection level.
 import numpy as np
 import pytest
 
-from core.centres import detect_markers
+from core.detect.processor import detect_markers
 from core.errors import InputError
 from core.synth.disks import disk_coverage, quantize, render_disks
 

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from core.blobs import extract_blobs, find_blobs_general
-from core.centres import BlobContext
-from core.centres.grey import weighted
-from core.centres.interpolated import interpolated, interpolated_rows
-from core.image import as_grey
+from core.detect.blobs import extract_blobs, find_blobs_general
+from core.detect.estimators.grey import weighted
+from core.detect.estimators.interpolated import interpolated, interpolated_rows
+from core.detect.image import as_grey
+from core.detect.processor import BlobContext
 from core.synth.disks import render_disks
 
 

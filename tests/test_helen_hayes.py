@@ -16,9 +16,9 @@ import pytest
 from scipy.signal import find_peaks
 from scipy.spatial.transform import Rotation
 
-from core.figure import load_figure
 from core.formats.markers3d import read_markers
 from core.rig import check_mapping, load_mapping
+from core.rig.figure import load_figure
 from core.rig.solve import Skeleton
 
 pytestmark = pytest.mark.blender

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from core.errors import FileFormatError
-from core.scene import scene_cameras, scene_from_dict, scene_markers
-from core.sphere_image import sphere_image_centers
 from core.synth.image_truth import image_truth, read_image_truth, write_image_truth
+from core.synth.scene import scene_cameras, scene_from_dict, scene_markers
+from core.synth.sphere_image import sphere_image_centers
 from core.synth.sphere_visibility import hidden_fraction, occluder_geometry
 
 CAMERA = np.array([0.0, 0.0, 5.0])

@@ -49,5 +49,6 @@ def test_a_second_package_name_has_a_cache_of_its_own(tmp_path):
         out.setdefault(name, []).append(run.stdout)
     assert out["alias"][0] == out["alias"][1] == out["core"][0]
     cache = tmp_path / "core" / "__pycache__"
-    assert list((cache / "numba-alias_core").rglob("compiled_scan._scan_rows-*.nbi"))
-    assert list(cache.glob("compiled_scan._scan_rows-*.nbi"))  # core's own, beside it
+    assert list((cache / "numba-alias_core").rglob("scan._scan_rows-*.nbi"))
+    kernels = tmp_path / "core" / "detect" / "kernels" / "__pycache__"
+    assert list(kernels.glob("scan._scan_rows-*.nbi"))  # core's own, beside the source

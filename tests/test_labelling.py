@@ -5,11 +5,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from core.errors import InputError
-from core.figure import load_figure, static_pose
-from core.labelling import Labeller, label_tracks, labelled_take, rigid_fit
-from core.markerset import load_markerset, markers_world
+from core.rig.figure import load_figure, static_pose
+from core.rig.markerset import load_markerset, markers_world
 from core.synth.takes import label_score, walking_stream
-from core.tracking import track
+from core.track.labelling import Labeller, label_tracks
+from core.track.rigid_fit import rigid_fit
+from core.track.takes import labelled_take
+from core.track.tracking import track
 
 
 @pytest.fixture(scope="module")
@@ -190,9 +192,9 @@ def test_swapped_tracks_are_caught_and_relabelled(markerset, figure, pair):
 
 
 def test_points_to_filled_filtered_take(markerset, figure):
-    from core.gaps import fill_gaps
-    from core.labelling import take_from_points
-    from core.smoothing import lowpass
+    from core.track.gaps import fill_gaps
+    from core.track.smoothing import lowpass
+    from core.track.takes import take_from_points
 
     stream = walking_stream(300, seed=13, hidden=0.03, run=(3, 8), ghost_frames=0.0)
     take = take_from_points(stream.xyz, stream.residual, stream.cameras, rate=stream.rate,

@@ -6,8 +6,9 @@ import pytest
 from core.calibration.floor import transform_cameras
 from core.calibration.linking import link_calibrations
 from core.calibration.stick import calibrate_stick
+from core.camera.model import express_in
 from core.errors import CalibrationError, InputError
-from core.synth.rigs import express_in, observe
+from core.synth.rigs import observe
 from core.synth.volume import accuracy, volume_rig, wand_wave
 
 SIGMA = 0.02

@@ -13,8 +13,8 @@ import pytest
 
 from core.formats.markers3d import read_markers
 from core.live.node import read_replay
+from core.live.packing import FRAME_HOST_CLOCK, pack_frame
 from core.live.protocol import HELLO, Control, clock_us, pack_control
-from core.packing import FRAME_HOST_CLOCK, pack_frame
 from core.synth.live import live_scene
 
 pytestmark = pytest.mark.blender
@@ -111,8 +111,8 @@ def test_live_markers_drive_the_mapped_armature(addon, live, bpy_module, empty_s
     is posed like them, drive the armature through the rig's Live Preview."""
     from scipy.spatial.transform import Rotation
 
-    from core.figure import load_figure
-    from core.gait import walk
+    from core.rig.figure import load_figure
+    from core.synth.gait import walk
 
     bpy = bpy_module
     frames, seed, name = 200, 5, "PRIMAS figure"

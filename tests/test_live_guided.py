@@ -16,13 +16,13 @@ from core.formats.calibration_toml import load_calibration
 from core.live.guided import guided_reconstruct
 from core.live.host import Host, bind_udp
 from core.live.node import read_replay
+from core.live.packing import FRAME_HOST_CLOCK, pack_frame
 from core.live.protocol import HELLO, Control, pack_control
-from core.markerset import load_markerset
-from core.matching import prepare_cameras
-from core.packing import FRAME_HOST_CLOCK, pack_frame
-from core.reconstruct import reconstruct_frame
+from core.reconstruct.frame import reconstruct_frame
+from core.reconstruct.geometry import prepare_cameras
+from core.rig.markerset import load_markerset
 from core.synth.live import live_scene
-from core.tracking import Tracker
+from core.track.tracking import Tracker
 
 
 @pytest.fixture(scope="module")
@@ -171,7 +171,7 @@ def test_a_frame_late_by_less_than_max_lag_is_processed_late_not_shed(scene, rep
 def test_an_unlabellable_track_is_retried_every_16_frames_however_long_the_take():
     # the live host runs for hours: a track the labeller never labels (a stray reflection)
     # must cost a try every 16 frames, also after 64 failures (2 ** 63 overflowed int64)
-    from core.labelling import Labeller
+    from core.track.labelling import Labeller
 
     labeller = Labeller(load_markerset())
     tries = []
@@ -190,8 +190,8 @@ def test_an_unlabellable_track_is_retried_every_16_frames_however_long_the_take(
 
 
 def test_a_deferred_label_search_only_delays_new_labels_by_one_frame(scene, replays, prepared):
-    from core.figure import load_figure
-    from core.labelling import Labeller
+    from core.rig.figure import load_figure
+    from core.track.labelling import Labeller
 
     markerset, figure = load_markerset(scene.markerset), load_figure()
     now, later = Labeller(markerset, figure), Labeller(markerset, figure)

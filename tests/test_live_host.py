@@ -18,9 +18,9 @@ from core.formats.markers3d import read_markers
 from core.live import osc
 from core.live.host import Host
 from core.live.node import read_replay
+from core.live.packing import FRAME_HOST_CLOCK, pack_frame
 from core.live.protocol import HELLO, WELCOME, Control, pack_control, unpack_control
 from core.live.recorder import read_journal
-from core.packing import FRAME_HOST_CLOCK, pack_frame
 from core.synth.live import live_scene
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,7 +52,7 @@ def _packet(replays, c, f, stamp):
 
 def _host(scene, **options):
     from core.formats.calibration_toml import load_calibration
-    from core.markerset import load_markerset
+    from core.rig.markerset import load_markerset
 
     clock = Clock()
     options.setdefault("lead", 0.0)

@@ -16,8 +16,8 @@ import pytest
 from core.errors import InputError
 from core.live.host import Host, bind_udp
 from core.live.node import LiveSource, open_source, read_replay, run_node
+from core.live.packing import FRAME_HOST_CLOCK
 from core.live.protocol import decode_packet
-from core.packing import FRAME_HOST_CLOCK
 from core.synth.disks import render_disks
 from core.synth.live import write_marker_video, write_replay
 from core.synth.rigs import ring_rig
@@ -81,7 +81,7 @@ class _Capture:
 
 
 def _cameras(n):
-    from core.camera import CameraSet
+    from core.camera.model import CameraSet
 
     rig = ring_rig(max(n, 2), seed=0)
     return CameraSet([c.replace(size=(640, 480)) for c in rig])

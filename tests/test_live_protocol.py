@@ -11,6 +11,7 @@ from core.errors import ProtocolError
 from core.formats.markers3d import read_markers
 from core.live import osc
 from core.live.host import LiveFrame
+from core.live.packing import pack_frame
 from core.live.protocol import (
     BYE,
     CONTROL_SIZE,
@@ -28,7 +29,6 @@ from core.live.protocol import (
     unpack_control,
 )
 from core.live.recorder import Recorder, journal_path, read_journal, recover
-from core.packing import pack_frame
 
 
 @pytest.mark.parametrize("kind", [HELLO, WELCOME, SYNC, SYNC_REPLY, BYE])

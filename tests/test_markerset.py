@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from core.errors import FileFormatError, InputError
-from core.figure import load_figure
-from core.gait import walk
-from core.markerset import DEFAULT_MARKERSET, SOLVE_MODES, load_markerset, markers_world
+from core.rig.figure import load_figure
+from core.rig.markerset import DEFAULT_MARKERSET, SOLVE_MODES, load_markerset, markers_world
+from core.synth.gait import walk
 
 
 @pytest.fixture(scope="module")

@@ -7,18 +7,14 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from core.camera import Camera, CameraSet
+from core.camera.model import Camera, CameraSet
 from core.errors import InputError
-from core.matching import (
-    get_matcher,
-    matcher_names,
-    observe_frame,
-    prepare_cameras,
-)
-from core.matching.plane import plane_angles
-from core.reconstruct import reconstruct_frame
+from core.reconstruct.frame import reconstruct_frame
+from core.reconstruct.geometry import observe_frame, prepare_cameras
+from core.reconstruct.matching import get_matcher, matcher_names
+from core.reconstruct.plane import plane_angles
+from core.synth.point_scenes import capture_rig, marker_scene
 from core.synth.rigs import look_at
-from core.synth.scenes import capture_rig, marker_scene
 
 MATCHERS = ["rays", "epipolar", "slope", "plane"]
 

@@ -8,15 +8,16 @@ the plateau (0.4 × 255 counts), random sub-pixel positions.
 import numpy as np
 import pytest
 
-from core.centres import detect_markers
-from core.centres.crb import (
+from core.detect.estimators.coverage import pixel_coverage
+from core.detect.estimators.crb import (
     disk_centre_crb,
     disk_fisher_information,
     quantised_information,
 )
-from core.centres.model import coverage_derivatives
+from core.detect.estimators.model import coverage_derivatives
+from core.detect.processor import detect_markers
 from core.errors import InputError
-from core.synth.disks import pixel_coverage, render_disks
+from core.synth.disks import render_disks
 
 THRESHOLD = 0.4 * 255
 GRID = 5  # markers per row and column of one test image

@@ -6,9 +6,9 @@ import zlib
 import numpy as np
 import pytest
 
-from core.centres import detect_markers
+from core.detect.processor import detect_markers
 from core.errors import ProtocolError
-from core.packing import (
+from core.live.packing import (
     COORD_MAX,
     COORD_MIN,
     FRAME_HOST_CLOCK,

@@ -9,8 +9,9 @@ import pytest
 
 from core.calibration.grid import GridOrderError, fit_homography, order_grid, plate_coordinates
 from core.calibration.plate import calibrate_plate, zhang_intrinsics
+from core.camera.model import express_in
 from core.errors import CalibrationError
-from core.synth.rigs import express_in, plate_poses, plate_recording, ring_rig
+from core.synth.rigs import plate_poses, plate_recording, ring_rig
 
 SIGMA = 0.05
 SIZES = [(1280, 1024)] * 6

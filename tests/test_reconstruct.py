@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 
 import core
-from core.camera import CameraSet
+from core.camera.model import CameraSet
 from core.errors import InputError
-from core.matching import intersect_rays, prepare_cameras
-from core.reconstruct import (
+from core.reconstruct.frame import (
     Points3D,
     forward_intersection,
     projection_jacobian,
     reconstruct_frame,
 )
-from core.synth.scenes import capture_rig, marker_scene
+from core.reconstruct.geometry import intersect_rays, prepare_cameras
+from core.synth.point_scenes import capture_rig, marker_scene
 
 
 @pytest.fixture(scope="module")

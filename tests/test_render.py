@@ -10,15 +10,10 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from core.centres import detect_markers
+from core.detect.processor import detect_markers
 from core.formats.calibration_toml import load_calibration
-from core.scene import (
-    load_scene,
-    read_markers_csv,
-    scene_cameras,
-    scene_markers,
-)
 from core.synth.image_truth import read_image_truth, rendered_centre_errors
+from core.synth.scene import load_scene, read_markers_csv, scene_cameras, scene_markers
 
 pytestmark = pytest.mark.blender
 

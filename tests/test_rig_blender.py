@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.figure import load_figure
 from core.formats.markers3d import read_markers
-from core.gait import walk
-from core.markerset import load_markerset, markers_world
 from core.rig import BoneMapping, Mapping, load_mapping, save_mapping
+from core.rig.figure import load_figure
+from core.rig.markerset import load_markerset, markers_world
+from core.synth.gait import walk
 from core.take import Take
 
 pytestmark = pytest.mark.blender

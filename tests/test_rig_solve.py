@@ -8,9 +8,6 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from core.errors import FileFormatError, InputError
-from core.figure import forward_kinematics, load_figure, static_pose
-from core.gait import walk
-from core.markerset import load_markerset, markers_world
 from core.rig import (
     BoneMapping,
     Mapping,
@@ -21,7 +18,10 @@ from core.rig import (
     save_mapping,
     solve,
 )
+from core.rig.figure import forward_kinematics, load_figure, static_pose
+from core.rig.markerset import load_markerset, markers_world
 from core.rig.solve import kabsch
+from core.synth.gait import walk
 
 FRAMES = 600
 

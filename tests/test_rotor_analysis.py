@@ -8,16 +8,10 @@ from scipy.spatial import cKDTree
 
 from core.errors import CalibrationError, InputError, ReconstructionError
 from core.rotor.analysis import analyze_rotor, layout_from_model, wrap_deg
-from core.rotor.cameras import (
-    calibrate_rotor_cameras,
-    calibration_accuracy,
-    observe_markers,
-    reconstruct_observations,
-    rod_recording,
-    rotor_cameras,
-)
+from core.rotor.cameras import calibrate_rotor_cameras, reconstruct_observations
 from core.rotor.model import RotorModel, paper_blades, simulate
 from core.rotor.spectrum import amplitude_spectrum, blade_phases, harmonic_peaks
+from core.synth.rotor import calibration_accuracy, observe_markers, rod_recording, rotor_cameras
 
 RATE = 50.0
 SIGMA = 0.04

@@ -15,8 +15,9 @@ from core.cli import main
 from core.formats.calibration_toml import save_calibration
 from core.formats.markers3d import write_markers
 from core.formats.observations_csv import write_observations
-from core.rotor.cameras import calibrated_volume, observe_markers, rod_recording, rotor_cameras
+from core.rotor.cameras import calibrated_volume
 from core.rotor.model import RotorModel, simulate
+from core.synth.rotor import observe_markers, rod_recording, rotor_cameras
 from core.take import Take
 
 pytestmark = pytest.mark.blender

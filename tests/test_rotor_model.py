@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from core.errors import FileFormatError, InputError
-from core.rotor.cameras import observe_markers, rod_recording, rotor_cameras
 from core.rotor.model import BladeSpec, RotorModel, paper_blades, simulate
+from core.synth.rotor import observe_markers, rod_recording, rotor_cameras
 
 
 @pytest.fixture(scope="module")

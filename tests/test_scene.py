@@ -6,10 +6,12 @@ import pytest
 from conftest import ROOT
 from core.calibration.grid import plate_coordinates
 from core.errors import FileFormatError, InputError
-from core.figure import load_figure
-from core.gait import walk
-from core.markerset import load_markerset, markers_world
-from core.scene import (
+from core.rig.figure import load_figure
+from core.rig.markerset import load_markerset, markers_world
+from core.synth.disks import render_disks
+from core.synth.gait import walk
+from core.synth.lens import apply_distortion, distortion_maps, distortion_padding, padded_camera
+from core.synth.scene import (
     OBJECT_TYPES,
     load_scene,
     object_motion,
@@ -21,8 +23,6 @@ from core.scene import (
     scene_to_dict,
     write_markers_csv,
 )
-from core.synth.disks import render_disks
-from core.synth.lens import apply_distortion, distortion_maps, distortion_padding, padded_camera
 
 SCENES = sorted((ROOT / "assets" / "scenes").glob("*.toml"))
 
@@ -247,8 +247,8 @@ def test_remapped_disks_land_on_the_distorted_centres():
     centres = (ideal_px + pad + 0.5) * s - 0.5
     hi = render_disks((big.size[1], big.size[0]), centres, 3.0 * s, plateau=0.8, bits=None)
     out = apply_distortion(hi, distortion_maps(cam, pad, s))
-    from core.centres import detect_markers
-    from core.fig3 import match_centres
+    from core.demo.fig3 import match_centres
+    from core.detect.processor import detect_markers
 
     det = detect_markers(out, method="weighted")
     idx = match_centres(det.xy, target)

@@ -4,10 +4,11 @@ import cv2
 import numpy as np
 import pytest
 
+from core.detect.estimators.coverage import pixel_coverage
+from core.detect.segments import dilate_segments, find_segments, segment_pixels, segments_from_mask
+from core.detect.selection import bytes_per_frame, select_pixels
 from core.errors import ImageError
-from core.segments import dilate_segments, find_segments, segment_pixels, segments_from_mask
-from core.selection import bytes_per_frame, select_pixels
-from core.synth.disks import disk_coverage, pixel_coverage
+from core.synth.disks import disk_coverage
 
 
 def _mask_from_segments(seg, shape):
@@ -151,8 +152,8 @@ def test_touching_blobs_share_a_low_region():
 @pytest.mark.parametrize("density", [0.05, 0.3, 0.6])
 def test_both_labelling_routes_agree(density, monkeypatch):
     # without numba, small images are scanned whole and labelled on a mask by OpenCV
-    import core.segments as segments
-    from core import compiled_scan
+    import core.detect.segments as segments
+    from core.detect.kernels import scan as compiled_scan
 
     monkeypatch.setattr(compiled_scan, "AVAILABLE", False)
     rng = np.random.default_rng(4)
@@ -171,8 +172,8 @@ def test_both_labelling_routes_agree(density, monkeypatch):
 @pytest.mark.parametrize("density", [0.05, 0.3, 0.6])
 @pytest.mark.parametrize("width", [90, 3000])
 def test_compiled_labelling_equals_opencvs_and_the_graphs(density, width, monkeypatch):
-    import core.segments as segments
-    from core import compiled_scan
+    import core.detect.segments as segments
+    from core.detect.kernels import scan as compiled_scan
 
     if not compiled_scan.AVAILABLE:
         pytest.skip("numba is not installed")

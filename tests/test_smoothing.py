@@ -5,8 +5,8 @@ import pytest
 from scipy.ndimage import gaussian_filter1d
 
 from core.errors import InputError
-from core.smoothing import design_cutoff, lowpass, lowpass_array, zero_lag_gain
 from core.take import Take
+from core.track.smoothing import design_cutoff, lowpass, lowpass_array, zero_lag_gain
 
 RATE = 100.0
 

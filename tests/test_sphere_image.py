@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.camera import Camera
+from core.camera.model import Camera
 from core.errors import InputError
-from core.sphere_image import sphere_image_axes, sphere_image_centers, sphere_image_offset
+from core.synth.sphere_image import sphere_image_axes, sphere_image_centers, sphere_image_offset
 
 
 def _camera(dist=(0, 0, 0, 0, 0), seed=0):
@@ -128,7 +128,7 @@ def test_spheres_reaching_the_camera_plane_are_nan_and_bad_input_is_refused():
 
 
 def test_images_box_holds_every_image_and_nothing_more():
-    from core.sphere_image import sphere_images_box
+    from core.synth.sphere_image import sphere_images_box
 
     cam = _camera()
     rng = np.random.default_rng(6)

@@ -5,7 +5,7 @@ import pytest
 
 from core.errors import InputError
 from core.synth.takes import crossing_stream, track_sources, walking_stream
-from core.tracking import Tracker, track
+from core.track.tracking import Tracker, track
 
 
 def _majority_purity(sources, tracks):

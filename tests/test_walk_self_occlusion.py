@@ -5,13 +5,13 @@ self-occlusion (its own body hides a third of the marker images), 0.05 px centre
 import numpy as np
 import pytest
 
-from core.figure import load_figure
-from core.gait import walk
-from core.labelling import take_from_points
-from core.markerset import load_markerset, markers_world
-from core.reconstruct import reconstruct_frame
+from core.reconstruct.frame import reconstruct_frame
+from core.rig.figure import load_figure
+from core.rig.markerset import load_markerset, markers_world
+from core.synth.gait import walk
 from core.synth.occlusion import visible
 from core.synth.rigs import observe, ring_rig
+from core.track.takes import take_from_points
 
 
 @pytest.fixture(scope="module")

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..camera import CameraSet
+from ..camera.model import CameraSet
 from ..errors import CalibrationError, InputError
 from .bundle import Bundle, BundleResult
 from .initial import InitialResult, check_spread, check_views, initial_extrinsics

@@ -51,7 +51,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
-from ..camera import Camera, distort_normalized, matrix_to_rodrigues, rodrigues_to_matrix
+from ..camera.model import Camera, distort_normalized, matrix_to_rodrigues, rodrigues_to_matrix
 from ..errors import CalibrationError, InputError
 from . import solver as _solver
 from .rotations import axis_rvec, drot, rodrigues_batch, rot

@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from ..camera import Camera, CameraSet
+from ..camera.model import Camera, CameraSet
 from ..errors import CalibrationError, InputError
 from .bundle import Bundle, BundleResult
 from .report import quality_metadata, rigid_length_errors

@@ -27,7 +27,7 @@ from itertools import permutations
 
 import numpy as np
 
-from ..camera import CameraSet
+from ..camera.model import CameraSet
 from ..errors import CalibrationError, InputError
 from .report import triangulate
 
@@ -142,7 +142,7 @@ def locate_object(cameras, frame, camera, xy, local, *, marker=None, gate_px: fl
     -------
     X : (M, 3), spread_mm : (M,), n_frames : int
     """
-    from ..reconstruct import reconstruct_frame
+    from ..reconstruct.frame import reconstruct_frame
 
     local = np.asarray(local, float)
     M = len(local)

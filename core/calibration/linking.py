@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import CameraSet
+from ..camera.model import CameraSet
 from ..errors import InputError
 from .bundle import Bundle
 from .floor import locate_object, similarity, transform_cameras
@@ -170,7 +170,7 @@ def _quality(cs, frame, camera, xy, camera_names, local, marker, gate_px):
 
 def _identify_blobs(cs, frame, cam, xy, local, gate_px):
     """Marker index of each blob (−1: not one of the known markers) from the linked cameras."""
-    from ..reconstruct import reconstruct_frame
+    from ..reconstruct.frame import reconstruct_frame
     from .floor import identify_by_distances
 
     size = np.max(np.linalg.norm(local - local.mean(axis=0), axis=1))

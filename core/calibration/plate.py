@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ..camera import Camera, CameraSet, matrix_to_rodrigues
+from ..camera.model import Camera, CameraSet, matrix_to_rodrigues
 from ..errors import CalibrationError, InputError
 from .bundle import Bundle, BundleResult, rodrigues_batch
 from .grid import GridOrderError, fit_homography, order_grid

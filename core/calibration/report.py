@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..camera import CameraSet
+from ..camera.model import CameraSet
 
 MAX_LISTED = 1000  # rejected observations listed in the metadata (all are counted)
 

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..camera import CameraSet
+from ..camera.model import CameraSet
 from ..errors import CalibrationError, InputError
 from .bundle import Bundle, BundleResult, rodrigues_batch
 from .initial import InitialResult, check_spread, initial_extrinsics

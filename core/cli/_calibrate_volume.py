@@ -124,7 +124,7 @@ def _positions(text):
 
 def calibrate_stick_cmd(args, obs):
     from ..calibration.stick import INTRINSIC_FREE, calibrate_stick
-    from ..camera import Camera
+    from ..camera.model import Camera
     from .calibrate import parse_size
 
     obs = _finite(obs)

@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import csv
 import sys
-from pathlib import Path
 
 import numpy as np
 
-from ..errors import ImageError, InputError
+from ..errors import InputError
 
 NAME = "detect"
 HELP = "find the marker centres in an image and print them as CSV"
@@ -22,8 +21,8 @@ _COMMON = ("area", "radius", "border")
 
 
 def add_arguments(parser) -> None:
-    from ..centres import ESTIMATORS
-    from ..selection import SELECTION_MODES
+    from ..detect.estimators.registry import ESTIMATORS
+    from ..detect.selection import SELECTION_MODES
 
     parser.add_argument("image", metavar="IMAGE",
                         help="8/16-bit grey or colour image (PNG, TIFF, ... anything OpenCV reads)")
@@ -46,19 +45,6 @@ def add_arguments(parser) -> None:
                         help="signal bit depth of integer images (e.g. 12 for 12-bit data in 16-bit files)")
 
 
-def read_image(path) -> np.ndarray:
-    """Read an image file unchanged (8/16-bit, grey or BGR colour) with OpenCV."""
-    import cv2
-
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"image file {p} does not exist; give the path of a PNG or TIFF image")
-    image = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise ImageError(f"cannot read {p} as an image; give a PNG, TIFF or other file OpenCV reads")
-    return image
-
-
 def _format(value) -> str:
     if isinstance(value, (bool, np.bool_)):
         return str(int(value))
@@ -68,9 +54,9 @@ def _format(value) -> str:
 
 
 def run(args) -> int:
-    from ..centres import detect_markers
-    from ..filters import StaticMask
-    from ..image import as_grey
+    from ..detect.image import as_grey, read_image
+    from ..detect.masks import StaticMask
+    from ..detect.processor import detect_markers
 
     image = read_image(args.image)
     grey = as_grey(image, bits=args.bits, channel_order="bgr")

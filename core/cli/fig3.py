@@ -36,8 +36,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from ..centres import ESTIMATORS
-    from ..fig3 import RADII, fig3_rows, write_fig3
+    from ..demo.fig3 import RADII, fig3_rows, write_fig3
+    from ..detect.estimators.registry import ESTIMATORS
 
     methods = None
     if args.methods:

@@ -61,13 +61,13 @@ def run(args) -> int:
     from ..live.host import Host, bind_udp, parse_address
     from ..live.osc import OscPublisher
     from ..live.recorder import Recorder
-    from ..markerset import load_markerset
+    from ..rig.markerset import load_markerset
 
     cameras = load_calibration(args.calibration)
     markerset = load_markerset(args.markerset) if args.markerset else None
     figure = None
     if args.figure:
-        from ..figure import load_figure
+        from ..rig.figure import load_figure
 
         figure = load_figure(None if args.figure == "builtin" else args.figure)
     host = Host(cameras, markerset=markerset, figure=figure, rate=args.rate,

@@ -45,7 +45,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from ..centres import detect_markers
+    from ..detect.processor import detect_markers
     from ..errors import InputError
     from ..live.host import parse_address
     from ..live.node import run_node

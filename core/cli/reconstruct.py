@@ -3,7 +3,7 @@
 Each frame's unidentified raw-pixel centres (``frame,camera,x,y``) are matched across the
 cameras and intersected (:func:`core.reconstruct.reconstruct_frame`, the function the live
 host runs too), then tracked over time and, with a marker set, labelled
-(:func:`core.labelling.take_from_points`); optionally gaps are filled and a zero-lag
+(:func:`core.track.labelling.take_from_points`); optionally gaps are filled and a zero-lag
 low-pass applied. The take is written as C3D, TRC or CSV by the file's extension.
 """
 
@@ -42,8 +42,8 @@ def add_arguments(parser) -> None:
 
 
 def _markerset(arg):
-    from ..figure import load_figure
-    from ..markerset import load_markerset
+    from ..rig.figure import load_figure
+    from ..rig.markerset import load_markerset
 
     if arg is None:
         return None, None
@@ -56,10 +56,10 @@ def run(args) -> int:
     from ..formats.calibration_toml import load_calibration
     from ..formats.markers3d import SUPPORTED, write_markers
     from ..formats.observations_csv import read_observations
-    from ..gaps import fill_gaps
-    from ..labelling import take_from_points
-    from ..reconstruct import reconstruct_frame
-    from ..smoothing import lowpass
+    from ..reconstruct.frame import reconstruct_frame
+    from ..track.gaps import fill_gaps
+    from ..track.smoothing import lowpass
+    from ..track.takes import take_from_points
 
     if not any(str(args.out).lower().endswith(ext) for ext in SUPPORTED):
         raise InputError(f"--out must end in one of {', '.join(SUPPORTED)}; got {args.out}")

@@ -1,83 +1,11 @@
-"""File formats: calibration TOML, 2-D observation CSV, and the shared atomic writer.
+"""File formats: calibration TOML, 2-D observations CSV, 3-D markers (C3D, TRC, CSV).
 
-Each format is a module (``calibration_toml``, ``observations_csv``, ...). They write through
-:func:`atomic_write`, so a failed save never leaves a truncated or half-written file.
+Each format is a module (``calibration_toml``, ``observations_csv``, ``c3d``, ``trc``,
+``points_csv``; :mod:`.markers3d` chooses among the 3-D ones by extension). They read and
+write through :mod:`.files`: one contract for missing, unreadable and invalid files, and
+atomic writes.
 """
 
-from __future__ import annotations
-
-import contextlib
-import os
-import secrets
-import tomllib
-from pathlib import Path
-
-from ..errors import FileFormatError, InputError
+from .files import atomic_write, read_toml
 
 __all__ = ["atomic_write", "read_toml"]
-
-
-def read_toml(path, what: str) -> dict:
-    """The TOML document at ``path``; ``what`` names the file in the errors (e.g. "scene
-    file"): InputError when it does not exist, FileFormatError when it is not TOML."""
-    path = Path(path)
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(f"{what} {path} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FileFormatError(f"{path} is not valid TOML: {exc}") from exc
-
-
-@contextlib.contextmanager
-def atomic_write(path, mode: str = "w", *, encoding: str | None = "utf-8", newline=None):
-    """Open a temporary file beside ``path``; on success it replaces ``path`` atomically.
-
-    If the body of the ``with`` block raises, the temporary file is removed and an existing
-    ``path`` is left untouched. The new file gets the permissions of the file it replaces
-    (or the usual ``0o666 & ~umask`` for a new file), not the private ones of a temp file.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        Destination file; its directory must exist.
-    mode : {'w', 'wb'}
-        Text or binary.
-    encoding, newline
-        As for :func:`open` (text mode only).
-
-    Yields
-    ------
-    file object
-    """
-    path = Path(path)
-    if mode not in ("w", "wb"):
-        raise InputError(f"atomic_write mode must be 'w' or 'wb'; got {mode!r}")
-    try:
-        keep_mode = path.stat().st_mode & 0o7777
-    except FileNotFoundError:
-        keep_mode = None  # os.open below applies the umask to 0o666, as open() does
-    fd, tmp = _create_temp(path)
-    try:
-        kwargs = {} if "b" in mode else dict(encoding=encoding, newline=newline)
-        with os.fdopen(fd, mode, **kwargs) as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        if keep_mode is not None:
-            os.chmod(tmp, keep_mode)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
-
-def _create_temp(path: Path) -> tuple[int, Path]:
-    for _ in range(100):
-        tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}.tmp"
-        try:
-            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), tmp
-        except FileExistsError:
-            continue
-    raise FileExistsError(f"could not create a temporary file beside {path}")

@@ -43,8 +43,8 @@ import numpy as np
 
 from ..errors import FileFormatError, InputError
 from ..take import Take, unique_labels
-from . import atomic_write
 from .c3d_parameters import Codec, ieee_to_vax, parameter_bytes, parse_parameters, vax_to_ieee
+from .files import atomic_write
 
 __all__ = ["read_c3d", "write_c3d", "vax_to_ieee", "ieee_to_vax", "PROCESSORS", "UNITS"]
 

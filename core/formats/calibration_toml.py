@@ -40,9 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..camera import Camera, CameraSet, matrix_to_rodrigues, rodrigues_to_matrix
+from ..camera.model import Camera, CameraSet, matrix_to_rodrigues, rodrigues_to_matrix
 from ..errors import FileFormatError, InputError
-from . import atomic_write
+from .files import atomic_write
 
 __all__ = [
     "UNITS",

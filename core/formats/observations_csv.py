@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError, InputError
-from . import atomic_write
+from .files import atomic_write
 
 __all__ = ["Observations2D", "read_observations", "write_observations", "REQUIRED_COLUMNS"]
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import FileFormatError, InputError
 from ..take import Take, up_axis_rotation
-from . import atomic_write
+from .files import atomic_write
 from .observations_csv import (
     _categories,
     _number_column,

@@ -25,8 +25,8 @@ import numpy as np
 
 from ..errors import FileFormatError, InputError
 from ..take import Take, unique_labels, up_axis_rotation
-from . import atomic_write
 from .c3d import UNITS
+from .files import atomic_write
 
 __all__ = ["read_trc", "write_trc", "HEADER_KEYS"]
 

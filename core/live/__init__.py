@@ -1,7 +1,7 @@
 """Live capture: camera nodes stream marker centres to a host that reconstructs, tracks,
 labels, publishes (callbacks, OSC) and records each 3-D frame (paper sections 2.1, 3, 6).
 
-* :mod:`.protocol` — frame packets (:mod:`core.packing`), control messages, clock sync.
+* :mod:`.protocol` — frame packets (:mod:`core.live.packing`), control messages, clock sync.
 * :mod:`.node` — sources (devices, video files, image folders, streams, replays) → packets.
 * :mod:`.host` — :class:`Host`: grouping with deadlines, reconstruction, statistics.
 * :mod:`.guided` — reconstruction of a frame from the tracker's predictions.

@@ -1,10 +1,10 @@
 """Reconstruction of a live frame guided by the tracker's predictions.
 
 At the camera rate a marker moves little between frames, and the tracker
-(:class:`core.tracking.Tracker`) predicts where each tracked marker will be. Projecting the
+(:class:`core.track.tracking.Tracker`) predicts where each tracked marker will be. Projecting the
 predictions into every camera and taking the nearest image point within ``search_px``
 gives each tracked marker's correspondences directly — most of what the matchers and the
-common stage (:func:`core.matching.match_frame`) would search for among all camera pairs.
+common stage (:func:`core.reconstruct.matching.match_frame`) would search for among all camera pairs.
 :func:`guided_reconstruct` then
 
 1. refines those rows as :func:`core.reconstruct.reconstruct_frame` does
@@ -13,7 +13,7 @@ common stage (:func:`core.matching.match_frame`) would search for among all came
    ``min_guided`` rays (default 3: a prediction's nearest points in three or more images
    that agree to ``gate_px`` on one 3-D point are that marker, not a ghost);
 2. matches the image points no kept marker uses — new markers, markers back from an
-   occlusion, predictions that went wrong — with :func:`core.matching.match_frame`, the
+   occlusion, predictions that went wrong — with :func:`core.reconstruct.matching.match_frame`, the
    same rules as a frame without predictions.
 
 An image point claimed by two predictions is given to neither (the matcher decides), so a
@@ -28,15 +28,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from ..matching import (
-    MATCHERS,
-    get_matcher,
-    match_frame,
-    observe_frame,
-    points_within,
-    prepare_cameras,
-)
-from ..reconstruct import Points3D, frame_refiner, points_from_rows
+from ..reconstruct.frame import Points3D, frame_refiner, points_from_rows
+from ..reconstruct.geometry import observe_frame, points_within, prepare_cameras
+from ..reconstruct.matching import MATCHERS, get_matcher, match_frame
 
 __all__ = ["guided_rows", "guided_reconstruct"]
 
@@ -95,14 +89,14 @@ def guided_reconstruct(cameras, points_by_camera, predicted=None, *, search_px: 
     points_by_camera : sequence of (N_i, 2) array_like
         Raw pixel centres per camera, calibration order.
     predicted : (T, 3) array_like, optional
-        Predicted marker positions (metres, world), e.g. :meth:`core.tracking.Tracker.
+        Predicted marker positions (metres, world), e.g. :meth:`core.track.tracking.Tracker.
         predict`; NaN rows are ignored.
     search_px : float
         Radius around a prediction's projection in which its image point is taken (px).
     min_guided : int
         Rays a guided marker needs after the refinement to be kept without matching.
     matcher : str
-        A name of :data:`core.matching.MATCHERS` (used only for the points the predictions
+        A name of :data:`core.reconstruct.matching.MATCHERS` (used only for the points the predictions
         leave).
     min_rays, gate_px, sigma_px, iterations, two_pass, **options
         As :func:`core.reconstruct.reconstruct_frame`.
@@ -129,7 +123,7 @@ def guided_reconstruct(cameras, points_by_camera, predicted=None, *, search_px: 
     counts = frame.counts()
     if np.count_nonzero(counts) < max(2, min_rays):
         # nothing to reconstruct: the unguided function gives the right notes
-        from ..reconstruct import reconstruct_frame
+        from ..reconstruct.frame import reconstruct_frame
 
         return reconstruct_frame(prepared, points_by_camera, matcher=matcher,
                                  min_rays=min_rays, gate_px=gate_px, sigma_px=sigma_px,

@@ -55,12 +55,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError, PrimasError, ProtocolError
-from ..labelling import Labeller
-from ..matching import prepare_cameras
-from ..packing import FRAME_HOST_CLOCK
-from ..reconstruct import reconstruct_frame
-from ..tracking import Tracker
+from ..reconstruct.frame import reconstruct_frame
+from ..reconstruct.geometry import prepare_cameras
+from ..track.labelling import Labeller
+from ..track.tracking import Tracker
 from .guided import guided_reconstruct
+from .packing import FRAME_HOST_CLOCK
 from .protocol import (
     BYE,
     HELLO,
@@ -166,7 +166,7 @@ class Host:
     cameras : CameraSet
         The calibration; packets name cameras by their index in it.
     markerset : MarkerSet, optional
-        Labels the tracked points (:class:`core.labelling.Labeller`).
+        Labels the tracked points (:class:`core.track.labelling.Labeller`).
     figure : Figure, optional
         For the labeller's hinge markers.
     rate : float
@@ -186,7 +186,7 @@ class Host:
         Passed to :func:`core.reconstruct_frame`, with ``reconstruct_options``.
     defer_search : bool
         Publish each frame with the labels carried and checked, and run the labeller's
-        search for unlabelled tracks (:meth:`core.labelling.Labeller.step` with ``defer``)
+        search for unlabelled tracks (:meth:`core.track.labelling.Labeller.step` with ``defer``)
         after publishing: labels it finds count from the next frame, and the frames it
         runs on (every 16th while a track stays unlabelled) are not held back by it.
     guided : bool

@@ -17,9 +17,9 @@ frame, not at 0). A node falling behind by more than ``max_behind`` frames (defa
 a second's worth for video files and replays, where skipping saves no work) skips ahead;
 less behind, it sends the late frames at once.
 
-Each image goes through :func:`core.centres.detect_markers`; the packet
-(:func:`core.packing.pack_markers`, with quality bytes) is stamped with the host-clock
-capture time (:data:`core.packing.FRAME_HOST_CLOCK`) once the node has joined the host;
+Each image goes through :func:`core.detect.detect_markers`; the packet
+(:func:`core.live.packing.pack_markers`, with quality bytes) is stamped with the host-clock
+capture time (:data:`core.live.packing.FRAME_HOST_CLOCK`) once the node has joined the host;
 without an answer to its HELLO it runs on its own clock.
 """
 
@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, PrimasError, ProtocolError
-from ..packing import FRAME_HOST_CLOCK, FRAME_TRUNCATED, MAX_MARKERS, pack_frame
+from .packing import FRAME_HOST_CLOCK, FRAME_TRUNCATED, MAX_MARKERS, pack_frame
 from .protocol import (
     BYE,
     HELLO,
@@ -336,7 +336,7 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
     stop : threading.Event, optional
         Set it to stop (SIGINT/SIGTERM in ``primas node``); a BYE is sent on the way out.
     detect : callable, optional
-        ``image -> MarkerImages`` (default :func:`core.centres.detect_markers`).
+        ``image -> MarkerImages`` (default :func:`core.detect.detect_markers`).
     log : callable, optional
         Gets one status line per second.
     join_tries : int
@@ -352,7 +352,7 @@ def run_node(source, camera: int, address, *, fps: float | None = None,
         also starts at the host's current frame, and a file's frames before it count as
         skipped. False sends every frame from the first, late ones as fast as it can.
     """
-    from ..centres import detect_markers
+    from ..detect.processor import detect_markers
 
     source = open_source(source) if isinstance(source, (str, os.PathLike)) else source
     detect = detect or detect_markers

@@ -1,6 +1,6 @@
 """The live-capture packet layer: frame packets, control messages, clocks and sequences.
 
-Nodes send the host one frame packet per camera frame (:mod:`core.packing`: magic ``b"PM"``,
+Nodes send the host one frame packet per camera frame (:mod:`core.live.packing`: magic ``b"PM"``,
 version, camera index, frame number, capture timestamp, the 6-byte centres, CRC-32). On top
 of that this module defines the *control messages* that let a node join, find the host's
 clock and rejoin after a restart, and the bookkeeping of each camera's frame sequence.
@@ -31,7 +31,7 @@ A node sends HELLO (then SYNC) with ``t_node`` = its clock; the host answers WEL
 (SYNC_REPLY) with its own clock ``t_host``. On receipt at node time ``t_back`` the node's
 estimate of the host clock offset is ``t_host − (t_node + t_back)/2``, good to half the
 round trip; :class:`ClockSync` keeps the sample of the shortest round trip (the NTP
-rule). Live devices stamp frames on the host clock (:data:`core.packing.FRAME_HOST_CLOCK`)
+rule). Live devices stamp frames on the host clock (:data:`core.live.packing.FRAME_HOST_CLOCK`)
 and number them by the host's time window ``round((t − epoch) · rate)``, so cameras started
 at different times, or restarted, land in the same frame numbers.
 """
@@ -47,8 +47,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ProtocolError
-from ..packing import MAGIC as FRAME_MAGIC
-from ..packing import unpack_frame
+from .packing import MAGIC as FRAME_MAGIC
+from .packing import unpack_frame
 
 __all__ = [
     "CONTROL_MAGIC", "CONTROL_VERSION", "CONTROL_SIZE", "HELLO", "WELCOME", "SYNC",

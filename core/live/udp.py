@@ -7,7 +7,7 @@ import socket
 import time
 
 from ..errors import InputError
-from ..packing import MAX_PACKET
+from .packing import MAX_PACKET
 from .protocol import clock_us
 
 __all__ = ["bind_udp", "parse_address", "receiver"]

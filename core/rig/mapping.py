@@ -28,7 +28,7 @@ File layout (TOML; see ``assets/mappings/primas_body.toml``)::
     solve = "fixed"                 # no markers: at rest relative to its parent
 
 Bones of the rig that the file does not name are ``fixed``. The solve modes are those of
-:mod:`core.markerset` (``rigid``, ``hinge``, ``interpolate``, ``fixed``) plus ``aim``.
+:mod:`core.rig.markerset` (``rigid``, ``hinge``, ``interpolate``, ``fixed``) plus ``aim``.
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import FileFormatError, InputError
+from ..formats.files import ASSETS
 
 __all__ = [
     "SOLVE_MODES",
@@ -55,7 +56,7 @@ __all__ = [
     "check_mapping",
 ]
 
-MAPPINGS_DIR = Path(__file__).resolve().parents[2] / "assets" / "mappings"
+MAPPINGS_DIR = ASSETS / "mappings"
 """The ready mappings (``primas_body.toml``, ``plugin_gait.toml``)."""
 
 SOLVE_MODES = {"rigid": (3, None), "aim": (1, 2), "hinge": (1, 1), "interpolate": (0, 0),
@@ -260,7 +261,7 @@ def save_mapping(path, mapping: Mapping, *, header: str = "") -> None:
 
 
 def mapping_from_markerset(markerset, *, rig: str = "") -> Mapping:
-    """The mapping a :class:`core.markerset.MarkerSet` implies (its segments are the bones).
+    """The mapping a :class:`core.rig.markerset.MarkerSet` implies (its segments are the bones).
 
     ``rigid``, ``hinge``, ``interpolate`` and ``fixed`` segments keep their mode, markers,
     axis and ``between``.

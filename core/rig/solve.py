@@ -1,6 +1,6 @@
 """Bone poses from marker trajectories: calibrate on a static frame, then solve every frame.
 
-Conventions are :mod:`core.figure`'s (Blender's): a skeleton's rest frames are
+Conventions are :mod:`core.rig.figure`'s (Blender's): a skeleton's rest frames are
 ``bone.matrix_local`` (armature space, local Y along the bone), and a pose is the world
 (armature-space) transform ``W_s`` of every bone, with ``W_s = W_parent @ offset_s @ [Q_s | 0]``
 for a bone that inherits from its parent (``offset_s = rest_parent⁻¹ @ rest_s``) and
@@ -83,7 +83,7 @@ class Skeleton:
 
     @classmethod
     def from_figure(cls, figure) -> Skeleton:
-        """The skeleton of a :class:`core.figure.Figure`."""
+        """The skeleton of a :class:`core.rig.figure.Figure`."""
         return cls(figure.names, figure.parents, figure.rest)
 
     @property

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..formats import atomic_write
+from ..formats.files import atomic_write
 from .analysis import RotorAngles
 from .spectrum import amplitude_spectrum, blade_phases, harmonic_peaks
 

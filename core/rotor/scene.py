@@ -1,6 +1,6 @@
-"""The rotor as an object of a synthetic capture scene (``core.scene``, ``primas render``).
+"""The rotor as an object of a synthetic capture scene (``core.synth.scene``, ``primas render``).
 
-A scene object ``type = "rotor"`` has the keys :data:`ROTOR_KEYS` (in ``core.scene``'s key
+A scene object ``type = "rotor"`` has the keys :data:`ROTOR_KEYS` (in ``core.synth.scene``'s key
 table form: ``name: (default, kind)``). :func:`rotor_object_motion` gives what the scene's
 ``object_motion`` returns for its other types — marker centres ``(F, M, 3)``, marker names
 and black occluders (tower capsule, nacelle box, one flat box behind each blade's markers) —
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError
-from ..formats import read_toml
+from ..formats.files import read_toml
 from .model import RotorModel, paper_blades, simulate
 
 __all__ = ["ROTOR_KEYS", "model_from_params", "rotor_object_motion", "rotor_parts",

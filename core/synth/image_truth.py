@@ -1,9 +1,9 @@
 """The 2-D ground truth of a rendered scene: where each marker's image is, and whether it is whole.
 
 For every camera and frame, each marker in front of the camera whose image centre
-(:func:`core.sphere_image.sphere_image_centers`: the centre of the sphere's perspective
+(:func:`core.synth.sphere_image.sphere_image_centers`: the centre of the sphere's perspective
 image, distorted) falls inside the image gets a row with its semi-axes in pixels
-(:func:`core.sphere_image.sphere_image_axes`), the fraction of it hidden by occluders or
+(:func:`core.synth.sphere_image.sphere_image_axes`), the fraction of it hidden by occluders or
 other markers (:func:`core.synth.sphere_visibility.hidden_fraction`) and whether another
 image comes within ``gap`` px of it (``crowded``). ``primas render`` writes the rows to
 ``DIR/image_truth.csv``::
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError
-from ..sphere_image import isolated_images, sphere_image_axes, sphere_image_centers
+from .sphere_image import isolated_images, sphere_image_axes, sphere_image_centers
 from .sphere_visibility import hidden_fraction, occluder_geometry
 
 __all__ = ["image_truth", "write_image_truth", "read_image_truth", "rendered_centre_errors"]
@@ -55,7 +55,7 @@ def image_truth(motions, cameras, frames, *, gap: float = 3.0) -> dict:
     Parameters
     ----------
     motions : list of (SceneObject, ObjectMotion)
-        :func:`core.scene.scene_markers`.
+        :func:`core.synth.scene.scene_markers`.
     cameras : CameraSet
     frames : iterable of int
     gap : float
@@ -99,7 +99,7 @@ def image_truth(motions, cameras, frames, *, gap: float = 3.0) -> dict:
 
 def write_image_truth(path, truth: dict) -> None:
     """``image_truth.csv`` from :func:`image_truth` (atomically)."""
-    from ..formats import atomic_write
+    from ..formats.files import atomic_write
 
     with atomic_write(path, newline="") as f:
         f.write(",".join(COLUMNS) + "\n")
@@ -148,8 +148,8 @@ def rendered_centre_errors(out_dir, *, method: str = "weighted", min_radius_px: 
     """
     import cv2
 
-    from ..centres import detect_markers
-    from ..fig3 import match_centres
+    from ..demo.fig3 import match_centres
+    from ..detect.processor import detect_markers
     from ..formats.calibration_toml import load_calibration
 
     out = Path(out_dir)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ..camera import Camera
+from ..camera.model import Camera
 from ..errors import InputError
 
 __all__ = ["distortion_padding", "padded_camera", "distortion_maps", "apply_distortion"]

@@ -5,8 +5,8 @@ A *replay file* holds one camera's precomputed marker centres, a CSV with the he
 markers has no rows. ``primas node --source replay:FILE.csv`` plays it at a given rate.
 
 :func:`live_scene` makes the files of the built-in figure walking
-(:func:`core.gait.walk`) with its marker set (:data:`core.markerset.DEFAULT_MARKERSET`),
-seen by the ring of :func:`core.synth.scenes.capture_rig`, with Gaussian centre noise,
+(:func:`core.synth.gait.walk`) with its marker set (:data:`core.rig.markerset.DEFAULT_MARKERSET`),
+seen by the ring of :func:`core.synth.point_scenes.capture_rig`, with Gaussian centre noise,
 so that the host's reconstructions and labels can be compared with the true positions.
 """
 
@@ -17,14 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..camera import CameraSet
+from ..camera.model import CameraSet
 from ..errors import InputError
-from ..figure import load_figure
 from ..formats.calibration_toml import save_calibration
-from ..gait import walk
-from ..markerset import DEFAULT_MARKERSET, load_markerset, markers_world
+from ..rig.figure import load_figure
+from ..rig.markerset import DEFAULT_MARKERSET, load_markerset, markers_world
+from .gait import walk
+from .point_scenes import capture_rig
 from .rigs import observe
-from .scenes import capture_rig
 
 __all__ = ["LiveScene", "live_scene", "write_replay", "write_marker_video", "HIDDEN_FOR_40"]
 
@@ -140,10 +140,10 @@ def live_scene(folder, n_frames: int, *, n_cameras: int = 6, rate: float = 100.0
     turn : float, optional
         Heading change over the take (degrees); default ``0.64`` per frame at 100 Hz
         (about a circle every 5.6 s), so that long takes wind round instead of leaving.
-        The camera ring (:func:`core.synth.scenes.capture_rig`) is sized to the path: its
+        The camera ring (:func:`core.synth.point_scenes.capture_rig`) is sized to the path: its
         floor square is the path's extent plus 1 m, so every camera sees every marker.
     walk_options : dict, optional
-        Passed to :func:`core.gait.walk` instead of the winding turn (``{}``: the
+        Passed to :func:`core.synth.gait.walk` instead of the winding turn (``{}``: the
         default walk, as ``primas.build_figure`` bakes it).
     seed : int
     """

@@ -21,7 +21,7 @@ def capsules(figure, transforms) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     Parameters
     ----------
-    figure : core.figure.Figure
+    figure : core.rig.figure.Figure
     transforms : (F, S, 4, 4)
         Segment world transforms (Blender bone frames: local Y runs head → tail).
 
@@ -43,7 +43,7 @@ def visible(figure, transforms, markers, centers, *, clearance: float = 0.03) ->
 
     Parameters
     ----------
-    figure : core.figure.Figure
+    figure : core.rig.figure.Figure
     transforms : (F, S, 4, 4)
     markers : (F, M, 3)
         Marker world positions.

@@ -9,8 +9,6 @@ follow :mod:`core.camera` (OpenCV pinhole + Brown–Conrady).
   occlusion), as :class:`SimObservations`;
 - :func:`plate_poses` / :func:`plate_recording` — a planar marker plate in several poses;
 - :func:`control_object` / :func:`control_recording` — a 3-D control object for DLT;
-- :func:`express_in` — cameras re-expressed in another world frame (to compare a
-  calibration whose world is, e.g., the first plate pose, with the truth).
 """
 
 from __future__ import annotations
@@ -19,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Camera, CameraSet
+from ..camera.model import Camera, CameraSet
 from ..errors import InputError
 
 __all__ = [
@@ -31,7 +29,6 @@ __all__ = [
     "plate_recording",
     "control_object",
     "control_recording",
-    "express_in",
 ]
 
 
@@ -301,14 +298,3 @@ def control_recording(rig: CameraSet, points, *, sigma_px: float = 0.05, occlusi
     """Observations (one frame, ``frame = 0``) of the control points ``(M, 3)`` (spherical markers)."""
     return observe(rig, np.asarray(points, float)[None], sigma_px=sigma_px, occlusion=occlusion,
                    seed=seed)
-
-
-def express_in(rig: CameraSet, T) -> CameraSet:
-    """The cameras of ``rig`` in the frame whose pose in the world is ``T (4, 4)``.
-
-    A point ``X'`` of the new frame is ``X = T[:3, :3] X' + T[:3, 3]`` in the old one, so
-    ``R' = R T_R`` and ``t' = R T_t + t``.
-    """
-    T = np.asarray(T, float)
-    cams = [c.replace(R=c.R @ T[:3, :3], t=c.R @ T[:3, 3] + c.t) for c in rig]
-    return rig.replace(cameras=cams)

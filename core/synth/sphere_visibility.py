@@ -4,7 +4,7 @@ A marker (sphere of radius ``r`` at ``X``) seen from the camera centre ``C`` is 
 from ``C`` to points on its visible cap: the centre of the cap and rings at 0.5, 0.85 and 1.0
 of the way to the outline (the tangent circle, centre ``C + (X − C)(1 − r²/d²)``, radius
 ``r √(1 − r²/d²)``, ``d = |X − C|``). A probe is hidden when any occluder meets the segment
-from ``C`` to its point. Occluders (``core.scene.ObjectMotion.parts`` and the other markers):
+from ``C`` to its point. Occluders (``core.synth.scene.ObjectMotion.parts`` and the other markers):
 
 * spheres — exact segment–sphere test;
 * capsules ``(length, r_head, r_tail)`` along local +Y — a chain of spheres of interpolated

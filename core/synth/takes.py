@@ -5,7 +5,7 @@ array of points (metres), their residuals (px) and camera counts. The streams he
 the truth: which marker each point is (or ``-1`` for a ghost), the true marker positions and
 which markers were hidden.
 
-* :func:`walking_stream` — the built-in figure's walk (:func:`core.gait.walk`) with its
+* :func:`walking_stream` — the built-in figure's walk (:func:`core.synth.gait.walk`) with its
   marker set: Gaussian noise, markers hidden for runs of frames (self-occlusion), markers
   missing for the whole take, and ghost points, both near real markers (the stray
   intersections of section 5.1 of the paper) and anywhere in the volume.
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from ..figure import load_figure
-from ..gait import walk
-from ..markerset import load_markerset, markers_world
+from ..rig.figure import load_figure
+from ..rig.markerset import load_markerset, markers_world
+from .gait import walk
 
 __all__ = ["PointStream", "walking_stream", "crossing_stream", "hide_runs", "label_score",
            "track_sources"]
@@ -236,7 +236,7 @@ def label_score(stream: PointStream, xyz, *, within: float = 0.005) -> np.ndarra
 def track_sources(stream: PointStream, point) -> np.ndarray:
     """``(F, T)`` source marker of each track's point (-1 ghost, -2 where not seen).
 
-    ``point`` is :attr:`core.tracking.Tracks.point`, the row of each track's point in the
+    ``point`` is :attr:`core.track.tracking.Tracks.point`, the row of each track's point in the
     frame's input.
     """
     point = np.asarray(point)

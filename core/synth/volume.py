@@ -23,7 +23,7 @@ import numpy as np
 
 from ..calibration.floor import DEFAULT_LFRAME
 from ..calibration.stick import DEFAULT_WAND
-from ..camera import Camera, CameraSet
+from ..camera.model import Camera, CameraSet
 from ..errors import InputError
 from .rigs import SimObservations, look_at, observe, ring_rig
 

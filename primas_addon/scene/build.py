@@ -1,11 +1,11 @@
-"""Build a synthetic capture scene (``core.scene``) in Blender.
+"""Build a synthetic capture scene (``core.synth.scene``) in Blender.
 
-Everything is placed from the numbers of ``core.scene``: cameras through
-``core.blender_camera.camera_to_blender`` and :func:`.cameras.apply_camera_params`, marker
+Everything is placed from the numbers of ``core.synth.scene``: cameras through
+``core.camera.blender.camera_to_blender`` and :func:`.cameras.apply_camera_params`, marker
 spheres (emissive, ``brightness`` of full scale) and black occluders (emission 0: they
 neither glow nor reflect) keyed at every frame of their object's run and hidden outside it,
 on a black world. No armature is needed: the figure's body capsules are keyed with the
-segment transforms of ``core.figure`` and its markers with ``core.markerset.markers_world``.
+segment transforms of ``core.rig.figure`` and its markers with ``core.rig.markerset.markers_world``.
 
 With lens distortion the Blender cameras are the *padded ideal* cameras of
 ``core.synth.lens.padded_camera`` (image grown by the padding and scaled by the oversampling
@@ -20,8 +20,8 @@ from mathutils import Matrix
 from scipy.spatial.transform import Rotation
 
 from ... import core
-from ...core import scene as core_scene
-from ...core.blender_camera import blender_to_camera, camera_to_blender
+from ...core.camera.blender import blender_to_camera, camera_to_blender
+from ...core.synth import scene as core_scene
 from ...core.synth.lens import distortion_padding, padded_camera
 from .. import bake
 from .cameras import apply_camera_params
@@ -152,7 +152,7 @@ def _add_cameras(bscene, desc, truth, collection):
 
 
 def build_scene(desc, bscene=None, *, collection_name: str = "PRIMAS capture"):
-    """Build ``desc`` (a ``core.scene.Scene``) into ``bscene`` (default: a new scene).
+    """Build ``desc`` (a ``core.synth.scene.Scene``) into ``bscene`` (default: a new scene).
 
     Returns
     -------
@@ -160,7 +160,7 @@ def build_scene(desc, bscene=None, *, collection_name: str = "PRIMAS capture"):
         ``scene`` (the Blender scene), ``cameras`` (camera objects in ``desc`` order),
         ``truth`` (``CameraSet`` with distortion), ``padding`` (px, py), ``oversample`` and
         ``motions``
-        (``[(SceneObject, ObjectMotion), ...]`` from ``core.scene.scene_markers``).
+        (``[(SceneObject, ObjectMotion), ...]`` from ``core.synth.scene.scene_markers``).
     """
     if bscene is None:
         bscene = bpy.data.scenes.new(desc.name)

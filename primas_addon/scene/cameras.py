@@ -1,7 +1,7 @@
 """Read a Blender camera object's parameters into plain values, and apply them back.
 
-No maths here: ``core.blender_camera.blender_to_camera(**camera_params(obj, scene))`` gives
-the OpenCV camera, and ``apply_camera_params(obj, scene, core.blender_camera.camera_to_blender(cam))``
+No maths here: ``core.camera.blender.blender_to_camera(**camera_params(obj, scene))`` gives
+the OpenCV camera, and ``apply_camera_params(obj, scene, core.camera.blender.camera_to_blender(cam))``
 sets a Blender camera to image exactly as ``cam``. Resolution and pixel aspect belong to
 ``scene.render`` in Blender, so they are shared by all cameras of a scene.
 """
@@ -28,7 +28,7 @@ def _check_perspective(obj):
 
 
 def camera_params(obj, scene) -> dict:
-    """The keyword arguments of ``core.blender_camera.blender_to_camera`` for ``obj``."""
+    """The keyword arguments of ``core.camera.blender.blender_to_camera`` for ``obj``."""
     _check_perspective(obj)
     params = {key: getattr(obj.data, key) for key in _DATA_KEYS}
     params.update({key: getattr(scene.render, key) for key in _RENDER_KEYS})

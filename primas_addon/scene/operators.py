@@ -4,7 +4,7 @@ import bpy
 from bpy.props import IntProperty, StringProperty
 
 from ... import core
-from ...core import scene as core_scene
+from ...core.synth import scene as core_scene
 from . import build, render
 
 

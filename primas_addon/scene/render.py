@@ -34,13 +34,13 @@ import cv2
 import numpy as np
 
 from ... import core
-from ...core import scene as core_scene
 from ...core.errors import InputError
-from ...core.formats import atomic_write
 from ...core.formats.calibration_toml import save_calibration
-from ...core.sphere_image import sphere_images_box
+from ...core.formats.files import atomic_write
+from ...core.synth import scene as core_scene
 from ...core.synth.image_truth import image_truth, write_image_truth
 from ...core.synth.lens import apply_distortion, distortion_maps, padded_camera
+from ...core.synth.sphere_image import sphere_images_box
 from .build import blender_calibration, build_scene
 
 
@@ -160,11 +160,11 @@ def _render_frames(bs, built, desc, shots, out, maps, times, progress, crop):
 
 def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, progress=None,
                  bscene=None, crop: bool = True, shots=None, truth_2d: bool = True) -> dict:
-    """Build ``desc`` (a ``core.scene.Scene`` or a path to its TOML) and render it.
+    """Build ``desc`` (a ``core.synth.scene.Scene`` or a path to its TOML) and render it.
 
     Parameters
     ----------
-    desc : core.scene.Scene or path
+    desc : core.synth.scene.Scene or path
     out_dir : path
         Created if needed; existing images of the same names are replaced.
     cameras : sequence of str, optional
@@ -178,7 +178,7 @@ def render_scene(desc, out_dir, *, cameras=None, frames=None, samples=None, prog
     bscene : bpy.types.Scene, optional
         Build into this (empty) scene instead of a new one.
     crop : bool
-        Render only the box around the markers' images (``core.sphere_image.sphere_images_box``;
+        Render only the box around the markers' images (``core.synth.sphere_image.sphere_images_box``;
         nothing else emits, so the rest is exactly black and the pixels inside are sampled
         exactly as in a full render), and skip images no marker reaches.
     shots : dict, optional

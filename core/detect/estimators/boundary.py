@@ -1,0 +1,153 @@
+"""Boundary pixels and edge points of binary blobs, for all blobs of an image at once.
+
+Helpers of the binary centre estimators (:mod:`core.detect.estimators.binary`). Everything is
+computed from the comparator's run-length segments alone, with no full-image array:
+pixel keys are looked up in the sorted keys of the blobs' pixels.
+
+Definitions (pixel centres at integer coordinates, 8-neighbourhoods):
+
+* an *inner boundary pixel* of a blob is one of its pixels with a below-threshold pixel
+  among its 8 neighbours inside the image;
+* an *outer boundary pixel* (a "first outside pixel") is a below-threshold pixel inside
+  the image with a pixel of the blob among its 8 neighbours. One below-threshold pixel
+  can be an outer boundary pixel of two blobs; it is then listed once for each.
+
+Pixels outside the image are unobserved and never part of either set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..segments import Segments, segment_pixels
+
+__all__ = ["BoundaryPixels", "boundary_pixels", "edge_points"]
+
+_DY = np.array([-1, -1, -1, 0, 0, 1, 1, 1])
+_DX = np.array([-1, 0, 1, -1, 1, -1, 0, 1])
+
+
+@dataclass(frozen=True, eq=False)
+class BoundaryPixels:
+    """Inner and outer boundary pixels of every blob, grouped by blob (CSR).
+
+    Attributes
+    ----------
+    inner : (P, 2) float64
+        ``(x, y)`` centres of the inner boundary pixels; blob ``k`` owns
+        ``inner[inner_ptr[k]:inner_ptr[k+1]]``.
+    inner_ptr : (n_blobs + 1,) int64
+    outer : (Q, 2) float64
+        ``(x, y)`` centres of the outer boundary pixels, grouped the same way.
+    outer_ptr : (n_blobs + 1,) int64
+    """
+
+    inner: np.ndarray
+    inner_ptr: np.ndarray
+    outer: np.ndarray
+    outer_ptr: np.ndarray
+
+    def inner_blob(self) -> np.ndarray:
+        """``(P,)`` blob index of each inner boundary pixel."""
+        return np.repeat(np.arange(len(self.inner_ptr) - 1), np.diff(self.inner_ptr))
+
+    def outer_blob(self) -> np.ndarray:
+        """``(Q,)`` blob index of each outer boundary pixel."""
+        return np.repeat(np.arange(len(self.outer_ptr) - 1), np.diff(self.outer_ptr))
+
+
+def _blob_pixels(seg: Segments):
+    s, x = segment_pixels(seg.x1, seg.x2)
+    return seg.y[s].astype(np.int64), x, seg.blob[s].astype(np.int64)
+
+
+def _ptr(blob: np.ndarray, n: int) -> np.ndarray:
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(blob, minlength=n), out=ptr[1:])
+    return ptr
+
+
+def boundary_pixels(seg: Segments) -> BoundaryPixels:
+    """Inner and outer boundary pixels of every blob of ``seg``.
+
+    Parameters
+    ----------
+    seg : Segments
+
+    Returns
+    -------
+    BoundaryPixels
+    """
+    h, w = seg.shape
+    n = seg.n_blobs
+    y, x, b = _blob_pixels(seg)
+    stride = np.int64(w) + 2
+    key = (y + 1) * stride + (x + 1)
+    order = np.argsort(key, kind="stable")
+    skey = key[order]
+    ny = y[:, None] + _DY
+    nx = x[:, None] + _DX
+    inside = (ny >= 0) & (ny < h) & (nx >= 0) & (nx < w)
+    nkey = (ny + 1) * stride + (nx + 1)
+    pos = np.minimum(np.searchsorted(skey, nkey), len(skey) - 1) if len(skey) else nkey * 0
+    is_on = skey[pos] == nkey if len(skey) else np.zeros(nkey.shape, bool)
+    off = inside & ~is_on
+    # inner: pixels with an observed off neighbour, grouped by blob (stable: raster order)
+    inner_mask = off.any(axis=1)
+    ib = b[inner_mask]
+    io = np.argsort(ib, kind="stable")
+    inner = np.column_stack([x[inner_mask], y[inner_mask]])[io].astype(np.float64)
+    # outer: every (blob, off neighbour) pair once
+    rows, cols = np.nonzero(off)
+    span = np.int64(h + 2) * stride
+    okey = np.unique(b[rows] * span + nkey[rows, cols])
+    ob = okey // span
+    rest = okey % span
+    outer = np.column_stack([rest % stride - 1, rest // stride - 1]).astype(np.float64)
+    return BoundaryPixels(inner, _ptr(ib, n), outer, _ptr(ob, n))
+
+
+def edge_points(seg: Segments, *, columns: bool = True):
+    """Sub-pixel boundary points of the blobs at the ends of their pixel runs.
+
+    Each horizontal run ``X1..X2`` on row ``Y`` gives the pixel-edge points
+    ``(X1 − 1/2, Y)`` and ``(X2 + 1/2, Y)`` (the counter transitions of equation (1));
+    with ``columns`` each vertical run ``Y1..Y2`` in column ``X`` adds ``(X, Y1 − 1/2)`` and
+    ``(X, Y2 + 1/2)``. Run ends on the image edge are dropped (the blob may go on).
+
+    Returns
+    -------
+    xy : (M, 2) float64
+        Edge points.
+    blob : (M,) int64
+        Blob of each point.
+    """
+    h, w = seg.shape
+    x1 = seg.x1.astype(np.int64)
+    x2 = seg.x2.astype(np.int64)
+    yy = seg.y.astype(np.float64)
+    bb = seg.blob.astype(np.int64)
+    left, right = x1 > 0, x2 < w - 1
+    pts = [
+        np.column_stack([x1[left] - 0.5, yy[left]]),
+        np.column_stack([x2[right] + 0.5, yy[right]]),
+    ]
+    blobs = [bb[left], bb[right]]
+    if columns:
+        y, x, b = _blob_pixels(seg)
+        key = x * (np.int64(h) + 2) + y
+        order = np.argsort(key, kind="stable")
+        k, xs, ys, bs = key[order], x[order], y[order], b[order]
+        start = np.ones(len(k), dtype=bool)
+        start[1:] = k[1:] != k[:-1] + 1
+        first = np.flatnonzero(start)
+        last = np.append(first[1:], len(k)) - 1
+        top, bottom = ys[first] > 0, ys[last] < h - 1
+        pts += [
+            np.column_stack([xs[first][top], ys[first][top] - 0.5]),
+            np.column_stack([xs[last][bottom], ys[last][bottom] + 0.5]),
+        ]
+        blobs += [bs[first][top], bs[last][bottom]]
+    return np.concatenate(pts).astype(np.float64), np.concatenate(blobs)

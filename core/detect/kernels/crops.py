@@ -1,0 +1,284 @@
+"""Compiled general path for small crops (numba): the comparator's segments and the data
+selector's pixels of every blob in a crop, the results of :func:`core.detect.segments.find_segments`
+and :func:`core.detect.selection.select_pixels` (modes ``"neighbours"`` and ``"above"``) without
+their few hundred array operations.
+
+:func:`core.detect.blobs.extract_blobs` cuts crops around markers whose neighbourhoods meet, that
+touch (one component above the selection level holding several comparator blobs) or that
+are too large for a window; :func:`group_blobs` takes all of a frame's crops in one call.
+Such crops are mostly a few dozen pixels on a side, so a dense label grid is cheap. The
+rules are
+:mod:`core.detect.selection`'s exactly: a low blob (8-connected pixels above the selection level)
+is kept when it holds a comparator blob; the ``"neighbours"`` selection is its 3 × 3
+dilation; a selected pixel belongs to the low blob of its first neighbour above the level
+in the order centre, left, right, then the row above and the row below (each centre, left,
+right); in a low blob shared by several blobs, a pixel goes to the blob with the nearest
+comparator run (``dy² + max(|x − x_mid| − dX / 2, 0)²``, ties to the lower blob number);
+the background is the ring's trimmed mean (:func:`core.detect.selection.ring_background`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ... import jit
+from ..segments import Segments
+from ..selection import BlobPixels
+from . import scan as compiled_scan
+
+__all__ = ["group_blobs"]
+
+
+def _crop(flat, h, w, low, high, level, neighbours, background, given):
+    """Segments and selected pixels of the blobs of one ``h × w`` crop (``flat``, raster
+    order), as :func:`core.detect.segments.find_segments` and :func:`core.detect.selection.select_pixels`
+    give them."""
+    # every run fits: a run and the pixel after it take two pixels at least
+    n, m, runs = compiled_scan._scan(flat, h, w, low, high, h * ((w + 1) // 2) + 1)
+    ry, rx0, rx1, cy, cx0, cx1, cowner = (runs[0], runs[1], runs[2], runs[3], runs[4],
+                                          runs[5], runs[6])
+    parent = np.empty(max(n, m, 1), np.int32)
+    compiled_scan._join_rows(ry, rx0, rx1, n, parent)
+    llab = np.empty(n, np.int32)
+    n_low = compiled_scan._label_sets(parent, n, llab)
+    compiled_scan._join_rows(cy, cx0, cx1, m, parent)
+    cblob = np.empty(m, np.int32)
+    n_blobs = compiled_scan._label_sets(parent, m, cblob)
+    # the low blob of each blob, its owner (the last blob in raster order) and sharing
+    owner = np.full(n_low, -1, np.int64)
+    blob_low = np.empty(n_blobs, np.int64)
+    count = np.zeros(n_low, np.int64)
+    for i in range(m):
+        lo = llab[cowner[i]]
+        owner[lo] = cblob[i]
+        blob_low[cblob[i]] = lo
+    for b in range(n_blobs):
+        count[blob_low[b]] += 1
+    shared = np.empty(n_blobs, np.bool_)
+    for b in range(n_blobs):
+        shared[b] = count[blob_low[b]] > 1
+    # kept low pixels on a grid with a margin of one cell
+    grid = np.full((h + 2, w + 2), -1, np.int64)
+    for r in range(n):
+        if owner[llab[r]] >= 0:
+            for x in range(rx0[r], rx1[r] + 1):
+                grid[ry[r] + 1, x + 1] = llab[r]
+    mid = np.empty(m)  # the comparator runs' midpoints and half lengths, for sharing
+    half = np.empty(m)
+    for i in range(m):
+        mid[i] = 0.5 * (cx0[i] + cx1[i])
+        half[i] = 0.5 * (cx1[i] - cx0[i] + 1)
+    py = np.empty(h * w, np.int64)
+    px = np.empty(h * w, np.int64)
+    pb = np.empty(h * w, np.int64)
+    ring_v = np.empty(h * w)  # the ring: below-level pixels next to a kept low blob,
+    ring_b = np.empty(h * w, np.int64)  # in raster order, and the blob of each
+    p = 0
+    n_ring = 0
+    for y in range(h):
+        for x in range(w):
+            lo = -1
+            for dy in (0, -1, 1):
+                for dx in (0, -1, 1):
+                    if lo < 0:
+                        lo = grid[y + 1 + dy, x + 1 + dx]
+            if lo < 0:
+                continue
+            inside = grid[y + 1, x + 1] >= 0
+            b = owner[lo]
+            if not inside and not neighbours:  # the outer ring of the "above" selection
+                ring_v[n_ring] = float(flat[y * w + x])
+                ring_b[n_ring] = b
+                n_ring += 1
+                continue
+            if count[lo] > 1:
+                best = np.inf
+                for c in range(n_blobs):
+                    if blob_low[c] != lo:
+                        continue
+                    d_min = np.inf
+                    for i in range(m):
+                        if cblob[i] == c:
+                            ddy = y - cy[i]
+                            ddx = max(abs(x - mid[i]) - half[i], 0.0)
+                            d_min = min(d_min, ddy * ddy + ddx * ddx)
+                    if d_min < best:
+                        best = d_min
+                        b = c
+            py[p] = y
+            px[p] = x
+            pb[p] = b
+            p += 1
+            if not inside:  # a stored neighbour below the level
+                ring_v[n_ring] = float(flat[y * w + x])
+                ring_b[n_ring] = b
+                n_ring += 1
+    # grouped by blob, raster order within each (a stable counting sort)
+    ptr = np.zeros(n_blobs + 1, np.int64)
+    for i in range(p):
+        ptr[pb[i] + 1] += 1
+    for b in range(n_blobs):
+        ptr[b + 1] += ptr[b]
+    fill = ptr[:-1].copy()
+    oy = np.empty(p, np.int64)
+    ox = np.empty(p, np.int64)
+    ob = np.empty(p, np.int64)
+    value = np.empty(p)
+    above = np.empty(p, np.bool_)
+    for i in range(p):
+        j = fill[pb[i]]
+        fill[pb[i]] += 1
+        oy[j] = py[i]
+        ox[j] = px[i]
+        ob[j] = pb[i]
+        value[j] = float(flat[py[i] * w + px[i]])
+        above[j] = value[j] > level
+    plateau = np.zeros(n_blobs)
+    for b in range(n_blobs):
+        if ptr[b + 1] > ptr[b]:
+            top = value[ptr[b]]
+            for j in range(ptr[b], ptr[b + 1]):
+                top = max(top, value[j])
+            plateau[b] = max(top, 0.0)
+    bg = np.full(n_blobs, background)
+    if not given:  # the ring's trimmed mean (core.detect.selection.ring_background)
+        total = np.zeros(n_blobs)
+        k = np.zeros(n_blobs, np.int64)
+        for i in range(n_ring):
+            total[ring_b[i]] += ring_v[i]
+            k[ring_b[i]] += 1
+        first = total / np.maximum(k, 1)
+        limit = first + 0.25 * (level - first)
+        total[:] = 0.0
+        k[:] = 0
+        for i in range(n_ring):
+            if ring_v[i] <= limit[ring_b[i]]:
+                total[ring_b[i]] += ring_v[i]
+                k[ring_b[i]] += 1
+        for b in range(n_blobs):
+            bg[b] = total[b] / k[b] if k[b] > 0 else first[b]
+    return (cy[:m].copy(), cx0[:m].copy(), cx1[:m].copy(), cblob, n_blobs, oy, ox, value, ob,
+            ptr, above, bg, plateau, shared)
+
+
+def _groups(image, rects, boxes, box_ptr, low, high, level, neighbours, background, given):
+    """:func:`_crop` on each rectangle ``rects[g]`` of the image, keeping the blobs whose
+    first comparator pixel lies in one of the group's ``boxes[box_ptr[g]:box_ptr[g + 1]]``
+    (the others belong to other groups or windows), in image coordinates, blobs numbered
+    group by group."""
+    area = 0
+    for g in range(len(rects)):
+        area += (rects[g, 2] - rects[g, 0] + 1) * (rects[g, 3] - rects[g, 1] + 1)
+    sy = np.empty(area, np.int32)
+    sx2 = np.empty(area, np.int32)
+    sdx = np.empty(area, np.int32)
+    sb = np.empty(area, np.int32)
+    py = np.empty(area, np.int64)  # a crop's pixel is selected once at most
+    px = np.empty(area, np.int64)
+    pv = np.empty(area)
+    pb = np.empty(area, np.int64)
+    pa = np.empty(area, np.bool_)
+    bg = np.empty(area)
+    plateau = np.empty(area)
+    shared = np.empty(area, np.bool_)
+    n_seg = 0
+    n_px = 0
+    n_blobs = 0
+    for g in range(len(rects)):
+        x0, y0, x1, y1 = rects[g, 0], rects[g, 1], rects[g, 2], rects[g, 3]
+        h, w = y1 - y0 + 1, x1 - x0 + 1
+        sub = np.empty(h * w, image.dtype)
+        for r in range(h):
+            sub[r * w:(r + 1) * w] = image[y0 + r, x0:x1 + 1]
+        (cy, cx0, cx1, cblob, nb, oy, ox, value, ob, ptr, above, cbg, cplateau,
+         cshared) = _crop(sub, h, w, low, high, level, neighbours, background, given)
+        seen = np.zeros(nb, np.bool_)
+        kept = np.zeros(nb, np.bool_)
+        for i in range(len(cy)):  # runs in raster order: a blob's first is its first pixel
+            b = cblob[i]
+            if seen[b]:
+                continue
+            seen[b] = True
+            fx, fy = cx0[i] + x0, cy[i] + y0
+            for j in range(box_ptr[g], box_ptr[g + 1]):
+                if boxes[j, 0] <= fx <= boxes[j, 2] and boxes[j, 1] <= fy <= boxes[j, 3]:
+                    kept[b] = True
+                    break
+        new = np.full(nb, -1, np.int64)  # the kept ones' numbers, in their order
+        for b in range(nb):
+            if kept[b]:
+                new[b] = n_blobs
+                bg[n_blobs] = cbg[b]
+                plateau[n_blobs] = cplateau[b]
+                shared[n_blobs] = cshared[b]
+                n_blobs += 1
+        for i in range(len(cy)):
+            if new[cblob[i]] >= 0:
+                sy[n_seg] = cy[i] + y0
+                sx2[n_seg] = cx1[i] + x0
+                sdx[n_seg] = cx1[i] - cx0[i] + 1
+                sb[n_seg] = new[cblob[i]]
+                n_seg += 1
+        for i in range(len(oy)):
+            if new[ob[i]] >= 0:
+                py[n_px] = oy[i] + y0
+                px[n_px] = ox[i] + x0
+                pv[n_px] = value[i]
+                pb[n_px] = new[ob[i]]
+                pa[n_px] = above[i]
+                n_px += 1
+    return (sy[:n_seg], sx2[:n_seg], sdx[:n_seg], sb[:n_seg], n_blobs, py[:n_px], px[:n_px],
+            pv[:n_px], pb[:n_px], pa[:n_px], bg[:n_blobs], plateau[:n_blobs],
+            shared[:n_blobs])
+
+
+jit.compile_kernels(globals(), ["_crop", "_groups"])
+
+
+def group_blobs(image, rects, boxes, box_ptr, threshold: float, level: float, mode: str,
+                background: float | None, grey: bool):
+    """Segments and selected pixels of the blobs of several crops of ``image`` at once:
+    :func:`core.detect.segments.find_segments` and :func:`core.detect.selection.select_pixels` on each
+    crop, its blobs filtered and shifted as :func:`core.detect.blobs._with_crops` does.
+
+    Parameters
+    ----------
+    image : (H, W) uint8 or uint16 ndarray
+    rects : (G, 4) int
+        ``[x0, y0, x1, y1]`` (inclusive) of each crop.
+    boxes : (M, 4) int
+        The grown component boxes of the groups, group by group.
+    box_ptr : (G + 1,) int
+        Group ``g``'s boxes are ``boxes[box_ptr[g]:box_ptr[g + 1]]``; a crop's blob is
+        kept when its first comparator pixel lies in one of them.
+    threshold, level : float
+        Comparator threshold and selection level (``0 <= level <= threshold``).
+    mode : {"neighbours", "above"}
+    background : float, optional
+        Known background (else the ring's trimmed mean per blob).
+    grey : bool
+        Whether the pixels are wanted.
+
+    Returns
+    -------
+    (Segments, BlobPixels or None), or None
+        Image coordinates, blobs numbered group by group (segments and pixels in raster
+        order within each); None where the kernel does not apply (no numba, another dtype
+        or mode).
+    """
+    if not compiled_scan.AVAILABLE or image.dtype not in (np.uint8, np.uint16) or (
+            mode not in ("neighbours", "above")) or not level >= 0:
+        return None
+    low = image.dtype.type(compiled_scan.integer_bound(level, image.dtype))
+    high = image.dtype.type(compiled_scan.integer_bound(threshold, image.dtype))
+    given = background is not None
+    (y, x2, dx, blob, n, py, px, value, pblob, above, bg, plateau, shared) = _groups(
+        image, np.ascontiguousarray(rects, np.int64), np.ascontiguousarray(boxes, np.int64),
+        np.ascontiguousarray(box_ptr, np.int64), low, high, float(level),
+        mode == "neighbours", float(background) if given else 0.0, given)
+    segments = Segments(y, x2, dx, blob, int(n), image.shape)
+    if not grey:
+        return segments, None
+    ptr = np.searchsorted(pblob, np.arange(int(n) + 1))  # grouped by blob already
+    return segments, BlobPixels(py, px, value, pblob, ptr, above, bg, plateau, shared, mode,
+                                float(level))

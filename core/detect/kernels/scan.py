@@ -1,0 +1,392 @@
+"""Compiled video-digital coordinate conversion (numba): the image's rows compared with the
+selection level and the comparator threshold into run-length segments, grouped into
+8-connected components, as the camera hardware of paper section 2.1 does at pixel rate.
+
+:func:`find_components` reads every pixel once, in blocks of a row whose maximum is taken
+with SIMD instructions: a block at or below the level (nearly all of a marker image) is
+skipped whole, and only the sub-blocks that hold marker pixels are scanned pixel by pixel
+for their runs. The runs of adjacent rows are joined by union-find (8-connected), so the
+components come out exact, with their bounding boxes, the number of comparator blobs
+inside each (more than one: touching markers, which need the general path) and the image
+position of each one's first comparator pixel (blobs are numbered in that raster order).
+On the 1280 × 1024 bench frame this takes about 0.1 ms, most of it reading the frame from
+memory. :func:`squares` lays out the windows of a :class:`core.detect.windows.WindowStack`
+and :func:`cut_grown` cuts them.
+
+numba compiles the kernels on first use and caches them on disk (:mod:`core.jit`); without
+numba :data:`AVAILABLE` is False and :func:`core.detect.blobs.extract_blobs` traces contours with
+OpenCV instead (same blobs, the tests compare the two).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ... import jit
+
+__all__ = ["AVAILABLE", "MAX_RUNS", "Components", "cut_grown", "find_components", "label_runs",
+           "integer_bound", "squares"]
+
+#: True when the kernels can be compiled (numba is installed).
+AVAILABLE = jit.AVAILABLE
+
+#: Most runs one frame may hold for the compiled scan (more: a frame of noise or glare,
+#: which the caller hands to the general path).
+MAX_RUNS = 1 << 16
+
+#: Pixels per block whose maximum decides whether the block is looked into, and per
+#: sub-block of such a block whose maximum decides whether it is scanned pixel by pixel.
+_BLOCK = 256
+_SUB_BLOCK = 32
+
+
+def _block_max(row, start, stop):
+    """Maximum of ``row[start:stop]`` (a loop over a slice, which LLVM turns into SIMD)."""
+    block = row[start:stop]
+    top = block[0]
+    for i in range(stop - start):
+        v = block[i]
+        top = v if v > top else top
+    return top
+
+
+def _next_run(row, start, stop, limit, bound):
+    """The first run of ``row > bound`` that starts in ``[start, stop)`` and may extend to
+    ``limit``: ``(first, end)``, ``end`` exclusive; ``first == stop`` where there is none."""
+    i = start
+    while i < stop and row[i] <= bound:
+        i += 1
+    first = i
+    if i < stop:
+        while i < limit and row[i] > bound:
+            i += 1
+    return first, i
+
+
+def _scan_rows(flat, h, w, low, high, ry, rx0, rx1, cy, cx0, cx1, cowner):
+    """Runs of ``flat > low`` of each row, and within them the runs of ``flat > high``
+    (the comparator's; the same runs where ``high == low``). Returns their counts, or -1 where
+    a buffer is full. Blocks of :data:`_BLOCK` pixels, then sub-blocks of
+    :data:`_SUB_BLOCK`, are skipped where their maximum is at or below ``low``."""
+    cap = len(ry)
+    n = 0
+    m = 0
+    for y in range(h):
+        row = flat[y * w:(y + 1) * w]
+        x = 0  # the first pixel of the row not yet scanned
+        for b in range(0, w, _BLOCK):
+            stop = min(b + _BLOCK, w)
+            if stop <= x or _block_max(row, b, stop) <= low:
+                continue
+            for s in range(b, stop, _SUB_BLOCK):
+                e = min(s + _SUB_BLOCK, stop)
+                if e <= x or _block_max(row, s, e) <= low:
+                    continue
+                j = max(s, x)
+                while j < e:
+                    start, j = _next_run(row, j, e, w, low)
+                    if start == e:
+                        break
+                    if n == cap:
+                        return -1, -1
+                    ry[n] = y
+                    rx0[n] = start
+                    rx1[n] = j - 1
+                    i = start  # the comparator runs inside (the same where high == low)
+                    while i < j:
+                        first, i = _next_run(row, i, j, j, high)
+                        if first == j:
+                            break
+                        if m == cap:
+                            return -1, -1
+                        cy[m] = y
+                        cx0[m] = first
+                        cx1[m] = i - 1
+                        cowner[m] = n
+                        m += 1
+                    n += 1
+                x = j
+    return n, m
+
+
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+def _join_rows(ry, rx0, rx1, n, parent):
+    """Union-find of runs in raster order: runs of adjacent rows that overlap or touch
+    diagonally (8-connected) join; every set's root is its first run."""
+    for i in range(n):
+        parent[i] = i
+    prev_start = 0
+    prev_end = 0
+    i = 0
+    while i < n:
+        y = ry[i]
+        j = i
+        while j < n and ry[j] == y:
+            j += 1
+        if prev_end > prev_start and ry[prev_start] == y - 1:
+            p = prev_start
+            for r in range(i, j):
+                while p < prev_end and rx1[p] < rx0[r] - 1:
+                    p += 1
+                q = p
+                while q < prev_end and rx0[q] <= rx1[r] + 1:
+                    a = _root(parent, r)
+                    b = _root(parent, q)
+                    if a < b:
+                        parent[b] = a
+                    elif b < a:
+                        parent[a] = b
+                    q += 1
+        prev_start = i
+        prev_end = j
+        i = j
+
+
+def _label_sets(parent, n, out):
+    """Label each of ``n`` union-find entries by its set, the sets numbered in the order
+    of their first entries (roots come first in their sets: raster order for runs);
+    returns the number of sets."""
+    k = 0
+    for i in range(n):
+        r = _root(parent, i)
+        if r == i:
+            out[i] = k
+            k += 1
+        else:
+            out[i] = out[r]
+    return k
+
+
+def _scan(flat, h, w, low, high, cap):
+    """:func:`_scan_rows` into buffers of ``cap`` runs: ``(n, m, runs)``, ``runs`` the
+    ``(7, cap)`` int32 rows ``y, x0, x1`` of the low runs and ``y, x0, x1, owner`` of the
+    comparator runs."""
+    runs = np.empty((7, cap), np.int32)
+    n, m = _scan_rows(flat, h, w, low, high, runs[0], runs[1], runs[2], runs[3], runs[4],
+                      runs[5], runs[6])
+    return n, m, runs
+
+
+def _components(flat, h, w, low, high, binary, cap):
+    n, m, runs = _scan(flat, h, w, low, high, cap)
+    if n < 0:
+        return np.zeros((0, 4), np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), False
+    ry, rx0, rx1, cy, cx0, cowner = runs[0], runs[1], runs[2], runs[3], runs[4], runs[6]
+    parent = np.empty(max(n, m), np.int32)
+    _join_rows(ry, rx0, rx1, n, parent)
+    label = np.empty(n, np.int32)
+    k = _label_sets(parent, n, label)
+    boxes = np.empty((k, 4), np.int64)
+    boxes[:, 0] = w
+    boxes[:, 1] = h
+    boxes[:, 2] = -1
+    boxes[:, 3] = -1
+    for i in range(n):
+        c = label[i]
+        boxes[c, 0] = min(boxes[c, 0], rx0[i])
+        boxes[c, 1] = min(boxes[c, 1], ry[i])
+        boxes[c, 2] = max(boxes[c, 2], rx1[i])
+        boxes[c, 3] = max(boxes[c, 3], ry[i])
+    blobs = np.zeros(k, np.int64)
+    first = np.full(k, -1, np.int64)
+    if not binary:
+        _join_rows(cy, cx0, runs[5], m, parent)
+    for i in range(m):
+        c = label[cowner[i]]
+        if first[c] < 0:
+            first[c] = np.int64(cy[i]) * w + cx0[i]
+        if _root(parent, i) == i:  # (when binary, the runs' own sets)
+            blobs[c] += 1
+    return boxes, blobs, first, True
+
+
+def _label_runs(y, x1, x2, labels):
+    n = len(y)
+    parent = np.empty(n, np.int32)
+    _join_rows(y, x1, x2, n, parent)
+    return _label_sets(parent, n, labels)
+
+
+def _squares(boxes, blobs, h, w, max_window, limit, grown, corner, edge, meeting):
+    k = len(boxes)
+    largest = min(max_window, h, w)
+    n = 0
+    for i in range(k):
+        grown[i, 0] = max(boxes[i, 0] - 1, 0)
+        grown[i, 1] = max(boxes[i, 1] - 1, 0)
+        grown[i, 2] = min(boxes[i, 2] + 1, w - 1)
+        grown[i, 3] = min(boxes[i, 3] + 1, h - 1)
+        edge[i] = (boxes[i, 0] == 0 or boxes[i, 1] == 0 or boxes[i, 2] == w - 1
+                   or boxes[i, 3] == h - 1)
+        side = max(grown[i, 2] - grown[i, 0], grown[i, 3] - grown[i, 1]) + 1
+        if blobs[i] > 1 or side > largest:  # touching markers, or too large for a window
+            meeting[i] = True
+            n += 1
+    for i in range(k):  # a sweep: the grown boxes' tops do not decrease
+        j = i + 1
+        while j < k and grown[j, 1] <= grown[i, 3]:
+            if grown[j, 0] <= grown[i, 2] and grown[i, 0] <= grown[j, 2]:
+                for m in (i, j):
+                    if not meeting[m]:
+                        meeting[m] = True
+                        n += 1
+            j += 1
+        if n > limit:  # crowded: no need to look further
+            return 0, n
+    size = 0  # the windows' side: the largest grown box cut
+    for i in range(k):
+        if not meeting[i] and blobs[i] > 0:
+            size = max(size, grown[i, 2] - grown[i, 0] + 1, grown[i, 3] - grown[i, 1] + 1)
+    for i in range(k):
+        for a in range(2):
+            extent = grown[i, a + 2] - grown[i, a]
+            at = max(grown[i, a] - (size - 1 - extent) // 2, 0)
+            corner[i, a] = min(at, (w if a == 0 else h) - size)
+    return size, n
+
+
+def _cut_grown(flat, w, corner, grown, size, margin, out):
+    for k in range(len(corner)):
+        x0 = corner[k, 0]
+        y0 = corner[k, 1]
+        for r in range(size + margin):
+            y = y0 + r
+            inside_row = r < size and grown[k, 1] <= y <= grown[k, 3]
+            for c in range(size + margin):
+                x = x0 + c
+                if inside_row and c < size and grown[k, 0] <= x <= grown[k, 2]:
+                    out[k, r, c] = flat[y * w + x]
+                else:
+                    out[k, r, c] = 0
+
+
+jit.compile_kernels(globals(), ["_block_max", "_next_run", "_scan_rows", "_root", "_join_rows",
+                                 "_label_sets", "_scan", "_components", "_cut_grown", "_squares",
+                                 "_label_runs"])
+
+
+class Components:
+    """The 8-connected components of ``image > level`` (see :func:`find_components`).
+
+    Attributes
+    ----------
+    boxes : (K, 4) int64
+        ``[x_min, y_min, x_max, y_max]`` (inclusive), in raster order of the components'
+        first pixels.
+    blobs : (K,) int64
+        Comparator blobs (8-connected sets of pixels above the threshold) in each.
+    first : (K,) int64
+        Flat image index ``y W + x`` of each one's first comparator pixel in raster order
+        (-1 where it has none).
+    """
+
+    __slots__ = ("boxes", "blobs", "first")
+
+    def __init__(self, boxes, blobs, first):
+        self.boxes, self.blobs, self.first = boxes, blobs, first
+
+
+def integer_bound(level: float, dtype) -> int:
+    """``v > level`` is ``v > floor(level)`` for integers ``v`` (``level >= 0``)."""
+    return min(math.floor(level), np.iinfo(dtype).max)
+
+
+def find_components(image: np.ndarray, threshold: float, level: float) -> Components | None:
+    """The components of ``image > level`` and the comparator blobs of ``image > threshold``
+    inside them (compiled, one read of the image).
+
+    Parameters
+    ----------
+    image : (H, W) uint8 or uint16 ndarray, C-contiguous
+        Raw counts.
+    threshold : float
+        Comparator level (``value > threshold``), ``>= level``.
+    level : float
+        Selection level, ``>= 0``; components are 8-connected sets of pixels above it.
+
+    Returns
+    -------
+    Components or None
+        None where the kernels cannot run (no numba, another dtype, a view that is not
+        C-contiguous) or the frame holds more than :data:`MAX_RUNS` runs.
+    """
+    if not AVAILABLE or image.dtype not in (np.uint8, np.uint16) or image.ndim != 2 or (
+            not image.flags.c_contiguous) or image.size == 0:
+        return None
+    h, w = image.shape
+    low = integer_bound(level, image.dtype)
+    high = integer_bound(threshold, image.dtype)
+    boxes, blobs, first, complete = _components(
+        image.ravel(), h, w, image.dtype.type(low), image.dtype.type(high), low == high,
+        MAX_RUNS)
+    return Components(boxes, blobs, first) if complete else None
+
+
+def squares(found: Components, shape, max_window: int, limit: int):
+    """The windows' geometry for the components ``found`` in an image of ``shape``
+    (compiled; as :func:`core.detect.blobs._squares` and :func:`core.detect.blobs._meeting`, except that
+    the windows are sized by the components they will hold and a component too large for
+    a window is set aside like meeting ones, not the whole frame).
+
+    Returns
+    -------
+    grown, size, corner, edge, meeting, crowded
+        ``grown`` (K, 4): the boxes grown by a pixel within the image; ``meeting`` (K,)
+        bool: the grown box meets another one, the component holds several comparator
+        blobs, or its grown box is wider or taller than ``max_window`` or the image's
+        smaller side; ``size``: the window side ``S``, the largest grown box of the others
+        with a comparator pixel (0 if none); ``corner`` (K, 2): the ``S × S`` squares
+        around the grown boxes, inside the image (meaningful for those); ``edge`` (K,)
+        bool: the box reaches the image edge; ``crowded``: more than ``limit`` are set
+        aside (``meeting`` is then incomplete).
+    """
+    h, w = shape
+    k = len(found.boxes)
+    grown = np.empty((k, 4), np.int64)
+    corner = np.zeros((k, 2), np.int64)
+    edge = np.empty(k, np.bool_)
+    meeting = np.zeros(k, np.bool_)
+    size, n = _squares(found.boxes, found.blobs, h, w, int(max_window), int(limit), grown,
+                       corner, edge, meeting)
+    return grown, int(size), corner, edge, meeting, n > limit
+
+
+def cut_grown(image, corner, grown, size, margin):
+    """``(K, S + M, S + M)`` windows of ``image``: the ``S × S`` squares at ``corner``
+    (``(K, 2)`` x, y, inside the image) holding the pixels of each ``grown`` box
+    (``(K, 4)`` inclusive), every other cell 0 (the ``M`` separator rows and columns
+    included)."""
+    out = np.empty((len(corner), size + margin, size + margin), image.dtype)
+    _cut_grown(image.ravel(), image.shape[1], np.ascontiguousarray(corner, np.int64),
+               np.ascontiguousarray(grown, np.int64), int(size), int(margin), out)
+    return out
+
+
+def label_runs(y, x1, x2) -> tuple[np.ndarray, int]:
+    """8-connected blobs of raster-ordered runs (compiled
+    :func:`core.detect.segments.label_segments`).
+
+    Parameters
+    ----------
+    y, x1, x2 : (L,) int ndarray
+        Row and first and last column of each run, in raster order.
+
+    Returns
+    -------
+    labels : (L,) int32
+        Blob of each run, numbered in raster order of the blobs' first runs.
+    n : int
+        Number of blobs.
+    """
+    labels = np.empty(len(y), np.int32)
+    n = _label_runs(np.ascontiguousarray(y, np.int32), np.ascontiguousarray(x1, np.int32),
+                    np.ascontiguousarray(x2, np.int32), labels)
+    return labels, int(n)
