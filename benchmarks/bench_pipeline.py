@@ -22,7 +22,8 @@ import numpy as np
 from bench_detect import NOISE, RADIUS, make_frames, opencv_baseline, time_ms
 
 from core.demo.fig3 import PLATEAU
-from core.detect.blobs import component_boxes, extract_blobs, row_pair_max
+from core.detect.blobs import extract_blobs
+from core.detect.components import component_boxes, row_pair_max
 from core.detect.estimators.registry import resolve_estimator
 from core.detect.image import as_grey
 from core.detect.kernels import scan as compiled_scan

@@ -167,7 +167,7 @@ def test_blob_order_follows_the_comparator_not_the_selection_level():
 
 @pytest.mark.parametrize("n", [2, 30, 300])
 def test_meeting_boxes_match_brute_force(n):
-    from core.detect.blobs import _meeting
+    from core.detect.components import boxes_that_meet
 
     rng = np.random.default_rng(n)
     for trial in range(40):
@@ -179,7 +179,7 @@ def test_meeting_boxes_match_brute_force(n):
         a, b = boxes[:, None], boxes[None, :]
         meet = (a[..., 0] <= b[..., 2]) & (b[..., 0] <= a[..., 2]) & (a[..., 1] <= b[..., 3]) & (
             b[..., 1] <= a[..., 3])
-        assert np.array_equal(_meeting(boxes), np.count_nonzero(meet, axis=1) > 1)
+        assert np.array_equal(boxes_that_meet(boxes), np.count_nonzero(meet, axis=1) > 1)
 
 
 def _crowded_scene(seed, shape=(200, 300)):

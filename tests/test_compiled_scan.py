@@ -125,7 +125,7 @@ def test_comparator_only_selection_takes_the_one_pass_path():
 
 @pytest.mark.parametrize("seed", range(12))
 def test_squares_lay_out_the_windows(seed):
-    from core.detect.blobs import MAX_WINDOW, _meeting
+    from core.detect.components import MAX_WINDOW, boxes_that_meet
 
     rng = np.random.default_rng(seed)
     shape = (int(rng.integers(30, 200)), int(rng.integers(30, 300)))
@@ -145,7 +145,7 @@ def test_squares_lay_out_the_windows(seed):
     np.testing.assert_array_equal(edge, (boxes[:, :2] == 0).any(axis=1) | (
         boxes[:, 2] == shape[1] - 1) | (boxes[:, 3] == shape[0] - 1))
     side = (grown[:, 2:] - grown[:, :2]).max(axis=1) + 1
-    expected = _meeting(grown) | (found.blobs > 1) | (side > min(MAX_WINDOW, *shape))
+    expected = boxes_that_meet(grown) | (found.blobs > 1) | (side > min(MAX_WINDOW, *shape))
     assert crowded == (np.count_nonzero(expected) > limit)
     if crowded:
         return

@@ -71,7 +71,7 @@ def test_a_crop_without_blobs_and_what_it_leaves_alone():
 
 @pytest.mark.parametrize("mode", ["neighbours", "above"])
 def test_several_crops_equal_the_array_code_crop_by_crop(mode):
-    from core.detect.blobs import Blobs, _crops_by_arrays
+    from core.detect.crops import crops_by_arrays
 
     rng = np.random.default_rng(9)
     centres = rng.uniform(5, 115, (14, 2)) * [1.5, 1.0]
@@ -83,8 +83,8 @@ def test_several_crops_equal_the_array_code_crop_by_crop(mode):
     members = np.array([[5, 5, 40, 30], [30, 20, 70, 60], [60, 40, 179, 119],
                         [100, 0, 150, 30]])
     box_ptr = np.array([0, 2, 3, 4])
-    b = Blobs(image.shape, 102, 25.5, mode, None, image)
-    want_seg, want_px = _crops_by_arrays(b, rects, members, box_ptr, True)
+    want_seg, want_px = crops_by_arrays(image, rects, members, box_ptr, 102.0, 25.5, mode, None,
+                                        True)
     for img in (image, view):
         seg, px = group_blobs(img, rects, members, box_ptr, 102, 25.5, mode, None, True)
         assert seg.n_blobs == sum(p.n_blobs for p in want_px) > 3

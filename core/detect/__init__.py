@@ -3,14 +3,17 @@
 The image makes one trip through the stage:
 
 1. :mod:`.image` — the camera image as raw counts (8 to 16 bits, grey or colour);
-2. :mod:`.blobs` — the comparator's run-length :mod:`.segments`, the data selector's grey
-   values (:mod:`.selection`) and the blobs' :mod:`.windows`, from one of two front ends:
-   the compiled scan (:mod:`.kernels.scan`) or, without numba, OpenCV's contours; touching
-   markers take the general path on crops (:mod:`.crops`);
-3. :mod:`.processor` — :func:`detect_markers`: the blob filters (area, static-reflection
+2. :mod:`.components` — the front end, the pixel-rate stage: the image's components above
+   the selection level, the isolated ones cut out as one stack of :mod:`.windows`, by the
+   compiled scan (:mod:`.kernels.scan`) or, without numba, OpenCV's contours;
+3. :mod:`.blobs` — the one back end: the blobs in three forms (the comparator's run-length
+   :mod:`.segments`, the data selector's grey values of :mod:`.selection`, the windows),
+   touching markers by the general path on crops (:mod:`.crops`);
+4. :mod:`.processor` — :func:`detect_markers`: the blob filters (area, static-reflection
    :mod:`.masks`, border), one centre estimator of :mod:`.estimators` chosen by name, and
    the quality figures of :class:`MarkerImages`;
-4. :mod:`.shape` — whole marker images only (not cut by an occluder, not merged).
+5. :mod:`.shape` — whole marker images only (not cut by an occluder, not merged), for
+   recordings where the markers can be hidden by the body.
 """
 
 from .estimators.registry import BINARY_ESTIMATORS, ESTIMATORS, estimator_names

@@ -2,57 +2,36 @@
 
 :func:`extract_blobs` returns a :class:`Blobs` holding, for the same blobs,
 
-- the comparator's run-length :class:`~core.detect.segments.Segments` (what binary estimators use),
+- the comparator's run-length :class:`~core.detect.segments.Segments` (what binary
+  estimators use),
 - the data selector's grey pixels as flat :class:`~core.detect.selection.BlobPixels`, and
 - :class:`BlobWindows`: each blob's surroundings cut out as one window of a dense
   ``(K, S, S)`` stack, on which grey estimators run with a handful of array operations.
 
-Each form is built on first use from whichever exists. The fast path reads the image
-once, in the pixel-rate stage the camera hardware does at video rate: the compiled scan
-of :mod:`core.detect.kernels.scan` compares the rows with the selection level and the
-comparator threshold into runs and joins them into exact 8-connected components, with
-their boxes and the number of comparator blobs in each. Each isolated component with one
-comparator blob is cut out as an ``S × S`` square holding its box grown by a pixel, in a
-stack with empty separator rows and columns, and all the rest is array operations or
-compiled kernels on that small stack, done only for what is asked for (binary estimators
-never compute the grey selection or the background). Without numba the components come
-from OpenCV instead: contour tracing on 2 × 2 cells (the maximum of each pair of rows,
-thresholded, then pairs of columns as a 16-bit view), squares gathered by one indexing
-operation and one labelling of the stack to check that each square holds one component
-with one comparator blob. Components whose neighbourhoods meet, components holding
-several comparator blobs (touching markers) take the general path of
-:mod:`core.detect.segments` and :mod:`core.detect.selection` on crops (with the compiled scan, also
-components too large for a window, and all crops in one compiled pass of
-:mod:`core.detect.kernels.crops`); frames with more than :data:`MAX_CROPS` such components
-(without numba: more than a quarter of them, or a large blob) take it on the whole image.
-It gives the same result (the tests compare the paths).
+Each form is built on first use from whichever exists. :func:`extract_blobs` is the one
+back end of the two front ends of :mod:`core.detect.components` (the compiled scan, or
+OpenCV's contours without numba): the isolated components come as one stack of windows,
+cut in one pass; the components set aside (touching markers, meeting neighbourhoods, large
+blobs) take the general path of :mod:`.segments` and :mod:`.selection` on crops
+(:mod:`.crops`), and the two parts are numbered together (:class:`_MixedBlobs`); a frame
+the front end cannot cut takes the general path on the whole image. Every path gives the
+same result (the tests compare them); binary estimators never compute the grey selection
+or the background.
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
 
-import cv2
 import numpy as np
 
+from .components import window_cut
+from .crops import crop_blobs
 from .segments import Segments, find_segments, merge_segments, segment_pixels
 from .selection import BlobPixels, bytes_per_frame, merge_pixels, select_pixels
-from .windows import MARGIN, BlobWindows, WindowStack, above_level, cut_windows
+from .windows import MARGIN, BlobWindows
 
-__all__ = ["Blobs", "BlobWindows", "extract_blobs", "component_boxes", "row_pair_max"]
-
-#: Largest window side (pixels) the one-pass path cuts; larger blobs take the general path
-#: (on crops where the compiled scan runs).
-MAX_WINDOW = 40
-
-#: Most components the compiled path sets aside for crops (meeting, touching or large
-#: ones); a frame with more takes the general path whole. On a 1280 × 1024 frame of 50
-#: markers (bench_pipeline), one touching pair adds about 0.4 ms and 20 pairs about
-#: 1.1 ms, the whole-image general path about 6 ms.
-MAX_CROPS = 256
-
-#: Above this many boxes the isolation test sweeps instead of comparing all pairs.
-_PAIRWISE_LIMIT = 256
+__all__ = ["Blobs", "BlobWindows", "extract_blobs", "find_blobs_general"]
 
 
 class Blobs:
@@ -158,73 +137,6 @@ class Blobs:
         )
 
 
-def component_boxes(mask: np.ndarray) -> np.ndarray:
-    """Bounding boxes ``(K, 4)`` int64 ``[x_min, y_min, x_max, y_max]`` (inclusive) of the
-    8-connected components of a uint8 binary image (including components nested in
-    another's hole), usually in raster order of their first pixels (OpenCV lists contours
-    in reverse order of discovery)."""
-    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
-    if not contours:
-        return np.zeros((0, 4), dtype=np.int64)
-    contours = contours[::-1]
-    lengths = np.fromiter(map(len, contours), np.int64, count=len(contours))
-    points = np.concatenate(contours).reshape(-1, 2)
-    starts = np.zeros(len(contours), np.int64)
-    np.cumsum(lengths[:-1], out=starts[1:])
-    rects = np.empty((len(contours), 4), np.int64)
-    rects[:, :2] = np.minimum.reduceat(points, starts, axis=0)
-    rects[:, 2:] = np.maximum.reduceat(points, starts, axis=0)
-    outer = hierarchy[0][::-1, 3] < 0  # holes' contours have a parent
-    return rects if outer.all() else rects[outer]
-
-
-def _meeting(boxes) -> np.ndarray:
-    """``(K,)`` bool: the box meets another one (boxes ``(K, 4)``
-    ``[x_min, y_min, x_max, y_max]`` inclusive)."""
-    k = len(boxes)
-    out = np.zeros(k, dtype=bool)
-    if k < 2:
-        return out
-    if k > _PAIRWISE_LIMIT:
-        if np.all(boxes[1:, 1] >= boxes[:-1, 1]):  # raster order, as component_boxes gives
-            a, b = _pairs_sorted(boxes, np.arange(k), axis=1)
-        else:
-            a, b = _pairs_sorted(boxes, np.argsort(boxes[:, 0], kind="stable"), axis=0)
-        out[a] = out[b] = True
-        return out
-    hit = (boxes[:, None, 0] <= boxes[None, :, 2]) & (boxes[None, :, 0] <= boxes[:, None, 2])
-    hit &= boxes[:, None, 1] <= boxes[None, :, 3]
-    hit &= boxes[None, :, 1] <= boxes[:, None, 3]
-    if np.count_nonzero(hit) == k:  # each box meets itself only
-        return out
-    return np.count_nonzero(hit, axis=1) > 1
-
-
-def _pairs_sorted(boxes, order, axis):
-    """Indices ``(a, b)`` of the pairs of boxes that meet, by a sweep: with the boxes in
-    ``order`` of their start along ``axis`` (0: x, 1: y), a box can only meet the
-    following ones that start before it ends, so only those pairs are compared."""
-    start = boxes[order, axis]
-    reach = np.searchsorted(start, boxes[order, axis + 2], side="right")
-    counts = reach - np.arange(len(start)) - 1
-    total = int(counts.sum())
-    first = np.repeat(np.arange(len(start)), counts)
-    second = first + 1 + np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
-    a, b = order[first], order[second]
-    p, q = boxes[a], boxes[b]
-    meet = (p[:, 0] <= q[:, 2]) & (q[:, 0] <= p[:, 2]) & (p[:, 1] <= q[:, 3]) & (
-        q[:, 1] <= p[:, 3])
-    return a[meet], b[meet]
-
-
-def row_pair_max(image: np.ndarray) -> np.ndarray | None:
-    """``(H / 2, W)`` maximum of each pair of rows ``2i, 2i + 1`` of an ``(H, W)`` image
-    (None where ``H`` is odd or the rows are not contiguous)."""
-    if image.shape[0] % 2 or image.strides[1] != image.itemsize:
-        return None
-    return cv2.max(image[0::2], image[1::2])
-
-
 def extract_blobs(
     image: np.ndarray,
     *,
@@ -263,184 +175,18 @@ def extract_blobs(
     # the one-pass path pads with zeros, which must lie at or below the selection level
     if mode not in ("neighbours", "above") or not level >= 0:
         return general
-    from .kernels import scan as compiled_scan  # imports numba
-
-    found = compiled_scan.find_components(image, threshold, level)
-    if found is not None:
-        return _from_components(general, found)
-    # without the compiled scan, contours are traced on 2 x 2 cells (row pairs' maximum,
-    # then pairs of columns): a quarter of the pixels to scan; a box then spans whole
-    # cells, and a cell may join components, which cut_windows tells apart
-    if row_pairs is None:
-        row_pairs = row_pair_max(image)
-    pooled = row_pairs is not None
-    src = row_pairs if pooled else image
-    if src.dtype == np.uint8:
-        low = cv2.threshold(src, level, 1, cv2.THRESH_BINARY)[1]
-    else:
-        low = cv2.compare(src, level, cv2.CMP_GT)
-    columns = pooled and low.shape[1] % 2 == 0
-    if columns:  # and pairs of columns: a 16-bit view of two cells is non-zero if either is
-        low = cv2.compare(low.view(np.uint16), 0, cv2.CMP_GT)
-    boxes = component_boxes(low)
-    if len(boxes) == 0:
-        return general
-    if pooled:  # row pairs to rows
-        boxes[:, 1] *= 2
-        boxes[:, 3] = 2 * boxes[:, 3] + 1
-    if columns:
-        boxes[:, 0] *= 2
-        boxes[:, 2] = 2 * boxes[:, 2] + 1
-    squares = _squares(boxes, h, w)
-    if squares is None:
-        return general
-    grown, size, corner, edge = squares
-    meeting = _meeting(grown)  # those take the general path, on crops
-    if _crowded(meeting):
-        return general
-    stack = None
-    if not meeting.all():
-        alone = np.flatnonzero(~meeting)
-        args = (image, corner[alone], size, edge[alone], float(threshold), level, mode,
-                background, pooled)
-        # whole squares; where one reaches another component (likely if some boxes
-        # meet), only the grown boxes
-        stack, several = cut_windows(*args, grown[alone] if meeting.any() else None)
-        if several.any() and not meeting.any():
-            stack, several = cut_windows(*args, grown[alone])
-        if several.any():  # touching markers and the like: on crops too
-            meeting[alone[stack.box[several]]] = True
-            if _crowded(meeting):
-                return general
-            stack = stack.take(np.flatnonzero(~several)) if not several.all() else None
-    if stack is None and not meeting.any():  # nothing above the threshold
-        return general
-    if not meeting.any():
-        return Blobs((h, w), threshold, level, mode, background, image, stack=stack)
-    return _with_crops(general, stack, grown, meeting)
-
-
-def _squares(boxes, h, w):
-    """For components' ``boxes`` (``(K, 4)`` inclusive) in an ``h × w`` image: the boxes
-    grown by a pixel (the 3 × 3 neighbourhood) within the image, the side ``S`` of the
-    windows (the largest grown box), the corners ``(K, 2)`` of the ``S × S`` squares
-    around the grown boxes moved inside the image, and ``(K,)`` bool: the box reaches
-    the image edge. None where a window would exceed :data:`MAX_WINDOW` or the image."""
-    grown = np.empty_like(boxes)
-    grown[:, :2] = np.maximum(boxes[:, :2] - 1, 0)
-    grown[:, 2] = np.minimum(boxes[:, 2] + 1, w - 1)
-    grown[:, 3] = np.minimum(boxes[:, 3] + 1, h - 1)
-    extent = grown[:, 2:] - grown[:, :2]
-    size = int(extent.max()) + 1
-    if size > MAX_WINDOW or size > min(h, w):
-        return None
-    corner = np.minimum(np.maximum(grown[:, :2] - (size - 1 - extent) // 2, 0),
-                        [w - size, h - size])
-    edge = (boxes[:, 0] == 0) | (boxes[:, 1] == 0) | (boxes[:, 2] == w - 1) | (
-        boxes[:, 3] == h - 1)
-    return grown, size, corner, edge
-
-
-def _crowded(meeting) -> bool:
-    """Too many components meet others for crops to pay: the whole frame takes the
-    general path."""
-    return np.count_nonzero(meeting) > max(4, len(meeting) // 4)
-
-
-def _from_components(general, found):
-    """The one-pass :class:`Blobs` from the compiled scan's exact components
-    (:func:`core.detect.kernels.scan.find_components`): every isolated component with one
-    comparator blob becomes a window holding its grown box; components whose grown boxes
-    meet, that hold several comparator blobs (touching markers) or are too large for a
-    window take the general path on crops; components with no comparator pixel are not
-    markers."""
-    from .kernels import scan as compiled_scan
-
-    image, (h, w) = general._image, general.shape
-    if len(found.boxes) == 0:
-        return general
-    grown, size, corner, edge, meeting, crowded = compiled_scan.squares(
-        found, (h, w), MAX_WINDOW, MAX_CROPS)
-    if crowded:
-        return general
-    alone = np.flatnonzero(~meeting & (found.blobs > 0))
-    stack = None
-    if len(alone):
-        # blobs are numbered in raster order of their first comparator pixel
-        alone = alone[np.argsort(found.first[alone], kind="stable")]
-        values = compiled_scan.cut_grown(image, corner[alone], grown[alone], size, MARGIN)
-        stack = WindowStack(values, corner[alone],
-                            above_level(values, general.threshold), edge[alone], w,
-                            general.threshold, general.level, general.mode,
-                            general._background)
-    if not meeting.any():
-        return general if stack is None else Blobs(
-            (h, w), general.threshold, general.level, general.mode, general._background,
-            image, stack=stack)
-    return _with_crops(general, stack, grown, meeting)
-
-
-def _with_crops(general, stack, grown, meeting):
-    """The blobs of the one-pass ``stack`` and, by the general path on crops of the image
-    around each group of meeting boxes, of those components, as one :class:`Blobs`."""
-    b = general
-    image, (h, w) = b._image, b.shape
-    idx = np.flatnonzero(meeting)
-    g = grown[idx]
-    hit = (g[:, None, 0] <= g[None, :, 2]) & (g[None, :, 0] <= g[:, None, 2]) & (
-        g[:, None, 1] <= g[None, :, 3]) & (g[None, :, 1] <= g[:, None, 3])
-    group = np.arange(len(g))  # groups of meeting boxes: the closure of hit
-    for _ in range(len(g)):
-        joined = np.min(np.where(hit, group[None, :], len(g)), axis=1)
-        if np.array_equal(joined, group):
-            break
-        group = joined[joined]
-    group = np.unique(group, return_inverse=True)[1]
-    n_groups = group.max() + 1
-    grey = b.level < b.threshold  # else only segments are needed
-    from .kernels import crops as compiled_select  # imports numba
-
-    order = np.argsort(group, kind="stable")
-    members = g[order]
-    box_ptr = np.searchsorted(group[order], np.arange(n_groups + 1))
-    rects = np.column_stack([np.minimum.reduceat(members[:, 0], box_ptr[:-1]),
-                             np.minimum.reduceat(members[:, 1], box_ptr[:-1]),
-                             np.maximum.reduceat(members[:, 2], box_ptr[:-1]),
-                             np.maximum.reduceat(members[:, 3], box_ptr[:-1])])
-    found = compiled_select.group_blobs(image, rects, members, box_ptr, b.threshold, b.level,
-                                        b.mode, b._background, grey)
-    if found is not None:  # all groups in one compiled pass
-        segments, pixels = [found[0]], [found[1]]
-    else:
-        segments, pixels = _crops_by_arrays(b, rects, members, box_ptr, grey)
-    merged, labels = merge_segments(segments, (h, w))
-    crops = Blobs((h, w), b.threshold, b.level, b.mode, b._background, image, merged,
-                  merge_pixels(pixels, labels, merged.n_blobs) if grey else None)
-    return crops if stack is None else _MixedBlobs(crops, stack)
-
-
-def _crops_by_arrays(b, rects, members, box_ptr, grey):
-    """What :func:`core.detect.kernels.crops.group_blobs` gives, a crop at a time with the array
-    code: lists of each crop's segments and (if ``grey``) pixels."""
-    image, (h, w) = b._image, b.shape
-    segments, pixels = [], []
-    for i, (x0, y0, x1, y1) in enumerate(rects):
-        boxes = members[box_ptr[i]:box_ptr[i + 1]]
-        crop = image[y0:y1 + 1, x0:x1 + 1]
-        seg = find_segments(crop, b.threshold)
-        # the crop's blobs that start in the group's boxes (others are parts of others)
-        first = np.unique(seg.blob, return_index=True)[1]  # each blob's first segment
-        fx, fy = seg.x1[first] + x0, seg.y[first] + y0
-        keep = ((boxes[:, 0] <= fx[:, None]) & (fx[:, None] <= boxes[:, 2]) & (
-            boxes[:, 1] <= fy[:, None]) & (fy[:, None] <= boxes[:, 3])).any(axis=1)
-        if grey:
-            px = select_pixels(crop, seg, level=b.level, mode=b.mode,
-                               background=b._background).select(keep)
-            pixels.append(replace(px, y=px.y + y0, x=px.x + x0))
-        seg = seg.select(keep)
-        segments.append(replace(seg, y=seg.y + np.int32(y0), x2=seg.x2 + np.int32(x0),
-                                shape=(h, w)))
-    return segments, pixels
+    cut = window_cut(image, threshold=threshold, level=level, mode=mode, background=background,
+                     row_pairs=row_pairs)
+    if cut is None or (cut.stack is None and not cut.meeting.any()):
+        return general  # the whole image by the general path, or nothing above the level
+    if not cut.meeting.any():
+        return Blobs((h, w), threshold, level, mode, background, image, stack=cut.stack)
+    threshold = float(threshold)
+    segments, pixels = crop_blobs(image, cut.grown[cut.meeting], threshold=threshold,
+                                  level=level, mode=mode, background=background,
+                                  grey=level < threshold)
+    crops = Blobs((h, w), threshold, level, mode, background, image, segments, pixels)
+    return crops if cut.stack is None else _MixedBlobs(crops, cut.stack)
 
 
 class _MixedBlobs(Blobs):

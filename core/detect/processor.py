@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from .blobs import Blobs, extract_blobs, row_pair_max
+from .blobs import Blobs, extract_blobs
+from .components import row_pair_max
 from .estimators.registry import BINARY_ESTIMATORS, resolve_estimator
 from .image import GreyImage, as_grey
 from .masks import blobs_hitting_mask

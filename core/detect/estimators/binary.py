@@ -10,13 +10,13 @@ They see only the comparator's run-length segments ``(Y, X2, dX)`` of each blob.
 ``ring_fit`` (``ring``)
     the circle that fits best between the centres of the inner and of the outer boundary
     pixels (minimax: the largest margin), whose violation measures distortion (ref. 16);
-``bewri``
+``bewri`` (:mod:`core.detect.estimators.bewri`, built on :func:`ring_search`)
     Best Estimate Without Radius Information: the mean of all disks that rasterise to the
-    observed blob (refs. 15, 16); see :mod:`core.detect.estimators.bewri`.
+    observed blob (refs. 15, 16).
 
 Rasterisation model
 -------------------
-``ring`` and ``bewri`` invert the simulation of :mod:`core.synth.disks`: a pixel is above
+``ring`` and ``bewri`` invert the forward model of :mod:`.coverage`: a pixel is above
 threshold iff the disk covers more than half of it (the comparator at half the plateau,
 fill factor 1, no blur). To first order that is "the pixel centre lies inside the circle",
 so the circle must pass between the centres of the inner boundary pixels (inside) and of
@@ -50,7 +50,7 @@ import numpy as np
 from ...errors import InputError
 from .boundary import boundary_pixels, edge_points
 
-__all__ = ["centroid", "circle_fit", "ring_fit", "bewri"]
+__all__ = ["centroid", "circle_fit", "ring_fit", "ring_search"]
 
 
 def _options(ctx, defaults: dict, method: str) -> dict:
@@ -297,10 +297,3 @@ def ring_fit(ctx):
         "distortion": np.maximum(0.0, -width),
         "circularity": np.where(np.isfinite(width), circ, np.nan),
     }
-
-
-def bewri(ctx):
-    """Best Estimate Without Radius Information; see :func:`core.detect.estimators.bewri.bewri`."""
-    from .bewri import bewri as _bewri
-
-    return _bewri(ctx)

@@ -17,7 +17,7 @@ from ...errors import InputError
 ESTIMATORS = {
     "centroid": "binary:centroid",
     "circle": "binary:circle_fit",
-    "bewri": "binary:bewri",
+    "bewri": "bewri:bewri",
     "ring": "binary:ring_fit",
     "weighted": "grey:weighted",
     "weighted-boundary": "grey:weighted_boundary",
