@@ -9,7 +9,7 @@ reconstruction of every frame (:func:`core.rotor.cameras.reconstruct_observation
 analysis (:func:`core.rotor.analysis.analyze_rotor`) and the spectra with the harmonic
 peaks; the whole of it against the 120 s budget. Baseline for the reconstruction, in the
 same run: the same frames triangulated with the markers' true identities
-(:func:`core.calibration.report.triangulate`, no matching) — the floor for any matcher.
+(:func:`core.reconstruct.triangulation.triangulate`, no matching) — the floor for any matcher.
 
 Usage: ``.venv/bin/python benchmarks/bench_rotor.py [--sigma PX]`` (or ``run_all.py rotor``).
 
@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from core.calibration.report import triangulate
+from core.reconstruct.triangulation import triangulate
 from core.rotor.analysis import analyze_rotor, layout_from_model
 from core.rotor.cameras import calibrate_rotor_cameras, reconstruct_observations
 from core.rotor.model import RotorModel, simulate

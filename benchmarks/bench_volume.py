@@ -40,8 +40,8 @@ import numpy as np
 
 from core.calibration.ball import calibrate_ball
 from core.calibration.initial import camera_graph, spanning_tree
-from core.calibration.report import triangulate
 from core.calibration.stick import DEFAULT_WAND, calibrate_stick, rescaled
+from core.reconstruct.triangulation import triangulate
 from core.synth.rigs import observe
 from core.synth.volume import accuracy, ball_wave, volume_rig, wand_wave
 

@@ -9,9 +9,9 @@ from core.calibration.report import (
     quality_warnings,
     reprojection_rms,
     summary,
-    triangulate,
 )
 from core.camera.model import CameraSet
+from core.reconstruct.triangulation import triangulate
 from core.synth.rigs import observe, ring_rig
 
 

@@ -14,7 +14,8 @@ from core.reconstruct.frame import (
     projection_jacobian,
     reconstruct_frame,
 )
-from core.reconstruct.geometry import intersect_rays, prepare_cameras
+from core.reconstruct.geometry import prepare_cameras
+from core.reconstruct.triangulation import intersect_rays
 from core.synth.point_scenes import capture_rig, marker_scene
 
 

@@ -34,9 +34,10 @@ import numpy as np
 
 from ..camera.model import CameraSet
 from ..errors import CalibrationError, InputError
+from ..reconstruct.triangulation import triangulate
 from .bundle import Bundle, BundleResult
 from .initial import InitialResult, check_spread, check_views, initial_extrinsics
-from .report import quality_metadata, rigid_length_errors, triangulate
+from .report import quality_metadata, rigid_length_errors
 from .stick import (
     image_groups,
     pair_rod_markers,

@@ -51,7 +51,8 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
-from ..camera.model import Camera, distort_normalized, matrix_to_rodrigues, rodrigues_to_matrix
+from ..camera.distortion import distort, distortion_coefficient_jacobian
+from ..camera.model import Camera, matrix_to_rodrigues, rodrigues_to_matrix
 from ..errors import CalibrationError, InputError
 from . import solver as _solver
 from .rotations import axis_rvec, drot, rodrigues_batch, rot
@@ -483,38 +484,28 @@ class _Layout:
         p = cams[cam]
         f, a, s = p[:, 0], p[:, 1], self.skew[cam]
         k1, k2, p1, p2, k3 = p[:, 4], p[:, 5], p[:, 6], p[:, 7], p[:, 8]
-        xyd = distort_normalized(np.column_stack([xn, yn]), (k1, k2, p1, p2, k3))
+        xd, yd, *dxy = distort(xn, yn, k1, k2, p1, p2, k3, jacobian=jac)
         behind = z <= 0
         if not jac:
-            u = f * xyd[:, 0] + s * xyd[:, 1] + p[:, 2]
-            v = f * a * xyd[:, 1] + p[:, 3]
+            u = f * xd + s * yd + p[:, 2]
+            v = f * a * yd + p[:, 3]
             r = np.column_stack([u, v]) - self.xy[sel]
             r[behind] = 1e3  # behind the camera: a large but finite penalty
             return r.ravel()
-        r2 = xn * xn + yn * yn
-        q = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        dq = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
         A = np.zeros((n, 2, 2))
         A[:, 0, 0], A[:, 0, 1], A[:, 1, 1] = f, s, f * a
         Jd = np.empty((n, 2, 2))
-        Jd[:, 0, 0] = q + 2 * xn * xn * dq + 2 * p1 * yn + 6 * p2 * xn
-        Jd[:, 0, 1] = Jd[:, 1, 0] = 2 * xn * yn * dq + 2 * p1 * xn + 2 * p2 * yn
-        Jd[:, 1, 1] = q + 2 * yn * yn * dq + 6 * p1 * yn + 2 * p2 * xn
+        Jd[:, 0, 0], Jd[:, 0, 1], Jd[:, 1, 1] = dxy
+        Jd[:, 1, 0] = Jd[:, 0, 1]
         Jp = np.zeros((n, 2, 3))
         Jp[:, 0, 0] = Jp[:, 1, 1] = 1.0 / zs
         Jp[:, 0, 2], Jp[:, 1, 2] = -xn / zs, -yn / zs
         dXc = A @ Jd @ Jp  # d(u, v) / d X_c
         vals = np.zeros((n, 2, N_CAM + 6))
-        vals[:, 0, 0], vals[:, 1, 0] = xyd[:, 0], a * xyd[:, 1]
-        vals[:, 1, 1] = f * xyd[:, 1]
+        vals[:, 0, 0], vals[:, 1, 0] = xd, a * yd
+        vals[:, 1, 1] = f * yd
         vals[:, 0, 2] = vals[:, 1, 3] = 1.0
-        r4 = r2 * r2
-        dist_d = np.stack([
-            np.column_stack([xn * r2, yn * r2]), np.column_stack([xn * r4, yn * r4]),
-            np.column_stack([2 * xn * yn, r2 + 2 * yn * yn]),
-            np.column_stack([r2 + 2 * xn * xn, 2 * xn * yn]),
-            np.column_stack([xn * r4 * r2, yn * r4 * r2])], axis=2)  # (n, 2, 5)
-        vals[:, :, 4:9] = A @ dist_d
+        vals[:, :, 4:9] = A @ distortion_coefficient_jacobian(xn, yn)  # (n, 2, 5)
         vals[:, :, 9:12] = dXc @ drot(Rc, X, cams[cam, 9:12])
         vals[:, :, 12:15] = dXc
         dX = dXc @ Rc  # d(u, v) / d X (world)

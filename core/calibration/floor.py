@@ -29,7 +29,7 @@ import numpy as np
 
 from ..camera.model import CameraSet
 from ..errors import CalibrationError, InputError
-from .report import triangulate
+from ..reconstruct.triangulation import triangulate
 
 __all__ = ["DEFAULT_LFRAME", "FloorResult", "similarity", "transform_cameras",
            "identify_by_distances", "locate_object", "calibrate_floor"]

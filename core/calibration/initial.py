@@ -43,7 +43,7 @@ import cv2
 import numpy as np
 
 from ..errors import CalibrationError, InputError
-from .report import triangulate
+from ..reconstruct.triangulation import triangulate
 
 __all__ = ["InitialResult", "camera_graph", "spanning_tree", "initial_extrinsics",
            "check_spread", "check_views"]

@@ -28,9 +28,10 @@ import numpy as np
 
 from ..camera.model import CameraSet
 from ..errors import InputError
+from ..reconstruct.triangulation import triangulate
 from .bundle import Bundle
 from .floor import locate_object, similarity, transform_cameras
-from .report import quality_metadata, rigid_length_errors, triangulate
+from .report import quality_metadata, rigid_length_errors
 
 __all__ = ["LinkResult", "link_calibrations"]
 

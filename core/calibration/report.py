@@ -5,7 +5,8 @@
 - ``coverage`` — per camera the fraction of a 10 × 10 grid of image cells holding at least
   one observation;
 - ``length_rms_mm``, ``length_bias_mm`` — RMS and mean of (measured − true) known lengths
-  (mm), lengths measured between points triangulated with the calibration;
+  (mm), lengths measured between points triangulated with the calibration
+  (:func:`core.reconstruct.triangulation.triangulate`);
 - ``one_in`` — the paper's differential accuracy 1 : N,
   ``N = mean_c(h_c · d_c / f_y,c) / length_rms`` with ``d_c`` the distance of camera
   ``c`` to the volume centre (so the numerator is the vertical field of view at that
@@ -21,13 +22,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera.model import CameraSet
+from ..reconstruct.triangulation import triangulate
 
 MAX_LISTED = 1000  # rejected observations listed in the metadata (all are counted)
 
 __all__ = [
     "reprojection_rms",
     "image_coverage",
-    "triangulate",
     "length_errors",
     "rigid_length_errors",
     "one_in",
@@ -61,47 +62,6 @@ def image_coverage(xy, camera, sizes, *, cells: int = 10) -> np.ndarray:
     key = camera * cells * cells + ij[:, 1] * cells + ij[:, 0]
     occupied = np.unique(key) // (cells * cells)
     return np.bincount(occupied, minlength=len(sizes)) / float(cells * cells)
-
-
-def triangulate(cameras, camera, point, xy, n_points: int) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares intersection of observation rays.
-
-    Parameters
-    ----------
-    cameras : sequence of Camera
-    camera, point : (N,) int
-        Camera index and point index of each observation.
-    xy : (N, 2)
-        Raw pixel coordinates.
-    n_points : int
-
-    Returns
-    -------
-    X : (n_points, 3)
-        ``argmin Σ ‖(I − v vᵀ)(X − C)‖²`` over the rays (v unit, C the camera centre); NaN
-        for points seen by fewer than two cameras.
-    n_rays : (n_points,) int
-    """
-    camera = np.asarray(camera, np.int64)
-    point = np.asarray(point, np.int64)
-    v = np.empty((len(camera), 3))
-    C = np.empty((len(camera), 3))
-    for ci, cam in enumerate(cameras):
-        m = camera == ci
-        if np.any(m):
-            v[m] = cam.rays(np.asarray(xy, float)[m])
-            C[m] = cam.center
-    ok = np.all(np.isfinite(v), axis=1)
-    Pm = np.eye(3) - v[:, :, None] * v[:, None, :]
-    A = np.zeros((n_points, 3, 3))
-    b = np.zeros((n_points, 3))
-    np.add.at(A, point[ok], Pm[ok])
-    np.add.at(b, point[ok], np.einsum("nij,nj->ni", Pm[ok], C[ok]))
-    n_rays = np.bincount(point[ok], minlength=n_points)
-    X = np.full((n_points, 3), np.nan)
-    good = n_rays >= 2
-    X[good] = np.linalg.solve(A[good], b[good][:, :, None])[:, :, 0]
-    return X, n_rays
 
 
 def length_errors(X, pairs, lengths) -> np.ndarray:

@@ -43,9 +43,10 @@ import numpy as np
 
 from ..camera.model import CameraSet
 from ..errors import CalibrationError, InputError
+from ..reconstruct.triangulation import triangulate
 from .bundle import Bundle, BundleResult, rodrigues_batch
 from .initial import InitialResult, check_spread, initial_extrinsics
-from .report import quality_metadata, rigid_length_errors, triangulate
+from .report import quality_metadata, rigid_length_errors
 
 __all__ = ["DEFAULT_WAND", "INTRINSIC_FREE", "StickResult", "identify_wand_images",
            "pair_rod_markers", "rod_poses", "axis_rvecs", "calibrate_stick", "image_groups",

@@ -6,14 +6,9 @@ Conventions
 - World → camera: ``X_c = R @ X + t`` (metres). The camera looks down its +Z axis, +X right,
   +Y down in the image. The world frame is Blender's (right-handed, Z up).
 - Distortion: ``dist = (k1, k2, p1, p2, k3)`` applied to normalised coordinates
-  ``(x, y) = (X_c / Z_c, Y_c / Z_c)``::
-
-      r² = x² + y²,   q = 1 + k1 r² + k2 r⁴ + k3 r⁶
-      x' = x q + 2 p1 x y + p2 (r² + 2 x²)
-      y' = y q + p1 (r² + 2 y²) + 2 p2 x y
-      u = fx x' + s y' + cx,   v = fy y' + cy
-
-  exactly as :func:`cv2.projectPoints` (skew ``s`` is normally 0).
+  ``(x, y) = (X_c / Z_c, Y_c / Z_c)``, giving ``(x', y')`` (:mod:`.distortion`, the
+  Brown–Conrady model with its equations), then ``u = fx x' + s y' + cx``,
+  ``v = fy y' + cy``, exactly as :func:`cv2.projectPoints` (skew ``s`` is normally 0).
 
 Point arrays are ``(N, 2)`` / ``(N, 3)`` float64.
 """
@@ -26,6 +21,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
+from .distortion import distort_normalized, undistort_normalized
 
 __all__ = [
     "Camera",
@@ -56,73 +52,6 @@ def rodrigues_to_matrix(rvec) -> np.ndarray:
 def matrix_to_rodrigues(R) -> np.ndarray:
     """Rodrigues vector ``(3,)`` of a rotation matrix ``(3, 3)``."""
     return cv2.Rodrigues(np.asarray(R, dtype=np.float64).reshape(3, 3))[0].reshape(3)
-
-
-def distort_normalized(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """Apply Brown–Conrady distortion to normalised coordinates.
-
-    Parameters
-    ----------
-    xy : (N, 2) float64
-        Undistorted normalised coordinates ``(X_c/Z_c, Y_c/Z_c)``.
-    dist : (5,) float64
-        ``(k1, k2, p1, p2, k3)``.
-
-    Returns
-    -------
-    (N, 2) float64
-        Distorted normalised coordinates.
-    """
-    k1, k2, p1, p2, k3 = dist
-    x, y = xy[:, 0], xy[:, 1]
-    r2 = x * x + y * y
-    q = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * q + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y * q + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-    return np.column_stack([xd, yd])
-
-
-def undistort_normalized(xyd: np.ndarray, dist: np.ndarray, iterations: int = 12) -> np.ndarray:
-    """Invert :func:`distort_normalized` by Newton's method (to ~1e-14).
-
-    Parameters
-    ----------
-    xyd : (N, 2) float64
-        Distorted normalised coordinates.
-    dist : (5,) float64
-        ``(k1, k2, p1, p2, k3)``.
-
-    Returns
-    -------
-    (N, 2) float64
-        Undistorted normalised coordinates. Points outside the region where the
-        distortion is invertible (strongly negative ``k1`` far off axis) are NaN.
-    """
-    k1, k2, p1, p2, k3 = dist
-    if not np.any(dist):
-        return xyd.copy()
-    x = xyd[:, 0].copy()
-    y = xyd[:, 1].copy()
-    # Far outside the invertible region Newton may overflow; such points end up NaN below.
-    with np.errstate(all="ignore"):
-        for _ in range(iterations):
-            r2 = x * x + y * y
-            q = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            dq = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # dq/d(r2)
-            fx = x * q + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x) - xyd[:, 0]
-            fy = y * q + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y - xyd[:, 1]
-            j11 = q + 2.0 * x * x * dq + 2.0 * p1 * y + 6.0 * p2 * x
-            j12 = 2.0 * x * y * dq + 2.0 * p1 * x + 2.0 * p2 * y
-            j21 = 2.0 * x * y * dq + 2.0 * p1 * x + 2.0 * p2 * y
-            j22 = q + 2.0 * y * y * dq + 6.0 * p1 * y + 2.0 * p2 * x
-            det = j11 * j22 - j12 * j21
-            x = x - (j22 * fx - j12 * fy) / det
-            y = y - (j11 * fy - j21 * fx) / det
-        out = np.column_stack([x, y])
-        back = distort_normalized(out, np.asarray(dist))
-        bad = ~np.all(np.abs(back - xyd) < 1e-9 * (1.0 + np.abs(xyd)), axis=1)
-    out[bad] = np.nan
-    return out
 
 
 @dataclass(frozen=True, eq=False)

@@ -21,8 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from .geometry import PreparedCameras, intersect_rays, observe_frame, prepare_cameras
+from .geometry import PreparedCameras, observe_frame, prepare_cameras
 from .matching import get_matcher, match_frame
+from .triangulation import intersect_rays
 
 __all__ = ["Points3D", "forward_intersection", "projection_jacobian", "reconstruct_frame",
            "frame_refiner", "points_from_rows"]
@@ -90,8 +91,9 @@ def forward_intersection(prepared, uv: np.ndarray, mask: np.ndarray, *, rays=Non
                          sigma_px: float | None = None):
     """Forward intersection of ``M`` points from ``N >= 2`` rays each.
 
-    The linear least-squares point closest to all rays (:func:`core.reconstruct.matching.intersect_rays`)
-    is refined in image space: ``iterations`` Gauss–Newton steps on
+    The linear least-squares point closest to all rays
+    (:func:`core.reconstruct.triangulation.intersect_rays`) is refined in image space:
+    ``iterations`` Gauss–Newton steps on
     ``Σ_c |uv_c − project_c(X)|²`` with the distortion model. With ``gate_px`` a ray whose
     reprojection exceeds it is dropped (the worst of a point first) and the point refined
     again.

@@ -3,9 +3,9 @@
 :class:`PreparedCameras` holds a calibration's parameters as arrays (vectorised projection
 into every camera, per-pair baselines and epipolar-plane axes); :func:`observe_frame`
 turns one frame set of raw pixels into validated, undistorted observation rays
-(:class:`FrameObservations`); :func:`intersect_rays` is the linear forward intersection;
-:func:`points_within` and :func:`candidates_in_window` are the sorted-array searches used
-by the matchers and the common stage.
+(:class:`FrameObservations`), which :func:`core.reconstruct.triangulation.intersect_rays`
+intersects; :func:`points_within` and :func:`candidates_in_window` are the sorted-array
+searches used by the matchers and the common stage.
 
 Conventions: raw pixels (OpenCV), world metres, rays unit world directions from the camera
 centres (:meth:`core.camera.Camera.rays`).
@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from ..camera.distortion import distort
 from ..camera.model import Camera, CameraSet
 from ..errors import InputError
 
@@ -26,7 +27,6 @@ __all__ = [
     "FrameObservations",
     "prepare_cameras",
     "observe_frame",
-    "intersect_rays",
     "points_within",
     "candidates_in_window",
 ]
@@ -96,9 +96,9 @@ class PreparedCameras:
     def project(self, X: np.ndarray, *, jacobian: bool = False):
         """Raw pixels of world points in every camera, as :meth:`Camera.project`.
 
-        The Brown–Conrady model of :func:`core.camera.distort_normalized`, written out with
-        per-camera ``(C,)`` coefficients broadcast over ``(M, C)`` (one pass for all
-        cameras), and optionally its derivatives: ``u = K · distort(x, y)`` with
+        The Brown–Conrady model of :func:`core.camera.distortion.distort` with per-camera
+        ``(C,)`` coefficients broadcast over ``(M, C)`` (one pass for all cameras), and
+        optionally its derivatives: ``u = K · distort(x, y)`` with
         ``(x, y) = (R X + t)[:2] / z`` and ``∂(x, y)/∂X = (R_{0,1} − (x, y) R_2) / z``.
 
         Parameters
@@ -122,19 +122,12 @@ class PreparedCameras:
         front = z > 0
         zs = np.where(front, z, np.nan)
         x, y = Xc[..., 0] / zs, Xc[..., 1] / zs
-        k1, k2, p1, p2, k3 = self.dist.T
-        r2 = x * x + y * y
-        q = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * q + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * q + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        xd, yd, *dxy = distort(x, y, *self.dist.T, jacobian=jacobian)
         fx, s, cx, fy, cy = K[:, 0, 0], K[:, 0, 1], K[:, 0, 2], K[:, 1, 1], K[:, 1, 2]
         uv = np.stack([fx * xd + s * yd + cx, fy * yd + cy], axis=-1)
         if not jacobian:
             return uv
-        dq = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-        cross = 2.0 * x * y * dq + 2.0 * p1 * x + 2.0 * p2 * y
-        a11 = q + 2.0 * x * x * dq + 2.0 * p1 * y + 6.0 * p2 * x
-        a22 = q + 2.0 * y * y * dq + 6.0 * p1 * y + 2.0 * p2 * x
+        a11, cross, a22 = dxy  # the symmetric ∂(x', y')/∂(x, y)
         # rows of ∂(x, y)/∂X, then the 2 × 2 distortion-and-K Jacobian applied to them
         dx = (R[:, 0] - x[..., None] * R[:, 2]) / zs[..., None]
         dy = (R[:, 1] - y[..., None] * R[:, 2]) / zs[..., None]
@@ -344,55 +337,6 @@ def observe_frame(prepared: PreparedCameras, points_by_camera) -> FrameObservati
     rays = d / np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
     return FrameObservations(uv=uv, camera=camera, local=local, xy=xy, rays=rays,
                              offsets=offsets, notes=notes)
-
-
-def intersect_rays(centers: np.ndarray, rays: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Points closest (least squares) to sets of rays: the linear forward intersection.
-
-    Minimises ``Σ_c |(I − v_c v_cᵀ)(X − C_c)|²`` over the rays used, i.e. solves
-    ``(n I − Σ v vᵀ) X = Σ (C − v (v · C))`` (by the adjugate, vectorised). For two rays
-    this is the midpoint of their shortest common perpendicular.
-
-    Parameters
-    ----------
-    centers : (C, 3)
-        Ray origins (the camera centres).
-    rays : (M, C, 3)
-        Unit directions (any value where ``mask`` is False).
-    mask : (M, C) bool
-        Rays used; at least two non-parallel per point.
-
-    Returns
-    -------
-    (M, 3) float64
-        NaN where the rays are (nearly) parallel.
-    """
-    w = mask.astype(np.float64)
-    one = np.ones(mask.shape[1])
-    vx, vy, vz = (np.where(mask, rays[..., k], 0.0) for k in range(3))
-    n = w @ one
-    a00 = n - (vx * vx) @ one
-    a11 = n - (vy * vy) @ one
-    a22 = n - (vz * vz) @ one
-    a01 = -(vx * vy) @ one
-    a02 = -(vx * vz) @ one
-    a12 = -(vy * vz) @ one
-    cx, cy, cz = centers[:, 0], centers[:, 1], centers[:, 2]
-    vc = vx * cx + vy * cy + vz * cz
-    r0 = w @ cx - (vc * vx) @ one
-    r1 = w @ cy - (vc * vy) @ one
-    r2 = w @ cz - (vc * vz) @ one
-    c00 = a11 * a22 - a12 * a12
-    c01 = a02 * a12 - a01 * a22
-    c02 = a01 * a12 - a02 * a11
-    c11 = a00 * a22 - a02 * a02
-    c12 = a01 * a02 - a00 * a12
-    c22 = a00 * a11 - a01 * a01
-    det = a00 * c00 + a01 * c01 + a02 * c02
-    ok = det > 1e-10 * np.maximum(n, 1.0) ** 3
-    X = np.column_stack([c00 * r0 + c01 * r1 + c02 * r2, c01 * r0 + c11 * r1 + c12 * r2,
-                         c02 * r0 + c12 * r1 + c22 * r2]) / np.where(ok, det, np.nan)[:, None]
-    return X
 
 
 def points_within(frame: FrameObservations, cams: np.ndarray, uv: np.ndarray,

@@ -52,11 +52,11 @@ from .geometry import (
     FrameObservations,
     PreparedCameras,
     candidates_in_window,
-    intersect_rays,
     observe_frame,
     points_within,
     prepare_cameras,
 )
+from .triangulation import intersect_rays
 
 __all__ = [
     "MATCHERS",

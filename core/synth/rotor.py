@@ -120,7 +120,7 @@ def calibration_accuracy(calibrated, truth, model: RotorModel | None = None, *,
 
     Tip-to-tip lines of one rotor diameter across the disk (random azimuths, ±0.5 m along
     the axis) are projected exactly by the ``truth`` cameras and triangulated with the
-    calibrated ones (:func:`core.calibration.report.triangulate`).
+    calibrated ones (:func:`core.reconstruct.triangulation.triangulate`).
 
     Returns
     -------
@@ -129,7 +129,7 @@ def calibration_accuracy(calibrated, truth, model: RotorModel | None = None, *,
         diameter over that RMS: the 1 : N of the rotor diameter), ``point_rms_mm`` (3-D
         error of the line ends in the world) and ``point_one_in``.
     """
-    from ..calibration.report import triangulate
+    from ..reconstruct.triangulation import triangulate
 
     model = model or RotorModel()
     rng = np.random.default_rng(seed)

@@ -189,7 +189,7 @@ def accuracy(calibrated, truth: CameraSet, *, n_test: int = 400, length: float =
 
     A rod with two markers ``length`` metres apart (:func:`wand_wave`, or ``recording``
     ``(F, 2, 3)``) is observed by the ``truth`` rig with ``sigma_px`` noise; its identified
-    markers are triangulated (:func:`core.calibration.report.triangulate`) once with the
+    markers are triangulated (:func:`core.reconstruct.triangulation.triangulate`) once with the
     calibrated and once with the true cameras (the same observations).
 
     The calibrated world is related to the true one through the first camera's pose
@@ -203,7 +203,8 @@ def accuracy(calibrated, truth: CameraSet, *, n_test: int = 400, length: float =
         ``point_rms_mm`` (3-D error of the triangulated markers) for the calibration, the
         same with suffix ``_true`` for the true cameras, and ``point_ratio``.
     """
-    from ..calibration.report import length_errors, one_in, triangulate
+    from ..calibration.report import length_errors, one_in
+    from ..reconstruct.triangulation import triangulate
 
     cal = list(calibrated)
     tru = list(truth)
