@@ -268,8 +268,9 @@ def test_malformed_files_raise_file_format_error(tmp_path, edit, message):
 def test_binary_file_raises_file_format_error(tmp_path):
     path = tmp_path / "image.toml"
     path.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe\x00")
-    with pytest.raises(FileFormatError, match="not a text"):
+    with pytest.raises(FileFormatError, match="image.toml is not UTF-8 text") as info:
         load_calibration(path)
+    assert isinstance(info.value, InputError)  # a file that cannot be read as text
 
 
 def test_failed_save_leaves_existing_file_untouched(tmp_path, rng, monkeypatch):

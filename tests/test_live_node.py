@@ -13,11 +13,12 @@ import cv2
 import numpy as np
 import pytest
 
-from core.errors import InputError
+from core.errors import FileFormatError, InputError
 from core.live.host import Host, bind_udp
 from core.live.node import LiveSource, open_source, read_replay, run_node
 from core.live.packing import FRAME_HOST_CLOCK
-from core.live.protocol import decode_packet
+from core.live.protocol import HELLO, decode_packet
+from core.session.live import stream_camera
 from core.synth.disks import render_disks
 from core.synth.live import write_marker_video, write_replay
 from core.synth.rigs import ring_rig
@@ -43,10 +44,10 @@ def test_replay_round_trip_and_errors(tmp_path):
     np.testing.assert_allclose(np.vstack(got), np.vstack(pts))
     bad = tmp_path / "bad.csv"
     bad.write_text("frame,x,y\n0,1,nan\n")
-    with pytest.raises(InputError, match="finite"):
+    with pytest.raises(FileFormatError, match="line 2: .*finite"):
         read_replay(bad)
     bad.write_text("x,y\n1,2\n")
-    with pytest.raises(InputError, match="header"):
+    with pytest.raises(FileFormatError, match="line 1: .*header"):
         read_replay(bad)
     with pytest.raises(InputError, match="not a device"):
         open_source(str(tmp_path / "missing.avi"))
@@ -198,3 +199,37 @@ def test_resynchronised_stamps_stay_on_the_host_clock(tmp_path):
     later = [(a - h.timestamp_us) / 1e3 for (h, _, _), a in
              zip(capture.packets, capture.arrivals, strict=True)][60:]  # after ~12 re-syncs
     assert -0.5 < np.median(later) < 1.5  # ms from the stamp to the socket
+
+
+def test_stream_camera_detects_with_its_options_and_waits_the_join_timeout(tmp_path):
+    """``primas node``'s detector options reach the centre detection, and the join timeout
+    in seconds is that many HELLOs 0.2 s apart before the node runs on its own clock."""
+    truth = _truth(4, seed=3)
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for f, xy in enumerate(truth):
+        cv2.imwrite(str(folder / f"f{f:04d}.png"), render_disks((480, 640), xy, 3.0))
+
+    def stream(**options):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:  # nobody answers
+            sink.bind(("127.0.0.1", 0))
+            host, port = sink.getsockname()
+            stats = stream_camera(str(folder), 2, f"{host}:{port}", fps=500.0,
+                                  skip_late=False, **options)
+            got = []
+            sink.settimeout(0.2)
+            while True:
+                try:
+                    got.append(decode_packet(sink.recv(65535)))
+                except TimeoutError:
+                    break
+        hellos = [c for k, c in got if k == "control" and c.kind == HELLO]
+        return stats, len(hellos), [c for k, c in got if k == "frame"]
+
+    stats, hellos, frames = stream(join_timeout=0.6)
+    assert not stats.synced and hellos == 3 and stats.sent == len(frames) == 4
+    _check_centres(frames, truth)
+    assert all(h.camera == 2 for h, _, _ in frames)
+    stats, hellos, frames = stream(join_timeout=0.2, min_area=10_000)  # every blob is smaller
+    assert hellos == 1 and stats.sent == len(frames) == 4
+    assert all(len(xy) == 0 for _, xy, _ in frames)

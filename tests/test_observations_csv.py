@@ -168,8 +168,9 @@ def test_malformed_files_raise_with_line_numbers(tmp_path, text, message):
 def test_binary_file_raises(tmp_path):
     path = tmp_path / "bad.csv"
     path.write_bytes(b"\xff\xfe\x00\x81frame")
-    with pytest.raises(FileFormatError, match="not a UTF-8 text CSV"):
+    with pytest.raises(FileFormatError, match="bad.csv is not UTF-8 text") as info:
         read_observations(path)
+    assert isinstance(info.value, InputError)  # a file that cannot be read as text
 
 
 @pytest.mark.parametrize(

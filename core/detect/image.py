@@ -15,7 +15,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import ImageError, InputError
+from ..errors import FileFormatError, ImageError
+from ..formats.files import read_bytes
 
 __all__ = ["GreyImage", "as_grey", "read_image"]
 
@@ -130,12 +131,34 @@ def _to_grey(arr: np.ndarray, channel_order: str) -> np.ndarray:
     return grey.astype(arr.dtype)
 
 
-def read_image(path) -> np.ndarray:
-    """Read an image file unchanged (8/16-bit, grey or BGR colour) with OpenCV."""
+def read_image(path, *, what: str = "image file", hint: str = "") -> np.ndarray:
+    """Read an image file unchanged (8/16-bit, grey or BGR colour) with OpenCV.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    what : str
+        What the file is, for the errors (e.g. ``"rendered image"``).
+    hint : str
+        What to do when the file does not exist (default: give a PNG or TIFF image).
+
+    Returns
+    -------
+    (H, W) or (H, W, C) ndarray
+        As :func:`cv2.imread` with ``IMREAD_UNCHANGED`` (uint8 or uint16).
+
+    Raises
+    ------
+    InputError
+        The file does not exist, is a folder or cannot be read (see
+        :mod:`core.formats.files`).
+    FileFormatError
+        OpenCV cannot decode it as an image.
+    """
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"image file {p} does not exist; give the path of a PNG or TIFF image")
-    image = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    data = read_bytes(p, what, hint=hint or "give the path of a PNG or TIFF image")
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
     if image is None:
-        raise ImageError(f"cannot read {p} as an image; give a PNG, TIFF or other file OpenCV reads")
+        raise FileFormatError(f"cannot read {what} {p} as an image; give a PNG, TIFF or other "
+                              "file OpenCV reads")
     return image

@@ -14,6 +14,7 @@ circularity, dropping blobs on the image border — are arguments of
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +22,7 @@ import cv2
 import numpy as np
 
 from ..errors import FileFormatError, ImageError, InputError
+from ..formats.files import read_bytes
 from .image import as_grey
 from .segments import Segments
 
@@ -141,22 +143,32 @@ class StaticMask:
 
     @classmethod
     def load(cls, path) -> StaticMask:
-        """Read a mask written by :meth:`save` (a PNG: any nonzero pixel is masked)."""
+        """Read a mask written by :meth:`save` (a PNG: any nonzero pixel is masked).
+
+        Raises
+        ------
+        InputError
+            The name does not end in ``.png`` or ``.npz``; the file does not exist, is a
+            folder or cannot be read (see :mod:`core.formats.files`).
+        FileFormatError
+            Not a PNG image, or not a PRIMAS ``.npz`` mask (a key missing, another
+            version, truncated bits).
+        """
         path = Path(path)
-        if not path.is_file():
-            raise InputError(f"mask file {path} does not exist; learn one with StaticMask.learn")
         suffix = path.suffix.lower()
+        if suffix not in (".png", ".npz"):
+            raise InputError(f"mask file must end in .png or .npz; got {path.name!r}")
+        data = read_bytes(path, "mask file", hint="learn one with StaticMask.learn")
         if suffix == ".png":
-            img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE) if data \
+                else None
             if img is None:
                 raise FileFormatError(f"mask file {path} is not a readable PNG image")
             return cls.from_pixels(img)
-        if suffix != ".npz":
-            raise InputError(f"mask file must end in .png or .npz; got {path.name!r}")
         try:
-            with np.load(path, allow_pickle=False) as z:
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
                 version, shape, bits = int(z["version"]), tuple(int(v) for v in z["shape"]), z["bits"]
-        except (OSError, ValueError, KeyError) as exc:
+        except (OSError, ValueError, KeyError, TypeError) as exc:
             raise FileFormatError(f"mask file {path} is not a PRIMAS mask (.npz): {exc}") from None
         if version != _NPZ_VERSION:
             raise FileFormatError(f"mask file {path} has version {version}; expected {_NPZ_VERSION}")

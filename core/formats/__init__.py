@@ -6,6 +6,6 @@ write through :mod:`.files`: one contract for missing, unreadable and invalid fi
 atomic writes.
 """
 
-from .files import atomic_write, read_toml
+from .files import atomic_write, read_bytes, read_text, read_toml
 
-__all__ = ["atomic_write", "read_toml"]
+__all__ = ["atomic_write", "read_bytes", "read_text", "read_toml"]

@@ -44,7 +44,7 @@ import numpy as np
 from ..errors import FileFormatError, InputError
 from ..take import Take, unique_labels
 from .c3d_parameters import Codec, ieee_to_vax, parameter_bytes, parse_parameters, vax_to_ieee
-from .files import atomic_write
+from .files import atomic_write, read_bytes
 
 __all__ = ["read_c3d", "write_c3d", "vax_to_ieee", "ieee_to_vax", "PROCESSORS", "UNITS"]
 
@@ -79,13 +79,16 @@ def read_c3d(path) -> Take:
 
     Raises
     ------
+    InputError
+        The file does not exist or cannot be read (see :mod:`core.formats.files`); the
+        message names it.
     FileFormatError
         Not a C3D file, bad processor byte, malformed parameter section, no points or no
-        frames, truncated data.
+        frames, truncated data; the message names the file and the place.
     """
     path = Path(path)
     where = str(path)
-    data = path.read_bytes()
+    data = read_bytes(path, "C3D file")
     if len(data) < BLOCK:
         raise FileFormatError(
             f"{where}: {len(data)} bytes, shorter than the 512-byte C3D header; "

@@ -35,14 +35,13 @@ A missing ``name`` falls back to the table name. Fisheye cameras are not support
 from __future__ import annotations
 
 import datetime as _dt
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from ..camera.model import Camera, CameraSet, matrix_to_rodrigues, rodrigues_to_matrix
 from ..errors import FileFormatError, InputError
-from .files import atomic_write
+from .files import atomic_write, read_toml
 
 __all__ = [
     "UNITS",
@@ -286,17 +285,14 @@ def load_calibration(path, *, units: str | None = None, order: str = "file") -> 
 
     Raises
     ------
+    InputError
+        The file does not exist (:class:`~core.errors.MissingFileError`), is a folder,
+        cannot be read or is not UTF-8 text (:class:`~core.errors.UndecodableFileError`,
+        also a FileFormatError); the message names it.
     FileFormatError
         The file is not TOML, or a table or key is missing, of the wrong shape or not finite;
-        the message names the table and key.
+        the message names the file, the table and key.
     """
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_bytes().decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise FileFormatError(f"{path}: not a text (UTF-8) TOML file ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FileFormatError(
-            f"{path}: not valid TOML ({exc}); a calibration file has [cam_N] tables"
-        ) from None
+    doc = read_toml(path, "calibration file", hint="a calibration file has [cam_N] tables")
     return calibration_from_dict(doc, units=units, order=order, source=str(path))

@@ -1,10 +1,18 @@
 """Files as every format reads and writes them: one contract for errors, atomic writes.
 
-Every reader of the system opens its file through this module, so that a missing or
-unreadable file raises :class:`~core.errors.InputError` naming the file, and every writer
-writes through :func:`atomic_write`, so that a failed save never leaves a truncated or
-half-written file. An invalid file raises :class:`~core.errors.FileFormatError` naming the
-place (the reader's job).
+Every reader of the system opens its file through this module (:func:`read_bytes`,
+:func:`read_text`, :func:`read_toml`), so that a file that is missing or cannot be read
+raises :class:`~core.errors.InputError` naming the file and saying what to do:
+
+- it does not exist: :class:`~core.errors.MissingFileError` (also a FileNotFoundError);
+- it is a folder, may not be read (permission denied) or the system fails to read it;
+- its text is not in the expected encoding: :class:`~core.errors.UndecodableFileError`
+  (also a FileFormatError).
+
+An invalid file raises :class:`~core.errors.FileFormatError` naming the file and the place
+(line, section, key): :func:`read_toml` for a document that is not TOML, the readers for
+the rest. Every writer writes through :func:`atomic_write`, so that a failed save never
+leaves a truncated or half-written file.
 """
 
 from __future__ import annotations
@@ -15,25 +23,129 @@ import secrets
 import tomllib
 from pathlib import Path
 
-from ..errors import FileFormatError, InputError
+from ..errors import FileFormatError, InputError, MissingFileError, UndecodableFileError
 
-__all__ = ["ASSETS", "atomic_write", "read_toml"]
+__all__ = ["ASSETS", "atomic_write", "read_bytes", "read_text", "read_toml"]
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets"
 """The files the system ships (marker sets, mappings, the figure, scenes): ``assets/``
 beside ``core/`` in a checkout and in the Blender extension alike."""
 
+_ENCODING_NAMES = {"utf-8": "UTF-8", "utf-8-sig": "UTF-8", "utf8": "UTF-8", "ascii": "ASCII",
+                   "latin-1": "Latin-1"}
 
-def read_toml(path, what: str) -> dict:
-    """The TOML document at ``path``; ``what`` names the file in the errors (e.g. "scene
-    file"): InputError when it does not exist, FileFormatError when it is not TOML."""
+
+def read_bytes(path, what: str, *, hint: str = "") -> bytes:
+    """The content of the file at ``path``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    what : str
+        What the file is, for the errors (e.g. ``"C3D file"``).
+    hint : str
+        What to do when the file does not exist (default: check the path), e.g.
+        ``"learn one with StaticMask.learn"``.
+
+    Raises
+    ------
+    MissingFileError
+        No file at ``path``.
+    InputError
+        ``path`` is a folder, may not be read, or reading it fails.
+    """
     path = Path(path)
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        return path.read_bytes()
     except FileNotFoundError:
-        raise InputError(f"{what} {path} does not exist") from None
+        raise MissingFileError(
+            f"{what} {path} does not exist; {hint or 'check the path and the file name'}"
+        ) from None
+    except IsADirectoryError:
+        raise InputError(_folder(what, path)) from None
+    except PermissionError:
+        if path.is_dir():  # Windows reports a folder as a permission error
+            raise InputError(_folder(what, path)) from None
+        raise InputError(f"cannot read {what} {path}: permission denied; make it readable "
+                         "(chmod u+r) or give a copy you may read") from None
+    except OSError as exc:
+        raise InputError(f"cannot read {what} {path}: {exc.strerror or exc}; check the path "
+                         "and the disk") from None
+
+
+def _folder(what: str, path: Path) -> str:
+    return f"{what} {path} is a folder, not a file; give the path of the file itself"
+
+
+def read_text(path, what: str, *, encoding="utf-8", hint: str = "") -> str:
+    """The text of the file at ``path``, decoded strictly.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    what : str
+        What the file is, for the errors (e.g. ``"TRC file"``).
+    encoding : str or tuple of str
+        The file's encoding, or encodings tried in turn (e.g. ``("utf-8-sig",
+        "latin-1")``). ``"utf-8-sig"`` drops a byte-order mark.
+    hint : str
+        As for :func:`read_bytes`.
+
+    Returns
+    -------
+    str
+        Line endings ``\r\n`` and ``\r`` become ``\n``, as in Python's text mode.
+
+    Raises
+    ------
+    MissingFileError, InputError
+        As :func:`read_bytes`.
+    UndecodableFileError
+        The bytes are not text in (any of) the encoding(s).
+    """
+    data = read_bytes(path, what, hint=hint)
+    encodings = (encoding,) if isinstance(encoding, str) else tuple(encoding)
+    for enc in encodings:
+        try:
+            text = data.decode(enc)
+        except UnicodeDecodeError as exc:
+            error = exc
+            continue
+        return text.replace("\r\n", "\n").replace("\r", "\n") if "\r" in text else text
+    name = " or ".join(dict.fromkeys(_ENCODING_NAMES.get(e.lower(), e) for e in encodings))
+    raise UndecodableFileError(
+        f"{what} {path} is not {name} text ({error.reason} at byte {error.start}); give the "
+        f"{what} itself, saved as {name} text, not a binary or differently encoded file"
+    ) from None
+
+
+def read_toml(path, what: str, *, hint: str = "") -> dict:
+    """The TOML document at ``path`` (UTF-8).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    what : str
+        What the file is, for the errors (e.g. ``"scene file"``).
+    hint : str
+        Added to the error when the file is not TOML, e.g. ``"a calibration file has
+        [cam_N] tables"``.
+
+    Raises
+    ------
+    MissingFileError, InputError, UndecodableFileError
+        As :func:`read_text`.
+    FileFormatError
+        The file is not TOML: ``"{path} is not valid TOML: {parser's message with line
+        and column}"``; its ``__cause__`` is the :class:`tomllib.TOMLDecodeError`.
+    """
+    path = Path(path)
+    text = read_text(path, what)
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise FileFormatError(f"{path} is not valid TOML: {exc}") from exc
+        raise FileFormatError(f"{path} is not valid TOML: {exc}" + (f"; {hint}" if hint else "")
+                              ) from exc
 
 
 @contextlib.contextmanager

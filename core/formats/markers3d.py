@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import FileFormatError, InputError
+from ..errors import FileFormatError, InputError, MissingFileError
 from ..take import Take
 from .c3d import read_c3d, write_c3d
 from .points_csv import read_points_csv, write_points_csv
@@ -36,12 +36,20 @@ def _kind(path, action: str, error):
 def read_markers(path, **options) -> Take:
     """Read a C3D, TRC or points-CSV file into a :class:`~core.take.Take` (metres).
 
-    ``options`` go to the reader (e.g. ``rate=`` for a CSV). Raises FileFormatError for an
-    unknown extension or a malformed file, FileNotFoundError for a missing one.
+    ``options`` go to the reader (e.g. ``rate=`` for a CSV).
+
+    Raises
+    ------
+    MissingFileError
+        No file at ``path`` (an :class:`~core.errors.InputError` and a FileNotFoundError).
+    InputError
+        The file is a folder or cannot be read (the reader's :mod:`core.formats.files`).
+    FileFormatError
+        An unknown extension or a malformed file (naming the file and the place).
     """
     reader, _ = _kind(path, "read", FileFormatError)
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"no marker file at {path}")
+    if not Path(path).exists():
+        raise MissingFileError(f"no marker file at {path}; check the path and the file name")
     return reader(path, **options)
 
 

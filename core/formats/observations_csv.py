@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError, InputError
-from .files import atomic_write
+from .files import atomic_write, read_text
 
 __all__ = ["Observations2D", "read_observations", "write_observations", "REQUIRED_COLUMNS"]
 
@@ -295,19 +295,17 @@ def read_observations(path) -> Observations2D:
 
     Raises
     ------
+    InputError
+        The file does not exist, cannot be read or is not UTF-8 text (see
+        :mod:`core.formats.files`); the message names it.
     FileFormatError
         Missing or repeated columns, a row with the wrong number of fields, a frame that is
         not an integer, a coordinate that is not a number, an empty camera name; the message
-        gives the line number.
+        gives the file and the line number.
     """
     path = Path(path)
     where = str(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise FileFormatError(f"{where}: not a UTF-8 text CSV file ({exc})") from None
-    if "\r" in text:
-        text = text.replace("\r\n", "\n").replace("\r", "\n")
+    text = read_text(path, "observations file", encoding="utf-8-sig")
     head, _, body = text.partition("\n")
     header = [h.strip() for h in next(csv.reader([head]), [])]
     missing = [c for c in REQUIRED_COLUMNS if c not in header]

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import FileFormatError, InputError
 from ..take import Take, up_axis_rotation
-from .files import atomic_write
+from .files import atomic_write, read_text
 from .observations_csv import (
     _categories,
     _number_column,
@@ -65,17 +65,16 @@ def read_points_csv(path, *, rate: float | None = None) -> Take:
 
     Raises
     ------
+    InputError
+        The file does not exist, cannot be read or is not UTF-8 text (see
+        :mod:`core.formats.files`); the message names it.
     FileFormatError
         Missing columns, a wrong field count, a non-integer frame, a non-numeric value, the
-        same marker twice in one frame; with the line number.
+        same marker twice in one frame; with the file and the line number.
     """
     path = Path(path)
     where = str(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise FileFormatError(f"{where}: not a UTF-8 text CSV file ({exc})") from None
-    text = text.replace("\r\n", "\n").replace("\r", "\n")
+    text = read_text(path, "points CSV file", encoding="utf-8-sig")
     head, _, body = text.partition("\n")
     header = [h.strip() for h in head.split(",")]
     missing = [c for c in COLUMNS[:5] if c not in header]

@@ -26,7 +26,7 @@ import numpy as np
 from ..errors import FileFormatError, InputError
 from ..take import Take, unique_labels, up_axis_rotation
 from .c3d import UNITS
-from .files import atomic_write
+from .files import atomic_write, read_text
 
 __all__ = ["read_trc", "write_trc", "HEADER_KEYS"]
 
@@ -59,17 +59,17 @@ def read_trc(path) -> Take:
 
     Raises
     ------
+    InputError
+        The file does not exist or cannot be read (see :mod:`core.formats.files`); the
+        message names it. (Text that is not UTF-8 is read as Latin-1.)
     FileFormatError
         Not a TRC file, a header value missing or not a number, unknown units, a row with
-        more values than the markers, a value that is not a number; with the line number.
+        more values than the markers, a value that is not a number; with the file and the
+        line number.
     """
     path = Path(path)
     where = str(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        text = path.read_text(encoding="latin-1")
-    lines = text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    lines = read_text(path, "TRC file", encoding=("utf-8-sig", "latin-1")).split("\n")
     if len(lines) < 5 or not lines[0].startswith("PathFileType"):
         raise FileFormatError(
             f"{where}, line 1: a TRC file starts with 'PathFileType'; got {lines[0][:80]!r}"

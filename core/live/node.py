@@ -34,7 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, PrimasError, ProtocolError
+from ..errors import FileFormatError, InputError, PrimasError, ProtocolError
+from ..formats.files import read_text
 from .packing import FRAME_HOST_CLOCK, FRAME_TRUNCATED, MAX_MARKERS, pack_frame
 from .protocol import (
     BYE,
@@ -62,27 +63,35 @@ def read_replay(path):
 
     The frames run from 0 to the last frame in the file: a frame without rows is a frame
     without markers, so replays of different cameras stay aligned on frame numbers.
+
+    Raises
+    ------
+    InputError
+        The file does not exist or cannot be read (see :mod:`core.formats.files`).
+    FileFormatError
+        The header is not ``frame,x,y``, there are no rows, or a row is not a frame
+        (integer >= 0) and two finite numbers; the message gives the line.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"replay file {path} does not exist; write one with "
-                         "core.synth.live.write_replay")
-    with open(path, encoding="ascii", errors="replace") as f:
-        head = f.readline().strip().replace(" ", "")
+    lines = read_text(path, "replay file",
+                      hint="write one with core.synth.live.write_replay").split("\n")
+    head = lines[0].strip().replace(" ", "")
     if head != "frame,x,y":
-        raise InputError(f"replay file {path} must start with the header 'frame,x,y'; got "
-                         f"{head[:40]!r}")
+        raise FileFormatError(f"replay file {path}, line 1: it must start with the header "
+                              f"'frame,x,y'; got {head[:40]!r}")
+    rows = [line for line in lines[1:] if line.split("#")[0].strip()]
+    if not rows:
+        raise FileFormatError(f"replay file {path} has no rows after its header; give one "
+                              "row frame,x,y per marker centre")
     try:
-        table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except ValueError as exc:
-        raise InputError(f"replay file {path} has a row that is not three numbers ({exc})"
-                         ) from None
-    if table.size == 0:
-        raise InputError(f"replay file {path} has no rows")
-    if table.shape[1] != 3 or not np.isfinite(table).all() or np.any(table[:, 0] < 0) or \
-            np.any(table[:, 0] != np.round(table[:, 0])):
-        raise InputError(f"replay file {path}: rows must be frame (integer >= 0), x, y, all "
-                         "finite")
+        table = np.loadtxt(rows, delimiter=",", ndmin=2)
+    except ValueError:
+        table = None
+    if table is None or table.shape[1] != 3 or not np.isfinite(table).all() or \
+            np.any(table[:, 0] < 0) or np.any(table[:, 0] != np.round(table[:, 0])):
+        n = _bad_replay_line(lines)
+        raise FileFormatError(f"replay file {path}, line {n}: rows must be frame (integer >= "
+                              f"0), x, y, all finite; got {lines[n - 1][:60]!r}")
     frame = table[:, 0].astype(np.int64)
     order = np.argsort(frame, kind="stable")
     frame, xy = frame[order], table[order, 1:]
@@ -90,6 +99,22 @@ def read_replay(path):
     bounds = np.searchsorted(frame, np.arange(first, last + 2))
     return np.arange(first, last + 1), [xy[bounds[i]:bounds[i + 1]]
                                         for i in range(last - first + 1)]
+
+
+def _bad_replay_line(lines) -> int:
+    """Line number of the first row of a replay that is not frame (integer >= 0), x, y."""
+    for n, line in enumerate(lines[1:], start=2):
+        body = line.split("#")[0].strip()
+        if not body:
+            continue
+        try:
+            values = [float(v) for v in body.split(",")]
+        except ValueError:
+            return n
+        if len(values) != 3 or not np.isfinite(values).all() or values[0] < 0 or \
+                values[0] != round(values[0]):
+            return n
+    return 2
 
 
 class ReplaySource:
@@ -163,12 +188,9 @@ class FolderSource:
         self.n_frames, self.fps = len(self.files), None
 
     def get(self, k: int):
-        import cv2
+        from ..detect.image import read_image
 
-        image = cv2.imread(str(self.files[k]), cv2.IMREAD_UNCHANGED)
-        if image is None:
-            raise InputError(f"cannot read image {self.files[k]}")
-        return k, image
+        return k, read_image(self.files[k])
 
     def close(self):
         pass

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError, InputError
+from ..formats.files import read_bytes
 from ..formats.markers3d import write_markers
 from ..take import Take
 
@@ -56,17 +57,29 @@ def journal_path(path) -> Path:
 
 def read_journal(path):
     """Header dict and the list of ``(frame, timestamp_us, points)`` records of a journal,
-    up to the last complete record."""
-    raw = Path(path).read_bytes()
+    up to the last complete record.
+
+    Raises
+    ------
+    InputError
+        The file does not exist or cannot be read (see :mod:`core.formats.files`).
+    FileFormatError
+        It does not start with the journal's first line, or its header (line 2) is cut
+        short or not a JSON object.
+    """
+    raw = read_bytes(path, "journal file")
     if not raw.startswith(_MAGIC):
-        raise FileFormatError(f"{path} is not a PRIMAS recording journal (no {_MAGIC!r})")
+        raise FileFormatError(f"{path}, line 1: not a PRIMAS recording journal (it must start "
+                              f"with {_MAGIC!r}); give a .primasrec file written by a Recorder")
     end = raw.find(b"\n", len(_MAGIC))
     if end < 0:
         raise FileFormatError(f"{path} ends inside its header; nothing was recorded")
     try:
         header = json.loads(raw[len(_MAGIC):end])
     except ValueError as exc:
-        raise FileFormatError(f"{path} has a corrupt header ({exc})") from None
+        raise FileFormatError(f"{path}, line 2: corrupt header ({exc})") from None
+    if not isinstance(header, dict):
+        raise FileFormatError(f"{path}, line 2: corrupt header (not a JSON object)")
     pos, records = end + 1, []
     while pos + _RECORD.size <= len(raw):
         length, crc = _RECORD.unpack_from(raw, pos)

@@ -115,15 +115,34 @@ def rotor_object_motion(scene, obj):
 
 def read_rotor_scene(path):
     """``(RotorModel, rate, first_frame, params)`` of the rotor object of scene file
-    ``path`` (read directly, without the scene module's validation)."""
+    ``path`` (read directly, without the scene module's validation).
+
+    Raises
+    ------
+    InputError
+        The file does not exist or cannot be read (see :mod:`core.formats.files`).
+    FileFormatError
+        It is not TOML, has no or several rotor objects, or a key of ``[scene]`` or of the
+        rotor object has a wrong value (the message names the file and the table).
+    """
     path = Path(path)
     doc = read_toml(path, "scene file")
     head = doc.get("scene", {})
-    rotors = [o for o in doc.get("objects", []) if isinstance(o, dict) and o.get("type") == "rotor"]
+    objects = doc.get("objects", [])
+    if not isinstance(head, dict) or not isinstance(objects, list):
+        raise FileFormatError(f"{path}: [scene] must be a table and [[objects]] a list of "
+                              "tables")
+    rotors = [o for o in objects if isinstance(o, dict) and o.get("type") == "rotor"]
     if len(rotors) != 1:
         raise FileFormatError(f"{path}: expected one object of type 'rotor'; found {len(rotors)}")
     o = rotors[0]
-    radius = o.get("radius", head.get("marker_radius", 0.02))
-    rate = float(head.get("rate", 100.0))
-    start = int(o.get("start", head.get("frame_start", 0)))
-    return model_from_params(o, radius), rate, start, o
+    try:
+        radius = o.get("radius", head.get("marker_radius", 0.02))
+        rate = float(head.get("rate", 100.0))
+        start = int(o.get("start", head.get("frame_start", 0)))
+        return model_from_params(o, radius), rate, start, o
+    except FileFormatError as exc:
+        raise FileFormatError(f"{path}: {exc}") from exc
+    except (TypeError, ValueError) as exc:  # a value of the wrong kind (InputError included)
+        raise FileFormatError(f"{path}: the [scene] table or the rotor object has a wrong "
+                              f"value: {exc}") from exc

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileFormatError
+from ..formats.files import read_text
 from .sphere_image import isolated_images, sphere_image_axes, sphere_image_centers
 from .sphere_visibility import hidden_fraction, occluder_geometry
 
@@ -111,25 +112,49 @@ def write_image_truth(path, truth: dict) -> None:
 
 
 def read_image_truth(path) -> dict:
-    """:func:`image_truth`'s arrays from ``image_truth.csv``."""
+    """:func:`image_truth`'s arrays from ``image_truth.csv``.
+
+    Raises
+    ------
+    InputError
+        The file does not exist or cannot be read (see :mod:`core.formats.files`).
+    FileFormatError
+        The header is not :data:`COLUMNS` or a row is malformed (the message gives the line).
+    """
     path = Path(path)
-    with path.open(encoding="utf-8") as f:
-        header = f.readline().strip()
-        if header != ",".join(COLUMNS):
-            raise FileFormatError(f"{path}: expected the header {','.join(COLUMNS)}; got "
-                                  f"{header!r}")
-        parts = [line.rstrip("\n").split(",") for line in f if line.strip()]
+    lines = read_text(path, "image truth file").split("\n")
+    header = lines[0].strip()
+    if header != ",".join(COLUMNS):
+        raise FileFormatError(f"{path}, line 1: expected the header {','.join(COLUMNS)}; got "
+                              f"{header!r}")
+    numbered = [(n, line.split(",")) for n, line in enumerate(lines[1:], start=2)
+                if line.strip()]
+    parts = [p for _, p in numbered]
     try:
         cols = list(zip(*parts, strict=True)) if parts else [()] * len(COLUMNS)
         num = {c: np.array(v, dtype=float) for c, v in zip(COLUMNS, cols, strict=True)
                if c not in ("camera", "marker")}
     except ValueError as exc:
-        raise FileFormatError(f"{path}: malformed row ({exc})") from None
+        raise FileFormatError(f"{path}, line {_bad_line(numbered)}: malformed row ({exc}); "
+                              f"expected {','.join(COLUMNS)}") from None
     return {"frame": num["frame"].astype(int), "camera": np.array(cols[1], dtype=object),
             "marker": np.array(cols[2], dtype=object),
             "xy": np.column_stack([num["x"], num["y"]]).reshape(-1, 2),
             "radius_px": num["radius_px"], "minor_px": num["minor_px"],
             "hidden": num["hidden"], "crowded": num["crowded"].astype(bool)}
+
+
+def _bad_line(numbered) -> int:
+    """The first line of ``[(line, fields)]`` that is not a row of :data:`COLUMNS`."""
+    numeric = [i for i, c in enumerate(COLUMNS) if c not in ("camera", "marker")]
+    for n, fields in numbered:
+        if len(fields) != len(COLUMNS):
+            return n
+        try:
+            [float(fields[i]) for i in numeric]
+        except ValueError:
+            return n
+    return numbered[0][0] if numbered else 2
 
 
 def rendered_centre_errors(out_dir, *, method: str = "weighted", min_radius_px: float = 0.0,
@@ -146,9 +171,8 @@ def rendered_centre_errors(out_dir, *, method: str = "weighted", min_radius_px: 
     missed : int
         Such images with no detected centre within 1 px.
     """
-    import cv2
-
     from ..demo.fig3 import match_centres
+    from ..detect.image import read_image
     from ..detect.processor import detect_markers
     from ..formats.calibration_toml import load_calibration
 
@@ -169,7 +193,7 @@ def rendered_centre_errors(out_dir, *, method: str = "weighted", min_radius_px: 
             ok &= _framed(truth, cam)
             if not ok.any():
                 continue
-            found = detect_markers(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), method=method)
+            found = detect_markers(read_image(path, what="rendered image"), method=method)
             idx = match_centres(found.xy, truth["xy"][ok], max_distance=1.0)
             missed += int(np.sum(idx < 0))
             errors.append(found.xy[idx[idx >= 0]] - truth["xy"][ok][idx >= 0])

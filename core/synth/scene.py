@@ -71,7 +71,7 @@ import numpy as np
 from ..camera.blender import blender_to_camera, extrinsics_to_matrix_world
 from ..camera.model import Camera, CameraSet
 from ..errors import FileFormatError, InputError
-from ..formats.files import read_toml
+from ..formats.files import read_text, read_toml
 from ..rotor.scene import ROTOR_KEYS
 
 __all__ = [
@@ -327,7 +327,8 @@ def scene_from_dict(doc: dict) -> Scene:
 
 
 def load_scene(path) -> Scene:
-    """Read and validate a scene description file."""
+    """Read and validate a scene description file: InputError when it is missing or cannot
+    be read (:mod:`core.formats.files`), FileFormatError naming the key when it is wrong."""
     path = Path(path)
     doc = read_toml(path, "scene file")
     try:
@@ -557,22 +558,26 @@ def write_markers_csv(path, motions) -> None:
 
 
 def read_markers_csv(path) -> dict:
-    """``markers.csv`` → ``{frame: (names (list of M str), centres (M, 3) float64)}``."""
+    """``markers.csv`` → ``{frame: (names (list of M str), centres (M, 3) float64)}``;
+    FileFormatError naming the line of a malformed row (see :mod:`core.formats.files`)."""
     out: dict = {}
     path = Path(path)
-    with path.open(encoding="utf-8") as f:
-        header = f.readline().strip()
-        if header != "frame,marker,x,y,z":
-            raise FileFormatError(f"{path}: expected the header frame,marker,x,y,z; got {header!r}")
-        for n, line in enumerate(f, start=2):
-            try:
-                frame, name, x, y, z = line.rstrip("\n").split(",")
-                xyz = (float(x), float(y), float(z))
-                frame = int(frame)
-            except ValueError:
-                raise FileFormatError(f"{path}, line {n}: expected frame,marker,x,y,z; "
-                                      f"got {line.strip()!r}") from None
-            names, points = out.setdefault(frame, ([], []))
-            names.append(name)
-            points.append(xyz)
+    lines = read_text(path, "markers file").split("\n")
+    if lines[-1] == "":
+        lines.pop()
+    header = lines[0].strip() if lines else ""
+    if header != "frame,marker,x,y,z":
+        raise FileFormatError(f"{path}, line 1: expected the header frame,marker,x,y,z; got "
+                              f"{header!r}")
+    for n, line in enumerate(lines[1:], start=2):
+        try:
+            frame, name, x, y, z = line.split(",")
+            xyz = (float(x), float(y), float(z))
+            frame = int(frame)
+        except ValueError:
+            raise FileFormatError(f"{path}, line {n}: expected frame,marker,x,y,z; "
+                                  f"got {line.strip()!r}") from None
+        names, points = out.setdefault(frame, ([], []))
+        names.append(name)
+        points.append(xyz)
     return {k: (v[0], np.array(v[1], dtype=np.float64)) for k, v in out.items()}
