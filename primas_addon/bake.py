@@ -157,3 +157,10 @@ def bake_pose(armature, names, frames, rotations_wxyz, valid, root_location=None
             add_vector(bag, f"{path}.location", frames[keep],
                        np.asarray(root_location)[keep], group=group)
     return action
+
+
+def bake_solution(armature, names, frames, solution, *, action_name: str | None = None):
+    """:func:`bake_pose` of a :class:`core.rig.Solution`: every bone keyed where it is posed
+    (``solution.posed``), the first bone's location too; returns the new action."""
+    return bake_pose(armature, names, frames, np.roll(solution.rotations, 1, axis=-1),
+                     solution.posed, solution.root_location, action_name=action_name)

@@ -14,17 +14,12 @@ from bpy.props import (
 )
 
 from .. import core
-from ..core.rig import BoneMapping, Mapping, check_mapping, load_mapping, save_mapping
-from .rig import armature_skeleton
+from ..core.rig import BoneMapping, Mapping, load_mapping, save_mapping
+from ..core.rig.modes import AXES, SOLVE_MODES, enum_items
+from .armature import armature_skeleton
+from .rig import marker_empties
 
-_SOLVE_ITEMS = [
-    ("rigid", "Rigid", "Three or more markers: a rigid fit"),
-    ("aim", "Aim", "Aim at one marker from the head, or from a first to a second; roll from a "
-                   "neighbour"),
-    ("hinge", "Hinge", "One marker: rotation about a local axis"),
-    ("interpolate", "Interpolate", "No markers: share the rotation between two bones"),
-    ("fixed", "Fixed", "No markers: stay at rest relative to the parent"),
-]
+_SOLVE_ITEMS = enum_items()
 
 
 def _names(text: str) -> tuple[str, ...]:
@@ -38,15 +33,16 @@ class PRIMAS_PG_bone_mapping(bpy.types.PropertyGroup):
     solve: EnumProperty(name="Solve", items=_SOLVE_ITEMS, default="fixed")
     markers: StringProperty(name="Markers", description="Marker labels, comma separated")
     roll: StringProperty(name="Roll", description="Aim only: the neighbour marker")
-    axis: EnumProperty(name="Axis", items=[(a, a, f"Local {a}") for a in "XYZ"], default="X")
+    axis: EnumProperty(name="Axis", items=[(a, a, f"Local {a}") for a in AXES], default=AXES[0])
     between: StringProperty(name="Between", description="Interpolate only: ancestor, "
                                                          "descendant")
 
     def to_entry(self) -> BoneMapping:
+        needs = SOLVE_MODES[self.solve].needs
         return BoneMapping(self.bone, self.solve, _names(self.markers),
-                           self.roll.strip() or None if self.solve == "aim" else None,
-                           self.axis if self.solve == "hinge" else None,
-                           _names(self.between) if self.solve == "interpolate" else ())
+                           self.roll.strip() or None if "roll" in needs else None,
+                           self.axis if "axis" in needs else None,
+                           _names(self.between) if "between" in needs else ())
 
     def from_entry(self, entry: BoneMapping) -> None:
         self.bone, self.solve = entry.bone, entry.solve
@@ -179,27 +175,33 @@ class PRIMAS_OT_load_mapping(bpy.types.Operator):
         return {"FINISHED"}
 
 
+def check_against_rig(mapping, armature, markers=None) -> None:
+    """Check ``mapping`` against an armature's bones and an imported marker collection's
+    labels (:meth:`core.rig.Skeleton.check`); nothing to check without an armature."""
+    if armature is None:
+        return
+    labels = None if markers is None else list(marker_empties(markers))
+    armature_skeleton(armature).check(mapping, labels=labels)
+
+
 class PRIMAS_OT_save_mapping(bpy.types.Operator):
     """Check the list against the armature and the markers, then save it as a mapping file"""
 
     bl_idname = "primas.save_mapping"
     bl_label = "Save Mapping"
 
+    @classmethod
+    def poll(cls, context):
+        if not _settings(context).mapping_path:
+            cls.poll_message_set("set the mapping file to save to")
+            return False
+        return True
+
     def execute(self, context):
         props = _settings(context)
-        if not props.mapping_path:
-            self.report({"ERROR"}, "set the mapping file to save to")
-            return {"CANCELLED"}
         try:
             mapping = props.to_mapping()
-            if props.armature is not None:
-                skeleton = armature_skeleton(props.armature)
-                labels = None
-                if props.markers is not None:
-                    labels = [o["primas_label"] for o in props.markers.objects
-                              if "primas_label" in o]
-                check_mapping(mapping, bones=skeleton.names, parents=skeleton.parent_names,
-                              labels=labels)
+            check_against_rig(mapping, props.armature, props.markers)
             save_mapping(bpy.path.abspath(props.mapping_path), mapping)
         except (core.PrimasError, OSError) as exc:
             self.report({"ERROR"}, str(exc))
@@ -236,12 +238,8 @@ class PRIMAS_PT_rig(bpy.types.Panel):
             box = layout.box()
             box.prop(item, "solve")
             box.prop(item, "markers")
-            if item.solve == "aim":
-                box.prop(item, "roll")
-            elif item.solve == "hinge":
-                box.prop(item, "axis")
-            elif item.solve == "interpolate":
-                box.prop(item, "between")
+            for key in SOLVE_MODES[item.solve].needs:  # roll, axis or between
+                box.prop(item, key)
             box.operator("primas.assign_markers")
         row = layout.row(align=True)
         row.prop(props, "mapping_name")

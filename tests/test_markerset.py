@@ -207,7 +207,7 @@ def test_malformed_files_are_refused_with_a_reason(tmp_path, edit, message):
 
 
 def test_missing_file_and_missing_positions(tmp_path, figure):
-    with pytest.raises(FileFormatError, match="cannot read the marker-set file"):
+    with pytest.raises(InputError, match="marker-set file .*absent.toml does not exist"):
         load_markerset(tmp_path / "absent.toml")
     path = tmp_path / "ms.toml"
     path.write_text(MINIMAL)

@@ -374,3 +374,24 @@ def test_rig_panel_draws_real_properties_and_operators(bpy_module, built):
     assert {"primas.solve_markers", "primas.preview_markers", "primas.export_animation",
             "primas.import_markers", "primas.build_figure", "primas.save_mapping"} <= set(
         layout.ops)
+
+
+def test_save_mapping_is_greyed_out_without_a_file(addon, bpy_module, empty_scene, tmp_path):
+    bpy = bpy_module
+    props = bpy.context.scene.primas_rig
+    props.mapping_path = ""
+    assert not bpy.ops.primas.save_mapping.poll()
+    with pytest.raises(RuntimeError, match="set the mapping file to save to"):
+        bpy.ops.primas.save_mapping()
+    props.mapping_path = str(tmp_path / "mine.toml")
+    assert bpy.ops.primas.save_mapping.poll()
+
+
+def test_the_panels_solve_modes_are_the_cores(addon, bpy_module):
+    from core.rig.modes import SOLVE_MODES
+
+    bpy = bpy_module
+    row = bpy.context.scene.primas_rig.bl_rna.properties["bones"].fixed_type
+    items = row.properties["solve"].enum_items
+    assert [(i.identifier, i.name, i.description) for i in items] == [
+        (m.name, m.label, m.description) for m in SOLVE_MODES.values()]

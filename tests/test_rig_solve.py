@@ -204,5 +204,5 @@ def test_mapping_files_round_trip_and_refuse_bad_ones(tmp_path):
         path.write_text(text)
         with pytest.raises(FileFormatError, match=message):
             load_mapping(path)
-    with pytest.raises(FileFormatError, match="cannot read"):
+    with pytest.raises(InputError, match="mapping file .*absent.toml does not exist"):
         load_mapping(tmp_path / "absent.toml")

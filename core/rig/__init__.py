@@ -1,4 +1,9 @@
-"""Markers onto a rig: marker-to-bone mappings and the per-frame bone solve (pure numpy)."""
+"""Markers onto a rig: marker-to-bone mappings and the per-frame bone solve (pure numpy).
+
+Modules: ``modes`` (the solve modes, defined once), ``figure`` (the built-in figure),
+``markerset`` and ``mapping`` (their files, read through ``reading``), ``solve`` (calibration
+and the per-frame solve) and ``drive`` (what the add-on's rig operators compute).
+"""
 
 from .mapping import (
     MAPPINGS_DIR,

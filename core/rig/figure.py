@@ -33,7 +33,6 @@ Reference: Blender source, ``BKE_armature.cc: vec_roll_to_mat3_normalized``.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -42,6 +41,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import FileFormatError, InputError
 from ..formats.files import ASSETS
+from .reading import read_rig_file
 
 __all__ = [
     "DEFAULT_FIGURE",
@@ -214,18 +214,14 @@ def load_figure(path=None) -> Figure:
 
     Raises
     ------
+    InputError
+        The file does not exist or cannot be read (naming it).
     FileFormatError
         The file is not TOML, a segment lacks ``head``/``tail``/``roll``, has a zero length,
         names an unknown parent or comes before its parent, or there is not exactly one root.
     """
     path = Path(DEFAULT_FIGURE if path is None else path)
-    try:
-        with open(path, "rb") as f:
-            doc = tomllib.load(f)
-    except OSError as e:
-        raise FileFormatError(f"cannot read the figure file {path}: {e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise FileFormatError(f"{path} is not valid TOML: {e}") from None
+    doc = read_rig_file(path, "figure file")
     table = doc.get("segments")
     if not isinstance(table, dict) or not table:
         raise FileFormatError(f"{path}: no [segments.NAME] tables; define at least the root")

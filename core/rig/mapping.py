@@ -28,21 +28,22 @@ File layout (TOML; see ``assets/mappings/primas_body.toml``)::
     solve = "fixed"                 # no markers: at rest relative to its parent
 
 Bones of the rig that the file does not name are ``fixed``. The solve modes are those of
-:mod:`core.rig.markerset` (``rigid``, ``hinge``, ``interpolate``, ``fixed``) plus ``aim``.
+:mod:`core.rig.modes` (a marker set's ``rigid``, ``hinge``, ``interpolate``, ``fixed``, and
+``aim``).
 """
 
 from __future__ import annotations
 
 import json
-import os
 import re
-import tempfile
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import FileFormatError, InputError
-from ..formats.files import ASSETS
+from ..formats.files import ASSETS, atomic_write
+from . import modes
+from .modes import AXES, solve_mode
+from .reading import read_rig_file
 
 __all__ = [
     "SOLVE_MODES",
@@ -54,16 +55,15 @@ __all__ = [
     "mapping_to_toml",
     "mapping_from_markerset",
     "check_mapping",
+    "chain_between",
 ]
 
 MAPPINGS_DIR = ASSETS / "mappings"
 """The ready mappings (``primas_body.toml``, ``plugin_gait.toml``)."""
 
-SOLVE_MODES = {"rigid": (3, None), "aim": (1, 2), "hinge": (1, 1), "interpolate": (0, 0),
-               "fixed": (0, 0)}
-"""Solve modes and the least and most markers each takes (None: no upper limit)."""
-
-_AXES = ("X", "Y", "Z")
+SOLVE_MODES = {name: (mode.least, mode.most) for name, mode in modes.SOLVE_MODES.items()}
+"""Solve modes and the least and most markers each takes (None: no upper limit; from
+:data:`core.rig.modes.SOLVE_MODES`)."""
 
 
 @dataclass(frozen=True)
@@ -136,29 +136,26 @@ class Mapping:
 
 
 def _check_entry(entry: BoneMapping, where: str, error) -> None:
-    name, mode = entry.bone, entry.solve
-    if mode not in SOLVE_MODES:
-        raise error(f"{where}: bone {name!r} has solve = {mode!r}; use one of "
-                    f"{', '.join(SOLVE_MODES)}")
-    low, high = SOLVE_MODES[mode]
+    name = entry.bone
+    mode = solve_mode(entry.solve, subject=f"{where}: bone {name!r}", error=error)
     count = len(entry.markers)
-    if count < low or (high is not None and count > high):
-        want = f"at least {low}" if high is None else (f"{low}" if low == high else
-                                                        f"{low} or {high}")
-        raise error(f"{where}: bone {name!r} is solved as {mode!r}, which takes {want} "
-                    f"marker(s); it names {count} {list(entry.markers)}")
+    if not mode.takes(count):
+        raise error(f"{where}: bone {name!r} is solved as {mode.name!r}, which takes "
+                    f"{mode.count_text} marker(s); it names {count} {list(entry.markers)}")
     if len(set(entry.all_markers())) != len(entry.all_markers()):
         raise error(f"{where}: bone {name!r} names a marker twice: {list(entry.all_markers())}")
-    if mode == "aim" and not entry.roll:
+    if "roll" in mode.needs and not entry.roll:
         raise error(f"{where}: aimed bone {name!r} needs roll = a neighbour marker that sets "
                     "its rotation about the aim line")
-    if mode != "aim" and entry.roll:
+    if "roll" not in mode.needs and entry.roll:
+        rolling = " or ".join(f'"{m.name}"' for m in modes.SOLVE_MODES.values()
+                              if "roll" in m.needs)
         raise error(f"{where}: bone {name!r} has roll = {entry.roll!r}, which only aim bones "
-                    "take; remove it or set solve = \"aim\"")
-    if mode == "hinge" and entry.axis not in _AXES:
+                    f"take; remove it or set solve = {rolling}")
+    if "axis" in mode.needs and entry.axis not in AXES:
         raise error(f"{where}: hinge bone {name!r} needs axis = \"X\", \"Y\" or \"Z\" (local); "
                     f"got {entry.axis!r}")
-    if mode == "interpolate" and len(entry.between) != 2:
+    if "between" in mode.needs and len(entry.between) != 2:
         raise error(f"{where}: interpolated bone {name!r} needs between = [ancestor, "
                     f"descendant]; got {list(entry.between)}")
 
@@ -177,6 +174,9 @@ def load_mapping(path) -> Mapping:
 
     Raises
     ------
+    InputError
+        The file does not exist or cannot be read (naming it; for a bare name that is no
+        ready mapping, naming the ready ones).
     FileFormatError
         With the file name and what to fix: not TOML, no ``[bones.NAME]`` tables, an unknown
         solve mode or key, the wrong number of markers for the mode, a hinge without an axis,
@@ -184,19 +184,18 @@ def load_mapping(path) -> Mapping:
     """
     path = Path(path)
     if not path.suffix and not path.exists():
-        path = MAPPINGS_DIR / f"{path.name}.toml"
-    try:
-        with open(path, "rb") as f:
-            doc = tomllib.load(f)
-    except OSError as e:
-        raise FileFormatError(f"cannot read the mapping file {path}: {e}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise FileFormatError(f"{path} is not valid TOML (a bone defined twice?): {e}") from None
+        ready = MAPPINGS_DIR / f"{path.name}.toml"
+        if not ready.is_file():
+            names = ", ".join(sorted(p.stem for p in MAPPINGS_DIR.glob("*.toml")))
+            raise InputError(f"mapping file {path} does not exist, and {path.name!r} is no "
+                             f"ready mapping; give a mapping file or one of: {names}")
+        path = ready
+    doc = read_rig_file(path, "mapping file", hint="(a bone defined twice?)")
     table = doc.get("bones")
     if not isinstance(table, dict) or not table:
         raise FileFormatError(f"{path}: no [bones.NAME] tables; give each driven bone its "
                               "markers, e.g. [bones.pelvis] solve = \"rigid\" markers = [...]")
-    known = {"solve", "markers", "roll", "axis", "between"}
+    known = {"solve", "markers", *(k for mode in modes.SOLVE_MODES.values() for k in mode.needs)}
     bones = []
     for name, entry in table.items():
         if not isinstance(entry, dict):
@@ -243,34 +242,29 @@ def mapping_to_toml(mapping: Mapping) -> str:
 
 
 def save_mapping(path, mapping: Mapping, *, header: str = "") -> None:
-    """Write ``mapping`` as TOML (atomically: a temporary file, then a rename).
+    """Write ``mapping`` as TOML (through :func:`core.formats.files.atomic_write`: a
+    temporary file, synced, then renamed over ``path``; a failed write leaves an existing
+    file as it was).
 
     ``header`` lines are written first as ``#`` comments.
     """
-    path = Path(path)
     comments = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines())
     text = comments + ("\n" if comments else "") + mapping_to_toml(mapping)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_write(path) as f:
+        f.write(text)
 
 
 def mapping_from_markerset(markerset, *, rig: str = "") -> Mapping:
     """The mapping a :class:`core.rig.markerset.MarkerSet` implies (its segments are the bones).
 
-    ``rigid``, ``hinge``, ``interpolate`` and ``fixed`` segments keep their mode, markers,
-    axis and ``between``.
+    ``rigid``, ``hinge``, ``interpolate`` and ``fixed`` segments keep their mode, axis and
+    ``between``, and the modes that take markers their markers.
     """
     bones = []
     for seg, mode in zip(markerset.segments, markerset.solve, strict=True):
-        markers = tuple(n for n, s in zip(markerset.names, markerset.segment_of, strict=True) if s == seg)
+        markers = tuple(markerset.names[i] for i in markerset.markers_of(seg))
         opts = markerset.options.get(seg, {})
-        bones.append(BoneMapping(seg, mode, markers if mode in ("rigid", "hinge") else (),
+        bones.append(BoneMapping(seg, mode, markers if modes.SOLVE_MODES[mode].most != 0 else (),
                                  axis=opts.get("axis"),
                                  between=tuple(opts.get("between", ()))))
     return Mapping(markerset.name, tuple(bones), rig)
@@ -311,15 +305,35 @@ def check_mapping(mapping: Mapping, *, bones, parents=None, labels=None) -> None
     if parents is not None and not absent_bones:
         parent_of = dict(zip(bones, parents, strict=True))
         for b in mapping.bones:
-            if b.solve != "interpolate":
+            if "between" not in modes.SOLVE_MODES[b.solve].needs:
                 continue
-            chain, node = [], b.between[1]
-            while node is not None and node != b.between[0]:
-                chain.append(node)
-                node = parent_of.get(node)
-            if node is None or b.bone not in chain:
+            chain = chain_between(parent_of, *b.between)
+            if chain is None or b.bone not in chain:
                 problems.append(f"bone {b.bone!r} interpolates between {list(b.between)}, but "
                                 f"{b.between[0]!r} is not an ancestor of {b.between[1]!r} with "
                                 f"{b.bone!r} on the way")
     if problems:
         raise InputError(f"mapping {mapping.name!r} does not fit: " + "; ".join(problems))
+
+
+def chain_between(parent_of, first: str, last: str) -> tuple[str, ...] | None:
+    """The bones after ``first`` down to and including ``last``, from ``first``'s child on.
+
+    Parameters
+    ----------
+    parent_of : mapping of str to (str or None)
+        Each bone's parent (None for a root).
+    first, last : str
+
+    Returns
+    -------
+    tuple of str or None
+        The chain an interpolation ``between = [first, last]`` turns (``last`` is its last
+        bone; ``()`` when ``first == last``); None when ``first`` is not an ancestor of
+        ``last``.
+    """
+    chain, node = [], last
+    while node is not None and node != first:
+        chain.append(node)
+        node = parent_of.get(node)
+    return None if node is None else tuple(reversed(chain))

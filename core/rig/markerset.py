@@ -37,7 +37,6 @@ these are Blender's ``bone.matrix_local`` axes; see :mod:`core.rig.figure`).
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,16 +44,19 @@ import numpy as np
 
 from ..errors import FileFormatError, InputError
 from ..formats.files import ASSETS
+from . import modes
+from .modes import AXES, MARKERSET_MODES, solve_mode
+from .reading import fail as _fail
+from .reading import read_rig_file
 
 __all__ = ["SOLVE_MODES", "MarkerSet", "load_markerset", "markers_world", "DEFAULT_MARKERSET"]
 
-DEFAULT_MARKERSET = (
-    ASSETS / "markersets" / "primas_body.toml"
-)
+DEFAULT_MARKERSET = ASSETS / "markersets" / "primas_body.toml"
 """The built-in figure's marker set."""
 
-SOLVE_MODES = {"rigid": 3, "hinge": 1, "interpolate": 0, "fixed": 0}
-"""Segment solve modes and the least number of markers each needs."""
+SOLVE_MODES = {name: modes.SOLVE_MODES[name].least for name in MARKERSET_MODES}
+"""Segment solve modes and the least number of markers each needs (from
+:data:`core.rig.modes.SOLVE_MODES`)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,10 +142,6 @@ class MarkerSet:
         return pairs, np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
 
 
-def _fail(path, message):
-    raise FileFormatError(f"{path}: {message}")
-
-
 def _parse_segments(path, table):
     if not isinstance(table, dict) or not table:
         _fail(path, "no [segments.NAME] tables; list every segment with its parent")
@@ -159,12 +157,11 @@ def _parse_segments(path, table):
                 "before it; list every parent before its children",
             )
         mode = seg.get("solve", "rigid")
-        if mode not in SOLVE_MODES:
-            _fail(
-                path, f"segment {name!r} has solve = {mode!r}; use one of {', '.join(SOLVE_MODES)}"
-            )
+        needs = solve_mode(
+            mode, subject=f"{path}: segment {name!r}", error=FileFormatError, markerset=True
+        ).needs
         extra = {k: v for k, v in seg.items() if k not in ("parent", "solve")}
-        if mode == "hinge" and extra.get("axis") not in ("X", "Y", "Z"):
+        if "axis" in needs and extra.get("axis") not in AXES:
             _fail(
                 path,
                 f'hinge segment {name!r} needs axis = "X", "Y" or "Z" (local); '
@@ -178,7 +175,7 @@ def _parse_segments(path, table):
     if len(roots) != 1:
         _fail(path, f"exactly one segment must have no parent (the root); found {roots}")
     for name, mode in zip(names, solve, strict=True):
-        if mode != "interpolate":
+        if "between" not in modes.SOLVE_MODES[mode].needs:
             continue
         between = options[name].get("between")
         if (
@@ -272,6 +269,8 @@ def load_markerset(path=None) -> MarkerSet:
 
     Raises
     ------
+    InputError
+        The file does not exist or cannot be read (naming it).
     FileFormatError
         With the file name and what to fix: not TOML, a duplicate marker or segment, a
         marker on an unknown segment, a malformed position, an unknown parent or a parent
@@ -279,24 +278,20 @@ def load_markerset(path=None) -> MarkerSet:
         (a ``rigid`` one needs 3), bad ``[[distances]]``.
     """
     path = Path(DEFAULT_MARKERSET if path is None else path)
-    try:
-        with open(path, "rb") as f:
-            doc = tomllib.load(f)
-    except OSError as e:
-        raise FileFormatError(f"cannot read the marker-set file {path}: {e}") from None
-    except tomllib.TOMLDecodeError as e:
-        hint = " (a marker or segment defined twice?)" if "twice" in str(e).lower() else ""
-        raise FileFormatError(f"{path} is not valid TOML{hint}: {e}") from None
+    doc = read_rig_file(
+        path, "marker-set file", hint="(a marker or segment defined twice?)", hint_if="twice"
+    )
     segments, parents, solve, options = _parse_segments(path, doc.get("segments"))
     names, segment_of, positions = _parse_markers(path, doc.get("markers"), segments)
     for seg, mode in zip(segments, solve, strict=True):
         count = segment_of.count(seg)
         if count < SOLVE_MODES[mode]:
+            fits = [f'"{m}"' for m, least in SOLVE_MODES.items() if least <= count and m != mode]
             _fail(
                 path,
                 f"segment {seg!r} is solved as {mode!r}, which needs at least "
                 f"{SOLVE_MODES[mode]} markers, but it has {count}; add markers or set "
-                'solve = "hinge", "interpolate" or "fixed"',
+                f"solve = {', '.join(fits[:-1])} or {fits[-1]}",
             )
         if mode == "rigid" and np.isfinite(positions[[s == seg for s in segment_of]]).all():
             p = positions[[s == seg for s in segment_of]]

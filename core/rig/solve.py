@@ -13,8 +13,8 @@ On a static frame where the bones' world transforms ``S_s`` are known (by defaul
 pose: the subject stands in the rig's rest pose, with the rig placed on the markers) each
 marker ``m`` a bone reads gets its local coordinates ``l = S_s⁻¹ m``.
 
-Solve modes (per frame, vectorised over frames; see :mod:`core.rig.mapping`)
----------------------------------------------------------------------------
+Solve modes (per frame, vectorised over frames; see :mod:`core.rig.modes`)
+--------------------------------------------------------------------------
 * ``rigid`` (≥ 3 markers): the weighted Kabsch/Umeyama fit without scale: with centred
   local points ``l`` and markers ``m``, ``H = Σ w (l - l̄)(m - m̄)ᵀ = U Σ Vᵀ`` and
   ``R = V diag(1, 1, det(V Uᵀ)) Uᵀ``, ``t = m̄ - R l̄``; missing markers get weight 0 and
@@ -44,12 +44,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..errors import InputError
-from .mapping import Mapping, check_mapping
+from .mapping import Mapping, chain_between, check_mapping
+from .modes import SOLVE_MODES
 
 __all__ = ["Skeleton", "Calibration", "Solution", "calibrate", "solve", "local_pose",
            "kabsch", "aim_frames"]
-
-_WORLD_MODES = ("rigid",)  # solved from markers alone (also two-marker aims)
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +88,20 @@ class Skeleton:
     @property
     def parent_names(self) -> tuple[str | None, ...]:
         return tuple(None if p < 0 else self.names[p] for p in self.parents)
+
+    def check(self, mapping: Mapping, *, labels=None) -> None:
+        """:func:`core.rig.mapping.check_mapping` of ``mapping`` against these bones (and a
+        take's ``labels``)."""
+        check_mapping(mapping, bones=self.names, parents=self.parent_names, labels=labels)
+
+    def chain(self, first: str, last: str) -> list[int]:
+        """Indices of the bones strictly between ``first`` and its descendant ``last``, from
+        ``first``'s child on (an interpolated chain's inner bones)."""
+        parent_of = dict(zip(self.names, self.parent_names, strict=True))
+        chain = chain_between(parent_of, first, last)
+        if chain is None:
+            raise InputError(f"{first!r} is not an ancestor of {last!r} in the skeleton")
+        return [self.names.index(n) for n in chain[:-1]]
 
     def offsets(self) -> np.ndarray:
         """(S, 4, 4) ``rest[parent]⁻¹ @ rest[s]`` (a root's is its rest frame)."""
@@ -143,6 +156,12 @@ class Solution:
     valid: np.ndarray
     rotations: np.ndarray
     root_location: np.ndarray
+
+    @property
+    def posed(self) -> np.ndarray:
+        """(F, S) bool: where the bone's local rotation is known (the bone and its parent
+        are solved): the keys a bake writes."""
+        return np.isfinite(self.rotations).all(axis=2)
 
 
 def kabsch(local, observed, weights=None):
@@ -220,24 +239,21 @@ def _axis_rotation(axis: str, angle) -> np.ndarray:
 
 def _plan(mapping: Mapping, skeleton: Skeleton):
     """Check the mapping's structure against the skeleton; return the world-solved bones."""
-    check_mapping(mapping, bones=skeleton.names, parents=skeleton.parent_names)
-    world = {b.bone for b in mapping.bones
-             if b.solve in _WORLD_MODES or (b.solve == "aim" and len(b.markers) == 2)}
+    skeleton.check(mapping)
+    world = {b.bone for b in mapping.bones if SOLVE_MODES[b.solve].solved_alone(len(b.markers))}
     for s, name in enumerate(skeleton.names):
         if skeleton.parents[s] < 0 and name not in world:
             raise InputError(f"the root bone {name!r} is solved as "
                              f"{mapping.get(name).solve!r}; a root needs its own markers: "
                              "solve = \"rigid\" (3+) or \"aim\" with two markers and a roll")
     for b in mapping.bones:
-        if b.solve != "interpolate":
+        if "between" not in SOLVE_MODES[b.solve].needs:
             continue
         if b.between[1] not in world:
             raise InputError(f"bone {b.bone!r} interpolates up to {b.between[1]!r}, which is "
                              f"solved as {mapping.get(b.between[1]).solve!r}; the far end must "
                              "be rigid or a two-marker aim")
-        first, node = (skeleton.names.index(n) for n in b.between)
-        while skeleton.parents[node] != first:
-            node = skeleton.parents[node]
+        for node in reversed(skeleton.chain(*b.between)):
             inner = mapping.get(skeleton.names[node])
             if inner.solve != "interpolate" or inner.between != b.between:
                 raise InputError(f"bone {inner.bone!r} lies between {list(b.between)} but is "
@@ -272,7 +288,7 @@ def calibrate(mapping: Mapping, skeleton: Skeleton, labels, static_xyz, *,
     if static_xyz.shape != (len(labels), 3):
         raise InputError(f"static_xyz must be (K, 3) with K = {len(labels)} labels; got "
                          f"{static_xyz.shape}")
-    check_mapping(mapping, bones=skeleton.names, parents=skeleton.parent_names, labels=labels)
+    skeleton.check(mapping, labels=labels)
     _plan(mapping, skeleton)
     pose = skeleton.rest if static_transforms is None else np.asarray(static_transforms, float)
     if pose.shape != skeleton.rest.shape:
@@ -284,7 +300,7 @@ def calibrate(mapping: Mapping, skeleton: Skeleton, labels, static_xyz, *,
                          "where every mapped marker is visible")
     columns, local = {}, {}
     for b in mapping.bones:
-        if b.solve in ("interpolate", "fixed"):
+        if SOLVE_MODES[b.solve].most == 0:  # no markers: posed from other bones
             continue
         s = skeleton.names.index(b.bone)
         cols = np.array([column[m] for m in b.all_markers()], dtype=np.int64)
@@ -382,11 +398,7 @@ def _interpolate(cal, world, offsets, rest_r, entry, done):
     """Fill the whole interpolated chain ``between[0] → between[1]`` (once)."""
     skel = cal.skeleton
     first, last = (skel.names.index(n) for n in entry.between)
-    chain, node = [], skel.parents[last]
-    while node != first:
-        chain.append(node)
-        node = skel.parents[node]
-    chain.reverse()
+    chain = skel.chain(*entry.between)
     g_first = world[:, first, :3, :3] @ rest_r[first].T
     g_last = world[:, last, :3, :3] @ rest_r[last].T
     rel = np.swapaxes(g_first, 1, 2) @ g_last
