@@ -1,27 +1,18 @@
 """The Calibration panel: run a calibration method on observation files, show its quality.
 
-The work is :func:`run_calibration`, plain Python without bpy (it runs in a worker thread
-in Blender's UI and is called directly headless). It drives the methods exactly as
-``primas calibrate`` does: the panel's settings become the command's options
-(:func:`cli_args`, parsed by the command's own parser) and the method functions of its
-``METHODS`` tables do the rest. ``primas.calibrate`` runs modally with a worker thread in
-the UI and synchronously in background mode (headless bpy has no event loop), then writes
-the calibration file, makes it the scene's current calibration and (optionally) creates
-or updates its Blender cameras.
+``primas.calibrate`` runs :func:`core.calibration.api.calibrate_files` — what
+``primas calibrate`` runs — with the panel's settings (:meth:`PRIMAS_PG_calibration.options`
+gives the method's keywords): modally with a worker thread in the UI
+(:class:`.calibration_job.CalibrationJob`) and synchronously in background mode (headless
+bpy has no event loop). It writes the calibration file, makes it the scene's current
+calibration and (optionally) creates or updates its Blender cameras.
 
 The panel shows the quality figures stored in the current calibration file's
-``[metadata]``: per-camera reprojection RMS, observations and image coverage, known-length
-error, differential accuracy 1 : N, rejected observations and warnings.
+``[metadata]`` (:mod:`.calibration_figures`): per-camera reprojection RMS, observations
+and image coverage, known-length error, differential accuracy 1 : N, rejected
+observations and warnings.
 """
 
-import argparse
-import contextlib
-import io
-import json
-import re
-import threading
-import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import bpy
@@ -37,9 +28,10 @@ from bpy.props import (
 from bpy_extras.io_utils import ImportHelper
 
 from .. import core
-from ..core.cli import _calibrate_volume, calibrate
-from ..core.formats.calibration_toml import load_calibration, save_calibration
-from ..core.formats.observations_csv import read_observations
+from ..core.calibration.api import settings_of
+from ..core.formats.calibration_toml import load_calibration
+from .calibration_figures import current_figures, quality_lines, set_current_calibration
+from .calibration_job import STAGES, CalibrationJob, in_panel_terms, result_line, run_calibration
 from .cameras_panel import build_cameras
 from .progress import progress
 
@@ -51,226 +43,6 @@ _DESCRIPTIONS = {
     "stick": "wand with markers at known distances",
     "floor": "world axes and origin from an L-frame, after a calibration",
 }
-STAGES = ("reading observations", "calibrating", "writing the calibration file")
-
-
-def methods() -> dict:
-    """Method name → CLI function ``(args, observations) -> (CameraSet, rejected)``, for the
-    methods of :data:`SUPPORTED` that ``primas calibrate`` offers."""
-    table = {**_calibrate_volume.VOLUME_METHODS, **calibrate.METHODS}
-    return {name: table[name] for name in SUPPORTED if name in table}
-
-
-# --- the work (no bpy) ------------------------------------------------------------------------
-
-
-def cli_args(method: str, observations, out, options: dict) -> argparse.Namespace:
-    """The arguments ``primas calibrate METHOD OBS.csv … --out OUT --key value …`` parse to.
-
-    ``options`` maps option names (``"rod_length"`` for ``--rod-length``) to values; True
-    gives a bare flag, False and None leave the option out.
-    """
-    parser = argparse.ArgumentParser(prog="primas calibrate", exit_on_error=False)
-    calibrate.add_arguments(parser)
-    with contextlib.suppress(argparse.ArgumentError):  # once calibrate adds them itself
-        _calibrate_volume.add_volume_arguments(parser)
-    argv = []
-    for key, value in options.items():
-        if value is not None and value is not False:
-            argv += ["--" + key.replace("_", "-")] + ([] if value is True else [str(value)])
-    # the positional METHOD is checked against calibrate.METHODS only: parse with one of
-    # those, then set the real one (the method functions read their own options)
-    try:
-        args = parser.parse_args([*argv, "--out", str(out), "--", "dlt",
-                                  *(str(p) for p in observations)])
-    except (argparse.ArgumentError, SystemExit) as exc:
-        raise core.InputError(f"calibration settings not understood: {exc}") from None
-    args.method = method
-    return args
-
-
-@dataclass
-class CalibrationRun:
-    """The outcome of :func:`run_calibration`."""
-
-    camera_set: core.CameraSet
-    rejected: list
-    path: str
-    notes: list = field(default_factory=list)
-    summary: str = ""
-    seconds: float = 0.0
-
-
-def run_calibration(method: str, observations, out, options: dict, *, stage=None):
-    """Calibrate with ``method`` from the observation files and write ``out``.
-
-    Parameters
-    ----------
-    method : str
-        One of :func:`methods`.
-    observations : sequence of path
-        Observation CSV files (``frame,camera,x,y[,marker]``, raw pixels), merged by camera
-        name.
-    out : path
-        Calibration TOML to write (atomically; an existing file is replaced only on success).
-    options : dict
-        ``primas calibrate`` options (see :func:`cli_args`).
-    stage : callable, optional
-        ``stage(k)`` when stage ``k`` of :data:`STAGES` begins (called from this thread).
-
-    Returns
-    -------
-    CalibrationRun
-        The calibration as written to ``out``, its rejected observations, the method's
-        notes (what the command prints) and the printable summary of its quality figures.
-
-    Raises
-    ------
-    core.PrimasError
-        Bad settings, unreadable files or a calibration that failed; nothing is written.
-    """
-    if method not in (table := methods()):
-        raise core.InputError(f"unknown calibration method {method!r}; use {', '.join(table)}")
-    if not observations:
-        raise core.InputError("no observation files: add the CSV files recorded for "
-                              f"{method} (frame,camera,x,y[,marker])")
-    if not str(out).strip():
-        raise core.InputError("no output file: give the calibration file to write (.toml)")
-    start = time.perf_counter()
-    mark = stage or (lambda k: None)
-    args = cli_args(method, observations, out, options)
-    mark(0)
-    obs = calibrate.merge_observations([read_observations(p) for p in observations])
-    mark(1)
-    printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
-        camera_set, rejected = table[method](args, obs)
-    mark(2)
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    save_calibration(out, camera_set)
-    camera_set = load_calibration(out)  # as stored (with the file's `created`)
-    from ..core.calibration.report import summary
-
-    notes = [line for line in printed.getvalue().splitlines() if line.strip()]
-    return CalibrationRun(camera_set, list(rejected), str(out), notes,
-                          summary(camera_set, rejected), time.perf_counter() - start)
-
-
-class CalibrationJob:
-    """:func:`run_calibration` in a worker thread, polled from Blender's main thread.
-
-    ``CalibrationJob(method, observations, out, options).start()``; then ``done``,
-    ``stage`` (index into :data:`STAGES`), ``status()`` and, once done, ``result()``
-    (the :class:`CalibrationRun`, or the error the work raised). The work touches no bpy.
-    """
-
-    def __init__(self, method: str, observations, out, options: dict):
-        self.method = method
-        self.stage = 0
-        self._args = (method, list(observations), out, dict(options))
-        self._run = self._error = None
-        self._started = time.perf_counter()
-        self._thread = threading.Thread(target=self._work, daemon=True)
-
-    def start(self) -> "CalibrationJob":
-        self._thread.start()
-        return self
-
-    def _work(self):
-        try:
-            self._run = run_calibration(*self._args, stage=self._set_stage)
-        except Exception as exc:  # handed to the main thread by result()
-            self._error = exc
-
-    def _set_stage(self, k: int) -> None:  # called from the worker thread
-        self.stage = k
-
-    @property
-    def done(self) -> bool:
-        return self._thread.ident is not None and not self._thread.is_alive()
-
-    def wait(self, timeout: float | None = None) -> bool:
-        """Block until the work ends (or ``timeout`` seconds); returns :attr:`done`."""
-        self._thread.join(timeout)
-        return self.done
-
-    def status(self) -> str:
-        seconds = time.perf_counter() - self._started
-        return f"PRIMAS {self.method}: {STAGES[self.stage]} ({seconds:.0f} s)"
-
-    def result(self) -> CalibrationRun:
-        if not self.done:
-            raise RuntimeError("the calibration is still running; poll `done` first")
-        if self._error is not None:
-            raise self._error
-        return self._run
-
-
-# --- quality figures --------------------------------------------------------------------------
-
-
-def quality_figures(camera_set) -> dict:
-    """The quality figures of ``camera_set.metadata`` the panel shows (JSON-storable)."""
-    md = camera_set.metadata
-
-    def per_camera(key, name):
-        return md.get(key, {}).get(name)
-
-    figures = {
-        "method": str(md.get("method", "unknown")),
-        "created": str(md.get("created", "")),
-        "reference": str(md.get("reference", "")),
-        "cameras": [{"name": n, "rms_px": per_camera("reprojection_rms_px", n),
-                     "observations": per_camera("observations", n),
-                     "coverage": per_camera("coverage", n)} for n in camera_set.names],
-        "rejected": md.get("rejected"),
-        "warnings": [str(w) for w in md.get("warnings", [])],
-    }
-    for key in ("length_rms_mm", "length_bias_mm", "one_in"):
-        if key in md:
-            figures[key] = float(md[key])
-    return figures
-
-
-def quality_lines(figures: dict) -> list[tuple[str, str]]:
-    """The panel's lines ``(text, icon)`` for :func:`quality_figures`."""
-    if not figures:
-        return []
-    lines = [(f"method {figures['method']}", "INFO")]
-    if figures.get("reference"):
-        lines.append((f"world: {figures['reference']}", "ORIENTATION_GLOBAL"))
-    for cam in figures["cameras"]:
-        rms, n, cov = cam["rms_px"], cam["observations"], cam["coverage"]
-        text = cam["name"]
-        text += f": rms {rms[0]:.3f}, {rms[1]:.3f} px" if rms else ": no reprojection figures"
-        if n is not None:
-            text += f", {n} obs"
-        if cov is not None:
-            text += f", coverage {cov:.0%}"
-        lines.append((text, "CAMERA_DATA"))
-    if "length_rms_mm" in figures:
-        text = (f"length error rms {figures['length_rms_mm']:.3f} mm, bias "
-                f"{figures['length_bias_mm']:+.3f} mm")
-        lines.append((text, "DRIVER_DISTANCE"))
-    if "one_in" in figures:
-        lines.append((f"differential accuracy 1 : {figures['one_in']:,.0f}", "CHECKMARK"))
-    if figures.get("rejected") is not None:
-        lines.append((f"rejected observations: {figures['rejected']}", "X"))
-    lines += [(w, "ERROR") for w in figures["warnings"]]
-    return lines
-
-
-def set_current_calibration(scene, path, camera_set) -> None:
-    """Make ``path`` the scene's current calibration, with the figures of ``camera_set``."""
-    props = scene.primas_calibration
-    props.calibration_file = str(path)
-    props.quality = json.dumps(dict(quality_figures(camera_set), file=str(path)))
-
-
-def current_figures(scene) -> dict:
-    """The stored quality figures of the scene's current calibration ({} when none)."""
-    text = scene.primas_calibration.quality
-    return json.loads(text) if text else {}
 
 
 # --- properties -------------------------------------------------------------------------------
@@ -342,64 +114,35 @@ class PRIMAS_PG_calibration(bpy.types.PropertyGroup):
         del bpy.types.Scene.primas_calibration
 
     def options(self) -> dict:
-        """The ``primas calibrate`` options of these settings for the chosen method."""
-        path = bpy.path.abspath
-        m = self.method
-        size = f"{self.width},{self.height}" if self.width and self.height else None
-        opts = {"loss": self.loss, "f_scale": self.f_scale, "reject_k": self.reject_k,
-                "free": self.free.strip() or None}
-        if m in ("dlt", "plate", "stick"):
-            opts["size"] = size
-        if m in ("plate", "ball", "stick") and self.intrinsics:
-            opts["intrinsics"] = path(self.intrinsics)
-        if m in ("ball", "stick"):
-            opts["initial"] = path(self.initial) if self.initial else None
-            opts["min_frames"] = self.min_frames
-        if m == "dlt":
-            opts.update(control=path(self.control) if self.control else None,
-                        classical=self.classical)
-        elif m == "plate":
-            opts["fix_intrinsics"] = self.fix_intrinsics
-            if self.plate_points == "GRID":
-                opts.update(grid=f"{self.grid_rows}x{self.grid_cols}",
-                            spacing=self.spacing or None, offset=self.offset)
-            else:
-                opts["object"] = path(self.object_file) if self.object_file else None
-        elif m == "ball" and self.rod:
-            opts.update(rod=path(self.rod), rod_length=self.rod_length or None)
-        elif m == "stick":
-            opts.update(distances=self.distances.strip() or None, focal=self.focal or None)
-        elif m == "floor":
-            source = self.calibration_input or self.calibration_file
-            opts.update(calibration=path(source) if source else None,
-                        lframe=path(self.lframe) if self.lframe else None)
-        return opts
+        """The keyword settings of :func:`core.calibration.api.calibrate_files` for the
+        chosen method (files as absolute paths; None where a setting is left out)."""
+        def path(text):
+            return bpy.path.abspath(text) if text.strip() else None
+
+        grid = self.plate_points == "GRID"
+        values = {
+            "size": (self.width, self.height) if self.width and self.height else None,
+            "intrinsics": path(self.intrinsics), "fix_intrinsics": self.fix_intrinsics,
+            "initial": path(self.initial), "control": path(self.control),
+            "classical": self.classical,
+            "grid": (self.grid_rows, self.grid_cols) if grid else None,
+            "spacing": (self.spacing or None) if grid else None, "offset": self.offset,
+            "object_points": None if grid else path(self.object_file),
+            "rod": path(self.rod), "rod_length": (self.rod_length or None) if self.rod else None,
+            "distances": self.distances.strip() or None, "focal": self.focal or None,
+            "min_frames": self.min_frames,
+            "calibration": path(self.calibration_input or self.calibration_file),
+            "lframe": path(self.lframe), "free": self.free.strip() or None, "loss": self.loss,
+            "f_scale": self.f_scale, "reject_k": self.reject_k,
+        }
+        return {key: values[key] for key in settings_of(self.method) if key in values}
 
     def job(self) -> tuple:
-        """``(method, observation paths, output path, options)`` for :func:`run_calibration`."""
+        """``(method, observation paths, output path, settings)`` for
+        :func:`.calibration_job.run_calibration`."""
         files = [bpy.path.abspath(f.filepath) for f in self.observation_files if f.filepath]
         out = bpy.path.abspath(self.output) if self.output.strip() else ""
         return self.method, files, out, self.options()
-
-
-_PANEL_NAMES = {
-    "--size": "Width, Height", "--intrinsics": "Intrinsics", "--control": "Control Points",
-    "--grid": "Rows, Columns", "--spacing": "Spacing", "--object": "Object",
-    "--initial": "Initial", "--rod": "Rod", "--rod-length": "Rod Length",
-    "--distances": "Distances", "--focal": "Nominal Focal", "--calibration": "Calibration",
-    "--lframe": "L-Frame", "--free": "Free", "--fix-intrinsics": "Fix Intrinsics",
-    "--classical": "Classical DLT", "--min-frames": "Min Frames",
-}
-
-
-def in_panel_terms(message: str) -> str:
-    """``message`` (worded for ``primas calibrate``) with the panel's names of its options."""
-    named = [o for o in re.findall(r"--[a-z][a-z-]*", message) if o in _PANEL_NAMES]
-    named = list(dict.fromkeys(named))
-    if not named:
-        return message
-    return message + " (in the Calibration panel: " + ", ".join(
-        f"{o} is '{_PANEL_NAMES[o]}'" for o in named) + ")"
 
 
 # --- operators --------------------------------------------------------------------------------
@@ -419,10 +162,10 @@ class PRIMAS_OT_calibrate(bpy.types.Operator):
         job = context.scene.primas_calibration.job()
         with progress(context, len(STAGES)) as step:
             try:
-                run = run_calibration(*job, stage=step)
+                result = run_calibration(*job, stage=step)
             except (core.PrimasError, OSError) as exc:
                 return self._failed(job[0], exc)
-        return self._finish(context, run)
+        return self._finish(context, result)
 
     def invoke(self, context, event):
         if bpy.app.background or context.window is None:  # no event loop: run it here
@@ -446,36 +189,29 @@ class PRIMAS_OT_calibrate(bpy.types.Operator):
         wm.progress_end()
         context.workspace.status_text_set(None)
         try:
-            run = job.result()
+            result = job.result()
         except (core.PrimasError, OSError) as exc:
             return self._failed(job.method, exc)
-        return self._finish(context, run)
+        return self._finish(context, result)
 
     def _failed(self, method, exc):
         self.report({"ERROR"}, in_panel_terms(f"{method} calibration failed: {exc}"))
         return {"CANCELLED"}
 
-    def _finish(self, context, run):
-        props = context.scene.primas_calibration
-        out = run.path
-        cams = run.camera_set
+    def _finish(self, context, result):
+        cams = result.camera_set
         warnings = list(cams.metadata.get("warnings", []))
-        if props.import_cameras:
+        if context.scene.primas_calibration.import_cameras:
             try:
                 warnings += build_cameras(context, cams)[1]
             except core.PrimasError as exc:
                 warnings.append(f"the Blender cameras were not updated: {exc}")
-        set_current_calibration(context.scene, out, cams)
-        for note in run.notes:
+        set_current_calibration(context.scene, result.path, cams)
+        for note in result.notes:
             self.report({"INFO"}, note)
         for warning in warnings:
             self.report({"WARNING"}, warning)
-        figures = quality_figures(cams)
-        worst = max((max(c["rms_px"]) for c in figures["cameras"] if c["rms_px"]), default=0.0)
-        accuracy = f", 1 : {figures['one_in']:,.0f}" if "one_in" in figures else ""
-        self.report({"INFO"}, f"{run.camera_set.metadata.get('method', props.method)}: "
-                              f"{len(cams)} camera(s), reprojection rms ≤ {worst:.3f} px"
-                              f"{accuracy}, written to {out} in {run.seconds:.1f} s")
+        self.report({"INFO"}, result_line(result))
         return {"FINISHED"}
 
 

@@ -29,6 +29,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from .. import core
 from ..core.camera.blender import blender_to_camera, camera_to_blender
 from ..core.formats.calibration_toml import load_calibration, save_calibration
+from .calibration_figures import set_current_calibration
 from .progress import progress
 from .scene.cameras import apply_camera_params, camera_params
 
@@ -228,6 +229,13 @@ def build_cameras(context, camera_set) -> tuple[list, list]:
     return objects, notes
 
 
+def imported_line(objects, path, camera_set) -> str:
+    """The report of an import: how many cameras from which file, and their distortion."""
+    lens = "with lens distortion kept as custom properties (Blender renders none)" \
+        if any(np.any(c.dist) for c in camera_set) else "without lens distortion"
+    return f"{len(objects)} camera(s) from {bpy.path.basename(path)} in {COLLECTION!r}, {lens}"
+
+
 def use_camera_render(scene, obj) -> None:
     """Set the scene's resolution and pixel aspect to those ``obj`` was calibrated for."""
     for key, value in _render_settings(obj, scene).items():
@@ -255,15 +263,10 @@ class PRIMAS_OT_import_calibration(ImportHelper, bpy.types.Operator):
         except (core.PrimasError, OSError) as exc:
             self.report({"ERROR"}, f"cannot import calibration {path}: {exc}")
             return {"CANCELLED"}
-        from .calibration_panel import set_current_calibration
-
         set_current_calibration(context.scene, path, camera_set)
         for note in notes:
             self.report({"WARNING"}, note)
-        lens = "with lens distortion kept as custom properties (Blender renders none)" \
-            if any(np.any(c.dist) for c in camera_set) else "without lens distortion"
-        self.report({"INFO"}, f"{len(objects)} camera(s) from {bpy.path.basename(path)} in "
-                              f"{COLLECTION!r}, {lens}")
+        self.report({"INFO"}, imported_line(objects, path, camera_set))
         return {"FINISHED"}
 
 

@@ -2,6 +2,7 @@
 observations writes a calibration whose quality figures the panel shows; bad settings give
 an error in Blender's UI and change nothing."""
 
+import re
 import sys
 from types import SimpleNamespace
 
@@ -29,6 +30,18 @@ SIGMA = 0.05
 @pytest.fixture
 def panel(addon):
     return sys.modules[f"{addon}.primas_addon.calibration_panel"]
+
+
+@pytest.fixture
+def job(addon):
+    """The panel's work without bpy: run_calibration, CalibrationJob."""
+    return sys.modules[f"{addon}.primas_addon.calibration_job"]
+
+
+@pytest.fixture
+def figures(addon):
+    """The scene's current calibration and its quality figures."""
+    return sys.modules[f"{addon}.primas_addon.calibration_figures"]
 
 
 def _points_csv(path, names, xyz):
@@ -80,35 +93,62 @@ def _close(cal, truth, rel=2e-3, centre_m=5e-3):
         assert np.linalg.norm(cam.center - true.center) < centre_m
 
 
-def _shown(panel, scene):
-    return [text for text, _ in panel.quality_lines(panel.current_figures(scene))]
+def _shown(figures, scene):
+    return [text for text, _ in figures.quality_lines(figures.current_figures(scene))]
 
 
-def test_run_calibration_is_the_command_without_blender(panel, files, tmp_path):
+def test_run_calibration_is_the_command_without_blender(job, files, tmp_path):
     d = files.dir
     stages = []
-    run = panel.run_calibration("dlt", [d / "dlt.csv"], tmp_path / "dlt.toml",
-                                {"control": d / "control.csv", "size": "1280,1024"},
-                                stage=stages.append)
+    run = job.run_calibration("dlt", [d / "dlt.csv"], tmp_path / "sub" / "dlt.toml",
+                              {"control": d / "control.csv", "size": (1280, 1024)},
+                              stage=stages.append)
     assert stages == [0, 1, 2]
-    cal = load_calibration(tmp_path / "dlt.toml")
+    cal = load_calibration(tmp_path / "sub" / "dlt.toml")  # its folder was created
     assert cal.names == files.rig.names
     _close(cal, files.rig)
     assert "rms x px" in run.summary and run.camera_set.metadata == cal.metadata
+    assert run.path == str(tmp_path / "sub" / "dlt.toml") and run.seconds > 0
     # exactly what `primas calibrate` writes for the same files and options
     assert main(["calibrate", "dlt", str(d / "dlt.csv"), "--control", str(d / "control.csv"),
                  "--size", "1280,1024", "--out", str(tmp_path / "cli.toml")]) == 0
     for a, b in zip(cal, load_calibration(tmp_path / "cli.toml"), strict=True):
         np.testing.assert_array_equal(a.K, b.K)
         np.testing.assert_array_equal(a.t, b.t)
-    args = panel.cli_args("stick", ["a.csv"], "o.toml", {"rod_length": 0.5, "classical": True,
-                                                         "free": None, "fix_intrinsics": False})
-    assert (args.method, args.observations, args.rod_length, args.classical) == \
-        ("stick", ["a.csv"], 0.5, True)
-    assert args.fix_intrinsics is False and args.min_frames == 30  # the command's default
 
 
-def test_calibrate_dlt_shows_the_quality_figures(bpy_module, panel, files, empty_scene,
+def test_options_are_the_keywords_of_the_core_api(bpy_module, panel, files, empty_scene,
+                                                  tmp_path):
+    from core.calibration.api import settings_of
+
+    d = files.dir
+    props = _settings(empty_scene, "stick", [d / "dlt.csv"], tmp_path / "o.toml",
+                      width=1280, height=1024, distances=" 0.2,0.3 ", rod=str(d / "rod.csv"),
+                      rod_length=0.5, free="", calibration_file=str(tmp_path / "cur.toml"))
+    for method in panel.SUPPORTED:  # every setting of the method, no other
+        props.method = method
+        assert sorted(props.options()) == sorted(settings_of(method)), method
+    props.method = "stick"
+    opts = props.options()
+    assert (opts["size"], opts["distances"], opts["focal"], opts["free"], opts["intrinsics"],
+            opts["min_frames"]) == ((1280, 1024), "0.2,0.3", None, None, None, 30)
+    props.method = "ball"
+    assert (props.options()["rod"], props.options()["rod_length"]) == (str(d / "rod.csv"), 0.5)
+    props.method, props.plate_points, props.spacing = "plate", "GRID", 0.25  # float32 exact
+    opts = props.options()
+    assert (opts["grid"], opts["spacing"], opts["object_points"]) == ((6, 8), 0.25, None)
+    props.plate_points, props.object_file = "OBJECT", str(d / "object.csv")
+    opts = props.options()
+    assert (opts["grid"], opts["spacing"], opts["object_points"]) == \
+        (None, None, str(d / "object.csv"))
+    props.method = "floor"  # no calibration of its own: the current one
+    assert props.options() == {"calibration": str(tmp_path / "cur.toml"), "lframe": None}
+    props.width = 0
+    props.method = "dlt"
+    assert props.options()["size"] is None
+
+
+def test_calibrate_dlt_shows_the_quality_figures(bpy_module, panel, figures, files, empty_scene,
                                                  tmp_path):
     bpy = bpy_module
     d = files.dir
@@ -120,7 +160,7 @@ def test_calibrate_dlt_shows_the_quality_figures(bpy_module, panel, files, empty
     _close(cal, files.rig)
     props = empty_scene.primas_calibration
     assert props.calibration_file == str(out)
-    shown = _shown(panel, empty_scene)
+    shown = _shown(figures, empty_scene)
     md = cal.metadata
     assert shown[0] == f"method {md['method']}"
     for name in cal.names:
@@ -137,7 +177,7 @@ def test_calibrate_dlt_shows_the_quality_figures(bpy_module, panel, files, empty
     assert sorted(o["primas_camera"] for o in cams) == sorted(cal.names)
 
 
-def test_calibrate_plate_then_floor_with_invoke(bpy_module, panel, files, empty_scene,
+def test_calibrate_plate_then_floor_with_invoke(bpy_module, panel, figures, files, empty_scene,
                                                 tmp_path):
     bpy = bpy_module
     d = files.dir
@@ -149,7 +189,7 @@ def test_calibrate_plate_then_floor_with_invoke(bpy_module, panel, files, empty_
     cal = load_calibration(plate)
     _close(cal, files.plate_truth)
     assert cal.metadata["method"] == "plate"
-    assert any(s.startswith("cam0: rms ") for s in _shown(panel, empty_scene))
+    assert any(s.startswith("cam0: rms ") for s in _shown(figures, empty_scene))
 
     floor = tmp_path / "floor.toml"  # re-expresses the current calibration (the plate's)
     _settings(empty_scene, "floor", [d / "lframe.csv"], floor)
@@ -158,7 +198,7 @@ def test_calibrate_plate_then_floor_with_invoke(bpy_module, panel, files, empty_
     for cam in cs:
         assert np.linalg.norm(cam.center - files.floor_truth[cam.name].center) < 5e-3  # as the plate
     assert empty_scene.primas_calibration.calibration_file == str(floor)
-    shown = _shown(panel, empty_scene)
+    shown = _shown(figures, empty_scene)
     assert any(s.startswith("world: L-frame") for s in shown), shown
 
 
@@ -203,23 +243,23 @@ def test_bad_settings_give_an_error_and_change_nothing(bpy_module, panel, files,
         assert _state(bpy, empty_scene) == before, message
 
 
-def test_read_calibration_shows_a_file_and_refuses_a_bad_one(bpy_module, panel, files,
+def test_read_calibration_shows_a_file_and_refuses_a_bad_one(bpy_module, job, figures, files,
                                                              empty_scene, tmp_path):
     bpy = bpy_module
     d = files.dir
-    run = panel.run_calibration("dlt", [d / "dlt.csv"], tmp_path / "c.toml",
-                                {"control": d / "control.csv"})
+    run = job.run_calibration("dlt", [d / "dlt.csv"], tmp_path / "c.toml",
+                              {"control": d / "control.csv"})
     props = empty_scene.primas_calibration
     props.calibration_file = str(tmp_path / "c.toml")
     assert bpy.ops.primas.read_calibration() == {"FINISHED"}
-    assert panel.current_figures(empty_scene) == dict(panel.quality_figures(run.camera_set),
-                                                      file=str(tmp_path / "c.toml"))
-    shown = _shown(panel, empty_scene)
+    assert figures.current_figures(empty_scene) == dict(figures.quality_figures(run.camera_set),
+                                                        file=str(tmp_path / "c.toml"))
+    shown = _shown(figures, empty_scene)
     (tmp_path / "bad.toml").write_text("not toml [")
     props.calibration_file = str(tmp_path / "bad.toml")
     with pytest.raises(RuntimeError, match="not valid TOML"):
         bpy.ops.primas.read_calibration()
-    assert _shown(panel, empty_scene) == shown
+    assert _shown(figures, empty_scene) == shown
 
 
 def test_progress_is_a_no_op_without_a_window(addon):
@@ -244,7 +284,7 @@ def _baselines(cal):
     return np.linalg.norm(C[:, None] - C[None], axis=2)
 
 
-def test_calibrate_stick_and_ball_from_an_intrinsics_file(bpy_module, panel, empty_scene,
+def test_calibrate_stick_and_ball_from_an_intrinsics_file(bpy_module, panel, figures, empty_scene,
                                                           tmp_path):
     from core.formats.calibration_toml import save_calibration
     from core.synth.rigs import observe
@@ -271,7 +311,7 @@ def test_calibrate_stick_and_ball_from_an_intrinsics_file(bpy_module, panel, emp
         cal = load_calibration(out)
         assert cal.metadata["method"] == method
         np.testing.assert_allclose(_baselines(cal), truth, atol=2e-3)
-        shown = _shown(panel, empty_scene)
+        shown = _shown(figures, empty_scene)
         assert f"differential accuracy 1 : {cal.metadata['one_in']:,.0f}" in shown, method
 
 
@@ -311,7 +351,7 @@ def _draw(panel_class, context):
     return drawn
 
 
-def test_panels_draw_every_method_and_the_figures(bpy_module, panel, files, empty_scene,
+def test_panels_draw_every_method_and_the_figures(bpy_module, panel, figures, files, empty_scene,
                                                   tmp_path):
     bpy = bpy_module
     d = files.dir
@@ -324,7 +364,7 @@ def test_panels_draw_every_method_and_the_figures(bpy_module, panel, files, empt
             drawn = _draw(bpy.types.PRIMAS_PT_calibration, bpy.context)
             assert ("operator", "primas.calibrate") in drawn
     labels = [text for kind, text in drawn if kind == "label"]
-    assert labels[-len(_shown(panel, empty_scene)):] == _shown(panel, empty_scene)
+    assert labels[-len(_shown(figures, empty_scene)):] == _shown(figures, empty_scene)
     assert not any("another file" in text for text in labels)
     props.calibration_file = str(tmp_path / "other.toml")
     labels = [text for kind, text in _draw(bpy.types.PRIMAS_PT_calibration, bpy.context)]
@@ -333,21 +373,44 @@ def test_panels_draw_every_method_and_the_figures(bpy_module, panel, files, empt
     assert ("prop", '["primas_k1"]') in drawn and ("operator", "primas.export_calibration") in drawn
 
 
-def test_the_worker_thread_of_the_modal_path(panel, files, tmp_path):
+def test_the_worker_thread_of_the_modal_path(job, panel, files, tmp_path):
     """What ``primas.calibrate`` runs in a thread in Blender's UI (the event loop that
     polls it does not exist headless)."""
     d = files.dir
     opts = {"control": d / "control.csv", "size": "1280,1024"}
-    job = panel.CalibrationJob("dlt", [d / "dlt.csv"], tmp_path / "t.toml", opts)
-    assert not job.done
+    work = job.CalibrationJob("dlt", [d / "dlt.csv"], tmp_path / "t.toml", opts)
+    assert not work.done
     with pytest.raises(RuntimeError, match="still running"):
-        job.result()
-    assert job.start().wait(120)
-    assert job.stage == 2 and job.status().startswith("PRIMAS dlt: writing")
-    run = job.result()
+        work.result()
+    assert work.start().wait(120)
+    assert work.stage == 2 and work.status().startswith("PRIMAS dlt: writing")
+    run = work.result()
     assert run.camera_set.metadata == load_calibration(tmp_path / "t.toml").metadata
-    bad = panel.CalibrationJob("dlt", [d / "dlt.csv"], tmp_path / "u.toml", {}).start()
+    worst = max(max(v) for v in run.camera_set.metadata["reprojection_rms_px"].values())
+    assert re.fullmatch(rf"modified dlt: 4 camera\(s\), reprojection rms ≤ {worst:.3f} px, "
+                        rf"1 : [0-9,]+, written to {re.escape(str(tmp_path / 't.toml'))} in "
+                        r"[0-9.]+ s", job.result_line(run))
+    bad = job.CalibrationJob("dlt", [d / "dlt.csv"], tmp_path / "u.toml", {}).start()
     assert bad.wait(120)
     with pytest.raises(panel.core.InputError, match="needs --control"):
         bad.result()
     assert not (tmp_path / "u.toml").exists()
+
+
+def test_the_worker_thread_leaves_stdout_alone(job, addon, files, tmp_path, monkeypatch):
+    """Blender's main thread keeps printing while a calibration runs: the work does not
+    capture stdout (the method sees the process's own sys.stdout)."""
+    api = sys.modules[f"{addon}.core.calibration.api"]
+    seen = []
+
+    def method(observations, **settings):
+        seen.append(sys.stdout)
+        raise api.InputError("stop here")
+
+    monkeypatch.setitem(api.METHODS, "dlt", method)
+    stdout = sys.stdout
+    work = job.CalibrationJob("dlt", [files.dir / "dlt.csv"], tmp_path / "s.toml", {}).start()
+    assert work.wait(120)
+    with pytest.raises(api.InputError, match="stop here"):
+        work.result()
+    assert seen == [stdout] and sys.stdout is stdout
