@@ -165,6 +165,24 @@ def collection_take(collection, *, axes: str = "file"):
                 first_frame=int(collection["primas_first_frame"]), metadata=meta)
 
 
+def read_take(path, *, csv_rate: float = 0.0):
+    """The take of a marker file (:func:`core.formats.markers3d.read_markers`); a points CSV
+    without a time column is read at ``csv_rate`` Hz (0: the reader's default)."""
+    path = Path(path)
+    options = {"rate": csv_rate} if path.suffix.lower() == ".csv" and csv_rate else {}
+    return read_markers(path, **options)
+
+
+def imported_summary(take, collection) -> str:
+    """What :func:`build_take` made of ``take``: markers, frames, rate, gaps, skipped
+    channels."""
+    gaps = int((~take.select_markers(take.marker_labels()).valid()).sum())
+    skipped = len(take.labels) - len(take.marker_labels())
+    note = f"; skipped {skipped} non-marker channel(s)" if skipped else ""
+    return (f"{len(collection.objects)} markers × {take.n_frames} frames at {take.rate:g} Hz "
+            f"into {collection.name!r} ({gaps} missing samples left as gaps{note})")
+
+
 class PRIMAS_OT_import_markers(bpy.types.Operator, ImportHelper):
     """Import marker trajectories (C3D, TRC, points CSV) as animated empties"""
 
@@ -187,20 +205,14 @@ class PRIMAS_OT_import_markers(bpy.types.Operator, ImportHelper):
 
     def execute(self, context):
         path = Path(self.filepath)
-        options = {"rate": self.csv_rate} if path.suffix.lower() == ".csv" and self.csv_rate else {}
         try:
-            take = read_markers(path, **options)
+            take = read_take(path, csv_rate=self.csv_rate)
             collection = build_take(context, take, name=path.stem,
                                     use_file_rate=self.use_file_rate)
         except (core.PrimasError, OSError) as exc:
             self.report({"ERROR"}, f"cannot import {path.name}: {exc}")
             return {"CANCELLED"}
-        gaps = int((~take.select_markers(take.marker_labels()).valid()).sum())
-        skipped = len(take.labels) - len(take.marker_labels())
-        note = f"; skipped {skipped} non-marker channel(s)" if skipped else ""
-        self.report({"INFO"}, f"{len(collection.objects)} markers × {take.n_frames} frames at "
-                              f"{take.rate:g} Hz into {collection.name!r} ({gaps} missing "
-                              f"samples left as gaps{note})")
+        self.report({"INFO"}, imported_summary(take, collection))
         return {"FINISHED"}
 
     @classmethod

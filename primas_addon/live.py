@@ -1,6 +1,7 @@
 """Live capture in Blender: the Capture panel, its operators and the frame step.
 
-The host (:class:`core.live.host.Host`) runs on a worker thread: it receives the nodes'
+The host (:class:`core.live.host.Host`, built from the files by
+:class:`core.session.live.LiveCapture`) runs on a worker thread: it receives the nodes'
 packets, reconstructs, tracks and labels, and puts each published frame on a
 ``queue.Queue``. bpy data may only be touched on the main thread, so a ``bpy.app.timers``
 function calls :func:`step`, which drains the queue and applies only the newest frame to
@@ -21,10 +22,7 @@ import bpy
 from bpy.props import BoolProperty, StringProperty
 
 from ..core.errors import PrimasError
-from ..core.formats.calibration_toml import load_calibration
-from ..core.live.host import Host, bind_udp, parse_address
-from ..core.live.recorder import Recorder
-from ..core.rig.markerset import load_markerset
+from ..core.session.live import LiveCapture
 
 COLLECTION = "PRIMAS Live"
 _POOL = 64
@@ -34,26 +32,30 @@ _STATE = {"session": None}
 
 
 class LiveSession:
-    """A host on a worker thread with a queue of published frames."""
+    """A live capture (:class:`core.session.live.LiveCapture`) served on a worker thread,
+    with a queue of the published frames for Blender's main thread."""
 
     def __init__(self, calibration, markerset=None, listen="127.0.0.1:9870", *,
                  rate=100.0, deadline=None):
-        cameras = load_calibration(calibration)
-        ms = load_markerset(markerset) if markerset else None
-        self.host = Host(cameras, markerset=ms, rate=rate, deadline=deadline)
+        self.capture = LiveCapture(calibration, listen=listen, markerset=markerset,
+                                   rate=rate, deadline=deadline)
+        self.host = self.capture.host
+        self.sock, self.address = self.capture.sock, self.capture.address
         self.names = self.host.names
         self.frames = queue.Queue(maxsize=256)
         self.host.subscribe(self._put)
-        self.sock = bind_udp(*parse_address(listen))
-        self.address = self.sock.getsockname()
         self.stop_event = threading.Event()
         self.running = False
-        self.recorder = None
         self.applied = None
         self.skipped = 0
         self.report = ""
         self.thread = threading.Thread(target=self._serve, name="primas-live", daemon=True)
         self.thread.start()
+
+    @property
+    def recorder(self):
+        """The running recording (:class:`core.live.recorder.Recorder`), or None."""
+        return self.capture.recorder
 
     def _put(self, frame):
         try:
@@ -68,7 +70,7 @@ class LiveSession:
     def _serve(self):
         def report(line):
             self.report = line
-        self.host.serve(self.sock, stop=self.stop_event, report=report)
+        self.capture.serve(stop=self.stop_event, report=report)
 
     def start(self):
         self.host.start_capture()
@@ -78,25 +80,32 @@ class LiveSession:
         self.running = False
 
     def start_recording(self, path):
-        self.recorder = Recorder(path, rate=self.host.rate, labels=self.names,
-                                 cameras=list(self.host.cameras.names),
-                                 metadata={"source": "PRIMAS Blender live capture"})
-        self.host.subscribe(self.recorder)
-        return self.recorder
+        return self.capture.start_recording(
+            path, metadata={"source": "PRIMAS Blender live capture"})
 
     def stop_recording(self):
+        return self.capture.stop_recording()
+
+    def toggle_recording(self, path):
+        """Start recording to ``path``, or stop the recording running.
+
+        Returns
+        -------
+        message : str
+            What was done, for the report.
+        take : Path or None
+            The C3D written when a recording stopped (None otherwise, or when nothing was
+            recorded).
+        """
         if self.recorder is None:
-            return None
-        self.host.unsubscribe(self.recorder)
-        path = self.recorder.close()
-        self.recorder = None
-        return path
+            return f"recording to {self.start_recording(path).path}", None
+        take = self.stop_recording()
+        return (f"wrote {take}" if take else "nothing recorded"), take
 
     def close(self):
-        self.stop_recording()
         self.stop_event.set()
         self.thread.join(5.0)
-        self.sock.close()
+        self.capture.close()
 
     def camera_lines(self):
         out = []
@@ -104,6 +113,39 @@ class LiveSession:
             out.append(f"{self.host.cameras.names[i]}: {cs.rate:.0f} Hz, {cs.markers} markers, "
                        f"{cs.lost} lost, {cs.late} late")
         return out
+
+
+def connect(context, calibration, markerset, listen) -> LiveSession:
+    """Start the live session: the host on its worker thread (Blender-relative paths
+    resolved), the settings kept on the scene, the empties made and the timer that applies
+    the frames registered.
+
+    Raises
+    ------
+    core.PrimasError, OSError
+        The calibration or marker set cannot be read, or the address is taken.
+    """
+    session = LiveSession(bpy.path.abspath(calibration),
+                          bpy.path.abspath(markerset) if markerset else None, listen)
+    _STATE["session"] = session
+    scene = context.scene
+    scene["primas_live_calibration"] = calibration
+    scene["primas_live_markerset"] = markerset
+    scene["primas_live_listen"] = listen
+    empties(context, session.names)
+    if not bpy.app.timers.is_registered(_timer):
+        bpy.app.timers.register(_timer, first_interval=0.0)
+    return session
+
+
+def disconnect() -> bool:
+    """Stop the live session (and any recording) and its timer; False when none ran."""
+    session, _STATE["session"] = _STATE["session"], None
+    if session is not None:
+        session.close()
+    if bpy.app.timers.is_registered(_timer):
+        bpy.app.timers.unregister(_timer)
+    return session is not None
 
 
 def empties(context, names):
@@ -204,20 +246,10 @@ class PRIMAS_OT_live_connect(bpy.types.Operator):
             self.report({"ERROR"}, "already connected; disconnect first")
             return {"CANCELLED"}
         try:
-            session = LiveSession(bpy.path.abspath(self.calibration),
-                                  bpy.path.abspath(self.markerset) if self.markerset else None,
-                                  self.listen)
+            session = connect(context, self.calibration, self.markerset, self.listen)
         except (PrimasError, OSError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        _STATE["session"] = session
-        scene = context.scene
-        scene["primas_live_calibration"] = self.calibration
-        scene["primas_live_markerset"] = self.markerset
-        scene["primas_live_listen"] = self.listen
-        empties(context, session.names)
-        if not bpy.app.timers.is_registered(_timer):
-            bpy.app.timers.register(_timer, first_interval=0.0)
         host, port = session.address
         self.report({"INFO"}, f"listening on {host}:{port} for {session.host.n_cameras} "
                               "cameras")
@@ -231,14 +263,7 @@ class PRIMAS_OT_live_disconnect(bpy.types.Operator):
     bl_label = "Disconnect"
 
     def execute(self, _context):
-        session = _STATE["session"]
-        if session is None:
-            return {"CANCELLED"}
-        _STATE["session"] = None
-        session.close()
-        if bpy.app.timers.is_registered(_timer):
-            bpy.app.timers.unregister(_timer)
-        return {"FINISHED"}
+        return {"FINISHED"} if disconnect() else {"CANCELLED"}
 
 
 class PRIMAS_OT_live_start(bpy.types.Operator):
@@ -296,17 +321,13 @@ class PRIMAS_OT_live_record(bpy.types.Operator):
             self.report({"ERROR"}, "not connected; press Connect first")
             return {"CANCELLED"}
         try:
-            if session.recorder is None:
-                rec = session.start_recording(bpy.path.abspath(self.filepath))
-                self.report({"INFO"}, f"recording to {rec.path}")
-            else:
-                path = session.stop_recording()
-                self.report({"INFO"}, f"wrote {path}" if path else "nothing recorded")
-                if path and self.import_take:
-                    bpy.ops.primas.import_markers(filepath=str(path))
+            message, take = session.toggle_recording(bpy.path.abspath(self.filepath))
         except (PrimasError, OSError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
+        self.report({"INFO"}, message)
+        if take and self.import_take:
+            bpy.ops.primas.import_markers(filepath=str(take))
         return {"FINISHED"}
 
 
@@ -320,11 +341,7 @@ class PRIMAS_PT_capture(bpy.types.Panel):
     @classmethod
     def unregister(cls):
         """Disabling the add-on stops the host and its timer."""
-        session, _STATE["session"] = _STATE["session"], None
-        if session is not None:
-            session.close()
-        if bpy.app.timers.is_registered(_timer):
-            bpy.app.timers.unregister(_timer)
+        disconnect()
 
     def draw(self, context):
         layout = self.layout

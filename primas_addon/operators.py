@@ -6,6 +6,9 @@ from bpy.props import EnumProperty, FloatProperty, StringProperty
 
 from .. import core
 
+#: The text block the detected markers are listed in.
+TEXT = "PRIMAS markers"
+
 
 def _estimator_items(_self, _context):
     return [(name, name, f"Centre estimator '{name}'") for name in core.estimator_names()]
@@ -22,6 +25,14 @@ def image_to_array(image) -> np.ndarray:
     if image.channels == 1:
         return np.ascontiguousarray(rgba[:, :, 0])
     return np.ascontiguousarray(rgba[:, :, :3] @ np.array([0.299, 0.587, 0.114], np.float32))
+
+
+def list_markers(result, *, name: str = TEXT):
+    """Write the markers found (:class:`core.detect.processor.MarkerImages`) as CSV into
+    the text block ``name`` (made if absent); returns the text block."""
+    text = bpy.data.texts.get(name) or bpy.data.texts.new(name)
+    text.from_string(result.to_csv())
+    return text
 
 
 class PRIMAS_OT_detect_markers(bpy.types.Operator):
@@ -53,8 +64,7 @@ class PRIMAS_OT_detect_markers(bpy.types.Operator):
         except core.PrimasError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        text = bpy.data.texts.get("PRIMAS markers") or bpy.data.texts.new("PRIMAS markers")
-        text.from_string(result.to_csv())
+        list_markers(result)
         note = f" ({'; '.join(result.notes)})" if result.notes else ""
         self.report({"INFO"}, f"{len(result)} marker(s) in {image.name!r}{note}")
         return {"FINISHED"}

@@ -98,6 +98,15 @@ def key_angles(scene, run):
     return obj
 
 
+def show_run(scene, run) -> None:
+    """Keep the key figures of ``run`` for the panel (``scene.primas_rotor.figures``) and,
+    when the panel asks for it, key its angles (:func:`key_angles`)."""
+    props = scene.primas_rotor
+    props.figures = json.dumps(rotor_figures(run))
+    if props.key_angles:
+        key_angles(scene, run)
+
+
 class PRIMAS_PG_rotor(bpy.types.PropertyGroup):
     """The Rotor panel's settings (``scene.primas_rotor``)"""
 
@@ -164,9 +173,7 @@ class PRIMAS_OT_rotor_analysis(bpy.types.Operator):
                 self.report({"ERROR"}, f"rotor analysis failed: {exc}")
                 return {"CANCELLED"}
             step()
-        props.figures = json.dumps(rotor_figures(run))
-        if props.key_angles:
-            key_angles(context.scene, run)
+        show_run(context.scene, run)
         for note in run.notes:
             self.report({"WARNING"}, note)
         self.report({"INFO"}, f"{run.summary()}; wrote {run.paths['report']}")

@@ -15,6 +15,8 @@ import pytest
 from core.cli import main
 from core.detect.masks import StaticMask
 from core.detect.processor import detect_markers
+from core.errors import InputError
+from core.session.detection import detect_file
 from core.synth.disks import disk_coverage
 
 TRUTH = np.array([[30.3, 40.6], [100.1, 60.2], [70.7, 20.4]])
@@ -171,6 +173,27 @@ def test_border_flag_and_drop_border(tmp_path, capsys):
     assert sorted(v[:, header.index("border")].tolist()) == [0.0, 1.0]
     assert main(["detect", str(path), "--method", "centroid", "--drop-border"]) == 0
     assert len(_rows(capsys.readouterr().out)[1]) == 1
+
+
+def test_detect_file_is_what_the_command_prints(tmp_path, capsys):
+    grey = np.rint(_coverage() * 204).astype(np.uint8)
+    colour = np.zeros(SHAPE + (3,), np.uint8)
+    colour[..., 2] = grey  # red only, in OpenCV's BGR order: luma 0.299 x grey
+    path = _write(tmp_path / "colour.png", colour)
+    level = 0.299 * 102
+    found = detect_file(path, method="centroid", threshold=level)
+    assert len(found) == 3 and found.method == "centroid" and found.threshold == level
+    assert main(["detect", str(path), "--method", "centroid", "--threshold", str(level)]) == 0
+    assert capsys.readouterr().out == found.to_csv()
+    empty = np.zeros(SHAPE, np.uint8)
+    empty[int(TRUTH[0, 1]), int(TRUTH[0, 0])] = 255  # a static reflection where marker 0 is
+    mask_path = StaticMask.learn([empty], grow=1).save(tmp_path / "mask.npz")
+    masked = detect_file(path, mask=mask_path, method="centroid", threshold=level)
+    assert len(masked) == 2 and any("static reflections" in n for n in masked.notes)
+    deep = _write(tmp_path / "deep.png", (grey.astype(np.uint16) * 16))  # 12-bit data
+    assert len(detect_file(deep, bits=12)) == 3
+    with pytest.raises(InputError, match="bits"):
+        detect_file(deep, bits=4)
 
 
 def test_bad_options(tmp_path, capsys):

@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 
 from core.cli import main
-from core.formats.calibration_toml import save_calibration
+from core.formats.calibration_toml import load_calibration, save_calibration
 from core.formats.markers3d import read_markers
-from core.formats.observations_csv import write_observations
+from core.formats.observations_csv import Observations2D, read_observations, write_observations
 from core.rig.figure import load_figure
 from core.rig.markerset import load_markerset, markers_world
+from core.session.takes import reconstruct_recording, reconstruct_take
 from core.synth.gait import walk
 from core.synth.rigs import observe, ring_rig
 from core.take import up_axis_rotation
@@ -66,7 +67,6 @@ def test_unlabelled_tracks_without_a_marker_set(recording):
 def test_mismatched_cameras_and_bad_extension(recording, tmp_path, capsys):
     tmp, _, _ = recording
     from core.camera.model import CameraSet
-    from core.formats.calibration_toml import load_calibration
 
     cams = load_calibration(tmp / "cal.toml")
     renamed = CameraSet([c.replace(name=f"other{i}") for i, c in enumerate(cams)])
@@ -77,3 +77,38 @@ def test_mismatched_cameras_and_bad_extension(recording, tmp_path, capsys):
     assert main(["reconstruct", str(tmp / "obs.csv"), "--calibration", str(tmp / "cal.toml"),
                  "--out", str(tmp_path / "x.bvh")]) == 2
     assert ".c3d" in capsys.readouterr().err
+
+
+def test_recording_keeps_its_frame_numbers_and_empty_frames(recording, tmp_path):
+    """Observations from frame 50 on, frames 60-62 without any point: the take starts at
+    frame 50 and keeps empty rows where nothing was seen."""
+    tmp, truth, names = recording
+    obs = read_observations(tmp / "obs.csv")
+    keep = ~np.isin(obs.frame, [10, 11, 12])
+    write_observations(tmp_path / "obs.csv", Observations2D(
+        frame=obs.frame[keep] + 50, camera=obs.camera[keep], xy=obs.xy[keep],
+        camera_names=obs.camera_names))
+    done = reconstruct_recording(tmp_path / "obs.csv", tmp / "cal.toml", tmp_path / "take.c3d",
+                                 markerset="builtin")
+    take = done.take
+    assert take.first_frame == 50 and take.n_frames == done.n_frames == truth.shape[0]
+    assert not take.valid()[10:13].any() and take.valid()[13:].mean() > 0.9
+    assert done.n_points == sum(len(p.xyz) for p in done.reconstruction.points)
+    assert [len(p.xyz) for p in done.reconstruction.points[10:13]] == [0, 0, 0]
+    assert done.reconstruction.image_residuals == {}  # not computed for the command
+    assert 0 < done.matching_s <= done.total_s
+    assert done.summary().startswith(f"{truth.shape[0]} frames, {done.n_points} 3-D points")
+    written = read_markers(tmp_path / "take.c3d")
+    assert written.first_frame == 50 and written.labels == take.labels
+
+
+def test_image_residuals_are_computed_on_request(recording):
+    tmp, _, _ = recording
+    cameras = load_calibration(tmp / "cal.toml")
+    obs = read_observations(tmp / "obs.csv").reorder_cameras(cameras.names)
+    full = reconstruct_take(cameras, obs, range(5), rate=100.0)
+    bare = reconstruct_take(cameras, obs, range(5), rate=100.0, image_residuals=False)
+    assert set(full.image_residuals) == set(cameras.names)
+    assert all(0 < len(r) and r.max() < 1.0 for r in full.image_residuals.values())  # px
+    assert bare.image_residuals == {}
+    np.testing.assert_array_equal(full.take.xyz, bare.take.xyz)

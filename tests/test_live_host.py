@@ -14,13 +14,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from core.errors import InputError
 from core.formats.markers3d import read_markers
 from core.live import osc
-from core.live.host import Host
+from core.live.host import Host, bind_udp
 from core.live.node import read_replay
 from core.live.packing import FRAME_HOST_CLOCK, pack_frame
-from core.live.protocol import HELLO, WELCOME, Control, pack_control, unpack_control
+from core.live.protocol import HELLO, WELCOME, Control, clock_us, pack_control, unpack_control
 from core.live.recorder import read_journal
+from core.session.live import LiveCapture
 from core.synth.live import live_scene
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -325,3 +327,49 @@ def test_an_overloaded_host_sheds_stale_frames(scene, replays):
             host.handle(_packet(replays, c, f, clock.t))
     assert [g.frame for g in got] == [10, 11, 12, 13]
     assert host.stats.shed == 10 and host.stats.lost == 10 and host.stats.frames == 4
+
+
+def test_live_capture_builds_the_host_from_files_publishes_and_records(scene, replays,
+                                                                       tmp_path):
+    """What ``primas host`` and the Capture panel serve: the host from the session's files,
+    its socket, an OSC publisher and one recording at a time; closing frees everything."""
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.settimeout(2.0)
+    capture = LiveCapture(scene.calibration, listen="127.0.0.1:0", markerset=scene.markerset,
+                          figure="builtin", osc="%s:%d" % sink.getsockname(),
+                          rate=scene.rate, lead=0.0)
+    try:
+        assert capture.listen == ("127.0.0.1", 0) and capture.address[1] > 0
+        assert capture.host.n_cameras == 6 and capture.host.rate == scene.rate
+        assert set(scene.names) <= set(capture.host.names)
+        assert capture.receive_buffer > 0
+        recorder = capture.start_recording(tmp_path / "take", metadata={"source": "test"})
+        with pytest.raises(InputError, match="already recording"):
+            capture.start_recording(tmp_path / "other")
+        for c in range(6):
+            capture.host.handle(pack_control(Control(HELLO, c, 1, 100 + c, clock_us())))
+        for f in range(20):
+            stamp = clock_us()
+            for c in range(6):
+                capture.host.handle(_packet(replays, c, f, stamp))
+        assert recorder.frames == 20 and capture.host.stats.frames == 20
+        assert osc.parse(sink.recv(65535))[0] == "#bundle"
+    finally:
+        path = capture.close()
+        sink.close()
+    assert capture.sock.fileno() == -1 and capture.recorder is None
+    assert capture.stop_recording() is None
+    take = read_markers(path)
+    assert path.name == "take.c3d" and take.n_frames == 20
+    assert set(scene.names) <= set(take.labels)
+
+
+def test_live_capture_reports_bad_files_and_addresses_and_leaves_nothing_open(scene):
+    with pytest.raises(InputError, match="does not exist"):
+        LiveCapture(scene.calibration, listen="127.0.0.1:0", figure="no_such_figure.toml")
+    port = _free_port()
+    with pytest.raises(InputError, match="HOST:PORT") as failed:
+        LiveCapture(scene.calibration, listen=f"127.0.0.1:{port}", osc="nowhere")
+    assert failed.value is not None  # the half-built capture lives on in the traceback ...
+    bind_udp("127.0.0.1", port).close()  # ... but its socket was closed: the port is free

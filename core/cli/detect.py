@@ -2,22 +2,18 @@
 
 Columns: ``x,y`` (pixels; x right, y down, centre of the top-left pixel at (0, 0)), then
 ``area`` (pixels above threshold), ``radius`` (``sqrt(area/π)``), ``border`` (0/1), then the
-estimator's own quality figures. Notes on dropped blobs go to stderr.
+estimator's own quality figures (:func:`core.session.detection.detect_file`,
+:meth:`core.detect.processor.MarkerImages.to_csv`). Notes on dropped blobs go to stderr.
 """
 
 from __future__ import annotations
 
-import csv
 import sys
-
-import numpy as np
 
 from ..errors import InputError
 
 NAME = "detect"
 HELP = "find the marker centres in an image and print them as CSV"
-
-_COMMON = ("area", "radius", "border")
 
 
 def add_arguments(parser) -> None:
@@ -45,37 +41,20 @@ def add_arguments(parser) -> None:
                         help="signal bit depth of integer images (e.g. 12 for 12-bit data in 16-bit files)")
 
 
-def _format(value) -> str:
-    if isinstance(value, (bool, np.bool_)):
-        return str(int(value))
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    return f"{float(value):.6g}"
-
-
 def run(args) -> int:
-    from ..detect.image import as_grey, read_image
-    from ..detect.masks import StaticMask
-    from ..detect.processor import detect_markers
+    from ..session.detection import detect_file
 
-    image = read_image(args.image)
-    grey = as_grey(image, bits=args.bits, channel_order="bgr")
-    mask = StaticMask.load(args.mask) if args.mask else None
     if args.min_area < 1:
         raise InputError(f"--min-area must be at least 1; got {args.min_area}")
     if args.max_area is not None and args.max_area < args.min_area:
         raise InputError(f"--max-area ({args.max_area}) is below --min-area ({args.min_area})")
-    markers = detect_markers(
-        grey, threshold=args.threshold, method=args.method, selection=args.selection,
-        min_area=args.min_area, max_area=args.max_area, min_circularity=args.min_circularity,
-        mask=mask, drop_border=args.drop_border,
+    markers = detect_file(
+        args.image, bits=args.bits, mask=args.mask, threshold=args.threshold,
+        method=args.method, selection=args.selection, min_area=args.min_area,
+        max_area=args.max_area, min_circularity=args.min_circularity,
+        drop_border=args.drop_border,
     )
-    extra = [k for k in markers.quality if k not in _COMMON]
-    out = csv.writer(sys.stdout, lineterminator="\n")
-    out.writerow(["x", "y", *_COMMON, *extra])
-    columns = [np.asarray(markers.quality[k]) for k in (*_COMMON, *extra)]
-    for i, (x, y) in enumerate(markers.xy):
-        out.writerow([f"{x:.4f}", f"{y:.4f}", *(_format(c[i]) for c in columns)])
+    sys.stdout.write(markers.to_csv())
     for note in markers.notes:
         print(f"primas detect: {note}", file=sys.stderr)
     return 0

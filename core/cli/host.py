@@ -2,15 +2,14 @@
 [--record TAKE] [--osc HOST:PORT] [--figure FIG.toml]``: the live reconstruction host.
 
 Receives the camera nodes' packets, groups them by frame with a deadline, reconstructs,
-tracks and labels each frame (:class:`core.live.host.Host`), sends it as an OSC bundle and
-records it. Prints statistics every second and on exit (SIGINT/SIGTERM stop it cleanly);
-the last line is ``received=N malformed=N frames=N incomplete=N lost=N``.
+tracks and labels each frame (:class:`core.live.host.Host`, built from the files by
+:class:`core.session.live.LiveCapture`), sends it as an OSC bundle and records it. Prints
+statistics every second and on exit (SIGINT/SIGTERM stop it cleanly); the last line is ``received=N malformed=N frames=N incomplete=N lost=N``.
 """
 
 from __future__ import annotations
 
 import signal
-import socket
 import sys
 import threading
 
@@ -57,54 +56,42 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from ..formats.calibration_toml import load_calibration
-    from ..live.host import Host, bind_udp, parse_address
-    from ..live.osc import OscPublisher
-    from ..live.recorder import Recorder
-    from ..rig.markerset import load_markerset
+    from ..session.live import LiveCapture
 
-    cameras = load_calibration(args.calibration)
-    markerset = load_markerset(args.markerset) if args.markerset else None
-    figure = None
-    if args.figure:
-        from ..rig.figure import load_figure
-
-        figure = load_figure(None if args.figure == "builtin" else args.figure)
-    host = Host(cameras, markerset=markerset, figure=figure, rate=args.rate,
-                deadline=None if args.deadline is None else args.deadline / 1e3,
-                camera_timeout=args.camera_timeout, lead=args.lead, matcher=args.matcher,
-                max_lag=args.max_lag, guided=not args.unguided)
-    listen = parse_address(args.listen)
-    sock = bind_udp(*listen)
+    capture = LiveCapture(args.calibration, listen=args.listen, markerset=args.markerset,
+                          figure=args.figure, osc=args.osc, rate=args.rate,
+                          deadline=None if args.deadline is None else args.deadline / 1e3,
+                          camera_timeout=args.camera_timeout, lead=args.lead,
+                          matcher=args.matcher, max_lag=args.max_lag, guided=not args.unguided)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    publisher = recorder = None
-    if args.osc:
-        publisher = host.subscribe(OscPublisher(parse_address(args.osc)))
+    recorder = None
     if args.record:
-        recorder = Recorder(args.record, rate=args.rate, labels=host.names,
-                            cameras=list(cameras.names),
-                            metadata={"source": "primas host", "calibration": args.calibration})
+        recorder = capture.start_recording(args.record, metadata={
+            "source": "primas host", "calibration": args.calibration})
         if recorder.recovered is not None:
             print(f"recovered the crashed take into {recorder.recovered}; recording to "
                   f"{recorder.path}", file=sys.stderr, flush=True)
-        host.subscribe(recorder)
-    buffer = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
-    print(f"listening on {listen[0]}:{sock.getsockname()[1]} for {host.n_cameras} cameras "
-          f"(receive buffer {buffer} bytes)", file=sys.stderr, flush=True)
+    print(f"listening on {capture.listen[0]}:{capture.address[1]} for {capture.host.n_cameras} "
+          f"cameras (receive buffer {capture.receive_buffer} bytes)", file=sys.stderr,
+          flush=True)
     report = None if args.quiet else (lambda line: print(line, flush=True))
     try:
-        host.serve(sock, stop=stop, duration=args.duration, report=report,
-                   report_every=max(args.report_every, 0.01))
+        capture.serve(stop=stop, duration=args.duration, report=report,
+                      report_every=max(args.report_every, 0.01))
     finally:
-        sock.close()
-        if publisher is not None:
-            publisher.close()
+        path = capture.close()
         if recorder is not None:
-            path = recorder.close()
             print(f"recorded {recorder.frames} frames" + (f" to {path}" if path else
                   "; no C3D written"), file=sys.stderr, flush=True)
+    _print_summary(capture.host)
+    return 0
+
+
+def _print_summary(host) -> None:
+    """The host's statistics at the end, one line per kind (the last one
+    ``received=N malformed=N frames=N incomplete=N lost=N``)."""
     s = host.summary()
     print(f"latency_ms complete p50={s['complete_p50_ms']:.3f} p99={s['complete_p99_ms']:.3f}"
           f" incomplete p50={s['incomplete_p50_ms']:.3f} p99={s['incomplete_p99_ms']:.3f} "
@@ -120,7 +107,7 @@ def run(args) -> int:
     print(f"points_per_frame complete={s['points_complete']:.1f} "
           f"incomplete={s['points_incomplete']:.1f}", flush=True)
     for i, cam in enumerate(s["cameras"]):
-        print(f"camera {i} {cameras.names[i]}: packets={cam['packets']} lost={cam['lost']} "
+        print(f"camera {i} {host.cameras.names[i]}: packets={cam['packets']} lost={cam['lost']} "
               f"late={cam['late']} restarts={cam['restarts']}", flush=True)
     if s["last_error"]:
         print(f"last error: {s['last_error']}", flush=True)
@@ -128,4 +115,3 @@ def run(args) -> int:
         print("malformed: " + "; ".join(f"{k}: {v}" for k, v in s["reasons"].items()),
               flush=True)
     print(host.stats.line(), flush=True)
-    return 0

@@ -2,13 +2,13 @@
 
 Reads frames from SRC (a device index, a video file, a folder of images, an rtsp:// or
 http:// URL, or ``replay:FILE.csv``), reduces each to marker centres and sends one packet
-per frame to the host (see :mod:`core.live.node`). SIGINT/SIGTERM stop it cleanly; the last
-line is ``sent=N skipped=N dropped=N errors=N markers=N synced=0|1 seconds=S cpu=S``.
+per frame to the host (:func:`core.session.live.stream_camera`, see :mod:`core.live.node`).
+SIGINT/SIGTERM stop it cleanly; the last line is
+``sent=N skipped=N dropped=N errors=N markers=N synced=0|1 seconds=S cpu=S``.
 """
 
 from __future__ import annotations
 
-import functools
 import signal
 import sys
 import threading
@@ -45,26 +45,21 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from ..detect.processor import detect_markers
     from ..errors import InputError
-    from ..live.host import parse_address
-    from ..live.node import run_node
+    from ..session.live import stream_camera
 
     if args.camera < 0 or args.camera > 65535:
         raise InputError(f"--camera must be between 0 and 65535; got {args.camera}")
     if args.fps is not None and not 0 < args.fps <= 10_000:
         raise InputError(f"--fps must be a positive rate up to 10000 Hz; got {args.fps}")
-    address = parse_address(args.to)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    detect = functools.partial(detect_markers, threshold=args.threshold, method=args.method,
-                               min_area=args.min_area)
     log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-    stats = run_node(args.source, args.camera, address, fps=args.fps, frames=args.frames,
-                     duration=args.duration, loss=args.simulate_loss, seed=args.seed,
-                     stop=stop, detect=detect, log=log,
-                     skip_late=not args.no_skip,
-                     join_tries=max(1, int(round(args.join_timeout / 0.2))))
+    stats = stream_camera(args.source, args.camera, args.to, threshold=args.threshold,
+                          method=args.method, min_area=args.min_area,
+                          join_timeout=args.join_timeout, fps=args.fps, frames=args.frames,
+                          duration=args.duration, loss=args.simulate_loss, seed=args.seed,
+                          stop=stop, log=log, skip_late=not args.no_skip)
     print(stats.line(), flush=True)
     return 0

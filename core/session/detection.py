@@ -1,4 +1,5 @@
-"""Detection of a session's recordings: marker centres in every image of a folder.
+"""Detection of a session's recordings: marker centres in one image file
+(:func:`detect_file`, ``primas detect``) or in every image of a folder (:func:`detect_folder`).
 """
 
 from __future__ import annotations
@@ -7,11 +8,38 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ImageError
 from ..formats.observations_csv import Observations2D
 
 WHOLE_LOW = 0.1
 """Components for the whole-image check are the pixels above this fraction of full coverage."""
+
+
+def detect_file(path, *, bits: int | None = None, mask=None, **options):
+    """Marker centres of one camera image file.
+
+    Parameters
+    ----------
+    path : path
+        8/16-bit grey or colour image (PNG, TIFF, ... anything OpenCV reads; colour in
+        OpenCV's BGR order).
+    bits : int, optional
+        Signal bit depth of integer images (see :func:`core.detect.image.as_grey`).
+    mask : path, optional
+        Static-reflection mask of this camera (``.npz`` or ``.png``,
+        :meth:`core.detect.masks.StaticMask.load`).
+    **options
+        Of :func:`core.detect.detect_markers` (``threshold`` in raw counts, ``method``, ...).
+
+    Returns
+    -------
+    core.detect.processor.MarkerImages
+    """
+    from ..detect.image import as_grey, read_image
+    from ..detect.masks import StaticMask
+    from ..detect.processor import detect_markers
+
+    grey = as_grey(read_image(path), bits=bits, channel_order="bgr")
+    return detect_markers(grey, mask=StaticMask.load(mask) if mask else None, **options)
 
 
 def detect_folder(folder, camera_names, frames, *, threshold: float | None = None,
@@ -40,9 +68,15 @@ def detect_folder(folder, camera_names, frames, *, threshold: float | None = Non
     -------
     Observations2D
         Raw pixel centres; blobs touching the image border are dropped (biased centres).
-    """
-    import cv2
 
+    Raises
+    ------
+    InputError
+        An image is missing or cannot be read (:func:`core.detect.image.read_image`).
+    FileFormatError
+        An image cannot be decoded.
+    """
+    from ..detect.image import read_image
     from ..detect.processor import detect_markers
     from ..detect.shape import whole_blobs
 
@@ -52,9 +86,7 @@ def detect_folder(folder, camera_names, frames, *, threshold: float | None = Non
     for ci, name in enumerate(camera_names):
         for f in frames:
             path = folder / name / f"{f:06d}.png"
-            image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-            if image is None:
-                raise ImageError(f"image {path} is missing or unreadable; render the scene again")
+            image = read_image(path, what="rendered image", hint="render the scene again")
             found = detect_markers(image, threshold=threshold, method=method, drop_border=True)
             xy = np.asarray(found.xy, float).reshape(-1, 2)
             if whole_only is not None:

@@ -1,13 +1,21 @@
 """Takes of a session: reconstruction, tracking and labelling of a performance, and the
 bone solve.
+
+* :func:`reconstruct_take` — the frames of 2-D observations matched, intersected, tracked
+  and labelled;
+* :func:`reconstruct_recording` — a recording's observations file and its calibration file
+  into a written take, gap-filled and low-passed on request (``primas reconstruct``);
+* :func:`solve_bones` — a labelled take solved onto the figure's skeleton.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..errors import InputError
 from ..formats.observations_csv import Observations2D
 
 
@@ -24,7 +32,8 @@ class Reconstruction:
     points : list of core.reconstruct.Points3D
         Per frame, before tracking.
     image_residuals : dict
-        Camera name → ``(K,)`` reprojection error norms (px) of the reconstructed points.
+        Camera name → ``(K,)`` reprojection error norms (px) of the reconstructed points
+        (empty when not computed).
     """
 
     take: object
@@ -43,12 +52,16 @@ the labeller cannot identify afresh; carried by its track it keeps its label (qu
 
 
 def reconstruct_take(cameras, obs: Observations2D, frames, *, rate: float, markerset=None,
-                     figure=None, progress=None, tracking=None, **options) -> Reconstruction:
+                     figure=None, progress=None, tracking=None, image_residuals: bool = True,
+                     **options) -> Reconstruction:
     """Match, intersect, track and label the frames ``frames`` of ``obs``.
 
     ``cameras`` is the calibration (its order is the observations' camera index);
-    ``tracking`` the tracker's options (default :data:`TRACKING`); ``options`` go to
-    :func:`core.reconstruct.reconstruct_frame` (e.g. ``gate_px``).
+    ``tracking`` the tracker's options (default :data:`TRACKING`); ``progress(done, total)``
+    is called after every frame; ``image_residuals=False`` skips the reprojection errors
+    (:attr:`Reconstruction.image_residuals` is then empty; they cost about a tenth of the
+    matching time); ``options`` go to :func:`core.reconstruct.reconstruct_frame` (e.g.
+    ``gate_px``).
     """
     from ..reconstruct.frame import reconstruct_frame
     from ..reconstruct.geometry import prepare_cameras
@@ -66,7 +79,7 @@ def reconstruct_take(cameras, obs: Observations2D, frames, *, rate: float, marke
         per_camera = [xy[cam == ci] for ci in range(len(cams))]
         p3 = reconstruct_frame(prepared, per_camera, **options)
         points.append(p3)
-        for ci, c in enumerate(cams):
+        for ci, c in enumerate(cams if image_residuals else ()):
             used = p3.indices[:, ci] >= 0
             if np.any(used):
                 d = c.project(p3.xyz[used]) - per_camera[ci][p3.indices[used, ci]]
@@ -76,8 +89,143 @@ def reconstruct_take(cameras, obs: Observations2D, frames, *, rate: float, marke
     take = take_from_points([p.xyz for p in points], [p.residual for p in points],
                             [p.cameras for p in points], rate=rate, markerset=markerset,
                             figure=figure, tracking=TRACKING if tracking is None else tracking)
-    residuals = {n: np.concatenate(r) if r else np.zeros(0) for n, r in residuals.items()}
+    residuals = {n: np.concatenate(r) if r else np.zeros(0) for n, r in residuals.items()
+                 if image_residuals}
     return Reconstruction(take, frames, points, residuals)
+
+
+@dataclass
+class RecordingTake:
+    """A recording reconstructed into a take (:func:`reconstruct_recording`).
+
+    Attributes
+    ----------
+    take : core.take.Take
+        The trajectories as written: tracked, labelled with a marker set, gap-filled and
+        low-passed as asked; row ``i`` is the recording's frame ``take.first_frame + i``.
+    reconstruction : Reconstruction
+        The per-frame points and the take before gap filling and low-pass.
+    matching_s : float
+        Seconds of matching and intersecting the frames.
+    total_s : float
+        Seconds from the first frame's matching to the written file (reading excluded).
+    """
+
+    take: object
+    reconstruction: Reconstruction
+    matching_s: float
+    total_s: float
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.reconstruction.frames)
+
+    @property
+    def n_points(self) -> int:
+        """3-D points reconstructed over all frames, before tracking."""
+        return sum(len(p.xyz) for p in self.reconstruction.points)
+
+    def summary(self) -> str:
+        """One line: frames, points, trajectories, samples present, residual RMS, speed."""
+        n, points, take = self.n_frames, self.n_points, self.take
+        valid = take.valid()
+        res = take.residual[valid] if take.residual is not None else np.zeros(0)
+        rms = np.sqrt(np.mean(res**2)) if res.size else float("nan")
+        return (f"{n} frames, {points} 3-D points ({points / max(n, 1):.1f} per frame), "
+                f"{take.n_markers} trajectories, {valid.mean():.1%} of samples present, "
+                f"residual RMS {rms:.3f} px; matching {self.matching_s:.1f} s "
+                f"({n / max(self.matching_s, 1e-9):.0f} frames/s), total {self.total_s:.1f} s")
+
+
+def _markerset_and_figure(markerset):
+    """``(MarkerSet, Figure)`` of a marker set path; ``"builtin"``: the built-in figure's
+    marker set and the figure; None: ``(None, None)``."""
+    from ..rig.figure import load_figure
+    from ..rig.markerset import load_markerset
+
+    if markerset is None:
+        return None, None
+    if markerset == "builtin":
+        return load_markerset(), load_figure()
+    return load_markerset(markerset), None
+
+
+def reconstruct_recording(observations, calibration, out, *, rate: float = 100.0,
+                          markerset=None, fill_gaps: int = 0, lowpass: float = 0.0,
+                          **options) -> RecordingTake:
+    """A recording's 2-D centres into 3-D trajectories, written to ``out``.
+
+    Every frame from the first to the last of the observations (frames without points
+    stay empty) is matched and intersected (:func:`reconstruct_take`, with the tracker's
+    own defaults), tracked and, with a marker set, labelled; then optionally gap-filled
+    and low-passed. The take keeps the recording's frame numbers (``first_frame``).
+
+    Parameters
+    ----------
+    observations : path
+        2-D observations CSV (``frame,camera,x,y``, raw pixels, cameras by name).
+    calibration : path
+        Calibration TOML of every camera the observations name.
+    out : path
+        The take: ``.c3d`` (mm), ``.trc`` or ``.csv`` (metres), by the extension.
+    rate : float
+        Frames per second (Hz).
+    markerset : path or "builtin", optional
+        Marker set TOML for labelling; ``"builtin"``: the built-in figure's (and the figure,
+        for hinge markers and rigid gap filling). None: unlabelled ``track_N`` columns.
+    fill_gaps : int
+        Fill gaps up to this many frames by spline, and longer ones rigidly from the
+        segment's markers when a marker set is given (:func:`core.track.gaps.fill_gaps`);
+        0: off.
+    lowpass : float
+        Zero-lag Butterworth cutoff (Hz, :func:`core.track.smoothing.lowpass`); 0: off.
+    **options
+        Of :func:`core.reconstruct.reconstruct_frame` (``matcher``, ``gate_px``,
+        ``min_rays``, ...).
+
+    Returns
+    -------
+    RecordingTake
+
+    Raises
+    ------
+    InputError
+        The observations name a camera the calibration does not hold.
+    """
+    from ..formats.calibration_toml import load_calibration
+    from ..formats.markers3d import write_markers
+    from ..formats.observations_csv import read_observations
+    from ..track import gaps, smoothing
+
+    cameras = load_calibration(calibration)
+    obs = read_observations(observations)
+    unknown = sorted(set(obs.camera_names) - set(cameras.names))
+    if unknown:
+        raise InputError(
+            f"{observations} has camera(s) {', '.join(unknown)} that {calibration} "
+            f"does not calibrate (it has {', '.join(cameras.names)}); use the calibration of "
+            "this recording or rename the cameras")
+    ms, figure = _markerset_and_figure(markerset)
+    obs = obs.reorder_cameras(cameras.names)
+    first, last = int(obs.frame.min()), int(obs.frame.max())
+    started = time.perf_counter()
+    matched = [started]
+
+    def progress(done, total):
+        if done == total:
+            matched[0] = time.perf_counter()
+
+    rec = reconstruct_take(cameras, obs, range(first, last + 1), rate=rate, markerset=ms,
+                           figure=figure, progress=progress, tracking={},
+                           image_residuals=False, **options)
+    take = replace(rec.take, first_frame=first)
+    if fill_gaps:
+        take = gaps.fill_gaps(take, ms, figure=figure, max_spline_gap=fill_gaps,
+                              rigid=ms is not None)
+    if lowpass:
+        take = smoothing.lowpass(take, lowpass)
+    write_markers(out, take)
+    return RecordingTake(take, rec, matched[0] - started, time.perf_counter() - started)
 
 
 def labelled_xyz(take, labels) -> np.ndarray:

@@ -16,6 +16,12 @@ def _load(op, path):
         return None
 
 
+def _rendered(summary, directory) -> str:
+    """The report of :func:`.render.render_scene`'s ``summary``."""
+    return (f"rendered {len(summary['frames'])} frames x {len(summary['cameras'])} cameras "
+            f"to {directory} ({summary['seconds_per_image']:.2f} s per image)")
+
+
 class PRIMAS_OT_build_scene(bpy.types.Operator):
     """Build a synthetic capture scene (cameras, markers, calibration objects, figure) from a
     scene description (TOML) in a new scene"""
@@ -71,9 +77,7 @@ class PRIMAS_OT_render_scene(bpy.types.Operator):
         except core.PrimasError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        self.report({"INFO"}, f"rendered {len(summary['frames'])} frames x "
-                              f"{len(summary['cameras'])} cameras to {self.directory} "
-                              f"({summary['seconds_per_image']:.2f} s per image)")
+        self.report({"INFO"}, _rendered(summary, self.directory))
         return {"FINISHED"}
 
 
