@@ -13,9 +13,11 @@ from .errors import (
     FileFormatError,
     ImageError,
     InputError,
+    MissingFileError,
     PrimasError,
     ProtocolError,
     ReconstructionError,
+    UndecodableFileError,
 )
 from .formats.calibration_toml import load_calibration, save_calibration
 from .reconstruct.frame import Points3D, reconstruct_frame
@@ -32,9 +34,11 @@ __all__ = [
     "FileFormatError",
     "ImageError",
     "InputError",
+    "MissingFileError",
     "PrimasError",
     "ProtocolError",
     "ReconstructionError",
+    "UndecodableFileError",
     "load_calibration",
     "save_calibration",
     "Points3D",

@@ -53,10 +53,6 @@ def _remove_scene(bscene):
     bpy.data.orphans_purge(do_recursive=True)
 
 
-def _wxyz(q):
-    return np.concatenate([q[..., 3:], q[..., :3]], axis=-1)
-
-
 def _add_cameras(bscene, cameras, collection):
     for cam in cameras:
         params = camera_to_blender(cam, sensor_width=36.0, sensor_fit="HORIZONTAL",
@@ -102,13 +98,11 @@ def write_capture_blend(path, *, cameras, take: Take, figure, truth_transforms, 
     frames = 1 + np.arange(take.n_frames)
     original = build_figure_armature(context, figure, "Original figure")
     rotations, location = local_pose(skeleton, truth_transforms)
-    bake.bake_pose(original, figure.names, frames, _wxyz(rotations),
+    bake.bake_pose(original, figure.names, frames, np.roll(rotations, 1, axis=-1),
                    np.ones((take.n_frames, len(figure)), bool), location,
                    action_name="Original walk")
     solved = build_figure_armature(context, figure, "Solved figure")
-    valid = np.isfinite(solution.rotations).all(axis=2)
-    bake.bake_pose(solved, figure.names, frames, _wxyz(solution.rotations), valid,
-                   solution.root_location, action_name="Solved from markers")
+    bake.bake_solution(solved, figure.names, frames, solution, action_name="Solved from markers")
     bscene.frame_set(1)
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.tmp.blend")

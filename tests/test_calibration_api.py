@@ -327,8 +327,8 @@ def test_point_tables_read_and_refuse_bad_files(tmp_path):
     np.testing.assert_array_equal(xyz, [[1, 2, 0.5], [3, 4, 1.5]])
     with pytest.raises(InputError, match=f"point file {tmp_path / 'absent.csv'} does not exist"):
         read_control_points(tmp_path / "absent.csv")
-    with pytest.raises(InputError, match=f"cannot read {tmp_path}"):
-        read_control_points(tmp_path)  # a folder
+    with pytest.raises(InputError, match=f"point file {tmp_path} is a folder"):
+        read_control_points(tmp_path)
     cases = [
         ("", "is empty; expected a header marker,x,y,z"),
         ("marker,x,y\na,1,2\n", "line 1: missing column.s. z; expected marker,x,y,z"),
@@ -345,7 +345,7 @@ def test_point_tables_read_and_refuse_bad_files(tmp_path):
         with pytest.raises(FileFormatError, match=f"{bad}.*{message}"):
             read_control_points(bad)
     (tmp_path / "latin.csv").write_bytes(b"marker,x,y,z\n\xe9,1,2,3\n")
-    with pytest.raises(FileFormatError, match="not a UTF-8 text CSV file"):
+    with pytest.raises(FileFormatError, match="is not UTF-8 text"):
         read_control_points(tmp_path / "latin.csv")
 
 

@@ -14,9 +14,8 @@ import pytest
 
 from core.cli import main
 from core.detect.masks import StaticMask
-from core.detect.processor import detect_markers
+from core.detect.processor import detect_file, detect_markers
 from core.errors import InputError
-from core.session.detection import detect_file
 from core.synth.disks import disk_coverage
 
 TRUTH = np.array([[30.3, 40.6], [100.1, 60.2], [70.7, 20.4]])

@@ -79,6 +79,15 @@ def test_mismatched_cameras_and_bad_extension(recording, tmp_path, capsys):
     assert ".c3d" in capsys.readouterr().err
 
 
+def test_observations_without_a_row_are_refused(recording, tmp_path, capsys):
+    tmp, _, _ = recording
+    (tmp_path / "empty.csv").write_text("frame,camera,x,y\n")
+    assert main(["reconstruct", str(tmp_path / "empty.csv"), "--calibration",
+                 str(tmp / "cal.toml"), "--out", str(tmp_path / "x.c3d")]) == 2
+    assert "holds no observations" in capsys.readouterr().err
+    assert not (tmp_path / "x.c3d").exists()
+
+
 def test_recording_keeps_its_frame_numbers_and_empty_frames(recording, tmp_path):
     """Observations from frame 50 on, frames 60-62 without any point: the take starts at
     frame 50 and keeps empty rows where nothing was seen."""

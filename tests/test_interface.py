@@ -19,7 +19,7 @@ PUBLIC_NAMES = {
         "detect_markers", "MarkerImages", "estimator_names", "reconstruct_frame", "Points3D",
         "Camera", "CameraSet", "load_calibration", "save_calibration",
         "PrimasError", "InputError", "ImageError", "FileFormatError", "CalibrationError",
-        "ReconstructionError", "ProtocolError",
+        "ReconstructionError", "ProtocolError", "MissingFileError", "UndecodableFileError",
     ],
     "core.formats.markers3d": ["read_markers", "write_markers"],
     "core.formats.observations_csv": ["Observations2D", "read_observations",
@@ -66,8 +66,10 @@ def test_errors_are_one_family():
     import core
 
     for name in ("InputError", "ImageError", "FileFormatError", "CalibrationError",
-                 "ReconstructionError", "ProtocolError"):
+                 "ReconstructionError", "ProtocolError", "MissingFileError",
+                 "UndecodableFileError"):
         assert issubclass(getattr(core, name), core.PrimasError), name
+    assert issubclass(core.MissingFileError, (core.InputError, FileNotFoundError))
 
 
 def test_estimator_names_unchanged():

@@ -2,7 +2,7 @@
 
 Columns: ``x,y`` (pixels; x right, y down, centre of the top-left pixel at (0, 0)), then
 ``area`` (pixels above threshold), ``radius`` (``sqrt(area/π)``), ``border`` (0/1), then the
-estimator's own quality figures (:func:`core.session.detection.detect_file`,
+estimator's own quality figures (:func:`core.detect.detect_file`,
 :meth:`core.detect.processor.MarkerImages.to_csv`). Notes on dropped blobs go to stderr.
 """
 
@@ -42,7 +42,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from ..session.detection import detect_file
+    from ..detect.processor import detect_file
 
     if args.min_area < 1:
         raise InputError(f"--min-area must be at least 1; got {args.min_area}")

@@ -4,10 +4,7 @@ read off its images (the full level, the detection threshold, the plate's frames
 
 from __future__ import annotations
 
-import tomllib
-from pathlib import Path
-
-from ..formats.files import ASSETS
+from ..formats.files import ASSETS, read_toml
 
 DEMO_SCENE = ASSETS / "scenes" / "demo6.toml"
 """The demo's capture session: 6 cameras, plate, wand, L-frame and the figure's walk."""
@@ -48,7 +45,7 @@ def demo_scene(*, quick: bool = False, path=DEMO_SCENE):
     """
     from ..synth.scene import scene_from_dict
 
-    doc = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    doc = read_toml(path, "scene file")
     sizes = QUICK if quick else FULL
     if quick:
         doc["cameras"]["ring"].update(count=sizes["cameras"], **QUICK_RING)

@@ -19,8 +19,8 @@ The image makes one trip through the stage:
 from .estimators.registry import BINARY_ESTIMATORS, ESTIMATORS, estimator_names
 from .image import GreyImage, as_grey
 from .masks import StaticMask
-from .processor import BlobContext, MarkerImages, detect_markers
+from .processor import BlobContext, MarkerImages, detect_file, detect_markers
 from .selection import SELECTION_MODES
 
-__all__ = ["detect_markers", "MarkerImages", "BlobContext", "estimator_names", "ESTIMATORS",
+__all__ = ["detect_markers", "detect_file", "MarkerImages", "BlobContext", "estimator_names", "ESTIMATORS",
            "BINARY_ESTIMATORS", "GreyImage", "as_grey", "StaticMask", "SELECTION_MODES"]

@@ -26,13 +26,13 @@ from ..errors import InputError
 from .blobs import Blobs, extract_blobs
 from .components import row_pair_max
 from .estimators.registry import BINARY_ESTIMATORS, resolve_estimator
-from .image import GreyImage, as_grey
-from .masks import blobs_hitting_mask
+from .image import GreyImage, as_grey, read_image
+from .masks import StaticMask, blobs_hitting_mask
 from .segments import Segments
 from .selection import SELECTION_MODES, BlobPixels, select_pixels
 from .windows import BlobWindows
 
-__all__ = ["BlobContext", "MarkerImages", "detect_markers"]
+__all__ = ["BlobContext", "MarkerImages", "detect_markers", "detect_file"]
 
 
 @dataclass(eq=False)
@@ -333,3 +333,27 @@ def _filter_blobs(blobs: Blobs, min_area, max_area, mask, drop_border, notes) ->
             notes.append(f"{int(edge.sum())} blob(s) touching the image edge dropped")
         keep &= ~edge
     return blobs if keep.all() else blobs.select(keep)
+
+
+def detect_file(path, *, bits: int | None = None, mask=None, **options):
+    """Marker centres of one camera image file.
+
+    Parameters
+    ----------
+    path : path
+        8/16-bit grey or colour image (PNG, TIFF, ... anything OpenCV reads; colour in
+        OpenCV's BGR order).
+    bits : int, optional
+        Signal bit depth of integer images (see :func:`core.detect.image.as_grey`).
+    mask : path, optional
+        Static-reflection mask of this camera (``.npz`` or ``.png``,
+        :meth:`core.detect.masks.StaticMask.load`).
+    **options
+        Of :func:`core.detect.detect_markers` (``threshold`` in raw counts, ``method``, ...).
+
+    Returns
+    -------
+    MarkerImages
+    """
+    grey = as_grey(read_image(path), bits=bits, channel_order="bgr")
+    return detect_markers(grey, mask=StaticMask.load(mask) if mask else None, **options)

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FileFormatError, InputError
+from ..errors import FileFormatError
+from .files import read_text
 
 __all__ = ["COLUMNS", "read_control_points"]
 
@@ -51,15 +52,8 @@ def read_control_points(path) -> tuple[list[str], np.ndarray]:
         (the message names the file and, where there is one, the line).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"point file {path} does not exist; give a CSV file with the header "
-                         "marker,x,y,z (metres)") from None
-    except UnicodeDecodeError as exc:
-        raise FileFormatError(f"{path}: not a UTF-8 text CSV file ({exc})") from None
-    except OSError as exc:
-        raise InputError(f"cannot read {path}: {exc.strerror}") from None
+    text = read_text(path, "point file", encoding="utf-8-sig",
+                     hint="give a CSV file with the header marker,x,y,z (metres)")
     rows = list(csv.reader(io.StringIO(text, newline="")))
     if not rows:
         raise FileFormatError(f"{path} is empty; expected a header marker,x,y,z")

@@ -23,7 +23,7 @@ import numpy as np
 from ..errors import InputError
 from .geometry import PreparedCameras, observe_frame, prepare_cameras
 from .matching import get_matcher, match_frame
-from .triangulation import intersect_rays
+from .triangulation import intersect_rays, symmetric_cofactors
 
 __all__ = ["Points3D", "forward_intersection", "projection_jacobian", "reconstruct_frame",
            "frame_refiner", "points_from_rows"]
@@ -172,13 +172,7 @@ def _inverse_sym3(N: np.ndarray):
     """Inverses ``(M, 3, 3)`` of symmetric 3 × 3 matrices by cofactors (NaN if singular)."""
     a00, a01, a02 = N[:, 0, 0], N[:, 0, 1], N[:, 0, 2]
     a11, a12, a22 = N[:, 1, 1], N[:, 1, 2], N[:, 2, 2]
-    c00 = a11 * a22 - a12 * a12
-    c01 = a02 * a12 - a01 * a22
-    c02 = a01 * a12 - a02 * a11
-    c11 = a00 * a22 - a02 * a02
-    c12 = a01 * a02 - a00 * a12
-    c22 = a00 * a11 - a01 * a01
-    det = a00 * c00 + a01 * c01 + a02 * c02
+    c00, c01, c02, c11, c12, c22, det = symmetric_cofactors(a00, a01, a02, a11, a12, a22)
     adj = np.stack([c00, c01, c02, c01, c11, c12, c02, c12, c22], axis=-1).reshape(-1, 3, 3)
     scale = np.abs(a00 * a11 * a22) + 1e-300
     ok = np.isfinite(det) & (np.abs(det) > 1e-12 * scale)

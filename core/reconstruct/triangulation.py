@@ -24,7 +24,20 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["intersect_rays", "triangulate"]
+__all__ = ["intersect_rays", "triangulate", "symmetric_cofactors"]
+
+
+def symmetric_cofactors(a00, a01, a02, a11, a12, a22):
+    """Cofactors and determinant of symmetric 3 × 3 matrices given by their six entries
+    (arrays of one shape): ``(c00, c01, c02, c11, c12, c22, det)``, so that the inverse is
+    ``C / det`` (``C`` symmetric). Cheaper and vectorised better than a batched solve."""
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    return c00, c01, c02, c11, c12, c22, a00 * c00 + a01 * c01 + a02 * c02
 
 
 def intersect_rays(centers: np.ndarray, rays: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -64,13 +77,7 @@ def intersect_rays(centers: np.ndarray, rays: np.ndarray, mask: np.ndarray) -> n
     r0 = w @ cx - (vc * vx) @ one
     r1 = w @ cy - (vc * vy) @ one
     r2 = w @ cz - (vc * vz) @ one
-    c00 = a11 * a22 - a12 * a12
-    c01 = a02 * a12 - a01 * a22
-    c02 = a01 * a12 - a02 * a11
-    c11 = a00 * a22 - a02 * a02
-    c12 = a01 * a02 - a00 * a12
-    c22 = a00 * a11 - a01 * a01
-    det = a00 * c00 + a01 * c01 + a02 * c02
+    c00, c01, c02, c11, c12, c22, det = symmetric_cofactors(a00, a01, a02, a11, a12, a22)
     ok = det > 1e-10 * np.maximum(n, 1.0) ** 3
     X = np.column_stack([c00 * r0 + c01 * r1 + c02 * r2, c01 * r0 + c11 * r1 + c12 * r2,
                          c02 * r0 + c12 * r1 + c22 * r2]) / np.where(ok, det, np.nan)[:, None]

@@ -2,8 +2,7 @@
 
 1. :mod:`.detection` — marker centres in every image of the recordings
    (``CAMERA/NNNNNN.png``) → :class:`core.formats.observations_csv.Observations2D`,
-   optionally only whole marker images (:func:`core.detect.shape.whole_blobs`), or in one
-   image file (:func:`.detection.detect_file`, ``primas detect``);
+   optionally only whole marker images (:func:`core.detect.shape.whole_blobs`);
 2. :mod:`.calibration` — from the recordings alone: each camera's internal parameters from
    its own plate poses (:func:`core.calibration.plate.calibrate_plate`), the external
    parameters and the scale from the wand (:func:`core.calibration.stick.calibrate_stick`,
@@ -26,7 +25,7 @@ session's description: the user records them one after another and knows which i
 """
 
 from .calibration import SessionCalibration, calibrate_session
-from .detection import detect_file, detect_folder
+from .detection import detect_folder
 from .live import LiveCapture, stream_camera
 from .takes import (
     TRACKING,
@@ -37,6 +36,6 @@ from .takes import (
     solve_bones,
 )
 
-__all__ = ["detect_file", "detect_folder", "SessionCalibration", "calibrate_session",
+__all__ = ["detect_folder", "SessionCalibration", "calibrate_session",
            "TRACKING", "Reconstruction", "RecordingTake", "reconstruct_recording",
            "reconstruct_take", "solve_bones", "LiveCapture", "stream_camera"]

@@ -1,5 +1,5 @@
-"""Detection of a session's recordings: marker centres in one image file
-(:func:`detect_file`, ``primas detect``) or in every image of a folder (:func:`detect_folder`).
+"""Detection of a session's recordings: marker centres in every image of a folder
+(:func:`detect_folder`; one image file is :func:`core.detect.detect_file`).
 """
 
 from __future__ import annotations
@@ -12,34 +12,6 @@ from ..formats.observations_csv import Observations2D
 
 WHOLE_LOW = 0.1
 """Components for the whole-image check are the pixels above this fraction of full coverage."""
-
-
-def detect_file(path, *, bits: int | None = None, mask=None, **options):
-    """Marker centres of one camera image file.
-
-    Parameters
-    ----------
-    path : path
-        8/16-bit grey or colour image (PNG, TIFF, ... anything OpenCV reads; colour in
-        OpenCV's BGR order).
-    bits : int, optional
-        Signal bit depth of integer images (see :func:`core.detect.image.as_grey`).
-    mask : path, optional
-        Static-reflection mask of this camera (``.npz`` or ``.png``,
-        :meth:`core.detect.masks.StaticMask.load`).
-    **options
-        Of :func:`core.detect.detect_markers` (``threshold`` in raw counts, ``method``, ...).
-
-    Returns
-    -------
-    core.detect.processor.MarkerImages
-    """
-    from ..detect.image import as_grey, read_image
-    from ..detect.masks import StaticMask
-    from ..detect.processor import detect_markers
-
-    grey = as_grey(read_image(path), bits=bits, channel_order="bgr")
-    return detect_markers(grey, mask=StaticMask.load(mask) if mask else None, **options)
 
 
 def detect_folder(folder, camera_names, frames, *, threshold: float | None = None,

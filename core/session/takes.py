@@ -207,6 +207,9 @@ def reconstruct_recording(observations, calibration, out, *, rate: float = 100.0
             "this recording or rename the cameras")
     ms, figure = _markerset_and_figure(markerset)
     obs = obs.reorder_cameras(cameras.names)
+    if len(obs.frame) == 0:
+        raise InputError(f"{observations} holds no observations (only a header); give the "
+                         "2-D centres of the recording (frame,camera,x,y)")
     first, last = int(obs.frame.min()), int(obs.frame.max())
     started = time.perf_counter()
     matched = [started]
@@ -230,12 +233,9 @@ def reconstruct_recording(observations, calibration, out, *, rate: float = 100.0
 
 def labelled_xyz(take, labels) -> np.ndarray:
     """``(F, len(labels), 3)``: the take's columns of ``labels``, NaN where absent."""
-    out = np.full((take.n_frames, len(labels), 3), np.nan)
-    where = {label: k for k, label in enumerate(take.labels)}
-    for j, label in enumerate(labels):
-        if label in where:
-            out[:, j] = take.xyz[:, where[label]]
-    return out
+    from ..rig.drive import select_columns
+
+    return select_columns(take.labels, take.xyz, labels)
 
 
 def solve_bones(take, figure, markerset, mapping, *, gate_m: float = 0.006, passes: int = 3,
