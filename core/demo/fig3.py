@@ -34,6 +34,7 @@ from scipy.spatial import cKDTree
 from ..detect.estimators.registry import BINARY_ESTIMATORS, ESTIMATORS
 from ..detect.processor import detect_markers
 from ..errors import InputError
+from ..formats.files import atomic_write
 from ..synth.disks import disk_coverage, quantize
 
 __all__ = [
@@ -291,7 +292,7 @@ def write_fig3(rows, out_dir, *, plot: bool = True, notes: str = "") -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"csv": out / "fig3.csv", "md": out / "fig3.md"}
-    with open(paths["csv"], "w", newline="") as fh:
+    with atomic_write(paths["csv"], newline="") as fh:
         w = csv.writer(fh)
         w.writerow(COLUMNS)
         for r in rows:
@@ -302,7 +303,8 @@ def write_fig3(rows, out_dir, *, plot: bool = True, notes: str = "") -> dict:
     if notes:
         text += [notes, ""]
     text.append(format_table(rows))
-    paths["md"].write_text("\n".join(text))
+    with atomic_write(paths["md"]) as fh:
+        fh.write("\n".join(text))
     if plot:
         paths["png"] = plot_fig3(rows, out / "fig3.png")
     return paths

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from ..formats.files import atomic_write
+from ..formats.files import atomic_write, read_bytes
 
 __all__ = ["SUMMARY_KEYS", "TARGETS", "summary", "check_targets", "write_summary",
            "write_report"]
@@ -213,8 +213,7 @@ def write_report(path, *, values: dict, size: str, calibration: dict, markers: d
     parts.append("<h2>Time per stage</h2>")
     parts.append(_bar_plot(plt, stage_seconds, "seconds", "wall time per stage"))
     if fig3_png is not None:
-        with open(fig3_png, "rb") as f:
-            data = base64.b64encode(f.read()).decode()
+        data = base64.b64encode(read_bytes(fig3_png, "fig. 3 plot")).decode()
         parts.append("<h2>Fig. 3: centre estimators, error against marker radius</h2>")
         parts.append(f'<img src="data:image/png;base64,{data}" style="max-width:100%">')
     style = ("body{font-family:sans-serif;max-width:1000px;margin:auto}table{border-collapse:"

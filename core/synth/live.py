@@ -20,6 +20,7 @@ import numpy as np
 from ..camera.model import CameraSet
 from ..errors import InputError
 from ..formats.calibration_toml import save_calibration
+from ..formats.files import atomic_write
 from ..rig.figure import load_figure
 from ..rig.markerset import DEFAULT_MARKERSET, load_markerset, markers_world
 from .gait import walk
@@ -51,7 +52,7 @@ def write_replay(path, frames, points) -> Path:
     rows = [np.column_stack([np.full(len(p), f), np.asarray(p, np.float64).reshape(-1, 2)])
             for f, p in zip(frames, points, strict=True)]
     table = np.vstack(rows) if rows else np.zeros((0, 3))
-    with open(path, "w", encoding="ascii") as out:
+    with atomic_write(path, encoding="ascii") as out:
         out.write("frame,x,y\n")
         for f, x, y in table.tolist():
             out.write(f"{int(f)},{x:.4f},{y:.4f}\n")
