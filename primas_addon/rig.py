@@ -222,7 +222,7 @@ class PRIMAS_OT_solve_markers(bpy.types.Operator):
             solution = solve_and_bake(context, obj, collection, mapping,
                                       static_frame=self.static_frame,
                                       static_markers=self.static_markers)
-        except core.PrimasError as exc:
+        except (core.PrimasError, OSError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         frames, bones = solution.posed.shape
@@ -252,7 +252,7 @@ class PRIMAS_OT_preview_markers(bpy.types.Operator):
             skeleton = armature_skeleton(obj)
             positions = {k: np.array(o.matrix_world.translation) for k, o in empties.items()}
             plan = preview_plan(mapping, skeleton, positions)
-        except core.PrimasError as exc:
+        except (core.PrimasError, OSError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         driven = build_preview(context, obj, skeleton, plan, empties)

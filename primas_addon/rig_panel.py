@@ -164,7 +164,7 @@ class PRIMAS_OT_load_mapping(bpy.types.Operator):
         path = bpy.path.abspath(props.mapping_path) if props.mapping_path else "primas_body"
         try:
             mapping = load_mapping(path)
-        except core.PrimasError as exc:
+        except (core.PrimasError, OSError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         props.bones.clear()

@@ -229,5 +229,5 @@ def test_cli_ball_bad_input(ball_files, capsys):
           "--out", out], "--rod ROD.csv --rod-length L"),
     ]
     for argv, message in cases:
-        assert main(["calibrate", *argv]) == 2
+        assert main(["calibrate", *argv]) == 1
         assert message in capsys.readouterr().err

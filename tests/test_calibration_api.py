@@ -352,5 +352,5 @@ def test_point_tables_read_and_refuse_bad_files(tmp_path):
 def test_the_command_reports_a_bad_point_table(d, tmp_path, capsys):
     (tmp_path / "bad.csv").write_text("marker,x,y,z\nc0,1,2\n")
     assert main(["calibrate", "dlt", str(d / "dlt.csv"), "--control", str(tmp_path / "bad.csv"),
-                 "--out", str(tmp_path / "o.toml")]) == 2
+                 "--out", str(tmp_path / "o.toml")]) == 1
     assert f"{tmp_path / 'bad.csv'} line 2: expected a marker name" in capsys.readouterr().err

@@ -103,7 +103,7 @@ def test_bad_input_gives_a_message_and_status_2(files, tmp_path, capsys):
     out = str(tmp_path / "x.toml")
 
     def err(*argv):
-        assert main(["calibrate", *argv, "--out", out]) == 2
+        assert main(["calibrate", *argv, "--out", out]) == 1
         return capsys.readouterr().err
 
     assert "coplanar" in err("dlt", str(d / "dlt_flat.csv"), "--control", str(d / "flat.csv"))

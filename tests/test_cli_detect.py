@@ -72,7 +72,7 @@ def test_console_script_prints_csv_of_an_8bit_png(tmp_path):
 def test_console_script_reports_a_missing_file_without_traceback(tmp_path):
     res = subprocess.run([_primas(), "detect", str(tmp_path / "none.png")],
                          capture_output=True, text=True, timeout=60)
-    assert res.returncode == 2
+    assert res.returncode == 1
     assert "does not exist" in res.stderr and "Traceback" not in res.stderr
     assert res.stdout == ""
 
@@ -80,9 +80,9 @@ def test_console_script_reports_a_missing_file_without_traceback(tmp_path):
 def test_unreadable_file_is_an_error(tmp_path, capsys):
     bad = tmp_path / "bad.png"
     bad.write_bytes(b"this is not an image")
-    assert main(["detect", str(bad)]) == 2
+    assert main(["detect", str(bad)]) == 1
     assert "cannot read" in capsys.readouterr().err
-    assert main(["detect", str(tmp_path)]) == 2  # a folder
+    assert main(["detect", str(tmp_path)]) == 1  # a folder
 
 
 @pytest.mark.parametrize("method", ["centroid", "interpolated", "weighted"])
@@ -158,9 +158,9 @@ def test_filters_selection_and_mask_options(tmp_path, capsys):
     _, v = _rows(cap.out)
     assert len(v) == 2 and np.min(np.abs(v[:, 0] - TRUTH[0, 0])) > 10
     assert "static reflections" in cap.err
-    assert main(["detect", str(path), "--mask", str(tmp_path / "none.npz")]) == 2
+    assert main(["detect", str(path), "--mask", str(tmp_path / "none.npz")]) == 1
     small = StaticMask.from_pixels(np.zeros((10, 10), bool)).save(tmp_path / "small.png")
-    assert main(["detect", str(path), "--mask", str(small)]) == 2
+    assert main(["detect", str(path), "--mask", str(small)]) == 1
     assert "learn the mask" in capsys.readouterr().err
 
 
@@ -199,15 +199,15 @@ def test_bad_options(tmp_path, capsys):
     path = _write(tmp_path / "cam.png", np.rint(_coverage() * 204).astype(np.uint8))
     with pytest.raises(SystemExit):
         main(["detect", str(path), "--method", "nope"])
-    assert main(["detect", str(path), "--min-area", "0"]) == 2
-    assert main(["detect", str(path), "--min-area", "10", "--max-area", "5"]) == 2
-    assert main(["detect", str(path), "--threshold", "nan"]) == 2
-    assert main(["detect", str(path), "--bits", "4"]) == 2  # values above the 4-bit range
+    assert main(["detect", str(path), "--min-area", "0"]) == 1
+    assert main(["detect", str(path), "--min-area", "10", "--max-area", "5"]) == 1
+    assert main(["detect", str(path), "--threshold", "nan"]) == 1
+    assert main(["detect", str(path), "--bits", "4"]) == 1  # values above the 4-bit range
     capsys.readouterr()
 
 
 def test_demo_checks_its_arguments_before_any_work(tmp_path, capsys):
     # the end-to-end demo itself is tested in tests/test_demo.py
     out = tmp_path / "demo"
-    assert main(["demo", "--quick", "--out", str(out), "--fig3-samples", "-1"]) == 2
+    assert main(["demo", "--quick", "--out", str(out), "--fig3-samples", "-1"]) == 1
     assert "--fig3-samples" in capsys.readouterr().err and not out.exists()

@@ -121,20 +121,20 @@ def test_errors(tmp_path, rig, capsys):
     obs = observe_markers(cams, simulate(m, 20), sigma_px=0.0)
     path = tmp_path / "o.csv"
     write_observations(path, obs.to_observations(identified=False))
-    assert main(["rotor", str(path), "--out", str(tmp_path / "x")]) == 2
+    assert main(["rotor", str(path), "--out", str(tmp_path / "x")]) == 1
     assert "needs --calibration" in capsys.readouterr().err
     cal = tmp_path / "cal.toml"
     save_calibration(cal, cams.replace(cameras=[c.replace(name=f"other{i}")
                                                 for i, c in enumerate(cams)]))
-    assert main(["rotor", str(path), "--calibration", str(cal), "--out", str(tmp_path)]) == 2
+    assert main(["rotor", str(path), "--calibration", str(cal), "--out", str(tmp_path)]) == 1
     assert "that the calibration does not" in capsys.readouterr().err
     bad = tmp_path / "x.txt"
     bad.write_text("nothing")
-    assert main(["rotor", str(bad), "--out", str(tmp_path)]) == 2
+    assert main(["rotor", str(bad), "--out", str(tmp_path)]) == 1
     assert "INPUT must be" in capsys.readouterr().err
-    assert main(["rotor", str(tmp_path / "missing.c3d"), "--out", str(tmp_path)]) == 2
+    assert main(["rotor", str(tmp_path / "missing.c3d"), "--out", str(tmp_path)]) == 1
     assert main(["rotor", str(path), "--calibration", str(cal), "--out", str(tmp_path),
-                 "--up", "0,0"]) == 2
+                 "--up", "0,0"]) == 1
     assert "--up must be three numbers" in capsys.readouterr().err
 
 

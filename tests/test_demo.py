@@ -162,7 +162,7 @@ class _Failing:
         raise self.exc
 
 
-@pytest.mark.parametrize("exc, status", [(CalibrationError("camera cam2 saw nothing"), 2),
+@pytest.mark.parametrize("exc, status", [(CalibrationError("camera cam2 saw nothing"), 1),
                                          (KeyboardInterrupt(), 130)])
 def test_a_failing_or_interrupted_run_names_the_stage_and_writes_no_results(
         tmp_path, monkeypatch, capsys, exc, status):
@@ -175,7 +175,7 @@ def test_a_failing_or_interrupted_run_names_the_stage_and_writes_no_results(
     assert main(["demo", "--quick", "--quiet", "--out", str(out)]) == status
     err = capsys.readouterr().err
     assert "'render'" in err and f"nothing was written to {out}" in err
-    if status == 2:
+    if status == 1:
         assert "camera cam2 saw nothing" in err
     assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
     assert (out / "summary.json").read_text() == "{}"
@@ -184,7 +184,7 @@ def test_a_failing_or_interrupted_run_names_the_stage_and_writes_no_results(
 def test_demo_refuses_a_file_as_the_output_folder(tmp_path, capsys):
     target = tmp_path / "file"
     target.write_text("x")
-    assert main(["demo", "--quick", "--out", str(target)]) == 2
+    assert main(["demo", "--quick", "--out", str(target)]) == 1
     assert "is a file" in capsys.readouterr().err
 
 

@@ -149,10 +149,10 @@ def test_cli_floor(rig, tmp_path, capsys):
                  str(out)]) == 0
     capsys.readouterr()
     # bad input: no calibration; cameras the calibration does not know
-    assert main(["calibrate", "floor", str(tmp_path / "lframe.csv"), "--out", str(out)]) == 2
+    assert main(["calibrate", "floor", str(tmp_path / "lframe.csv"), "--out", str(out)]) == 1
     assert "floor needs --calibration" in capsys.readouterr().err
     sub = rig.replace(cameras=list(rig)[:4])
     save_calibration(tmp_path / "sub.toml", sub)
     assert main(["calibrate", "floor", str(tmp_path / "lframe.csv"), "--calibration",
-                 str(tmp_path / "sub.toml"), "--out", str(out)]) == 2
+                 str(tmp_path / "sub.toml"), "--out", str(out)]) == 1
     assert "rename them" in capsys.readouterr().err

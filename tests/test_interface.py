@@ -99,6 +99,17 @@ def test_every_subcommand_and_option_is_there():
         assert pos == positionals, f"primas {name} positionals changed: {pos}"
 
 
+def test_the_top_level_options_are_there():
+    """``primas --help`` and ``primas --version`` (the version and the tested Blender
+    versions, :data:`core.cli.command.TESTED_BLENDER`)."""
+    from core.cli import build_parser
+    from core.cli.command import TESTED_BLENDER
+
+    have = {s for a in build_parser()._actions for s in a.option_strings}
+    assert {"--help", "--version"} <= have
+    assert len(TESTED_BLENDER) >= 2
+
+
 @pytest.mark.parametrize("how", ["module", "script"])
 def test_the_command_starts(how):
     """``python -m core.cli`` and the ``primas`` entry point (``core.cli:main``) both run."""

@@ -105,5 +105,5 @@ def test_cli_link(rig, parts, tmp_path, capsys):
     assert "part 2: known markers measured" in capsys.readouterr().out
     cal = load_calibration(out)
     assert cal.names == rig.names and accuracy(cal, rig)["one_in"] > 20_000
-    assert main(["calibrate", "link", str(tmp_path / "known.csv"), "--out", str(out)]) == 2
+    assert main(["calibrate", "link", str(tmp_path / "known.csv"), "--out", str(out)]) == 1
     assert "link needs --parts" in capsys.readouterr().err

@@ -180,7 +180,7 @@ def test_node_command_reports_a_bad_source(tmp_path):
                              str(tmp_path / "nope"), "--camera", "0", "--to",
                              "127.0.0.1:9"], cwd=ROOT, capture_output=True, text=True,
                             timeout=60)
-    assert result.returncode == 2 and "not a device index" in result.stderr
+    assert result.returncode == 1 and "not a device index" in result.stderr
 
 
 def test_resynchronised_stamps_stay_on_the_host_clock(tmp_path):

@@ -195,6 +195,21 @@ def test_render_scene_operator_needs_an_output_folder(addon, bpy_module, empty_s
         bpy_module.ops.primas.render_scene(filepath=str(path))
 
 
+def test_render_scene_operator_reports_a_folder_it_cannot_make(addon, bpy_module, empty_scene,
+                                                               tmp_path):
+    """A file where the output folder goes is reported as an error, without a traceback, and
+    no scene is built."""
+    bpy = bpy_module
+    path = ROOT / "assets" / "scenes" / "test4.toml"
+    (tmp_path / "a_file").write_text("x")
+    scenes = len(bpy.data.scenes)
+    for out in (tmp_path / "a_file", tmp_path / "a_file" / "renders"):
+        with pytest.raises(RuntimeError, match="a_file") as error:
+            bpy.ops.primas.render_scene(filepath=str(path), directory=str(out))
+        assert "Traceback" not in str(error.value)
+    assert len(bpy.data.scenes) == scenes
+
+
 def test_cli_renders_a_subset_and_reports_bad_scenes(tmp_path):
     (tmp_path / "small.toml").write_text(SMALL)
     cmd = [sys.executable, "-m", "core.cli", "render", str(tmp_path / "small.toml"),
@@ -206,10 +221,10 @@ def test_cli_renders_a_subset_and_reports_bad_scenes(tmp_path):
     (tmp_path / "bad.toml").write_text("[scene]\nsamples = 0\n")
     bad = subprocess.run(cmd[:4] + [str(tmp_path / "bad.toml"), "--out", str(tmp_path / "x")],
                          cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert bad.returncode == 2 and "scene.samples" in bad.stderr
+    assert bad.returncode == 1 and "scene.samples" in bad.stderr
     cmd[cmd.index("plain")] = "nope"
     missing = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert missing.returncode == 2 and "no camera(s) nope" in missing.stderr
+    assert missing.returncode == 1 and "no camera(s) nope" in missing.stderr
 
 
 ACCURACY = """

@@ -97,6 +97,6 @@ def test_save_mapping_leaves_the_old_file_when_writing_fails(tmp_path, monkeypat
 
 
 def test_save_mapping_into_a_missing_folder_fails_and_writes_nothing(tmp_path):
-    with pytest.raises(OSError):
+    with pytest.raises(InputError, match="nowhere does not exist"):
         save_mapping(tmp_path / "nowhere" / "mine.toml", Mapping("m", ()))
     assert list(tmp_path.iterdir()) == []

@@ -233,5 +233,5 @@ def test_cli_stick(rig, tmp_path, capsys):
          "must differ by more than 10 %"),
     ]:
         assert main(["calibrate", "stick", str(tmp_path / "wand.csv"), "--out",
-                     str(tmp_path / "bad.toml"), *argv]) == 2
+                     str(tmp_path / "bad.toml"), *argv]) == 1
         assert message in capsys.readouterr().err

@@ -64,6 +64,11 @@ class _Progress:
         if not self.quiet:
             print(file=sys.stderr, flush=True)
 
+    def break_line(self):
+        """End the progress line (before a message); nothing when quiet."""
+        if not self.quiet:
+            print(file=sys.stderr, flush=True)
+
 
 def run(args) -> int:
     from ..demo.run import STAGES, run_demo
@@ -76,11 +81,11 @@ def run(args) -> int:
                            fig3_samples=args.fig3_samples, renders=args.renders,
                            progress=progress)
     except KeyboardInterrupt as exc:
-        print(file=sys.stderr)
+        progress.break_line()
         print(f"primas demo: {exc}" if str(exc) else "primas demo: interrupted", file=sys.stderr)
         return 130
-    except PrimasError:
-        print(file=sys.stderr)
+    except (PrimasError, OSError):
+        progress.break_line()
         raise
     finally:
         if previous is not None:

@@ -13,6 +13,7 @@ import sys
 import time
 
 from ..errors import InputError
+from .command import TESTED_BLENDER
 
 NAME = "render"
 HELP = "render a synthetic capture scene (TOML) with headless Blender, with its ground truth"
@@ -34,7 +35,7 @@ def blender():
     """The add-on's headless entry point (:mod:`primas_addon.headless`; imports bpy)."""
     if importlib.util.find_spec("bpy") is None:
         raise InputError("the bpy module (headless Blender) is not installed; pip install "
-                         "'primas-blender[blender]' (bpy 5.0.1)")
+                         f"'primas-blender[blender]' (bpy {TESTED_BLENDER[0]})")
     try:
         from primas_blender.primas_addon import headless
     except ModuleNotFoundError as exc:

@@ -159,7 +159,7 @@ def atomic_write(path, mode: str = "w", *, encoding: str | None = "utf-8", newli
     Parameters
     ----------
     path : str or os.PathLike
-        Destination file; its directory must exist.
+        Destination file; its folder must exist.
     mode : {'w', 'wb'}
         Text or binary.
     encoding, newline
@@ -168,15 +168,31 @@ def atomic_write(path, mode: str = "w", *, encoding: str | None = "utf-8", newli
     Yields
     ------
     file object
+
+    Raises
+    ------
+    InputError
+        ``path`` is a folder, its folder does not exist or may not be written to (before
+        anything is written).
     """
     path = Path(path)
     if mode not in ("w", "wb"):
         raise InputError(f"atomic_write mode must be 'w' or 'wb'; got {mode!r}")
+    if path.is_dir():
+        raise InputError(f"cannot write {path}: it is a folder; give the name of the file to "
+                         "write")
+    if not path.parent.is_dir():
+        raise InputError(f"cannot write {path}: the folder {path.parent} does not exist; "
+                         "create it first or write somewhere else")
     try:
         keep_mode = path.stat().st_mode & 0o7777
     except FileNotFoundError:
         keep_mode = None  # os.open below applies the umask to 0o666, as open() does
-    fd, tmp = _create_temp(path)
+    try:
+        fd, tmp = _create_temp(path)
+    except PermissionError:
+        raise InputError(f"cannot write {path}: no permission to write in {path.parent}; "
+                         "choose a folder you may write to") from None
     try:
         kwargs = {} if "b" in mode else dict(encoding=encoding, newline=newline)
         with os.fdopen(fd, mode, **kwargs) as f:

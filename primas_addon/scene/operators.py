@@ -11,7 +11,7 @@ from . import build, render
 def _load(op, path):
     try:
         return core_scene.load_scene(bpy.path.abspath(path))
-    except core.PrimasError as exc:
+    except (core.PrimasError, OSError) as exc:
         op.report({"ERROR"}, str(exc))
         return None
 
@@ -39,7 +39,7 @@ class PRIMAS_OT_build_scene(bpy.types.Operator):
             return {"CANCELLED"}
         try:
             built = build.build_scene(desc)
-        except core.PrimasError as exc:
+        except (core.PrimasError, OSError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         render.sensor_settings(built["scene"], samples=desc.samples, seed=desc.seed)
@@ -74,7 +74,7 @@ class PRIMAS_OT_render_scene(bpy.types.Operator):
         try:
             summary = render.render_scene(desc, bpy.path.abspath(self.directory),
                                           samples=self.samples or None)
-        except core.PrimasError as exc:
+        except (core.PrimasError, OSError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         self.report({"INFO"}, _rendered(summary, self.directory))
