@@ -1,27 +1,24 @@
 """C3D reader and writer: real files against ezc3d's reference, round trips through our reader
 and ezc3d, the three processor formats, long takes and malformed files."""
 
-import json
 
 import numpy as np
 import pytest
+from c3d_reference import references
 
 from core.errors import FileFormatError, InputError
 from core.formats.c3d import ieee_to_vax, read_c3d, vax_to_ieee, write_c3d
 from core.take import Take
 
 
-def _reference(shared_data):
-    return json.loads((shared_data / "c3d" / "reference-ezc3d.json").read_text())
-
-
 def test_real_files_agree_with_the_ezc3d_reference(shared_data):
-    reference = _reference(shared_data)
-    assert len(reference) == len(list((shared_data / "c3d").glob("*.c3d")))
-    for ref in reference:
-        take = read_c3d(shared_data / "c3d" / ref["file"])
+    # c3d/ and c3d-extra/ (the EVaRT file, which ezc3d misreads: c3d_reference.EZC3D_MISREADS)
+    checked = set()
+    for path, ref in references(shared_data):
+        take = read_c3d(path)
         meta = take.metadata
         name = ref["file"]
+        checked.add(path.parent.name)
         assert take.xyz.shape == (ref["frames"], ref["points"], 3), name
         assert take.rate == ref["rate"], name
         assert meta["source_units"] == ref["units"], name
@@ -35,6 +32,11 @@ def test_real_files_agree_with_the_ezc3d_reference(shared_data):
         np.testing.assert_allclose(
             sums_mm, ref["sum_valid_xyz"], rtol=0, atol=abs(ref["point_scale"])
         )
+        if "analog_channels" in ref:
+            assert take.analog.n_channels == ref["analog_channels"], name
+            assert take.analog.rate == ref["analog_rate"], name
+            assert take.analog.n_samples == ref["analog_samples"], name
+    assert checked == {"c3d", "c3d-extra"}
 
 
 @pytest.mark.parametrize("pair", [("Eb015pi.c3d", "Eb015pr.c3d"), ("pc_int.c3d", "pc_real.c3d")])
@@ -258,7 +260,7 @@ def test_more_than_65535_frames(tmp_path):
     assert ezc3d.c3d(str(path))["data"]["points"].shape == (4, 2, n_frames)
 
 
-def test_analog_data_is_stepped_over(tmp_path):
+def test_analog_data_between_the_frames_is_read(tmp_path):
     ezc3d = pytest.importorskip("ezc3d")
     c3d = ezc3d.c3d()
     c3d["parameters"]["POINT"]["RATE"]["value"] = [100]
@@ -275,6 +277,8 @@ def test_analog_data_is_stepped_over(tmp_path):
     take = read_c3d(path)
     assert take.xyz.shape == (50, 2, 3)
     np.testing.assert_allclose(take.xyz * 1000, points[:3].transpose(2, 1, 0), atol=1e-3)
+    assert take.analog.labels == ["emg1", "emg2", "emg3"] and take.analog.rate == 1000
+    np.testing.assert_allclose(take.analog.samples, c3d["data"]["analogs"][0].T, rtol=1e-6)
 
 
 def _patch(path, offset, value: bytes):
@@ -292,8 +296,9 @@ def test_malformed_files_are_refused(tmp_path):
     cases = {}
     (tmp_path / "short.c3d").write_bytes(data[:300])
     cases["short.c3d"] = "truncated"
-    (tmp_path / "cut.c3d").write_bytes(data[: len(data) - 4096])
-    cases["cut.c3d"] = "truncated"
+    first_frame_ends = (int.from_bytes(data[16:18], "little") - 1) * 512 + 9 * 16
+    (tmp_path / "cut.c3d").write_bytes(data[: first_frame_ends - 1])  # no complete frame
+    cases["cut.c3d"] = "not one complete frame; the file is truncated"
     (tmp_path / "notc3d.c3d").write_bytes(b"hello" + data[5:])
     cases["notc3d.c3d"] = "not a C3D"
     bad = tmp_path / "processor.c3d"

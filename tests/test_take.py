@@ -5,7 +5,7 @@ import pytest
 
 from core.errors import FileFormatError, InputError
 from core.formats.markers3d import SUPPORTED, read_markers, write_markers
-from core.take import Take, unique_labels, up_axis_rotation
+from core.take import Analog, Event, ForcePlatform, Take, unique_labels, up_axis_rotation
 
 
 def _take(n_frames=4, n_markers=3, **kwargs):
@@ -67,6 +67,49 @@ def test_unique_labels():
         "M004",
         "RKNE_2",
     ]
+
+
+def test_unique_labels_never_collide_and_are_stable():
+    labels = ["A", "A", "A_2", "", "A", "M004", "", "A_3"]
+    unique = unique_labels(labels)
+    assert unique == ["A", "A_4", "A_2", "M004_2", "A_5", "M004", "M007", "A_3"]
+    assert len(set(unique)) == len(labels)
+    first = [i for i, lab in enumerate(labels) if lab and labels.index(lab) == i]
+    assert [unique[i] for i in first] == [labels[i] for i in first]  # the first keeps its name
+    assert unique_labels(unique) == unique  # unique labels stay as they are
+    assert unique_labels(labels) == unique  # the same labels, the same names
+    assert not any("." in name for name in unique)  # never like Blender's ".001"
+
+
+def test_the_take_carries_analog_platforms_and_events():
+    analog = Analog(samples=np.arange(40.0).reshape(20, 2), labels=["Fz", "EMG"], rate=250.0,
+                    units=["N", "V"])
+    platform = ForcePlatform(type=2, corners=np.zeros((4, 3)), origin=[0, 0, -0.04],
+                             channels=[0])
+    events = [Event(label="Foot Off", context="Left", time=0.06),
+              Event(label="Foot Strike", context="Left", time=0.02)]
+    take = _take(analog=analog, force_platforms=[platform], events=events, first_frame=3)
+    assert [e.label for e in take.events] == ["Foot Strike", "Foot Off"]  # in time order
+    np.testing.assert_allclose(take.event_frames(), [2.0, 4.0])  # 1 + time * rate
+    assert take.events[0].name == "Left Foot Strike" and Event(label="", time=0).name == "event"
+    np.testing.assert_allclose(take.analog.times()[:3], [0, 0.004, 0.008])
+    assert take.analog.scales is None and list(take.analog.offsets) == [0, 0]
+    sub = take.select_markers(["m1"])
+    assert sub.analog is take.analog and sub.force_platforms == take.force_platforms
+    assert sub.events == take.events
+    with pytest.raises(InputError, match="one entry per analog channel"):
+        Analog(samples=np.zeros((3, 2)), labels=["a"], rate=10)
+    with pytest.raises(InputError, match="positive number of Hz"):
+        Analog(samples=np.zeros((3, 1)), labels=["a"], rate=0)
+    with pytest.raises(InputError, match="units must have one entry per channel"):
+        Analog(samples=np.zeros((3, 1)), labels=["a"], rate=1, units=["V", "V"])
+    with pytest.raises(InputError, match="0-based"):
+        ForcePlatform(type=2, corners=np.zeros((4, 3)), origin=np.zeros(3), channels=[-1])
+    with pytest.raises(InputError, match="uses analog channels"):
+        _take(analog=analog, force_platforms=[ForcePlatform(
+            type=2, corners=np.zeros((4, 3)), origin=np.zeros(3), channels=[2])])
+    with pytest.raises(InputError, match="core.take.Event"):
+        _take(events=["heel strike"])
 
 
 @pytest.mark.parametrize("axis", ["+X", "-X", "+Y", "-Y", "+Z", "-Z"])

@@ -1,10 +1,13 @@
-"""C3D files: a pure-numpy reader and writer of 3-D marker data (no ezc3d needed).
+"""C3D files: a pure-numpy reader and writer of 3-D points, analog channels, force platforms
+and events (no ezc3d needed).
 
 The reader handles every processor format of the C3D specification (https://www.c3d.org):
 Intel (processor byte 84: little-endian integers, IEEE floats), DEC (85: little-endian
 integers, VAX F floats) and SGI/MIPS (86: big-endian integers and IEEE floats); integer
 storage (coordinates scaled by ``POINT:SCALE``) and float storage (negative ``POINT:SCALE``).
-Analog samples are stepped over, not read. Events, rotations and force plates are ignored.
+Analog channels, force platforms and events are read into the take's ``analog``,
+``force_platforms`` and ``events`` and written back (:mod:`core.formats.c3d_analog`,
+:mod:`core.formats.c3d_events`); rotations (the ROTATION group) are ignored.
 
 Layout of a C3D file (512-byte blocks; 16-bit "words", counted from 1)::
 
@@ -15,15 +18,23 @@ Layout of a C3D file (512-byte blocks; 16-bit "words", counted from 1)::
                    (name length (negative = locked), id (negative = group), name, 16-bit
                    offset to the next record, and for a parameter: type (-1 char, 1 byte,
                    2 int16, 4 float), dimensions, data in Fortran order, description)
-    DATA_START..   per frame: (x, y, z, w) per point, then the analog values
+    DATA_START..   per frame: (x, y, z, w) per point, then the analog values (samples per
+                   frame × ANALOG:USED, sample by sample)
 
 The 4th word ``w`` of a point packs the sample's state: negative = missing; otherwise the high
 byte is the camera mask (bit ``i`` = camera ``i + 1`` of the first seven saw it) and the low
 byte the residual in units of ``|POINT:SCALE|`` (0 = interpolated or filtered). In float
 files ``w`` is a float holding that integer. This follows c3d.org, whose example word
 0x3E10 (cameras 2-6, residual 16 × 0.0833 = 1.333) is the first sample of the c3d.org file
-Eb015pi.c3d. ezc3d 1.7 takes the two bytes the other way round (low byte = camera mask) and
-misreads them in float files (https://github.com/pyomeca/ezc3d/issues/386).
+Eb015pi.c3d; py-c3d reads it so too (``residual = w & 0xFF``, ``cameras = (w & 0x7F00) >> 8``).
+ezc3d 1.7 takes the two bytes the other way round (its "residual" is the high byte) and
+misreads them in float files (https://github.com/pyomeca/ezc3d/issues/386). In the Motion
+Analysis EVaRT file of the shared data, frame 1's first word is 0x3914: residual 0x14 = 20 ×
+0.0681 = 1.36 mm here, 0x39 = 57 × 0.0681 = 3.88 for ezc3d (cameras 1, 4, 5, 6 here).
+
+A file cut short (an Optotrak export whose header says 1149 frames with 29 in the file) is
+read to its last complete frame, with a warning in ``metadata["warnings"]`` giving both counts
+and ``metadata["frames_promised"]``; only a file without one complete frame is refused.
 
 DEC floats are VAX F floats (see :mod:`core.formats.c3d_parameters`).
 
@@ -43,7 +54,25 @@ import numpy as np
 
 from ..errors import FileFormatError, InputError
 from ..take import Take, unique_labels
-from .c3d_parameters import Codec, ieee_to_vax, parameter_bytes, parse_parameters, vax_to_ieee
+from .c3d_analog import (
+    analog_layout,
+    analog_words,
+    force_platform_parameters,
+    read_analog,
+    read_force_platforms,
+)
+from .c3d_events import event_parameters, read_events
+from .c3d_parameters import (
+    Codec,
+    ieee_to_vax,
+    parameter_bytes,
+    parse_parameters,
+    split_255,
+    strings,
+    text,
+    uint,
+    vax_to_ieee,
+)
 from .files import atomic_write, read_bytes
 
 __all__ = ["read_c3d", "write_c3d", "vax_to_ieee", "ieee_to_vax", "PROCESSORS", "UNITS"]
@@ -58,7 +87,8 @@ BLOCK = 512
 
 
 def read_c3d(path) -> Take:
-    """Read the 3-D points of a C3D file into a :class:`~core.take.Take` (metres).
+    """Read a C3D file into a :class:`~core.take.Take` (metres): points, analog channels,
+    force platforms and events.
 
     Parameters
     ----------
@@ -71,11 +101,14 @@ def read_c3d(path) -> Take:
         NaN where the residual word is negative; ``residual`` = low byte × ``|POINT:SCALE|``
         (in the file's residual units — px for files this project writes); ``camera_mask``
         the high byte; ``cameras`` its bit count; labels made unique (the file's in
-        ``metadata["original_labels"]``). Metadata: ``source_units``, ``x_screen``,
-        ``y_screen``, ``up_axis``, ``processor``, ``point_scale``, ``storage``
-        (``"integer"``/``"float"``), ``descriptions``, ``point_kinds``,
-        ``non_marker_labels``, ``processing`` (from files this project wrote),
-        ``c3d_parameters``.
+        ``metadata["original_labels"]``). ``analog``: every channel after offset and scale, at
+        samples per frame × POINT:RATE (labels made unique, the file's in
+        ``metadata["original_analog_labels"]``); ``force_platforms`` in metres; ``events``.
+        Metadata: ``source_units``, ``x_screen``, ``y_screen``, ``up_axis``, ``processor``,
+        ``point_scale``, ``storage`` (``"integer"``/``"float"``), ``descriptions``,
+        ``point_kinds``, ``non_marker_labels``, ``processing`` (from files this project
+        wrote), ``c3d_parameters``, ``warnings`` (when something was odd: a file cut short,
+        disagreeing rates, ...), ``frames_promised`` (of a file cut short).
 
     Raises
     ------
@@ -84,11 +117,102 @@ def read_c3d(path) -> Take:
         message names it.
     FileFormatError
         Not a C3D file, bad processor byte, malformed parameter section, no points or no
-        frames, truncated data; the message names the file and the place.
+        frames, no complete frame in the data section; the message names the file and the
+        place.
     """
     path = Path(path)
     where = str(path)
     data = read_bytes(path, "C3D file")
+    codec = _check_start(data, where)
+    groups, info = parse_parameters(data, (data[0] - 1) * BLOCK, codec, where)
+    header = _header(data, codec)
+    point = groups.get("POINT", {})
+    warnings: list[str] = []
+    metadata = {"source_file": where, "source_format": "c3d", "warnings": warnings}
+
+    n_points = uint(point.get("USED"), header["points"])
+    scale = float(np.asarray(point.get("SCALE", header["scale"])).ravel()[0])
+    rate = float(np.asarray(point.get("RATE", header["rate"])).ravel()[0])
+    data_start = uint(point.get("DATA_START"), header["data_start"])
+    first_frame, n_frames = _frame_range(groups, header)
+    if n_points == 0:
+        raise FileFormatError(f"{where}: the file holds no 3-D points (POINT:USED = 0)")
+    if n_frames <= 0:
+        raise FileFormatError(f"{where}: the file holds no frames (POINT:FRAMES = {n_frames})")
+    if not rate > 0:
+        raise FileFormatError(f"{where}: POINT:RATE is {rate}; it must be a positive rate")
+    integer = scale >= 0
+    word = 2 if integer else 4
+    start = (data_start - 1) * BLOCK
+    available = len(data) - start
+    channels, per_frame = analog_layout(
+        groups, header, rate, n_frames, 4 * n_points, word, available, warnings
+    )
+    frame_words = 4 * n_points + channels * per_frame
+    complete = max(available, 0) // (frame_words * word)
+    if start < BLOCK or complete == 0:
+        raise FileFormatError(
+            f"{where}: {n_frames} frames of {n_points} points and {channels * per_frame} analog "
+            f"values need {n_frames * frame_words * word} bytes from block {data_start}, but the "
+            f"file has {max(available, 0)}, not one complete frame; the file is truncated"
+        )
+    if complete < n_frames:
+        warnings.append(
+            f"the file is cut short: the header promises {n_frames} frames but only {complete} "
+            f"are complete ({max(available, 0)} bytes from block {data_start}, "
+            f"{frame_words * word} bytes a frame); read {complete} frames"
+        )
+        metadata["frames_promised"] = n_frames
+        n_frames = complete
+    raw = data[start : start + n_frames * frame_words * word]
+    if integer:
+        words = np.frombuffer(raw, dtype=codec.i2).reshape(n_frames, frame_words)
+        points = words[:, : 4 * n_points].reshape(n_frames, n_points, 4)
+        xyz = points[..., :3] * abs(scale)
+        state = points[..., 3].astype(np.int32)
+    else:
+        words = codec.floats(raw).reshape(n_frames, frame_words)
+        points = words[:, : 4 * n_points].reshape(n_frames, n_points, 4)
+        xyz = points[..., :3].astype(np.float64)
+        w = points[..., 3]
+        state = np.where(~(w >= 0), -1, np.trunc(np.minimum(w, 32767))).astype(np.int32)
+    missing = state < 0
+    residual = np.where(missing, np.nan, (state & 0xFF) * abs(scale))
+    mask = np.where(missing, 0, (state >> 8) & 0x7F).astype(np.uint8)
+    units = text(point.get("UNITS"), "mm").strip().lower() or "mm"
+    metadata["source_units"] = units
+    if units not in UNITS:
+        warnings.append(f"unknown POINT:UNITS {units!r}; read as millimetres")
+    xyz = xyz * UNITS.get(units, 1e-3)
+    xyz[missing] = np.nan
+
+    analog = None
+    if channels:
+        block = words[:, 4 * n_points :]
+        analog = read_analog(block, groups, channels, per_frame, rate, integer, warnings, metadata)
+    platforms = read_force_platforms(groups, UNITS.get(units, 1e-3), channels, warnings)
+    events = read_events(groups, data[:BLOCK], codec, warnings)
+    labels = _point_metadata(metadata, groups, point, n_points, scale, integer, codec=codec)
+    metadata.update(c3d_parameters=groups, c3d_parameter_info=info)
+    if not warnings:
+        del metadata["warnings"]
+    return Take(
+        xyz=xyz,
+        labels=labels,
+        rate=rate,
+        first_frame=first_frame,
+        residual=residual,
+        cameras=_popcount7(mask),
+        camera_mask=mask,
+        metadata=metadata,
+        analog=analog,
+        force_platforms=platforms,
+        events=events,
+    )
+
+
+def _check_start(data: bytes, where: str) -> Codec:
+    """The processor format, after checking the header's first bytes."""
     if len(data) < BLOCK:
         raise FileFormatError(
             f"{where}: {len(data)} bytes, shorter than the 512-byte C3D header; "
@@ -110,99 +234,40 @@ def read_c3d(path) -> Take:
             f"{where}: unknown processor byte {processor} in the parameter section "
             "(84 Intel, 85 DEC, 86 SGI/MIPS); the file is corrupt"
         )
-    codec = Codec(processor)
-    groups, info = parse_parameters(data, param_start, codec, where)
-    header = _header(data, codec)
-    point = groups.get("POINT", {})
+    return Codec(processor)
 
-    n_points = _uint(point.get("USED"), header["points"])
-    scale = float(np.asarray(point.get("SCALE", header["scale"])).ravel()[0])
-    rate = float(np.asarray(point.get("RATE", header["rate"])).ravel()[0])
-    data_start = _uint(point.get("DATA_START"), header["data_start"])
-    first_frame, n_frames = _frame_range(groups, header)
-    if n_points == 0:
-        raise FileFormatError(f"{where}: the file holds no 3-D points (POINT:USED = 0)")
-    if n_frames <= 0:
-        raise FileFormatError(f"{where}: the file holds no frames (POINT:FRAMES = {n_frames})")
-    if not rate > 0:
-        raise FileFormatError(f"{where}: POINT:RATE is {rate}; it must be a positive rate")
-    integer = scale >= 0
-    word = 2 if integer else 4
-    start = (data_start - 1) * BLOCK
-    available = len(data) - start
-    analog_words = _analog_words(groups, header, rate, n_points, n_frames, word, available)
-    frame_words = 4 * n_points + analog_words
-    needed = n_frames * frame_words * word
-    if start < BLOCK or needed > available:
-        raise FileFormatError(
-            f"{where}: {n_frames} frames of {n_points} points and {analog_words} analog "
-            f"values need {needed} bytes from block {data_start}, but the file has "
-            f"{max(available, 0)}; the file is truncated"
-        )
-    raw = data[start : start + needed]
-    if integer:
-        words = np.frombuffer(raw, dtype=codec.i2).reshape(n_frames, frame_words)
-        words = words[:, : 4 * n_points].reshape(n_frames, n_points, 4)
-        xyz = words[..., :3] * abs(scale)
-        state = words[..., 3].astype(np.int32)
-    else:
-        words = codec.floats(raw).reshape(n_frames, frame_words)
-        words = words[:, : 4 * n_points].reshape(n_frames, n_points, 4)
-        xyz = words[..., :3].astype(np.float64)
-        w = words[..., 3]
-        state = np.where(~(w >= 0), -1, np.trunc(np.minimum(w, 32767))).astype(np.int32)
-    missing = state < 0
-    residual = np.where(missing, np.nan, (state & 0xFF) * abs(scale))
-    mask = np.where(missing, 0, (state >> 8) & 0x7F).astype(np.uint8)
-    units = _text(point.get("UNITS"), "mm").strip().lower() or "mm"
-    metadata = {"source_file": where, "source_format": "c3d", "source_units": units}
-    if units not in UNITS:
-        metadata["warnings"] = [f"unknown POINT:UNITS {units!r}; read as millimetres"]
-    xyz = xyz * UNITS.get(units, 1e-3)
-    xyz[missing] = np.nan
 
-    raw_labels = _strings(point, "LABELS", n_points)
+def _point_metadata(metadata, groups, point, n_points, scale, integer, *, codec) -> list:
+    """Fill the points' metadata (labels, kinds, axes, ...); return the unique labels."""
+    raw_labels = strings(point, "LABELS", n_points)
     labels = unique_labels(raw_labels)
     kinds = {}
     for kind in NON_MARKER_KINDS:
-        names = set(_strings(point, kind, 0)) - {""}
+        names = set(strings(point, kind, 0)) - {""}
         chosen = [lab for lab, raw_lab in zip(labels, raw_labels, strict=True) if raw_lab in names]
         if chosen:
             kinds[kind.lower()] = chosen
-    x_screen = _text(point.get("X_SCREEN"), "+X").strip().upper() or "+X"
-    y_screen = _text(point.get("Y_SCREEN"), "+Z").strip().upper() or "+Z"
+    x_screen = text(point.get("X_SCREEN"), "+X").strip().upper() or "+X"
+    y_screen = text(point.get("Y_SCREEN"), "+Z").strip().upper() or "+Z"
     up_axis = y_screen if y_screen in ("+X", "-X", "+Y", "-Y", "+Z", "-Z") else "+Z"
     if up_axis != y_screen:
-        metadata.setdefault("warnings", []).append(
-            f"POINT:Y_SCREEN {y_screen!r} is not an axis; taken as +Z"
-        )
+        metadata["warnings"].append(f"POINT:Y_SCREEN {y_screen!r} is not an axis; taken as +Z")
     metadata.update(
         original_labels=raw_labels,
-        descriptions=_strings(point, "DESCRIPTIONS", n_points),
+        descriptions=strings(point, "DESCRIPTIONS", n_points),
         x_screen=x_screen,
         y_screen=y_screen,
         up_axis=up_axis,
-        processor=PROCESSORS[processor],
+        processor=PROCESSORS[codec.processor],
         point_scale=scale,
         storage="integer" if integer else "float",
         point_kinds=kinds,
         non_marker_labels=[lab for kind in kinds.values() for lab in kind],
-        c3d_parameters=groups,
-        c3d_parameter_info=info,
     )
-    processing = _strings(groups.get("PRIMAS", {}), "PROCESSING", 0)
+    processing = strings(groups.get("PRIMAS", {}), "PROCESSING", 0)
     if processing:
         metadata["processing"] = _decode_processing(processing)
-    return Take(
-        xyz=xyz,
-        labels=labels,
-        rate=rate,
-        first_frame=first_frame,
-        residual=residual,
-        cameras=_popcount7(mask),
-        camera_mask=mask,
-        metadata=metadata,
-    )
+    return labels
 
 
 def _header(data: bytes, codec: Codec) -> dict:
@@ -219,19 +284,12 @@ def _header(data: bytes, codec: Codec) -> dict:
     )
 
 
-def _uint(value, default: int) -> int:
-    if value is None or np.size(value) == 0:
-        return default
-    v = np.asarray(value).ravel()[0]
-    return int(v) & 0xFFFF if np.issubdtype(np.asarray(v).dtype, np.integer) else int(v)
-
-
 def _frame_range(groups: dict, header: dict) -> tuple[int, int]:
     point, trial = groups.get("POINT", {}), groups.get("TRIAL", {})
     first = header["first"]
     n = header["last"] - header["first"] + 1
     if point.get("FRAMES") is not None and np.size(point["FRAMES"]):
-        n = _uint(point["FRAMES"], n)
+        n = uint(point["FRAMES"], n)
     if np.size(point.get("LONG_FRAMES", [])):
         n = max(n, int(np.asarray(point["LONG_FRAMES"]).ravel()[0]))
     fields = [
@@ -245,47 +303,9 @@ def _frame_range(groups: dict, header: dict) -> tuple[int, int]:
     return first, n
 
 
-def _analog_words(groups, header, rate, n_points, n_frames, word, available) -> int:
-    """Analog values stored per frame: ANALOG:USED × ANALOG:RATE/POINT:RATE, else the header."""
-    analog = groups.get("ANALOG", {})
-    candidates = []
-    if np.size(analog.get("USED", [])):
-        used = _uint(analog["USED"], 0)
-        analog_rate = float(np.asarray(analog.get("RATE", rate)).ravel()[0]) if used else rate
-        candidates.append(used * max(int(round(analog_rate / rate)), 1) if used else 0)
-    candidates.append(header["analog"])
-    for value in candidates:
-        if n_frames * (4 * n_points + value) * word <= available:
-            return value
-    return candidates[0]
-
-
 def _popcount7(mask: np.ndarray) -> np.ndarray:
     bits = np.unpackbits(mask[..., None], axis=-1)
     return bits.sum(axis=-1, dtype=np.int64)
-
-
-def _text(value, default: str) -> str:
-    if value is None:
-        return default
-    if isinstance(value, str):
-        return value
-    values = list(np.ravel(np.asarray(value, dtype=object)))
-    return str(values[0]) if values else default
-
-
-def _strings(group: dict, name: str, n: int) -> list[str]:
-    """``name``, ``name2``, ``name3``, ... concatenated; the first ``n`` (all if 0), padded."""
-    out: list[str] = []
-    for i in range(1, 100):
-        value = group.get(name if i == 1 else f"{name}{i}")
-        if value is None:
-            break
-        out.extend([value] if isinstance(value, str) else [str(v) for v in np.ravel(value)])
-    out = [s.strip() for s in out]
-    if n:
-        out = (out + [""] * n)[:n]
-    return out
 
 
 def _decode_processing(entries: list[str]) -> dict:
@@ -338,10 +358,19 @@ def write_c3d(
     reads back only when the mask is given and no more than seven cameras exist. The residual
     is in px, where C3D nominally means POINT:UNITS. Written parameters: POINT
     (USED, FRAMES, DATA_START, SCALE, RATE, UNITS = "mm", LABELS/LABELS2…, DESCRIPTIONS,
-    X_SCREEN, Y_SCREEN from the take's axes), ANALOG (USED = 0), TRIAL (ACTUAL_START_FIELD,
-    ACTUAL_END_FIELD), MANUFACTURER (COMPANY, SOFTWARE, VERSION_LABEL), PRIMAS:PROCESSING
-    (``metadata["processing"]`` as ``key=json`` strings) and POINT:ANGLES, FORCES, ... from
-    ``metadata["point_kinds"]``.
+    X_SCREEN, Y_SCREEN from the take's axes), ANALOG (USED = 0 without ``take.analog``),
+    TRIAL (ACTUAL_START_FIELD, ACTUAL_END_FIELD), MANUFACTURER (COMPANY, SOFTWARE,
+    VERSION_LABEL), PRIMAS:PROCESSING (``metadata["processing"]`` as ``key=json`` strings)
+    and POINT:ANGLES, FORCES, ... from ``metadata["point_kinds"]``.
+
+    ``take.analog`` is written after the points of every frame (``analog.rate / rate``
+    samples a frame, which must be a whole number) with ANALOG USED, RATE, LABELS,
+    DESCRIPTIONS, UNITS, SCALE, OFFSET, GEN_SCALE, FORMAT, BITS: the take's own scales and
+    offsets (so a file read and written again stores the same values), or, when it has none,
+    scale 1 (float storage) or the smallest per-channel scale fitting 16 bits (integer
+    storage); analog values are stored as float32 (float storage) or 16-bit integers.
+    ``take.force_platforms`` go to FORCE_PLATFORM (mm, 1-based CHANNEL), ``take.events`` to
+    EVENT (TIMES as minutes and seconds).
     """
     if not isinstance(take, Take):
         raise InputError(f"write_c3d needs a Take; got {type(take).__name__}")
@@ -367,18 +396,40 @@ def write_c3d(
     mask = np.zeros_like(valid, np.int32) if take.camera_mask is None else take.camera_mask & 0x7F
     state = np.where(valid, (mask.astype(np.int32) << 8) | steps.astype(np.int32), -1)
 
+    per_frame, analog, analog_group = analog_words(take, storage)
     params = _parameters(take, n_frames, n_points, scale if storage == "integer" else -scale)
+    params["ANALOG"] = analog_group
+    for name, group in (
+        ("FORCE_PLATFORM", force_platform_parameters(take.force_platforms)),
+        ("EVENT", event_parameters(take.events)),
+    ):
+        if group:
+            params[name] = group
     n_param_blocks = -(-(4 + len(parameter_bytes(params, codec))) // BLOCK)
+    if n_param_blocks > 255:
+        raise InputError(
+            f"the parameters need {n_param_blocks} blocks of 512 bytes, more than the 255 a "
+            "C3D file can hold; write fewer labels, events or channels"
+        )
     data_start = 2 + n_param_blocks
     params["POINT"]["DATA_START"] = (np.int16(data_start), "first block of the 3-D data")
     body = parameter_bytes(params, codec)
     param_section = bytes([1, 0x50, n_param_blocks, codec.processor]) + body
     param_section += bytes(n_param_blocks * BLOCK - len(param_section))
 
+    n_channels = 0 if analog is None else take.analog.n_channels
     header = np.zeros(256, dtype=codec.u2)
     last = take.first_frame + n_frames - 1
-    header[1:7] = [n_points, 0, min(max(take.first_frame, 1), 65535), min(last, 65535), 0, 0]
-    header[8:10] = [data_start, 0]
+    header[1:7] = [
+        n_points,
+        n_channels * per_frame,
+        min(max(take.first_frame, 1), 65535),
+        min(last, 65535),
+        0,
+        0,
+    ]
+    header[8:10] = [data_start, per_frame]
+    header[149] = 12345  # the header's event table holds four-character labels (none here)
     header_bytes = bytearray(header.tobytes())
     header_bytes[0:2] = bytes([2, 0x50])
     header_bytes[12:16] = codec.float_bytes([scale if storage == "integer" else -scale])
@@ -386,16 +437,20 @@ def write_c3d(
 
     if storage == "integer":
         coords = np.round(mm / scale)
-        frame = np.concatenate([coords, state[..., None]], axis=2).astype(codec.i2)
-        points = frame.tobytes()
+        frame = np.concatenate([coords, state[..., None]], axis=2).reshape(n_frames, -1)
+        if analog is not None:
+            frame = np.concatenate([frame, analog], axis=1)
+        data = frame.astype(codec.i2).tobytes()
     else:
-        frame = np.concatenate([mm, state[..., None]], axis=2)
-        points = codec.float_bytes(frame.ravel())
-    pad = bytes(-len(points) % BLOCK)
+        frame = np.concatenate([mm, state[..., None]], axis=2).reshape(n_frames, -1)
+        if analog is not None:
+            frame = np.concatenate([frame, analog], axis=1)
+        data = codec.float_bytes(frame.ravel())
+    pad = bytes(-len(data) % BLOCK)
     with atomic_write(path, "wb") as f:
         f.write(bytes(header_bytes))
         f.write(param_section)
-        f.write(points)
+        f.write(data)
         f.write(pad)
 
 
@@ -447,17 +502,12 @@ def _parameters(take: Take, n_frames: int, n_points: int, signed_scale: float) -
         names = [name for name in names if name in labels]
         if kind.upper() in NON_MARKER_KINDS and names:
             point[kind.upper()] = (names, f"labels of the {kind.lower()} (not markers)")
-    for i in range(0, max(n_points, 1), 255):
-        suffix = "" if i == 0 else str(i // 255 + 1)
-        point["LABELS" + suffix] = (labels[i : i + 255], "marker labels")
-        point["DESCRIPTIONS" + suffix] = (descriptions[i : i + 255], "marker descriptions")
+    point.update(split_255("LABELS", labels, "marker labels"))
+    point.update(split_255("DESCRIPTIONS", descriptions, "marker descriptions"))
     start, end = take.first_frame, take.first_frame + n_frames - 1
     groups = {
         "POINT": point,
-        "ANALOG": {
-            "USED": (np.int16(0), "no analog channels"),
-            "RATE": (np.float32(take.rate), "analog rate (Hz)"),
-        },
+        "ANALOG": {},  # filled by write_c3d
         "TRIAL": {
             "ACTUAL_START_FIELD": (_two_words(start), "first frame (low word, high word)"),
             "ACTUAL_END_FIELD": (_two_words(end), "last frame (low word, high word)"),

@@ -24,7 +24,18 @@ import numpy as np
 
 from ..errors import FileFormatError, InputError
 
-__all__ = ["Codec", "vax_to_ieee", "ieee_to_vax", "parse_parameters", "parameter_bytes"]
+__all__ = [
+    "Codec",
+    "vax_to_ieee",
+    "ieee_to_vax",
+    "parse_parameters",
+    "parameter_bytes",
+    "uint",
+    "text",
+    "strings",
+    "numbers",
+    "split_255",
+]
 
 BLOCK = 512
 
@@ -215,3 +226,61 @@ def _encode(value, codec: Codec) -> tuple[int, list[int], bytes]:
     raise InputError(
         f"a C3D parameter must be str, list of str, uint8, int16 or float32; got {a.dtype}"
     )
+
+
+# --- reading values of parsed groups, writing long lists ---------------------------------------
+
+
+def uint(value, default: int) -> int:
+    """The first value of a parameter as an int; int16 read as unsigned (C3D counts)."""
+    if value is None or np.size(value) == 0:
+        return default
+    v = np.asarray(value).ravel()[0]
+    return int(v) & 0xFFFF if np.issubdtype(np.asarray(v).dtype, np.integer) else int(v)
+
+
+def text(value, default: str) -> str:
+    """A char parameter as one string (the first of a list)."""
+    if value is None:
+        return default
+    if isinstance(value, str):
+        return value
+    values = list(np.ravel(np.asarray(value, dtype=object)))
+    return str(values[0]) if values else default
+
+
+def strings(group: dict, name: str, n: int) -> list[str]:
+    """``name``, ``name2``, ``name3``, ... concatenated; the first ``n`` (all if 0), padded."""
+    out: list[str] = []
+    for i in range(1, 100):
+        value = group.get(name if i == 1 else f"{name}{i}")
+        if value is None:
+            break
+        out.extend([value] if isinstance(value, str) else [str(v) for v in np.ravel(value)])
+    out = [s.strip() for s in out]
+    if n:
+        out = (out + [""] * n)[:n]
+    return out
+
+
+def numbers(group: dict, name: str, n: int, fill: float) -> tuple[np.ndarray, int]:
+    """``name``, ``name2``, ... concatenated as ``(n,)`` float64, padded with ``fill``; and how
+    many values the file gave."""
+    out: list[float] = []
+    for i in range(1, 100):
+        value = group.get(name if i == 1 else f"{name}{i}")
+        if value is None or isinstance(value, str) or isinstance(value, list):
+            break
+        out.extend(np.asarray(value, dtype=np.float64).ravel(order="F").tolist())
+    given = len(out)
+    return np.array((out + [fill] * n)[:n], dtype=np.float64), given
+
+
+def split_255(name: str, values, description: str) -> dict:
+    """``{name: (values[:255], description), name2: (values[255:510], ...), ...}``: C3D's
+    dimensions hold at most 255 entries (``LABELS``, ``LABELS2``, ...)."""
+    out = {}
+    for i in range(0, max(len(values), 1), 255):
+        suffix = "" if i == 0 else str(i // 255 + 1)
+        out[name + suffix] = (values[i : i + 255], description)
+    return out
