@@ -12,6 +12,14 @@ samples on the track's majority marker (purity), and labels right on the marker-
 (:func:`core.synth.takes.label_score`) beside the issue's 99.5 % target. Times are the best
 of two runs.
 
+Every point kept (issue 16): three scenes of :mod:`core.synth.tracking_scenes` seen by a
+synthetic 4-camera ring and reconstructed (:func:`core.session.takes.reconstruct_take`, the
+path of ``primas reconstruct``): the walking figure with its marker set (20 % of the images
+occluded), the figure with props at 10 and 25 m/s, and 21 body keypoints with the jitter of
+a markerless model at 60 Hz (no marker set). Figures: samples written ÷ points
+reconstructed (target exactly 1; before: 0.9986, 0.958 and 0.830), the take's trajectories
+beside the scene's points, and the share of samples on trajectories of 30 frames or more.
+
 Usage: ``.venv/bin/python benchmarks/bench_tracking.py`` (or ``run_all.py tracking``).
 """
 
@@ -24,7 +32,9 @@ from scipy.spatial import cKDTree
 
 from core.rig.figure import load_figure
 from core.rig.markerset import load_markerset
+from core.session.takes import reconstruct_take
 from core.synth.takes import crossing_stream, label_score, walking_stream
+from core.synth.tracking_scenes import keypoint_walk, marker_walk, observe_scene, prop_walk
 from core.track.labelling import label_tracks
 from core.track.takes import labelled_take
 from core.track.tracking import track
@@ -115,6 +125,37 @@ def main() -> list[dict]:
         dict(stage="label walk 40 markers", figure="labels right", value=100 * right,
              baseline=99.5, ratio=right / 0.995, unit="% marker-frames (target: 99.5)"),
     ]
+    return rows + _kept(markerset, figure)
+
+
+def _kept(markerset, figure) -> list[dict]:
+    """Samples written ÷ points reconstructed on the three scenes of issue 16."""
+    scenes = (
+        ("walk 46 markers", marker_walk(300, rate=100.0, seed=3), markerset, {"occlusion": 0.2}),
+        ("props 10, 25 m/s", prop_walk(300, rate=100.0, seed=3), markerset,
+         {"occlusion": 0.05}),
+        ("jitter 21 keypoints", keypoint_walk(600, seed=1), None, {"radius": 7.0}),
+    )
+    rows = []
+    for name, scene, ms, options in scenes:
+        rig, obs = observe_scene(scene, **options)
+        rec = reconstruct_take(rig, obs, range(len(scene.truth)), rate=scene.rate,
+                               markerset=ms, figure=figure if ms is not None else None,
+                               tracking={}, image_residuals=False)
+        points = sum(len(p.xyz) for p in rec.points)
+        length = rec.take.valid().sum(axis=0)
+        rows += [
+            dict(stage=f"keep {name}", figure="written / reconstructed",
+                 value=length.sum() / points, baseline=1.0,
+                 ratio=length.sum() / points, unit="samples ÷ points (target: exactly 1)"),
+            dict(stage=f"keep {name}", figure="trajectories", value=rec.take.n_markers,
+                 baseline=scene.truth.shape[1], ratio=rec.take.n_markers / scene.truth.shape[1],
+                 unit="columns of the take (baseline: points of the scene)"),
+            dict(stage=f"keep {name}", figure="on long trajectories",
+                 value=100 * length[length >= 30].sum() / length.sum(), baseline=100.0,
+                 ratio=length[length >= 30].sum() / length.sum(),
+                 unit="% of samples on trajectories of >= 30 frames"),
+        ]
     return rows
 
 

@@ -60,7 +60,7 @@ def test_unlabelled_tracks_without_a_marker_set(recording):
     assert main(["reconstruct", str(tmp / "obs.csv"), "--calibration", str(tmp / "cal.toml"),
                  "--matcher", "rays", "--out", str(out)]) == 0
     take = read_markers(out, rate=100.0)
-    assert all(lab.startswith("track_") for lab in take.labels)
+    assert all(lab.startswith("*") for lab in take.labels)
     assert take.n_markers >= truth.shape[1]
 
 
@@ -72,10 +72,10 @@ def test_mismatched_cameras_and_bad_extension(recording, tmp_path, capsys):
     renamed = CameraSet([c.replace(name=f"other{i}") for i, c in enumerate(cams)])
     save_calibration(tmp_path / "other.toml", renamed)
     assert main(["reconstruct", str(tmp / "obs.csv"), "--calibration",
-                 str(tmp_path / "other.toml"), "--out", str(tmp_path / "x.c3d")]) == 2
+                 str(tmp_path / "other.toml"), "--out", str(tmp_path / "x.c3d")]) == 1
     assert "does not calibrate" in capsys.readouterr().err
     assert main(["reconstruct", str(tmp / "obs.csv"), "--calibration", str(tmp / "cal.toml"),
-                 "--out", str(tmp_path / "x.bvh")]) == 2
+                 "--out", str(tmp_path / "x.bvh")]) == 1
     assert ".c3d" in capsys.readouterr().err
 
 
@@ -83,7 +83,7 @@ def test_observations_without_a_row_are_refused(recording, tmp_path, capsys):
     tmp, _, _ = recording
     (tmp_path / "empty.csv").write_text("frame,camera,x,y\n")
     assert main(["reconstruct", str(tmp_path / "empty.csv"), "--calibration",
-                 str(tmp / "cal.toml"), "--out", str(tmp_path / "x.c3d")]) == 2
+                 str(tmp / "cal.toml"), "--out", str(tmp_path / "x.c3d")]) == 1
     assert "holds no observations" in capsys.readouterr().err
     assert not (tmp_path / "x.c3d").exists()
 

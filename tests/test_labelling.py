@@ -121,7 +121,7 @@ def test_a_missing_marker_and_a_stray_track(markerset, figure):
     take = labelled_take(tracks, labels, markerset)
     assert take.labels[:len(markerset)] == list(markerset.names)
     extra = take.labels[len(markerset):]
-    assert len(extra) == 1 and extra[0].startswith("track_")
+    assert extra == ["*1"]  # the unlabelled trajectory, named as Vicon names them
     assert np.allclose(take.xyz[:, len(markerset)], stray)
     assert not take.valid()[:, markerset.index("RBAK")].any()
     right = label_score(stream, take.select_markers(stream.labels).xyz)
@@ -209,5 +209,5 @@ def test_points_to_filled_filtered_take(markerset, figure):
     err = np.linalg.norm(xyz[inner] - stream.truth[inner], axis=2)
     assert np.all(np.isfinite(err)) and np.sqrt(np.mean(err ** 2)) < 0.001
     bare = take_from_points(stream.xyz, rate=stream.rate)
-    assert all(label.startswith("track_") for label in bare.labels)
+    assert all(label.startswith("*") for label in bare.labels)
     assert bare.metadata["processing"]["labelling"]["markerset"] is None

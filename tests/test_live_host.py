@@ -345,6 +345,8 @@ def test_live_capture_builds_the_host_from_files_publishes_and_records(scene, re
         assert set(scene.names) <= set(capture.host.names)
         assert capture.receive_buffer > 0
         recorder = capture.start_recording(tmp_path / "take", metadata={"source": "test"})
+        published = []
+        capture.host.subscribe(published.append)
         with pytest.raises(InputError, match="already recording"):
             capture.start_recording(tmp_path / "other")
         for c in range(6):
@@ -363,6 +365,10 @@ def test_live_capture_builds_the_host_from_files_publishes_and_records(scene, re
     take = read_markers(path)
     assert path.name == "take.c3d" and take.n_frames == 20
     assert set(scene.names) <= set(take.labels)
+    # every published point is in the take, also those of the tracks' first, tentative
+    # frames (before: dropped as track -1), the unlabelled ones as *1, *2, ...
+    assert take.valid().sum() == sum(len(p.xyz) for p in published)
+    assert all(lab in scene.names or lab.startswith("*") for lab in take.labels)
 
 
 def test_live_capture_reports_bad_files_and_addresses_and_leaves_nothing_open(scene):

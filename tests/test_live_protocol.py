@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import struct
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -184,9 +186,25 @@ def test_recorder_writes_c3d_on_close(tmp_path):
     path = rec.close()
     assert path == tmp_path / "take.c3d" and not journal_path(path).exists()
     take = read_markers(path)
-    assert take.labels == ["A", "B", "T9"] and take.first_frame == 51 and take.n_frames == 20
+    assert take.labels == ["A", "B", "*1"] and take.first_frame == 51 and take.n_frames == 20
     np.testing.assert_allclose(take.xyz, truth, atol=1e-4)  # C3D stores float mm
     assert (take.cameras == 3).all()
+
+
+def test_the_recording_keeps_every_point(tmp_path):
+    """Points on tentative tracks (``trajectory_ids``) and points without any track id are
+    trajectories of their own, ``*1``, ``*2`` … in the order of their first frame."""
+    rec = Recorder(tmp_path / "take", rate=100.0, labels=("A",), clock=lambda: 0.0)
+    for f in range(4):
+        xyz = [[0.0, 0.0, 1.0], [f * 0.01, 1.0, 1.0], [2.0, 2.0, f * 0.1]]
+        live = _frame(f, xyz, [0, -1, -1], [1, -1, -1], ("A",))
+        rec(replace(live, trajectory_ids=np.array([1, 7, -1])))  # 7: tentative, then none
+    take = read_markers(rec.close())
+    assert take.labels == ["A", "*1", "*2", "*3", "*4", "*5"]
+    assert take.valid().sum() == 12
+    assert take.valid()[:, 1].all()  # track 7, all four frames
+    np.testing.assert_allclose(take.xyz[:, 1, 0], [0.0, 0.01, 0.02, 0.03], atol=1e-4)
+    assert (take.valid()[:, 2:].sum(axis=0) == 1).all()  # the lone points, one each
 
 
 def test_crashed_recording_is_recovered_up_to_the_last_flush(tmp_path):

@@ -113,6 +113,9 @@ class LiveFrame:
     counts : (C,) int64
         Markers each camera sent (0 for absent cameras).
     notes : list of str
+    trajectory_ids : (M,) int64, optional
+        Track id per point, tentative tracks included (every point has one): what the
+        recorder keeps, so that a take holds every point (default: ``track_ids``).
     """
 
     frame: int
@@ -129,6 +132,7 @@ class LiveFrame:
     counts: np.ndarray
     host_clock: bool = True
     notes: list = field(default_factory=list)
+    trajectory_ids: np.ndarray | None = None
 
     @property
     def complete(self) -> bool:
@@ -422,6 +426,7 @@ class Host:
             xyz, residual, cams = points.xyz, points.residual, points.cameras
             notes = points.notes
             ids = self.tracker.step(xyz, residual, cams)
+            every_id = self.tracker.last_ids
             labels = (self.labeller.step(ids, xyz, defer=self.defer_search)
                       if self.labeller is not None else np.full(len(xyz), -1, np.int64))
         except PrimasError as exc:
@@ -429,7 +434,7 @@ class Host:
             self.stats.last_error = f"frame {pending.frame}: {exc}"
             xyz, residual = np.zeros((0, 3)), np.zeros(0)
             cams = np.zeros((0, self.n_cameras), bool)
-            ids = labels = np.zeros(0, np.int64)
+            ids = labels = every_id = np.zeros(0, np.int64)
             notes = [str(exc)]
         published = self.clock()
         stamp = int(pending.stamps[present].min())
@@ -437,7 +442,8 @@ class Host:
         latency = published - start
         counts = np.array([0 if p is None else len(p) for p in pending.points], np.int64)
         live = LiveFrame(pending.frame, stamp, published, latency, xyz, residual, cams, ids,
-                         labels, self.names, present, counts, pending.host_clock, notes)
+                         labels, self.names, present, counts, pending.host_clock, notes,
+                         every_id)
         self.stats.frames += 1
         self._points[int(live.complete)] += len(xyz)
         if live.complete:

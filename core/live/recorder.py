@@ -35,6 +35,7 @@ from ..errors import FileFormatError, InputError
 from ..formats.files import read_bytes
 from ..formats.markers3d import write_markers
 from ..take import Take
+from ..track.takes import unlabelled_names
 
 __all__ = ["Recorder", "journal_path", "read_journal", "journal_to_take", "recover"]
 
@@ -94,9 +95,11 @@ def read_journal(path):
     return header, records
 
 
-def journal_to_take(header: dict, records, *, keep_unlabelled: bool = True) -> Take:
-    """The :class:`~core.take.Take` of a journal: one column per marker-set label, then
-    (``keep_unlabelled``) one per unlabelled track, ``T<id>``; NaN where not seen."""
+def journal_to_take(header: dict, records) -> Take:
+    """The :class:`~core.take.Take` of a journal, holding every recorded point: one column
+    per marker-set label, then one per unlabelled trajectory (``*1``, ``*2`` …, numbered by
+    their first frame, :func:`core.track.takes.unlabelled_names`): a track id's unlabelled
+    points, or one point that has no track id; NaN where not seen."""
     names = list(header.get("labels", []))
     rate = float(header["rate"])
     if not records:
@@ -104,19 +107,29 @@ def journal_to_take(header: dict, records, *, keep_unlabelled: bool = True) -> T
                     metadata=dict(header.get("metadata", {})))
     frames = np.array([r[0] for r in records], np.int64)
     first = int(frames.min())
-    tracks = sorted({int(t) for r in records for t in r[2]["track"][r[2]["label"] < 0]
-                     if t >= 0}) if keep_unlabelled else []
-    column = {t: len(names) + i for i, t in enumerate(tracks)}
-    labels = names + [f"T{t}" for t in tracks]
+    order = np.argsort(frames, kind="stable")
+    keys: dict = {}  # unlabelled trajectory key (track id, or a lone point) → column
+    columns = []
+    for i in order:
+        pts = records[i][2]
+        loose = pts["label"] < 0
+        col = pts["label"].astype(np.int64)
+        for j in np.flatnonzero(loose):
+            t = int(pts["track"][j])
+            key = ("track", t) if t >= 0 else ("point", int(i), int(j))
+            if key not in keys:
+                keys[key] = len(names) + len(keys)
+            col[j] = keys[key]
+        columns.append((i, col))
+    labels = names + unlabelled_names(len(keys))
     F, K = int(frames.max()) - first + 1, len(labels)
     xyz = np.full((F, K, 3), np.nan)
     residual = np.full((F, K), np.nan)
     ncam = np.zeros((F, K), np.int64)
     mask = np.zeros((F, K), np.uint8)
-    for frame, _, pts in records:
+    for i, col in columns:
+        frame, _, pts = records[i]
         f = frame - first
-        col = np.where(pts["label"] >= 0, pts["label"],
-                       [column.get(int(t), -1) for t in pts["track"]]).astype(np.int64)
         on = (col >= 0) & (col < K)
         xyz[f, col[on]] = pts["xyz"][on]
         residual[f, col[on]] = pts["residual"][on]
@@ -203,7 +216,8 @@ class Recorder:
         """Append one :class:`~core.live.host.LiveFrame` (the host's subscriber call)."""
         n = len(frame.xyz)
         pts = np.zeros(n, _POINT)
-        pts["label"], pts["track"], pts["xyz"] = frame.labels, frame.track_ids, frame.xyz
+        ids = frame.track_ids if frame.trajectory_ids is None else frame.trajectory_ids
+        pts["label"], pts["track"], pts["xyz"] = frame.labels, ids, frame.xyz
         pts["residual"] = frame.residual
         cams = np.asarray(frame.cameras, bool).reshape(n, -1)
         pts["ncam"] = cams.sum(axis=1)

@@ -126,13 +126,19 @@ class RecordingTake:
         return sum(len(p.xyz) for p in self.reconstruction.points)
 
     def summary(self) -> str:
-        """One line: frames, points, trajectories, samples present, residual RMS, speed."""
+        """One line: frames, points, trajectories (unlabelled ones), the points on them (all,
+        before gap filling), residual RMS, speed."""
+        from ..track.takes import UNLABELLED
+
         n, points, take = self.n_frames, self.n_points, self.take
         valid = take.valid()
         res = take.residual[valid] if take.residual is not None else np.zeros(0)
         rms = np.sqrt(np.mean(res**2)) if res.size else float("nan")
+        loose = sum(label.startswith(UNLABELLED) for label in take.labels)
+        before = self.reconstruction.take.valid().sum()  # before gap filling and low-pass
         return (f"{n} frames, {points} 3-D points ({points / max(n, 1):.1f} per frame), "
-                f"{take.n_markers} trajectories, {valid.mean():.1%} of samples present, "
+                f"{take.n_markers} trajectories ({loose} unlabelled), {before} of the points "
+                f"on them ({before / max(points, 1):.1%}), "
                 f"residual RMS {rms:.3f} px; matching {self.matching_s:.1f} s "
                 f"({n / max(self.matching_s, 1e-9):.0f} frames/s), total {self.total_s:.1f} s")
 
@@ -158,7 +164,10 @@ def reconstruct_recording(observations, calibration, out, *, rate: float = 100.0
     Every frame from the first to the last of the observations (frames without points
     stay empty) is matched and intersected (:func:`reconstruct_take`, with the tracker's
     own defaults), tracked and, with a marker set, labelled; then optionally gap-filled
-    and low-passed. The take keeps the recording's frame numbers (``first_frame``).
+    and low-passed. The take keeps the recording's frame numbers (``first_frame``) and
+    every point reconstructed, as reconstructed (before gap filling and low-pass): the
+    labelled ones in their markers' columns, the others as unlabelled trajectories ``*1``,
+    ``*2`` … (:mod:`core.track.takes`), however short.
 
     Parameters
     ----------
@@ -172,7 +181,8 @@ def reconstruct_recording(observations, calibration, out, *, rate: float = 100.0
         Frames per second (Hz).
     markerset : path or "builtin", optional
         Marker set TOML for labelling; ``"builtin"``: the built-in figure's (and the figure,
-        for hinge markers and rigid gap filling). None: unlabelled ``track_N`` columns.
+        for hinge markers and rigid gap filling). None: unlabelled trajectories ``*1``,
+        ``*2`` … only.
     fill_gaps : int
         Fill gaps up to this many frames by spline, and longer ones rigidly from the
         segment's markers when a marker set is given (:func:`core.track.gaps.fill_gaps`);
@@ -190,7 +200,8 @@ def reconstruct_recording(observations, calibration, out, *, rate: float = 100.0
     Raises
     ------
     InputError
-        The observations name a camera the calibration does not hold.
+        The observations name a camera the calibration does not hold, hold no row, or no
+        3-D point could be reconstructed from them.
     """
     from ..formats.calibration_toml import load_calibration
     from ..formats.markers3d import write_markers
@@ -221,6 +232,12 @@ def reconstruct_recording(observations, calibration, out, *, rate: float = 100.0
     rec = reconstruct_take(cameras, obs, range(first, last + 1), rate=rate, markerset=ms,
                            figure=figure, progress=progress, tracking={},
                            image_residuals=False, **options)
+    if not any(len(p.xyz) for p in rec.points):
+        raise InputError(
+            f"no 3-D point could be reconstructed in any of the {last - first + 1} frames of "
+            f"{observations}: a point needs at least {options.get('min_rays', 2)} cameras "
+            f"whose rays meet within the gate; check that {calibration} is this recording's "
+            "calibration, or raise --gate-px")
     take = replace(rec.take, first_frame=first)
     if fill_gaps:
         take = gaps.fill_gaps(take, ms, figure=figure, max_spline_gap=fill_gaps,

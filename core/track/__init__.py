@@ -2,7 +2,8 @@
 
 - :mod:`.tracking` — identity of unlabelled points over frames (:class:`Tracker`);
 - :mod:`.labelling` — labels from the marker set's rigid geometry (:class:`Labeller`);
-- :mod:`.takes` — points per frame to a tracked, labelled :class:`~core.take.Take`;
+- :mod:`.takes` — points per frame to a tracked, labelled :class:`~core.take.Take` that
+  holds every point as reconstructed (unlabelled ones as trajectories ``*1``, ``*2`` …);
 - :mod:`.rigid_fit` — the rigid geometry of the marker set's body segments (Kabsch fits);
 - :mod:`.gaps` — gap filling: splines, and rigid bodies from a segment's other markers;
 - :mod:`.smoothing` — zero-lag Butterworth low-pass filtering.

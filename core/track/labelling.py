@@ -34,8 +34,9 @@ Per frame (:meth:`Labeller.step`, online; :func:`label_tracks` runs it over a wh
    circle about the hinge axis through the joint; with the figure given, the unlabelled
    track nearest that circle (within ``tolerance``) takes its label.
 
-:func:`label_tracks` also gives each newly labelled track its label back to the track's first
-frame, and :func:`labelled_take` turns tracks and labels into a :class:`~core.take.Take`.
+:func:`label_tracks` labels every track, the tentative ones too, and gives each newly labelled
+confirmed track its label back to the track's first frame; :func:`core.track.takes.
+labelled_take` turns tracks and labels into a :class:`~core.take.Take`.
 """
 
 
@@ -475,11 +476,16 @@ def label_tracks(tracks, markerset, figure=None, **options) -> np.ndarray:
     -------
     (F, L) int64
         Marker index of the point in each lane of ``tracks`` per frame, -1 where unlabelled
-        or not seen. A track labelled at frame ``f`` also gets the label at its earlier
-        frames where no other track had it.
+        or not seen. Every track is labelled, the tentative ones never confirmed
+        (:attr:`~core.track.tracking.Tracks.confirmed`) too: a marker seen for one frame is
+        identified by the same geometry as any other. A confirmed track labelled at frame
+        ``f`` also gets the label at its earlier frames where no other track had it; a
+        tentative one only where it was identified (its first sample may be a ghost that
+        the young track took before the marker).
     """
     labeller = Labeller(markerset, figure, **options)
     valid = tracks.valid()
+    confirmed = np.ones(len(tracks.ids), bool) if tracks.confirmed is None else tracks.confirmed
     labels = np.full(valid.shape, -1, np.int64)
     for f in range(len(valid)):
         on = valid[f]
@@ -487,7 +493,7 @@ def label_tracks(tracks, markerset, figure=None, **options) -> np.ndarray:
         for tid, m in labeller.new_labels:
             t = int(np.searchsorted(tracks.ids, tid))
             start, lane = int(tracks.first[t]), int(tracks.lane[t])
-            if start >= f:
+            if start >= f or not confirmed[t]:
                 continue
             span = slice(start, f)
             held = (labels[span] == m).any(axis=1)

@@ -43,6 +43,9 @@ def rigid_fit(local, world, weights=None):
     if local.shape != world.shape or local.shape[-1] != 3 or local.ndim < 2:
         raise InputError(f"local and world must both be (..., K, 3); got shapes {local.shape} "
                          f"and {world.shape}")
+    if weights is None and local.ndim == 2 and np.isfinite(local).all() \
+            and np.isfinite(world).all():
+        return _fit_one(local, world)
     w = np.ones(local.shape[:-1]) if weights is None else np.asarray(weights, np.float64)
     w = np.where(np.isfinite(world).all(-1) & np.isfinite(local).all(-1), w, 0.0)
     lz, wz = np.nan_to_num(local), np.nan_to_num(world)
@@ -61,6 +64,20 @@ def rigid_fit(local, world, weights=None):
     err = ((fitted - wz) ** 2).sum(-1)
     rms = np.sqrt((w * err).sum(-1) / total[..., 0])
     return r, t, rms
+
+
+def _fit_one(local, world):
+    """:func:`rigid_fit` of one set of finite, equally weighted points (the labeller's case,
+    a few markers per call): the same arithmetic without the batch and weight machinery."""
+    a, b = local.mean(axis=0), world.mean(axis=0)
+    u, _, vt = np.linalg.svd((local - a).T @ (world - b))
+    r = vt.T @ u.T
+    if np.linalg.det(r) < 0:
+        vt[2] = -vt[2]
+        r = vt.T @ u.T
+    t = b - r @ a
+    err = ((local @ r.T + t - world) ** 2).sum(axis=1)
+    return r, t, np.sqrt(err.mean())
 
 
 def segment_groups(markerset) -> list[tuple[str, np.ndarray]]:

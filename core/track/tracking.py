@@ -3,30 +3,54 @@
 Reconstruction gives, per frame, an unordered set of points. The tracker links them into
 tracks, frame after frame, so that each physical marker keeps one track id while it is seen
 and through short occlusions. It runs online (:meth:`Tracker.step`, one call per frame, as the
-live host needs) and offline (:func:`track`, which also hands back the first frames of every
-track, before it was confirmed).
+live host needs) and offline (:func:`track`, which hands back every track, the tentative ones
+too, each from its first frame).
 
 Per frame
 ---------
 1. *Prediction.* Each track predicts its position from its past frames: constant velocity,
    ``p̂ = p_last + v g`` with ``g`` the frames since it was last seen and ``v`` its last
    velocity (per frame), or constant acceleration ``p̂ = p_last + v g + a g² / 2``.
-2. *Gated assignment, in two passes.* Tracks seen in the previous frame with a velocity are
-   assigned first: the Hungarian method (:func:`scipy.optimize.linear_sum_assignment`) on
-   the squared distances between predictions and points, pairs farther apart than ``gate``
-   forbidden. This is how tracks resolve ambiguities a single frame cannot (section 5.1 of
-   the paper): of two candidates, e.g. a marker and a ghost next to it, the track takes the
-   one consistent with its past, and two markers passing close to each other keep their
-   identities. The remaining points then go to the other tracks — tracks lost for up to
-   ``max_gap`` frames (gate ``gate + max_accel (g Δt)² / 2``: the distance a marker can
-   stray from the constant-velocity prediction) and young tracks without a velocity yet
-   (gate ``max_speed Δt``) — by the Hungarian method on distances divided by each track's
-   gate.
-3. *Births and deaths.* A point left over starts a tentative track, confirmed after
+2. *The gate of each track* adapts to its own motion. A track keeps the RMS ``s`` of its
+   recent prediction residuals (``|point - p̂|``; an exponentially weighted mean of their
+   squares, weight 0.2 for the newest; a new track starts from the median of the
+   established tracks', so one born into jittery data expects the jitter of the others).
+   With the constant-velocity model the residual is the track's change of velocity per
+   frame: its acceleration times ``Δt²``, plus the noise. Its gate is
+   ``clip(max(2.5 s, 0.3 |v|), gate, max_gate)``: two and a half times its residual RMS,
+   and at least 0.3 of its speed per frame ``|v|`` (a marker turning by 0.3 rad per frame
+   lands that far off the straight line: a bat tip at 25 m/s on a circle of 0.85 m at
+   100 Hz), never less than ``gate`` nor more than ``max_gate``. Clean markers (residuals
+   of a millimetre) keep the ``gate`` of 2 cm; a hand at 10 m/s on a 0.5 m circle (2 cm
+   residuals at 100 Hz) gets 5 cm; the keypoints of a markerless model, jittering by
+   centimetres, get what their jitter needs, and a jump beyond it (a detection slipping
+   to a wrong place for a frame or two) starts a short track of its own while the track
+   carries on across it. A track lost for ``g - 1`` frames has its gate grown by
+   ``max_accel (g Δt)² / 2`` (the distance a marker can stray from the constant-velocity
+   prediction), still at most ``max_gate``; a young track without a velocity yet has
+   ``max_speed g Δt``.
+3. *Gated assignment, in three passes.* Tracks seen in the previous frame with a velocity
+   are assigned first: the Hungarian method (:func:`scipy.optimize.linear_sum_assignment`)
+   on the squared distances between predictions and points, pairs farther apart than the
+   track's gate forbidden. This is how tracks resolve ambiguities a single frame cannot
+   (section 5.1 of the paper): of two candidates, e.g. a marker and a ghost next to it,
+   the track takes the one consistent with its past, and two markers passing close to each
+   other keep their identities. The remaining points then go to the tracks lost for up to
+   ``max_gap`` frames, and what is left to the young tracks, each pass by the Hungarian
+   method on distances divided by each track's gate: a track that knows its velocity
+   knows better where its marker is than one seen once (a jittering keypoint coming back
+   from a slip goes back to its track, not to the slip's).
+4. *Births and deaths.* A point left over starts a tentative track, confirmed after
    ``confirm`` consecutive frames (a ghost seen in one frame never is); a tentative track
    that misses a frame dies, and a confirmed one dies when unseen for more than
    ``max_gap`` frames. A marker reappearing later starts a new track; labelling
    (:mod:`core.track.labelling`) gives it its identity back.
+
+Every point is on a track: :func:`track` keeps the tentative tracks that never got
+confirmed (a ghost, a marker seen for a frame, the pieces of a bat tip too fast to link)
+beside the confirmed ones (:attr:`Tracks.confirmed` tells them apart), and a confirmed
+track holds its tentative frames from its first one, so the take built from the tracks
+(:mod:`core.track.takes`) holds every reconstructed point.
 """
 
 from __future__ import annotations
@@ -45,6 +69,9 @@ from ..errors import InputError
 __all__ = ["Tracker", "Tracks", "track"]
 
 _FORBIDDEN = 1e12
+_SIGMAS = 2.5  # a track's gate: this many times the RMS of its prediction residuals
+_SPEED_SHARE = 0.3  # ... and at least this share of its speed per frame
+_WEIGHT = 0.2  # weight of the newest squared residual in the track's running mean
 
 
 def _points(xyz, residual, cameras):
@@ -68,19 +95,22 @@ def _points(xyz, residual, cameras):
     return xyz, residual, cameras.astype(np.int64), mask, good
 
 
-def _gated_edges(pred, pts, radius):
+def _gated_edges(pred, pts, radius, *, scaled: bool = True):
     """``(rows, cols, cost)`` of the pairs with ``|pred[row] - pts[col]| <= radius[row]``,
-    ``cost = d² / radius²``; dense for small problems, k-d trees for large ones."""
+    ``cost = d² / radius²`` (``scaled``) or ``d²``; dense for small problems, k-d trees
+    for large ones."""
     if len(pred) * len(pts) <= 4096:
-        norm = ((pred[:, None, :] - pts[None, :, :]) ** 2).sum(axis=2) / radius[:, None] ** 2
+        d2 = ((pred[:, None, :] - pts[None, :, :]) ** 2).sum(axis=2)
+        norm = d2 / radius[:, None] ** 2
         rows, cols = np.nonzero(norm <= 1.0)
-        return rows, cols, norm[rows, cols]
+        return rows, cols, (norm if scaled else d2)[rows, cols]
     pairs = cKDTree(pred).sparse_distance_matrix(cKDTree(pts), float(radius.max()),
                                                  output_type="ndarray")
     rows, cols = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
-    norm = pairs["v"] ** 2 / radius[rows] ** 2
+    d2 = pairs["v"] ** 2
+    norm = d2 / radius[rows] ** 2
     keep = norm <= 1.0
-    return rows[keep], cols[keep], norm[keep]
+    return rows[keep], cols[keep], (norm if scaled else d2)[keep]
 
 
 def _assign(rows, cols, cost, n_rows, n_cols):
@@ -121,13 +151,20 @@ class Tracker:
     rate : float
         Frames per second (gates are physical: metres, m/s, m/s²).
     gate : float
-        Largest distance (m) between a track's prediction and its point in the next frame.
+        Smallest gate (m): how far a track's point may lie from its prediction in the next
+        frame, for a track whose residuals and speed ask for no more (see the module
+        docstring).
+    max_gate : float
+        Largest gate (m) the track's residuals and speed may give it (before the growth of
+        a lost track's gate).
     max_gap : int
         Frames a confirmed track may go unseen and still be continued.
     confirm : int
         Consecutive frames a new track needs before it is confirmed.
     max_speed : float
-        Fastest marker (m/s): the gate of a track seen once.
+        Fastest marker (m/s): the gate of a track seen once (15 m/s: a hand or a prop at
+        10 m/s links from its second frame on; at 100 Hz a 15 cm gate). A bat tip at
+        25 m/s needs 30: with the default its points stay unlinked, one-sample tracks.
     max_accel : float
         Largest acceleration (m/s²): how fast the gate of a lost track grows.
     model : {"velocity", "acceleration"}
@@ -141,8 +178,9 @@ class Tracker:
     so the cost grows about as ``n log n`` with the markers, not ``n³``.
     """
 
-    def __init__(self, *, rate: float, gate: float = 0.02, max_gap: int = 5, confirm: int = 3,
-                 max_speed: float = 6.0, max_accel: float = 40.0, model: str = "velocity"):
+    def __init__(self, *, rate: float, gate: float = 0.02, max_gate: float = 0.1,
+                 max_gap: int = 5, confirm: int = 3, max_speed: float = 15.0,
+                 max_accel: float = 40.0, model: str = "velocity"):
         if not (np.isfinite(rate) and rate > 0):
             raise InputError(f"rate must be a positive number of frames per second; got {rate}")
         if model not in ("velocity", "acceleration"):
@@ -150,10 +188,12 @@ class Tracker:
         if not gate > 0 or not max_speed > 0 or not max_accel >= 0:
             raise InputError(f"gate, max_speed must be > 0 and max_accel >= 0; got {gate}, "
                              f"{max_speed}, {max_accel}")
+        if not max_gate >= gate:
+            raise InputError(f"max_gate must be at least gate ({gate} m); got {max_gate}")
         if int(max_gap) < 0 or int(confirm) < 1:
             raise InputError(f"max_gap must be >= 0 and confirm >= 1; got {max_gap}, {confirm}")
-        self.rate, self.gate, self.max_gap, self.confirm = float(rate), gate, int(max_gap), \
-            int(confirm)
+        self.rate, self.gate, self.max_gate = float(rate), float(gate), float(max_gate)
+        self.max_gap, self.confirm = int(max_gap), int(confirm)
         self.max_speed, self.max_accel, self.model = max_speed, max_accel, model
         self.frame = -1
         self._next_id = 0
@@ -163,6 +203,8 @@ class Tracker:
         self._acc = np.zeros((0, 3))
         self._seen = np.zeros(0, np.int64)
         self._hits = np.zeros(0, np.int64)
+        self._spread = np.zeros(0)  # running mean of the squared residuals (m²)
+        self._own = np.zeros(0)  # gate from the residuals and the speed (m)
         self.last_ids = np.zeros(0, np.int64)
         """Track id of each point of the last step, tentative tracks included (-1: none)."""
 
@@ -183,6 +225,37 @@ class Tracker:
             pred = pred + 0.5 * self._acc * g * g
         return self._id.copy(), pred
 
+    def gates(self, frame: int | None = None) -> np.ndarray:
+        """``(T,)`` gate (m) of each active track at ``frame`` (default: the next one), in
+        the order of :meth:`predict`: the adaptive gate of a track with a velocity (see the
+        module docstring), grown by ``max_accel (g Δt)² / 2`` after ``g - 1`` unseen
+        frames; ``max_speed g Δt`` for a track seen once."""
+        frame = self.frame + 1 if frame is None else frame
+        rows = np.arange(len(self._id))
+        return self._lost_gates(rows, frame - self._seen, self._hits < 2)
+
+    def _own_gates(self, spread, vel) -> np.ndarray:
+        """The gate ``clip(max(2.5 s, 0.3 |v|), gate, max_gate)`` of tracks with running
+        mean squared residuals ``spread`` (m²) and velocities ``vel`` (m per frame)."""
+        own2 = np.maximum(_SIGMAS ** 2 * spread,
+                          _SPEED_SHARE ** 2 * np.einsum("ij,ij->i", vel, vel))
+        return np.sqrt(np.clip(own2, self.gate ** 2, self.max_gate ** 2))
+
+    def _lost_gates(self, rows, gap, young) -> np.ndarray:
+        """Gates of the tracks ``rows`` unseen for ``gap - 1`` frames; ``young`` (bool or
+        per row): tracks seen once."""
+        dt = 1.0 / self.rate
+        gap = np.asarray(gap, np.float64)
+        grown = np.minimum(self._own[rows] + 0.5 * self.max_accel * ((gap - 1) * dt) ** 2,
+                           self.max_gate)
+        return np.where(young, self.max_speed * dt * gap, grown)
+
+    def _prior(self) -> float:
+        """Squared residual RMS (m²) a new track starts from: the established tracks'
+        median, else that of the smallest gate."""
+        settled = self._spread[self._hits >= 4]
+        return float(np.median(settled)) if len(settled) else (self.gate / _SIGMAS) ** 2
+
     def step(self, xyz, residual=None, cameras=None, *, include_tentative: bool = False
              ) -> np.ndarray:
         """Take the next frame's points; return the track id of each.
@@ -194,7 +267,8 @@ class Tracker:
         residual, cameras : (N,) array_like, optional
             Not used for the assignment; accepted so that a ``Points3D``'s fields pass through.
         include_tentative : bool
-            Also give the ids of tracks not yet confirmed.
+            Also give the ids of tracks not yet confirmed (every finite point has one:
+            :attr:`last_ids`).
 
         Returns
         -------
@@ -206,44 +280,55 @@ class Tracker:
         frame = self.frame
         ids, pred = self.predict(frame)
         gap = frame - self._seen
+        moving = self._hits >= 2  # tracks with a velocity
         n_tracks, n_points = len(ids), len(xyz)
         point_track = np.full(n_points, -1, np.int64)  # index into the active arrays
         free = good.copy()
-        dt = 1.0 / self.rate
 
         if n_tracks and good.any():
             points = np.flatnonzero(good)
-            first = np.flatnonzero((gap == 1) & (self._hits >= 2))
-            if len(first):
-                r, c, w = _gated_edges(pred[first], xyz[points],
-                                       np.full(len(first), self.gate))
+            first = np.flatnonzero(moving & (gap == 1))
+            if len(first):  # the nearest point wins, whatever the gates
+                r, c, w = _gated_edges(pred[first], xyz[points], self._own[first],
+                                       scaled=False)
                 r, c = _assign(r, c, w, len(first), len(points))
                 point_track[points[c]] = first[r]
                 free[points[c]] = False
-            rest = np.setdiff1d(np.flatnonzero(gap <= self.max_gap + 1), first,
-                                assume_unique=True)
-            cols = np.flatnonzero(free)
-            if len(rest) and len(cols):
-                radius = np.where(
-                    self._hits[rest] >= 2,
-                    self.gate + 0.5 * self.max_accel * ((gap[rest] - 1) * dt) ** 2,
-                    self.max_speed * dt * gap[rest])
-                r, c, w = _gated_edges(pred[rest], xyz[cols], radius)
-                r, c = _assign(r, c, w, len(rest), len(cols))
-                point_track[cols[c]] = rest[r]
+            # then the lost tracks, then the young ones: a track with a velocity knows
+            # where its marker is better than one seen once
+            lost = np.flatnonzero(moving & (gap > 1) & (gap <= self.max_gap + 1))
+            young = np.flatnonzero(~moving)
+            for rows, seen_once in ((lost, False), (young, True)):
+                if not len(rows):
+                    continue
+                cols = np.flatnonzero(free)
+                if not len(cols):
+                    break
+                radius = self._lost_gates(rows, gap[rows], seen_once)
+                r, c, w = _gated_edges(pred[rows], xyz[cols], radius)
+                r, c = _assign(r, c, w, len(rows), len(cols))
+                point_track[cols[c]] = rows[r]
                 free[cols[c]] = False
 
         # update the assigned tracks
         hit = point_track >= 0
         t = point_track[hit]
-        g = gap[t].astype(np.float64)[:, None]
+        gt = gap[t]
+        g = gt.astype(np.float64)[:, None]
         new_pos = xyz[hit]
-        has_vel = (self._hits[t] >= 1)[:, None]
-        vel = np.where(has_vel, (new_pos - self._last[t]) / g, 0.0)
-        acc = np.where((self._hits[t] >= 2)[:, None], (vel - self._vel[t]) / g, 0.0)
+        was_moving = moving[t]
+        one = was_moving & (gt == 1)  # a residual of one frame's prediction
+        steady = t[one]
+        if len(steady):
+            res = new_pos[one] - pred[steady]
+            self._spread[steady] = ((1 - _WEIGHT) * self._spread[steady]
+                                    + _WEIGHT * np.einsum("ij,ij->i", res, res))
+        vel = np.where((self._hits[t] >= 1)[:, None], (new_pos - self._last[t]) / g, 0.0)
+        acc = np.where(was_moving[:, None], (vel - self._vel[t]) / g, 0.0)
         self._last[t], self._vel[t], self._acc[t] = new_pos, vel, acc
         self._seen[t] = frame
         self._hits[t] += 1
+        self._own[t] = self._own_gates(self._spread[t], vel)
 
         # deaths: tentative tracks that missed this frame, confirmed ones lost too long
         missed = np.ones(n_tracks, bool)
@@ -255,6 +340,7 @@ class Tracker:
         point_track[hit] = remap[point_track[hit]]
         self._id, self._last, self._vel = self._id[keep], self._last[keep], self._vel[keep]
         self._acc, self._seen, self._hits = self._acc[keep], self._seen[keep], self._hits[keep]
+        self._spread, self._own = self._spread[keep], self._own[keep]
 
         # births
         born = np.flatnonzero(free)
@@ -262,6 +348,10 @@ class Tracker:
             new_ids = self._next_id + np.arange(len(born))
             self._next_id += len(born)
             base = len(self._id)
+            prior = self._prior()
+            self._spread = np.concatenate([self._spread, np.full(len(born), prior)])
+            own = self._own_gates(np.array([prior]), np.zeros((1, 3)))[0]
+            self._own = np.concatenate([self._own, np.full(len(born), own)])
             self._id = np.concatenate([self._id, new_ids])
             self._last = np.concatenate([self._last, xyz[born]])
             self._vel = np.concatenate([self._vel, np.zeros((len(born), 3))])
@@ -281,11 +371,14 @@ class Tracker:
 
 @dataclass(frozen=True, eq=False)
 class Tracks:
-    """Confirmed tracks of a whole recording, packed into lanes.
+    """Every track of a whole recording, packed into lanes.
 
     A lane (column) holds one track after another: tracks that never overlap in time share
     one, so there are about as many lanes as markers at any one time however many tracks
-    the take has (every reappearance after a long occlusion is a new track).
+    the take has (every reappearance after a long occlusion is a new track). Every finite
+    input point is on exactly one track: the tracks never confirmed (:attr:`confirmed`
+    False: ghosts, markers seen for fewer than ``confirm`` frames, pieces of a path too fast
+    to link) are kept beside the confirmed ones.
 
     Attributes
     ----------
@@ -301,13 +394,15 @@ class Tracks:
         Tracker id of the track in the lane at each frame from its first to its last frame
         (also where it was briefly unseen), -1 between tracks.
     ids : (T,) int64
-        Tracker ids of the confirmed tracks, in order of birth.
+        Tracker ids of the tracks, in order of birth.
     first, last, lane : (T,) int64
         First and last frame of each track and its lane.
     rate : float
     camera_mask : (F, L) uint8 or None
         Bit ``i`` set when camera ``i + 1`` (of the first seven) saw the point, as C3D
         stores it; None unless the input gave ``(N, C)`` camera masks.
+    confirmed : (T,) bool or None
+        Whether each track reached ``confirm`` frames; None: all of them did.
     """
 
     xyz: np.ndarray
@@ -321,6 +416,7 @@ class Tracks:
     lane: np.ndarray
     rate: float
     camera_mask: np.ndarray | None = None
+    confirmed: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -336,6 +432,17 @@ class Tracks:
     def valid(self) -> np.ndarray:
         """(F, L) bool: True where the lane's track was seen."""
         return self.point >= 0
+
+    def valid_confirmed(self) -> np.ndarray:
+        """(F, L) bool: True where the lane's track was seen and is a confirmed one."""
+        valid = self.point >= 0
+        if self.confirmed is None or self.confirmed.all():
+            return valid
+        on = np.flatnonzero(valid)
+        t = np.searchsorted(self.ids, self.track.ravel()[on])
+        out = np.zeros(valid.size, bool)
+        out[on] = self.confirmed[t]
+        return out.reshape(valid.shape)
 
 
 def _lanes(first, last):
@@ -371,7 +478,9 @@ def track(frames, residual=None, cameras=None, *, rate: float, **options) -> Tra
     Returns
     -------
     Tracks
-        Only confirmed tracks, each including the frames it spent tentative.
+        Every track, the confirmed ones from their first (tentative) frame and the
+        tentative ones that never got confirmed (:attr:`Tracks.confirmed`): every finite
+        point of ``frames`` is in exactly one lane-frame.
     """
     tracker = Tracker(rate=rate, **options)
     n = len(frames)
@@ -391,11 +500,11 @@ def track(frames, residual=None, cameras=None, *, rate: float, **options) -> Tra
     frame_of = np.repeat(np.arange(n), [len(r) for r in rows])
     on = every >= 0
     counts = np.bincount(every[on], minlength=tracker._next_id)
-    confirmed = np.flatnonzero(counts >= tracker.confirm)
+    kept = np.flatnonzero(counts >= 1)
     index = np.full(tracker._next_id, -1, np.int64)
-    index[confirmed] = np.arange(len(confirmed))
-    first = np.full(len(confirmed), n, np.int64)
-    last = np.full(len(confirmed), -1, np.int64)
+    index[kept] = np.arange(len(kept))
+    first = np.full(len(kept), n, np.int64)
+    last = np.full(len(kept), -1, np.int64)
     k = index[every[on]]
     keep = k >= 0
     np.minimum.at(first, k[keep], frame_of[on][keep])
@@ -406,8 +515,8 @@ def track(frames, residual=None, cameras=None, *, rate: float, **options) -> Tra
     out_cam = np.zeros((n, n_lanes), np.int64)
     out_pt = np.full((n, n_lanes), -1, np.int64)
     out_track = np.full((n, n_lanes), -1, np.int64)
-    for t in range(len(confirmed)):
-        out_track[first[t]:last[t] + 1, lane[t]] = confirmed[t]
+    for t in range(len(kept)):
+        out_track[first[t]:last[t] + 1, lane[t]] = kept[t]
     has_mask = any(m is not None for m in masks)
     out_mask = np.zeros((n, n_lanes), np.uint8) if has_mask else None
     for f in range(n):
@@ -422,5 +531,5 @@ def track(frames, residual=None, cameras=None, *, rate: float, **options) -> Tra
         out_pt[f, col] = sel
         if has_mask and masks[f] is not None:
             out_mask[f, col] = masks[f][sel]
-    return Tracks(out_xyz, out_res, out_cam, out_pt, out_track, confirmed.astype(np.int64),
-                  first, last, lane, float(rate), out_mask)
+    return Tracks(out_xyz, out_res, out_cam, out_pt, out_track, kept.astype(np.int64),
+                  first, last, lane, float(rate), out_mask, counts[kept] >= tracker.confirm)
