@@ -99,5 +99,5 @@ def test_bad_arguments():
         fig3_rows(["nope"], radii=[2], bits=[1], samples=2)
     with pytest.raises(InputError, match="comparator"):
         simulate(["centroid"], radius=2, bits=1, comparator="x")
-    assert main(["fig3", "--out", "/tmp/never", "--methods", "nope"]) == 2
-    assert main(["fig3", "--out", "/tmp/never", "--radii", "0,2"]) == 2
+    assert main(["fig3", "--out", "/tmp/never", "--methods", "nope"]) == 1
+    assert main(["fig3", "--out", "/tmp/never", "--radii", "0,2"]) == 1
