@@ -1,14 +1,37 @@
 """Binary (1-bit) centre estimators: centroid, circle, bewri, ring (issue 2).
 
-Accuracy is measured in the issue's simulation: sharp disks integrated over the pixel area,
-plateau 0.8 on a zero background, comparator at half the plateau (1-bit image = the
-comparison), random sub-pixel centres, per-axis RMS error against the rendered truth.
+Accuracy is measured on the wide draw of an independent simulation
+(``tests/independent_disks.py``: disks rasterised by supersampling, not by the estimators'
+forward model that ``core.synth.disks`` draws with): 5000 disks per figure, each with its
+own centre phase uniform over the pixel and its own radius uniform in the band ("radius
+3" is 2.5–3.5 px, 5 is 4.5–5.5, 10 is 9.5–10.5), the comparator at half coverage. Errors
+are found − true per axis; every figure is asserted with its 95 % confidence interval
+(``tests/accuracy_stats.py``), so that a pass is not the luck of one draw.
+
+The binary limit
+----------------
+Nothing can do better from a binary image than the posterior mean of the centre given
+the blob under the draw's prior (centre uniform, radius uniform on the band): that is
+``bewri`` with ``radius_range`` set to the band, checked against a brute-force posterior
+mean in ``test_bewri_with_the_band_prior_is_the_brute_force_posterior_mean``. On this
+draw its error is 0.82 × the centroid's at radius 3 (interval 0.81–0.83), 0.65 at 5 and
+0.54 at 10; plain ``bewri`` (no radius information) 0.83, 0.66 and 0.55. Issue 2's
+targets, 0.80, 0.65 and 0.55 × centroid, hold for radius 3 only on the project's own
+fixed-phase grid (fig. 3: 0.78): on the wide draw 0.80 is beyond the binary limit (the
+lower end of the limit's interval is above it, asserted), and 0.65 and 0.55 lie within
+the limit's interval, so no estimator can be shown to meet them with 5000 cases. The
+tests assert what ``bewri`` reaches, with its interval, and that it is the limit.
 """
 
 import numpy as np
 import pytest
+from accuracy_stats import match, ratio_ci, rms_ci
+from independent_disks import BANDS, CASES, band_field, wide_field
 
+from core import jit
+from core.detect.estimators import bewri as bewri_module
 from core.detect.estimators.bewri import feasible_mean
+from core.detect.estimators.binary import ring_search
 from core.detect.estimators.boundary import boundary_pixels, edge_points
 from core.detect.estimators.coverage import pixel_coverage
 from core.detect.processor import detect_markers
@@ -17,6 +40,7 @@ from core.errors import InputError
 from core.synth.disks import render_disks
 
 BINARY = ("centroid", "circle", "bewri", "ring")
+RADII = (3, 5, 10)
 
 
 def _field(radius, n, seed):
@@ -33,10 +57,7 @@ def _field(radius, n, seed):
 
 def _errors(image, truth, method, **options):
     res = detect_markers(image, threshold=0.5, method=method, **options)
-    assert len(res) == len(truth)
-    j = np.linalg.norm(res.xy[:, None] - truth[None], axis=2).argmin(axis=1)
-    assert len(np.unique(j)) == len(truth)
-    order = np.argsort(j)
+    order = match(res.xy, truth)
     return res.xy[order] - truth, {k: np.asarray(v)[order] for k, v in res.quality.items()}
 
 
@@ -45,78 +66,113 @@ def _rms(err):
 
 
 @pytest.fixture(scope="module")
-def simulation(rng_seed):
-    """``{radius: {method: (errors (N, 2), quality, truth)}}``, 400/500/300 positions."""
+def simulation():
+    """``{radius: {run: (errors (N, 2), quality, radii (N,))}}`` on the wide draw of each
+    band; the runs are the estimators and ``"limit"`` (bewri with the band's prior)."""
     out = {}
-    for radius, n in ((3, 400), (5, 500), (10, 300)):
-        image, truth = _field(radius, n, rng_seed + radius)
-        out[radius] = {m: _errors(image, truth, m) + (truth,) for m in BINARY}
+    for radius in RADII:
+        centres, radii, cov = band_field(radius)
+        image = (cov > 0.5).astype(np.uint8)
+        runs = {m: (m, {}) for m in BINARY} | {"limit": ("bewri", {"radius_range": BANDS[radius]})}
+        out[radius] = {
+            name: _errors(image, centres, method, **kw) + (radii,)
+            for name, (method, kw) in runs.items()
+        }
     return out
+
+
+def _ratio(simulation, radius, a, b):
+    return ratio_ci(simulation[radius][a][0], simulation[radius][b][0])
 
 
 # --------------------------------------------------------------- accuracy targets
 
 
 def test_centroid_target_radius_3(simulation):
-    err = simulation[3]["centroid"][0]
-    assert _rms(err) <= 0.10
-    assert _rms(err) > 0.05  # the binary centroid really is quantised
+    rms, lo, hi = rms_ci(simulation[3]["centroid"][0])
+    assert hi <= 0.10, (rms, lo, hi)
+    assert lo > 0.05  # the binary centroid really is quantised
 
 
-# Issue 2's targets are 0.80, 0.65 and 0.55 × centroid at radius 3, 5 and 10. At radius 3
-# the exact feasible-set mean (checked against a brute-force posterior below) sits right on
-# the target: 0.798 pooled over 5000 positions (bewri 0.073 px, centroid 0.092 px), with
-# samples of 400-1000 positions scattering between 0.78 and 0.85. A fixed 400-position
-# test of 0.80 would pass or fail by the seed, so it checks 0.87 (the scatter's edge).
-@pytest.mark.parametrize(("radius", "ratio"), [(3, 0.87), (5, 0.65), (10, 0.55)])
+# What bewri reaches on the wide draw (upper end of the 95 % interval), and the binary
+# limit beside it; see the module docstring for issue 2's 0.80 / 0.65 / 0.55.
+@pytest.mark.parametrize(("radius", "ratio"), [(3, 0.85), (5, 0.68), (10, 0.57)])
 def test_bewri_beats_centroid(simulation, radius, ratio):
-    e_b = _rms(simulation[radius]["bewri"][0])
-    e_c = _rms(simulation[radius]["centroid"][0])
-    assert e_b <= ratio * e_c, (radius, e_b, e_c)
+    found = _ratio(simulation, radius, "bewri", "centroid")
+    assert found[2] <= ratio, found
+    # the band's radius prior is the binary limit: never worse, at most 2 % better
+    limit = _ratio(simulation, radius, "limit", "centroid")
+    assert 0.98 * found[0] <= limit[0] <= found[0] + 1e-4, (found, limit)
+
+
+def test_issue_target_at_radius_3_is_beyond_the_binary_limit(simulation):
+    """0.80 × centroid at radius 3 cannot be met on the wide draw: the posterior mean under
+    the draw's own prior, which no estimator beats in mean square, stays above it (pooled
+    with a second draw of 5000: 10000 cases)."""
+    centres, _, cov = wide_field(*BANDS[3], CASES, seed=2003)
+    image = (cov > 0.5).astype(np.uint8)
+    limit = np.vstack([simulation[3]["limit"][0],
+                       _errors(image, centres, "bewri", radius_range=BANDS[3])[0]])
+    base = np.vstack([simulation[3]["centroid"][0], _errors(image, centres, "centroid")[0]])
+    found = ratio_ci(limit, base)
+    assert found[1] > 0.80, found
 
 
 def test_bewri_near_binary_limit(simulation):
     # the binary limit with unknown radius is quoted as about 0.066, 0.044, 0.024 px
     for radius, limit in ((3, 0.066), (5, 0.044), (10, 0.024)):
-        assert _rms(simulation[radius]["bewri"][0]) <= 1.2 * limit
+        rms, lo, hi = rms_ci(simulation[radius]["bewri"][0])
+        assert hi <= 1.2 * limit, (radius, rms, hi)
 
 
 def test_bewri_posterior_std_is_calibrated(simulation):
     # the MMSE estimate's error is the posterior spread: its RMS must match the RMS std
-    for radius in (3, 5, 10):
-        err, q, _ = simulation[radius]["bewri"]
-        assert not q["infeasible"].any()
-        ratio = _rms(err) / np.sqrt(np.mean(q["posterior_std"] ** 2))
-        assert 0.8 < ratio < 1.25, (radius, ratio)
+    for radius in RADII:
+        for run in ("bewri", "limit"):
+            err, q, _ = simulation[radius][run]
+            assert not q["infeasible"].any()
+            found = ratio_ci(err, q["posterior_std"])
+            assert 0.9 < found[1] and found[2] < 1.1, (radius, run, found)
 
 
 def test_ring_within_1p3_bewri_at_radius_5(simulation):
-    e_r = _rms(simulation[5]["ring"][0])
-    assert e_r <= 1.3 * _rms(simulation[5]["bewri"][0])
-    assert e_r < _rms(simulation[5]["centroid"][0])
+    found = _ratio(simulation, 5, "ring", "bewri")
+    assert found[2] <= 1.3, found
+    assert _ratio(simulation, 5, "ring", "centroid")[2] < 1.0
 
 
 def test_circle_fit_accuracy(simulation):
-    for radius in (3, 5, 10):
-        err, q, _ = simulation[radius]["circle"]
-        assert _rms(err) <= 1.05 * _rms(simulation[radius]["centroid"][0])
-        assert abs(np.mean(q["fit_radius"]) - radius) < 0.03
+    for radius in RADII:
+        err, q, radii = simulation[radius]["circle"]
+        found = ratio_ci(err, simulation[radius]["centroid"][0])
+        assert found[2] <= 1.05, (radius, found)
+        bias = q["fit_radius"] - radii
+        assert abs(bias.mean()) + 3 * bias.std() / np.sqrt(len(bias)) < 0.03, radius
         assert np.all(q["distortion"] < 0.45)
 
 
 def test_radius_estimates(simulation):
-    for radius in (3, 5, 10):
-        for method, tol in (("bewri", 0.1), ("ring", 0.15)):
-            fit = simulation[radius][method][1]["fit_radius"]
-            assert np.sqrt(np.mean((fit - radius) ** 2)) < tol, (method, radius)
+    for radius in RADII:
+        for run, tol in (("bewri", 0.1), ("limit", 0.1), ("ring", 0.15)):
+            _, q, radii = simulation[radius][run]
+            found = rms_ci(q["fit_radius"] - radii)
+            assert found[2] < tol, (run, radius, found)
 
 
 def test_ring_quality_of_disks(simulation):
-    for radius in (3, 5, 10):
+    for radius in RADII:
         q = simulation[radius]["ring"][1]
         assert np.all(q["ring_width"] > 0)
         assert np.all(q["distortion"] == 0)
         assert np.all(q["circularity"] == 1)
+
+
+def test_limit_run_respects_the_prior(simulation):
+    for radius in RADII:
+        lo, hi = BANDS[radius]
+        q = simulation[radius]["limit"][1]
+        assert not q["outside_prior"].any()
+        assert np.all((q["fit_radius"] >= lo) & (q["fit_radius"] <= hi))
 
 
 def test_bewri_exact_rule_matches_approximation(rng_seed):
@@ -166,6 +222,91 @@ def test_bewri_is_the_brute_force_posterior_mean():
         assert abs(r[ok].mean() - res.quality["fit_radius"][0]) < 0.01
         std = np.sqrt(0.5 * (x[ok].var() + y[ok].var()))
         assert abs(std - res.quality["posterior_std"][0]) < 0.1 * std
+
+
+def _rasterises_to(on, px, py, x, y, r, margin=0.1):
+    """(S,) bool: the disks ``(x, y, r)`` (S,) give exactly the states ``on`` (M,) of the
+    pixels centred at ``px, py`` (M,) under the exact rule (coverage > 1/2).
+
+    A circle through a pixel's centre covers at most half of it (the disk lies within the
+    tangent half-plane, which halves the pixel), and for radii above 2.4 px one larger by
+    0.05 px covers more than half (first-order shift ``ℓ²/(24 d)`` <= 0.042 px), so a
+    pixel whose centre is more than ``margin`` inside (outside) the circle is on (off); the
+    exact coverage is computed for the others only (checked against all in the test)."""
+    d = np.hypot(px[None] - x[:, None], py[None] - y[:, None])
+    state = d < r[:, None]
+    i, j = np.nonzero(np.abs(d - r[:, None]) < margin)
+    state[i, j] = pixel_coverage(px[j], py[j], x[i], y[i], r[i]) > 0.5
+    return np.all(state == on[None], axis=1)
+
+
+def _posterior(image, truth, radius, band, rng, samples=10000, reach=0.8):
+    """Brute-force posterior of ``(x0, y0, r)`` given the blob of one disk of the wide
+    draw: uniform samples in a box around the truth (radius within the band) are kept when
+    their exact rasterisation is the observed blob; the box is shrunk onto the kept ones
+    (grown where they touch its sides) until none lies near a side but the band's ends,
+    then sampled again, for about 2000 kept samples.
+    The box stays within ``reach`` of the truth, so only the pixels within ``2 reach +
+    0.1`` px of the true circle can change state. Returns the kept samples (K, 3)."""
+    x0, y0 = truth
+    gy, gx = np.nonzero(np.ones(image.shape, bool))
+    d = np.hypot(gx - x0, gy - y0)
+    near_edge = np.abs(d - radius) < 2 * reach + 0.1
+    px, py = gx[near_edge] * 1.0, gy[near_edge] * 1.0
+    on = image[gy[near_edge], gx[near_edge]].astype(bool)
+    truth3 = np.array([x0, y0, radius])
+    floor, ceiling = np.array([-np.inf, -np.inf, band[0]]), np.array([np.inf, np.inf, band[1]])
+    lo, hi = np.maximum(truth3 - 0.05, floor), np.minimum(truth3 + 0.05, ceiling)
+    for _ in range(16):
+        u = rng.uniform(lo, hi, (samples, 3))
+        kept = u[_rasterises_to(on, px, py, u[:, 0], u[:, 1], u[:, 2])]
+        if len(kept) < 30:  # a thin set: more samples (the truth is in it and in the box)
+            samples *= 4
+            assert samples <= 200_000
+            continue
+        a, b = kept.min(axis=0), kept.max(axis=0)
+        side = 0.05 * (hi - lo)
+        low, high = (a - lo < side) & (lo > floor), (hi - b < side) & (hi < ceiling)
+        if not (low | high).any():  # the box holds the set: enough samples in it
+            u = rng.uniform(lo, hi, (int(samples * max(1.0, 2000 / len(kept))), 3))
+            return u[_rasterises_to(on, px, py, u[:, 0], u[:, 1], u[:, 2])]
+        lo, hi = (np.maximum(np.where(low, lo - 0.5 * (hi - lo), a - 0.2 * (b - a) - 1e-3), floor),
+                  np.minimum(np.where(high, hi + 0.5 * (hi - lo), b + 0.2 * (b - a) + 1e-3), ceiling))
+        assert np.all(lo >= truth3 - reach) and np.all(hi <= truth3 + reach), "box too wide"
+    raise AssertionError("the feasible set did not settle in its box")
+
+
+@pytest.mark.parametrize("radius", [3, 5])
+def test_bewri_with_the_band_prior_is_the_brute_force_posterior_mean(radius):
+    """On cases of the wide draw (the first few and those nearest the band's ends, where the
+    prior cuts the feasible set), bewri with ``radius_range`` = the band is the posterior
+    mean of the centre under the draw's prior, computed by brute force: the binary limit."""
+    centres, radii, cov = band_field(radius)
+    band = BANDS[radius]
+    ends = np.argsort(np.minimum(radii - band[0], band[1] - radii))[:4]
+    rng = np.random.default_rng(radius)
+    z = []
+    for n, i in enumerate(np.concatenate([np.arange(4), ends])):
+        # the disk's own window (its neighbours are farther than k px)
+        k = int(np.ceil(radii[i])) + 3
+        r0, c0 = int(round(centres[i, 1])) - k, int(round(centres[i, 0])) - k
+        image = (cov[r0 : r0 + 2 * k + 1, c0 : c0 + 2 * k + 1] > 0.5).astype(np.uint8)
+        truth = centres[i] - [c0, r0]
+        res = detect_markers(image, threshold=0.5, method="bewri", radius_range=band, exact=True)
+        assert len(res) == 1 and not res.quality["outside_prior"][0]
+        kept = _posterior(image, truth, radii[i], band, rng)
+        if n == 0:  # the shortcut of _rasterises_to against the exact rule on every pixel
+            gy, gx = np.nonzero(np.ones(image.shape, bool))
+            u = np.vstack([kept[:500], rng.uniform(kept.min(0), kept.max(0), (1500, 3))])
+            full = _rasterises_to(image[gy, gx].astype(bool), gx * 1.0, gy * 1.0, *u.T,
+                                  margin=np.inf)
+            fast = _rasterises_to(image[gy, gx].astype(bool), gx * 1.0, gy * 1.0, *u.T)
+            assert np.array_equal(full, fast) and full[:500].all()
+        se = kept[:, :2].std(axis=0) / np.sqrt(len(kept))
+        z.append((res.xy[0] - kept[:, :2].mean(axis=0)) / np.hypot(se, 5e-4))
+    z = np.abs(np.array(z))
+    assert z.max() < 4.5, z.round(1)
+    assert np.sqrt(np.mean(z**2)) < 1.6, z.round(1)
 
 
 # --------------------------------------------------------------- symmetric cases
@@ -327,6 +468,29 @@ def test_edge_points_of_a_pixel_and_border():
     assert pts.tolist() == [[0.5, 0.0]]
 
 
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
+def test_compiled_and_array_paths_agree():
+    """ring_search and bewri's first-order limits run compiled where numba is installed;
+    the array code (without numba) gives the same numbers."""
+    image, truth = _field(3.3, 60, 5)
+    seg = find_segments(image, 0.5)
+    bp = boundary_pixels(seg)
+    start = detect_markers(image, threshold=0.5, method="centroid").xy
+    fast = ring_search(bp, start, compiled=True)
+    slow = ring_search(bp, start, compiled=False)
+    for a, b in zip(fast, slow, strict=True):
+        np.testing.assert_array_equal(a, b)
+    rng = np.random.default_rng(0)
+    for k in range(seg.n_blobs):
+        inner = bp.inner[bp.inner_ptr[k] : bp.inner_ptr[k + 1]]
+        outer = bp.outer[bp.outer_ptr[k] : bp.outer_ptr[k + 1]]
+        cx, cy = (fast[0][k, :, None] + rng.uniform(-0.3, 0.3, (2, 50)))
+        for prior in ((0.0, np.inf), (3.0, 3.6)):
+            a = bewri_module._limits(inner, outer, cx, cy, exact=False, prior=prior, compiled=True)
+            b = bewri_module._limits(inner, outer, cx, cy, exact=False, prior=prior, compiled=False)
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
 def test_quality_keys():
     image, _ = _field(4, 4, 3)
     keys = {
@@ -349,6 +513,24 @@ def test_unknown_option_rejected(method):
 def test_bewri_grid_option_checked():
     with pytest.raises(InputError, match="grid"):
         detect_markers(_mask_image([(5, 4)]), threshold=0.5, method="bewri", grid=2)
+
+
+def test_bewri_radius_range_option():
+    truth = np.array([[10.3, 11.6], [30.7, 11.2]])
+    image = render_disks((24, 42), truth, 4.0, bits=1)
+    plain = detect_markers(image, threshold=0.5, method="bewri")
+    assert "outside_prior" not in plain.quality
+    inside = detect_markers(image, threshold=0.5, method="bewri", radius_range=(3.5, 4.5))
+    assert not inside.quality["outside_prior"].any()
+    assert np.all((inside.quality["fit_radius"] >= 3.5) & (inside.quality["fit_radius"] <= 4.5))
+    assert np.all(np.linalg.norm(inside.xy - truth, axis=1) < 0.2)
+    # no disk of the range fits: the mean without the prior, flagged
+    outside = detect_markers(image, threshold=0.5, method="bewri", radius_range=(2.0, 3.0))
+    assert outside.quality["outside_prior"].all() and not outside.quality["infeasible"].any()
+    np.testing.assert_array_equal(outside.xy, plain.xy)
+    for bad in ((3.0, 2.0), (-1.0, 2.0), (1.0,), "wide", (np.nan, 2.0), (2.0, 2.0)):
+        with pytest.raises(InputError, match="radius_range"):
+            detect_markers(image, threshold=0.5, method="bewri", radius_range=bad)
 
 
 def test_circle_rows_only_one_row_blob_falls_back_to_centroid():

@@ -1,16 +1,24 @@
-"""Grey-scale centre estimators (paper section 2.3, fig. 4) against exact disk images.
+"""Grey-scale centre estimators (paper section 2.3, fig. 4) against disk images.
 
-The simulation of issue 2: sharp disks integrated over the pixel area (fill factor 1, no
-blur), plateau 0.8 of full scale on a zero background, random sub-pixel positions, the
-comparator threshold at half the plateau. Many markers are rendered on one frame (on a
-grid, far enough apart not to interact), each at its own random sub-pixel offset, and the
-per-axis RMS error against the true centres is compared with the issue's targets.
-Default selection (``"neighbours"``) and selection level throughout: the 3 × 3 ring keeps
-the partly covered edge pixels that lie below the selection level.
+Accuracy figures come from the wide draw of an independent simulation
+(``tests/independent_disks.py``: disks rasterised by supersampling, not by the estimators'
+forward model that ``core.synth.disks`` draws with): 5000 disks per figure on one frame
+(a grid of cells far apart), each with its own centre phase uniform over the pixel and its
+own radius uniform in the band ("radius 3" is 2.5–3.5 px, 5 is 4.5–5.5, 2 is 1.5–2.5, 4
+is 3.5–4.5, 10 is 9.5–10.5), fill factor 1, no blur, plateau 0.8 of full scale on a zero
+background, the comparator threshold at half the plateau. The per-axis RMS error of each
+axis is asserted with the upper end of its 95 % confidence interval
+(``tests/accuracy_stats.py``). Default selection (``"neighbours"``) and selection level
+throughout: the 3 × 3 ring keeps the partly covered edge pixels below the selection level.
+The other tests (exact answers, options) use ``core.synth.disks``.
 """
+
+from functools import lru_cache
 
 import numpy as np
 import pytest
+from accuracy_stats import axis_rms_ci, match, ratio_ci
+from independent_disks import band_field, quantise
 
 from core.detect.processor import detect_markers
 from core.errors import InputError
@@ -39,20 +47,29 @@ def _threshold(bits, background=0.0):
 
 def _errors(m, centres):
     """Detected minus true centre, matched to the nearest true centre (one each)."""
-    d = np.linalg.norm(m.xy[:, None, :] - centres[None, :, :], axis=2)
-    nearest = np.argmin(d, axis=1)
-    assert len(m) == len(centres)
-    assert len(np.unique(nearest)) == len(centres)
-    return m.xy - centres[nearest]
+    return m.xy[match(m.xy, centres)] - centres
 
 
-def _rms(method, radius, bits, *, noise=0.0, background=0.0, seed=0, n=300, **kw):
-    img, centres = _grid_frame(radius, bits, n=n, noise=noise, background=background,
-                               seed=seed)
-    m = detect_markers(img, threshold=_threshold(bits, background), method=method,
+@lru_cache(maxsize=None)
+def _wide_frame(radius, bits, noise=0.0, background=0.0):
+    """The wide draw of the band of ``radius``, digitised (noise with a fixed seed)."""
+    centres, _, cov = band_field(radius)
+    image = quantise(cov, bits, background=background, noise=noise, rng=radius * 100 + bits)
+    image.flags.writeable = False
+    return image, centres
+
+
+def _wide_errors(method, radius, bits, *, noise=0.0, background=0.0, **kw):
+    image, centres = _wide_frame(radius, bits, noise, background)
+    m = detect_markers(image, threshold=_threshold(bits, background), method=method,
                        bits=bits, **kw)
-    err = _errors(m, centres)
-    return float(np.sqrt(np.mean(err**2, axis=0)).max())
+    return _errors(m, centres)
+
+
+def _wide_rms(method, radius, bits, **kw):
+    """Upper end of the 95 % interval of the worse axis's RMS error on the wide draw."""
+    _, hi = axis_rms_ci(_wide_errors(method, radius, bits, **kw))
+    return float(hi.max())
 
 
 # ---------------------------------------------------------------- accuracy targets
@@ -63,49 +80,48 @@ def _rms(method, radius, bits, *, noise=0.0, background=0.0, seed=0, n=300, **kw
      (3, 8, 0.015), (5, 8, 0.015), (10, 8, 0.015)],
 )
 def test_interpolated_meets_the_noise_free_targets(radius, bits, target):
-    assert _rms("interpolated", radius, bits, seed=radius * 10 + bits) <= target
+    assert _wide_rms("interpolated", radius, bits) <= target
 
 
 @pytest.mark.parametrize("radius, target", [(3, 0.011), (5, 0.007)])
 def test_weighted_meets_the_8_bit_targets(radius, target):
-    assert _rms("weighted", radius, 8, seed=radius) <= target
+    assert _wide_rms("weighted", radius, 8) <= target
 
 
 @pytest.mark.parametrize("method, target", [("weighted", 0.008), ("interpolated", 0.015)])
 def test_targets_with_read_noise_of_one_percent(method, target):
-    assert _rms(method, 5, 8, noise=0.01, seed=55) <= target
+    assert _wide_rms(method, 5, 8, noise=0.01) <= target
 
 
 def test_boundary_correction_beats_plain_weighting():
     """Moving partly covered pixels to their covered part's centroid removes most of the
     8-bit error of plain amplitude weighting (what remains is quantisation)."""
-    plain = _rms("weighted", 3, 8, seed=33)
-    corrected = _rms("weighted-boundary", 3, 8, seed=33)
-    assert corrected <= 0.5 * plain
-    assert _rms("weighted-boundary", 2, 8, seed=22) <= 0.004
+    plain = _wide_errors("weighted", 3, 8)
+    corrected = _wide_errors("weighted-boundary", 3, 8)
+    assert ratio_ci(corrected, plain)[2] <= 0.5
+    assert _wide_rms("weighted-boundary", 2, 8) <= 0.004
 
 
 def test_interpolated_rows_shares_x_and_uses_equation_1_for_y():
-    img, centres = _grid_frame(4, 8, n=200, seed=4)
+    image, centres = _wide_frame(4, 8)
     thr = _threshold(8)
-    full = detect_markers(img, threshold=thr, method="interpolated")
-    rows = detect_markers(img, threshold=thr, method="interpolated-rows")
-    binary = detect_markers(img, threshold=thr, method="centroid")
+    full = detect_markers(image, threshold=thr, method="interpolated")
+    rows = detect_markers(image, threshold=thr, method="interpolated-rows")
+    binary = detect_markers(image, threshold=thr, method="centroid")
     np.testing.assert_allclose(rows.xy[:, 0], full.xy[:, 0], atol=1e-12)
     e_rows, e_bin = _errors(rows, centres), _errors(binary, centres)
-    rms_y = np.sqrt(np.mean(e_rows[:, 1] ** 2))
     # Y from row numbers keeps the binary method's step-like error, X does not
-    assert rms_y > 3 * np.sqrt(np.mean(e_rows[:, 0] ** 2))
-    assert rms_y <= np.sqrt(np.mean(e_bin[:, 1] ** 2))
+    assert ratio_ci(e_rows[:, 1], e_rows[:, 0])[1] > 3
+    assert ratio_ci(e_rows[:, 1], e_bin[:, 1])[2] <= 1.0
 
 
 def test_linear_edge_model_is_the_papers_and_coarser():
     """``edge="linear"`` interpolates the crossing between pixel values (fig. 4 literally);
     on pixel-integrated edges it is biased with the sub-pixel phase, the area model is not."""
-    linear = _rms("interpolated", 5, 8, seed=5, edge="linear")
-    area = _rms("interpolated", 5, 8, seed=5)
-    assert linear <= 0.03
-    assert area < 0.5 * linear
+    linear = _wide_errors("interpolated", 5, 8, edge="linear")
+    area = _wide_errors("interpolated", 5, 8)
+    assert axis_rms_ci(linear)[1].max() <= 0.03
+    assert ratio_ci(area, linear)[2] < 0.5
 
 
 # ---------------------------------------------------------------- analytic answers
@@ -177,22 +193,19 @@ def test_two_touching_markers(method):
 
 @pytest.mark.parametrize("method, target", [("weighted", 0.011), ("interpolated", 0.015)])
 def test_16_bit_images_with_12_bit_data(method, target):
-    img, centres = _grid_frame(3, 12, n=200, seed=12)
+    img, _ = _wide_frame(3, 12)
     assert img.dtype == np.uint16 and img.max() <= 4095
-    m = detect_markers(img, threshold=_threshold(12), method=method, bits=12)
-    err = _errors(m, centres)
-    assert np.sqrt(np.mean(err**2, axis=0)).max() <= target
+    assert _wide_rms(method, 3, 12) <= target
 
 
 @pytest.mark.parametrize("method, target", [("weighted", 0.011), ("interpolated", 0.015)])
 @pytest.mark.parametrize("given", [False, True])
 def test_constant_background_offset(method, target, given):
     bg = 0.15
-    img, centres = _grid_frame(3, 8, n=200, background=bg, seed=15)
+    img, centres = _wide_frame(3, 8, 0.0, bg)
     kw = {"background": round(bg * 255)} if given else {}
     m = detect_markers(img, threshold=_threshold(8, bg), method=method, **kw)
-    err = _errors(m, centres)
-    assert np.sqrt(np.mean(err**2, axis=0)).max() <= target
+    assert axis_rms_ci(_errors(m, centres))[1].max() <= target
     if method == "weighted":
         # the background estimate may carry a count or two of the partly covered pixels
         np.testing.assert_allclose(m.quality["peak"], round(0.8 * 255) - round(bg * 255),
@@ -264,7 +277,7 @@ def test_bad_options_are_rejected(method, options):
                           ("interpolated", 3, 0.015), ("interpolated", 5, 0.015)])
 def test_boundary_selection_restores_the_skipped_interior(method, radius, target):
     """The boundary selector stores no interior pixels; the estimators take them as full."""
-    assert _rms(method, radius, 8, seed=radius + 40, selection="boundary") <= target
+    assert _wide_rms(method, radius, 8, selection="boundary") <= target
 
 
 def test_crossing_level_above_the_plateau_drops_the_marker_with_a_note():

@@ -1,12 +1,19 @@
 """The ``model`` centre estimator (least-squares disk fit) and its Cramér–Rao bound.
 
-Ground truth comes from the issue's simulation (:func:`core.synth.disks.render_disks`):
-sharp disks, plateau 0.8 of full scale on a zero background, comparator threshold at half
-the plateau (0.4 × 255 counts), random sub-pixel positions.
+Sharp disks, plateau 0.8 of full scale on a zero background, comparator threshold at half
+the plateau (0.4 × 255 counts), random sub-pixel positions. The accuracy figures without
+blur come from the wide draw of an independent simulation (``tests/independent_disks.py``:
+disks rasterised by supersampling, not by the forward model the estimator fits): 5000
+disks per figure, each with its own phase uniform over the pixel and its own radius
+uniform in the band ("radius 5" is 4.5–5.5 px), asserted with the upper end of their 95 %
+confidence intervals (``tests/accuracy_stats.py``); the bound is averaged over the band.
+The blur and clipping tests use :func:`core.synth.disks.render_disks` (random positions).
 """
 
 import numpy as np
 import pytest
+from accuracy_stats import axis_rms_ci, match
+from independent_disks import BANDS, band_field, quantise
 
 from core.detect.estimators.coverage import pixel_coverage
 from core.detect.estimators.crb import (
@@ -127,11 +134,28 @@ def test_crb_rejects_bad_input():
 # --- accuracy ----------------------------------------------------------------------------
 
 
+def _wide(radius, noise=0.0, **options):
+    """Errors ``(N, 2)``, quality and true radii of ``model`` on the wide draw of a band."""
+    centres, radii, cov = band_field(radius)
+    image = quantise(cov, 8, noise=noise, rng=radius)
+    found = detect_markers(image, threshold=THRESHOLD, method="model", **options)
+    j = match(found.xy, centres)
+    return found.xy[j] - centres, {k: np.asarray(v)[j] for k, v in found.quality.items()}, radii
+
+
+def _band_crb(radius, noise=0.01):
+    """The bound averaged over the band: RMS of the per-axis bound over 5 radii."""
+    lo, hi = BANDS[radius]
+    bounds = [disk_centre_crb(r, noise=noise, bits=8, n_positions=40, rng=2).per_axis
+              for r in np.linspace(lo, hi, 5)]
+    return float(np.sqrt(np.mean(np.square(bounds))))
+
+
 def test_noise_free_8bit_error_is_quantisation_only():
-    errors, quality = _errors(_frames(8, np.random.default_rng(3)))  # 200 positions
-    assert np.all(_rms(errors) <= 1e-3)
+    errors, quality, radii = _wide(5)
+    assert np.all(axis_rms_ci(errors)[1] <= 1e-3)
     assert np.abs(errors).max() <= 3e-3
-    np.testing.assert_allclose(quality["radius"], 5.0, atol=5e-3)
+    np.testing.assert_allclose(quality["radius"], radii, atol=5e-3)
     np.testing.assert_allclose(quality["amplitude"], 0.8 * 255, rtol=5e-3)
     assert np.all(quality["residual"] < 0.005)  # ≈ (1/√12 LSB) / 204 LSB
     assert np.all(quality["converged"])
@@ -139,18 +163,18 @@ def test_noise_free_8bit_error_is_quantisation_only():
 
 @pytest.mark.parametrize("blur", [None, 0])
 def test_noisy_8bit_within_1_3_crb(blur):
-    """8-bit, read noise 1 % of full scale, radius 5, 400 positions: ≤ 1.3 × the bound."""
-    bound = disk_centre_crb(5.0, noise=0.01, bits=8, n_positions=100, rng=2)
-    errors, quality = _errors(_frames(16, np.random.default_rng(5), noise=0.01), blur=blur)
-    rms = _rms(errors)
-    assert np.all(rms <= 1.3 * bound.per_axis), (rms, bound.per_axis)
+    """8-bit, read noise 1 % of full scale, radius 4.5–5.5: ≤ 1.3 × the bound."""
+    bound = _band_crb(5)
+    errors, quality, _ = _wide(5, noise=0.01, blur=blur)
+    rms, hi = axis_rms_ci(errors)
+    assert np.all(hi <= 1.3 * bound), (rms, hi, bound)
     # the estimate is unbiased at this level: |mean| within 3 standard errors
     assert np.all(np.abs(errors.mean(axis=0)) < 3 * rms / np.sqrt(len(errors)))
     # the residual is about noise / amplitude (a little less: the background clips at 0)
     assert 0.6 * 0.01 / 0.8 < np.median(quality["residual"]) < 1.1 * 0.01 / 0.8
     # the standard errors describe the scatter (from the unclipped pixels' residuals)
-    assert 0.8 * rms[0] < np.sqrt(np.mean(quality["sigma_x"] ** 2)) < 1.25 * rms[0]
-    assert 0.8 * rms[1] < np.sqrt(np.mean(quality["sigma_y"] ** 2)) < 1.25 * rms[1]
+    assert 0.9 * rms[0] < np.sqrt(np.mean(quality["sigma_x"] ** 2)) < 1.1 * rms[0]
+    assert 0.9 * rms[1] < np.sqrt(np.mean(quality["sigma_y"] ** 2)) < 1.1 * rms[1]
 
 
 def test_clipping_at_zero_background():
@@ -191,11 +215,13 @@ def test_fixed_blur_and_sharp_data_with_fitted_blur():
     assert np.all(quality["blur"] == 0)
 
 
-def test_noisy_8bit_radius_3_and_10_within_1_3_crb():
-    for radius in (3.0, 10.0):
-        bound = disk_centre_crb(radius, noise=0.01, bits=8, n_positions=100, rng=2)
-        errors, _ = _errors(_frames(16, np.random.default_rng(6), radius=radius, noise=0.01))
-        assert np.all(_rms(errors) <= 1.3 * bound.per_axis), (radius, _rms(errors), bound)
+@pytest.mark.parametrize("radius", [3, 10])
+def test_noisy_8bit_radius_3_and_10_within_1_3_crb(radius):
+    # the sharp model (blur 0): the fitted blur costs three times as much; radius 5 has both
+    bound = _band_crb(radius)
+    errors, _, _ = _wide(radius, noise=0.01, blur=0)
+    rms, hi = axis_rms_ci(errors)
+    assert np.all(hi <= 1.3 * bound), (radius, rms, hi, bound)
 
 
 # --- degenerate inputs -------------------------------------------------------------------

@@ -28,38 +28,52 @@ can cover half a pixel). Against the exact rule it is off by < 0.004 px for ``d 
 < 0.015 px for ``1 < d < 2`` and up to 0.06 px for ``d < 1`` (one- or two-pixel blobs).
 
 With ``exact=True`` this is refined by Newton steps on the exact coverage of
-:func:`core.synth.disks.pixel_coverage` (derivative: the chord ``ℓ``, then the numerical
-derivative where that converges slowly; to |coverage − 1/2| < 1e-9), for the pixels that
-can bind somewhere on the grid (within 0.08 px of the extreme), which makes the feasible
-set that of the simulation's rasterisation. The default is the first-order rule: in the
-simulation of the issue both give the same centres to 4e-4 px RMS at radius 2 and 1e-5 px
-at radius 10, and the exact rule costs 5-8 times as much.
+:func:`core.detect.estimators.coverage.pixel_coverage` (derivative: the chord ``ℓ``, then
+the numerical derivative where that converges slowly; to |coverage − 1/2| < 1e-9), for the
+pixels that can bind somewhere on the grid (within 0.08 px of the extreme), which makes the
+feasible set that of the exact comparator rule. The default is the first-order rule: on
+the wide draw of the tests both give the same centres to a few 1e-4 px, and the exact rule
+costs 5-8 times as much (the first-order rule runs compiled where numba is installed).
+
+Radius prior
+------------
+Without radius information (the default) every radius is equally likely. With
+``radius_range=(lo, hi)`` the prior is uniform on ``[lo, hi]``: ``L(c)`` becomes
+``max(0, min(r_hi, hi) − max(r_lo, lo))``, which matters for the blobs whose feasible radii
+straddle an end of the range (up to 0.07 px on one centre). When the images' radii are
+drawn uniformly from that range, the mean is the exact posterior mean, the best any
+estimator can do from the binary image (checked against a brute-force posterior in the
+tests): the binary limit.
 
 Integration
 -----------
-``S`` is small (a few hundredths to tenths of a pixel across). Its extent is found by
-bisection along 16 rays from the ring-fit centre (:func:`~core.detect.estimators.binary.ring_search`,
-where ``L`` is largest), then ``L`` is integrated by the midpoint rule on a ``grid × grid``
-square grid centred on that point. The grid is symmetric about its centre, so a blob with
-the symmetries of the pixel grid (a disk centred on a pixel centre or corner) gets that
-centre to rounding error. When no grid point is feasible (``S`` empty: touching, merged,
-distorted or partly hidden markers) the blob is flagged ``infeasible`` and its centroid is
-returned.
+``S`` is small (a few hundredths to tenths of a pixel across). Its extent is found along
+16 rays from the ring-fit centre (:func:`~core.detect.estimators.binary.ring_search`, where
+``L`` is largest): bracketed at the distances ``2 / 2**k`` px, then bisected; then ``L`` is
+integrated by the midpoint rule on a ``grid × grid`` square grid centred on that point.
+The grid is symmetric about its centre, so a blob with the symmetries of the pixel grid (a
+disk centred on a pixel centre or corner) gets that centre to rounding error. When no grid
+point is feasible (``S`` empty: touching, merged, distorted or partly hidden markers) the
+blob is flagged ``infeasible`` and its centroid is returned.
 
 Limits
 ------
 For a blob touching the image edge the pixels beyond it are unobserved, so the feasible
 set is unbounded (larger disks further out fit too); the mean is then taken over the part
 within about 2.3 px of the ring-fit centre and is biased (the caller's ``border`` flag
-marks these blobs). A uniform prior on ``r`` is not the simulation's fixed radius, so for
-one given radius the estimate is not guaranteed to beat the centroid (it does not at
-radius 1.5: 0.135 against 0.133 px).
+marks these blobs; ``radius_range`` bounds the set). The mean is optimal for the prior it
+assumes: for radii drawn uniformly in 2.5–3.5, 4.5–5.5 and 9.5–10.5 px it reaches 0.82,
+0.65 and 0.545 × the centroid's error (0.815, 0.645, 0.54 with the range as prior, the
+binary limit); for one known fixed radius a mean over that radius alone would do better
+(0.71 × centroid at radius 3, against 0.81 without the radius), and at radius 1.5 the
+estimate does not beat the centroid (0.135 against 0.133 px).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ... import jit
 from ...errors import InputError
 from .binary import _options, centroid, ring_search
 from .boundary import boundary_pixels
@@ -70,6 +84,10 @@ __all__ = ["bewri", "feasible_mean"]
 #: smallest radius that can cover half a pixel (πr² = 1/2)
 _R_MIN = np.sqrt(0.5 / np.pi)
 _RAYS = np.exp(1j * np.pi * np.arange(16) / 8)
+#: no radius information: every radius a disk can have
+_NO_PRIOR = (0.0, np.inf)
+#: the bracketing distances of :func:`_extent`: 2 px down to 2 / 2**11 px
+_STEPS = 2.0 * 0.5 ** np.arange(12)
 
 
 def _half_radius(points, cx, cy, *, exact: bool, iterations: int = 3):
@@ -105,35 +123,87 @@ def _half_radius(points, cx, cy, *, exact: bool, iterations: int = 3):
     return rho
 
 
-def _limits(inner, outer, cx, cy, *, exact: bool, tol: float = 0.08):
-    """``r_lo, r_hi`` (G,) at grid centres; exact only for the pixels that may bind."""
-    lo = _half_radius(inner, cx, cy, exact=False)
-    hi = _half_radius(outer, cx, cy, exact=False)
-    r_lo, r_hi = lo.max(axis=1), hi.min(axis=1)
-    if not exact:
-        return r_lo, r_hi
-    near = r_hi - r_lo > -2 * tol
-    if not near.any():
-        return r_lo, r_hi
-    bind_in = (lo[near] >= r_lo[near, None] - tol).any(axis=0)
-    bind_out = (hi[near] <= r_hi[near, None] + tol).any(axis=0)
-    r_lo = np.maximum(r_lo - tol, _half_radius(inner[bind_in], cx, cy, exact=True).max(axis=1))
-    r_hi = np.minimum(r_hi + tol, _half_radius(outer[bind_out], cx, cy, exact=True).min(axis=1))
+def _rho(dx, dy):
+    """First-order ``ρ`` of one pixel at offset ``(dx, dy)`` from the centre, as
+    :func:`_half_radius` computes it (compiled)."""
+    m = max(abs(dx), abs(dy))
+    d2 = dx * dx + dy * dy
+    d = np.sqrt(d2)
+    ell2 = d2 / max(m * m, 1e-24) if d2 > 1e-24 else 1.0
+    return max(d + ell2 / (24.0 * max(d, 0.5)), _R_MIN)
+
+
+def _first_order_limits(inner, outer, cx, cy, lo, hi):
+    """``r_lo, r_hi`` (G,) of :func:`_limits` with the first-order rule, compiled: the
+    extremes without the (G, M) arrays."""
+    g = cx.shape[0]
+    r_lo = np.empty(g)
+    r_hi = np.empty(g)
+    for i in range(g):
+        top = -np.inf
+        for p in range(inner.shape[0]):
+            top = max(top, _rho(inner[p, 0] - cx[i], inner[p, 1] - cy[i]))
+        bottom = np.inf
+        for q in range(outer.shape[0]):
+            bottom = min(bottom, _rho(outer[q, 0] - cx[i], outer[q, 1] - cy[i]))
+        r_lo[i] = max(top, lo)
+        r_hi[i] = min(bottom, hi)
     return r_lo, r_hi
 
 
-def _extent(inner, outer, centre, *, exact: bool, reach: float = 2.0, steps: int = 11):
-    """Largest distance from ``centre`` along 16 rays at which ``L > 0`` (bisection)."""
-    lo = np.zeros(len(_RAYS))
-    hi = np.full(len(_RAYS), reach)
+jit.compile_kernels(globals(), ["_rho", "_first_order_limits"])
+
+
+def _limits(inner, outer, cx, cy, *, exact: bool, prior=_NO_PRIOR, tol: float = 0.08,
+            compiled: bool = jit.AVAILABLE):
+    """``r_lo, r_hi`` (G,) at grid centres, within the radius prior ``(lo, hi)``; exact
+    only for the pixels that may bind. The first-order rule runs compiled where numba is
+    installed (``compiled``), else on (G, M) arrays."""
+    if compiled and not exact:
+        return _first_order_limits(inner, outer, cx, cy, float(prior[0]), float(prior[1]))
+    lo = _half_radius(inner, cx, cy, exact=False)
+    hi = _half_radius(outer, cx, cy, exact=False)
+    r_lo, r_hi = lo.max(axis=1), hi.min(axis=1)
+    if exact:
+        near = r_hi - r_lo > -2 * tol
+        if near.any():
+            bind_in = (lo[near] >= r_lo[near, None] - tol).any(axis=0)
+            bind_out = (hi[near] <= r_hi[near, None] + tol).any(axis=0)
+            exact_in = _half_radius(inner[bind_in], cx, cy, exact=True).max(axis=1)
+            exact_out = _half_radius(outer[bind_out], cx, cy, exact=True).min(axis=1)
+            r_lo = np.maximum(r_lo - tol, exact_in)
+            r_hi = np.minimum(r_hi + tol, exact_out)
+    return np.maximum(r_lo, prior[0]), np.minimum(r_hi, prior[1])
+
+
+def _extent(inner, outer, centre, *, exact: bool, prior=_NO_PRIOR, steps: int = 6):
+    """Largest distance from ``centre`` along 16 rays at which ``L > 0``.
+
+    Each ray is bracketed first, at the distances ``2 / 2**k`` (k = 0 … 11) at once: the
+    feasible part of a ray from a feasible point is an interval ``[0, T)`` and ``T`` lies
+    between the largest feasible distance and the one above it. ``steps`` bisections then
+    refine the bracket, with only the pixels that can bind within it (:func:`_may_bind`).
+    Returns the largest upper end: at most ``2**-steps`` of the bracket above ``T``, and
+    ``2 / 2**11`` when even that distance is infeasible on every ray."""
+    t = _STEPS[None, :]
+    cx = (centre[0] + t * _RAYS.real[:, None]).ravel()
+    cy = (centre[1] + t * _RAYS.imag[:, None]).ravel()
+    r_lo, r_hi = _limits(inner, outer, cx, cy, exact=exact, prior=prior)
+    ok = (r_hi > r_lo).reshape(len(_RAYS), len(_STEPS))
+    # first feasible step along each ray (len(_STEPS) if none)
+    k = np.where(ok.any(axis=1), ok.argmax(axis=1), len(_STEPS))
+    hi = np.where(k > 0, 2.0 * 0.5 ** (k - 1.0), _STEPS[0])
+    lo = np.where(k < len(_STEPS), 0.5 * hi, 0.0)
+    hi = np.where(k == len(_STEPS), _STEPS[-1], hi)
+    inner, outer = _may_bind(inner, outer, centre, float(hi.max()))
     for _ in range(steps):
-        t = 0.5 * (lo + hi)
-        cx = centre[0] + t * _RAYS.real
-        cy = centre[1] + t * _RAYS.imag
-        r_lo, r_hi = _limits(inner, outer, cx, cy, exact=exact)
-        ok = r_hi > r_lo
-        lo = np.where(ok, t, lo)
-        hi = np.where(ok, hi, t)
+        mid = 0.5 * (lo + hi)
+        cx = centre[0] + mid * _RAYS.real
+        cy = centre[1] + mid * _RAYS.imag
+        r_lo, r_hi = _limits(inner, outer, cx, cy, exact=exact, prior=prior)
+        feasible = r_hi > r_lo
+        lo = np.where(feasible, mid, lo)
+        hi = np.where(feasible, hi, mid)
     return float(hi.max())
 
 
@@ -153,10 +223,10 @@ def _may_bind(inner, outer, centre, reach, margin=0.5):
     )
 
 
-def _most_feasible(inner, outer, centre, *, exact: bool, levels: int = 8):
+def _most_feasible(inner, outer, centre, *, exact: bool, prior=_NO_PRIOR, levels: int = 8):
     """``centre`` if feasible, else the maximiser of ``r_hi − r_lo`` nearby if that is
     positive (shrinking 7 × 7 grid search), else None."""
-    r_lo, r_hi = _limits(inner, outer, centre[:1], centre[1:], exact=exact)
+    r_lo, r_hi = _limits(inner, outer, centre[:1], centre[1:], exact=exact, prior=prior)
     if r_hi[0] > r_lo[0]:
         return centre
     t = np.linspace(-1.0, 1.0, 7)
@@ -164,7 +234,7 @@ def _most_feasible(inner, outer, centre, *, exact: bool, levels: int = 8):
     h = 0.3
     for _ in range(levels):
         cx, cy = centre[0] + h * ox, centre[1] + h * oy
-        r_lo, r_hi = _limits(inner, outer, cx, cy, exact=exact)
+        r_lo, r_hi = _limits(inner, outer, cx, cy, exact=exact, prior=prior)
         best = int(np.argmax(r_hi - r_lo))
         centre = np.array([cx[best], cy[best]])
         if r_hi[best] > r_lo[best]:
@@ -173,7 +243,8 @@ def _most_feasible(inner, outer, centre, *, exact: bool, levels: int = 8):
     return None
 
 
-def feasible_mean(inner, outer, centre_in, *, grid: int = 24, exact: bool = False):
+def feasible_mean(inner, outer, centre_in, *, grid: int = 24, exact: bool = False,
+                  radius_range=None):
     """Mean centre and radius of the disks that rasterise to one blob.
 
     Parameters
@@ -189,6 +260,8 @@ def feasible_mean(inner, outer, centre_in, *, grid: int = 24, exact: bool = Fals
         Integration grid points per axis.
     exact : bool
         Exact coverage rule (True) or the first-order curvature correction only.
+    radius_range : (float, float) or None
+        The radius prior: uniform on ``[lo, hi]`` px (None: on every radius).
 
     Returns
     -------
@@ -199,31 +272,51 @@ def feasible_mean(inner, outer, centre_in, *, grid: int = 24, exact: bool = Fals
     std : float
         RMS per-axis standard deviation of the feasible centres.
     """
-    centre = _most_feasible(inner, outer, np.asarray(centre_in, dtype=np.float64), exact=exact)
+    prior = _NO_PRIOR if radius_range is None else tuple(map(float, radius_range))
+    centre_in = np.asarray(centre_in, dtype=np.float64)
+    centre = _most_feasible(inner, outer, centre_in, exact=exact, prior=prior)
     if centre is None:
         if not exact:  # the first-order rule may miss a tiny feasible set
-            return feasible_mean(inner, outer, centre_in, grid=grid, exact=True)
+            return feasible_mean(inner, outer, centre_in, grid=grid, exact=True,
+                                 radius_range=radius_range)
         return np.full(2, np.nan), np.nan, np.nan
-    reach = _extent(inner, outer, centre, exact=False)
+    reach = _extent(inner, outer, centre, exact=False, prior=prior)
     if reach < 1e-3:
-        reach = _extent(inner, outer, centre, exact=True)
+        reach = _extent(inner, outer, centre, exact=True, prior=prior)
     half = 1.15 * reach + 0.01
     inner, outer = _may_bind(inner, outer, centre, np.sqrt(2.0) * half)
     t = (np.arange(grid) - 0.5 * (grid - 1)) * (2.0 * half / grid)
     cx = np.repeat(centre[0] + t, grid)
     cy = np.tile(centre[1] + t, grid)
-    r_lo, r_hi = _limits(inner, outer, cx, cy, exact=exact)
+    r_lo, r_hi = _limits(inner, outer, cx, cy, exact=exact, prior=prior)
     w = np.maximum(r_hi - r_lo, 0.0)
     total = w.sum()
     if not total > 0:
         if not exact:
-            return feasible_mean(inner, outer, centre_in, grid=grid, exact=True)
+            return feasible_mean(inner, outer, centre_in, grid=grid, exact=True,
+                                 radius_range=radius_range)
         return np.full(2, np.nan), np.nan, np.nan
     mx = (w @ cx) / total
     my = (w @ cy) / total
     radius = (w @ (0.5 * (r_lo + r_hi))) / total
     var = (w @ ((cx - mx) ** 2 + (cy - my) ** 2)) / (2.0 * total)
     return np.array([mx, my]), float(radius), float(np.sqrt(var))
+
+
+def _radius_range(value):
+    """The ``radius_range`` option checked: None or ``(lo, hi)`` with ``0 <= lo < hi``
+    (``hi`` may be infinite: a lower bound only)."""
+    if value is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        lo = hi = np.nan
+    if not (np.isfinite(lo) and 0.0 <= lo < hi):
+        raise InputError(
+            f"bewri option radius_range must be (lo, hi) px with 0 <= lo < hi; got {value!r}"
+        )
+    return lo, hi
 
 
 def bewri(ctx):
@@ -235,6 +328,11 @@ def bewri(ctx):
         Integration grid points per axis (>= 4).
     exact : bool, default False
         Use the exact half-coverage rule; False: the first-order curvature correction.
+    radius_range : (float, float) or None, default None
+        Prior range of the marker image radius, px: the feasible set is cut to
+        ``lo <= r <= hi`` (uniform prior there). None: no radius information. A blob no
+        disk of that range rasterises to, but a disk of another radius does, gets the
+        mean without the prior (``outside_prior`` True).
 
     Returns
     -------
@@ -242,13 +340,15 @@ def bewri(ctx):
     quality : dict
         ``fit_radius`` (mean feasible radius), ``posterior_std`` (RMS per-axis std of the
         feasible centres), ``infeasible`` (bool: empty feasible set; then the centroid,
-        ``fit_radius = sqrt(area/π)`` and ``posterior_std`` NaN).
+        ``fit_radius = sqrt(area/π)`` and ``posterior_std`` NaN); with ``radius_range``
+        also ``outside_prior`` (bool).
     """
-    opts = _options(ctx, {"grid": 24, "exact": False}, "bewri")
+    opts = _options(ctx, {"grid": 24, "exact": False, "radius_range": None}, "bewri")
     grid = opts["grid"]
     if not isinstance(grid, (int, np.integer)) or grid < 4:
         raise InputError(f"bewri option grid must be an integer >= 4; got {grid!r}")
     exact = bool(opts["exact"])
+    prior = _radius_range(opts["radius_range"])
     base, _ = centroid(ctx)
     n = ctx.n_blobs
     bp = boundary_pixels(ctx.segments)
@@ -257,12 +357,20 @@ def bewri(ctx):
     radius = np.sqrt(ctx.segments.blob_areas() / np.pi)
     std = np.full(n, np.nan)
     infeasible = np.ones(n, dtype=bool)
+    outside = np.zeros(n, dtype=bool)
     for k in range(n):
         if not np.isfinite(start[k, 0]):
             continue
         inner = bp.inner[bp.inner_ptr[k] : bp.inner_ptr[k + 1]]
         outer = bp.outer[bp.outer_ptr[k] : bp.outer_ptr[k + 1]]
-        mean, r, s = feasible_mean(inner, outer, start[k], grid=grid, exact=exact)
+        mean, r, s = feasible_mean(inner, outer, start[k], grid=grid, exact=exact,
+                                   radius_range=prior)
+        if prior is not None and not np.isfinite(mean[0]):
+            mean, r, s = feasible_mean(inner, outer, start[k], grid=grid, exact=exact)
+            outside[k] = np.isfinite(mean[0])
         if np.isfinite(mean[0]):
             xy[k], radius[k], std[k], infeasible[k] = mean, r, s, False
-    return xy, {"fit_radius": radius, "posterior_std": std, "infeasible": infeasible}
+    quality = {"fit_radius": radius, "posterior_std": std, "infeasible": infeasible}
+    if prior is not None:
+        quality["outside_prior"] = outside
+    return xy, quality
