@@ -154,9 +154,10 @@ def test_blobs_at_every_edge_and_corner():
 
 def test_blob_order_follows_the_comparator_not_the_selection_level():
     # blob A's faint halo starts rows above blob B, its comparator pixels rows below B's
+    # (the halo within the core's inner box: a halo beyond it takes the bounded crops)
     img = np.zeros((40, 60), np.uint8)
-    img[4:16, 5:17] = 60  # A: halo above the selection level ...
-    img[12:15, 9:12] = 200  # ... around a core above the threshold
+    img[7:21, 4:22] = 60  # A: halo above the selection level ...
+    img[12:20, 9:17] = 200  # ... around a core above the threshold
     img[8:11, 40:43] = 200  # B
     img[25:28, 30:33] = 60  # above the selection level only: no blob
     fast = extract_blobs(img, threshold=100, level=40)
@@ -216,9 +217,9 @@ def _same_markers_as_the_general_path(img, method, monkeypatch):
 
     fast = centres.detect_markers(img, method=method)
 
-    def general(data, *, threshold, level, mode, background, row_pairs=None):
+    def general(data, *, threshold, level, mode, background, row_pairs=None, **limits):
         return find_blobs_general(data, threshold=threshold, level=level, mode=mode,
-                                  background=background)
+                                  background=background, **limits)
 
     monkeypatch.setattr(centres, "extract_blobs", general)
     slow = centres.detect_markers(img, method=method)

@@ -11,12 +11,18 @@
 Each form is built on first use from whichever exists. :func:`extract_blobs` is the one
 back end of the two front ends of :mod:`core.detect.components` (the compiled scan, or
 OpenCV's contours without numba): the isolated components come as one stack of windows,
-cut in one pass; the components set aside (touching markers, meeting neighbourhoods, large
-blobs) take the general path of :mod:`.segments` and :mod:`.selection` on crops
-(:mod:`.crops`), and the two parts are numbered together (:class:`_MixedBlobs`); a frame
-the front end cannot cut takes the general path on the whole image. Every path gives the
-same result (the tests compare them); binary estimators never compute the grey selection
-or the background.
+cut in one pass; the other blobs (touching markers, meeting neighbourhoods, large blobs,
+blobs whose selection floods past their surroundings) take the general path of
+:mod:`.segments` and :mod:`.selection` on their reach boxes (:mod:`.crops`, the bounded
+data selector), and the two parts are numbered together (:class:`_MixedBlobs`); a frame
+the front end cannot cut takes the general path: the comparator's segments of the whole
+image, each blob's selection on its reach box. Every path gives the same result (the tests
+compare them); binary estimators never compute the grey selection or the background.
+
+Blobs larger than the limits (``max_area`` pixels, ``max_extent`` pixels wide or tall) are
+dropped before any grey value is read (:attr:`Blobs.oversized` counts them), and a frame
+with more than :data:`MAX_BLOBS` blobs gives none (:attr:`Blobs.too_many`): noise above
+the threshold, not markers.
 """
 
 from __future__ import annotations
@@ -25,17 +31,29 @@ from dataclasses import replace
 
 import numpy as np
 
-from .components import window_cut
-from .crops import crop_blobs
+from .components import oversized, window_cut
+from .crops import _nothing, reach_blobs
 from .segments import Segments, find_segments, merge_segments, segment_pixels
-from .selection import BlobPixels, bytes_per_frame, merge_pixels, select_pixels
+from .selection import BlobPixels, bytes_per_frame, merge_pixels
 from .windows import MARGIN, BlobWindows
 
-__all__ = ["Blobs", "BlobWindows", "extract_blobs", "find_blobs_general"]
+__all__ = ["MAX_BLOBS", "Blobs", "BlobWindows", "blob_pixels", "extract_blobs",
+           "find_blobs_general"]
+
+#: Most blobs a frame may hold (after the size limits); a frame with more gives none: its
+#: comparator output is noise (a wrong exposure or threshold), not markers, and reading
+#: its grey values would cost more than the frame.
+MAX_BLOBS = 1 << 14
 
 
 class Blobs:
     """The blobs of one image (see the module docstring); forms are built lazily."""
+
+    #: Blobs dropped for their size (more than ``max_area`` pixels, or wider or taller
+    #: than ``max_extent``) before any grey value was read.
+    oversized: int = 0
+    #: Blobs found where there were more than :data:`MAX_BLOBS` (and none kept); else 0.
+    too_many: int = 0
 
     def __init__(self, shape, threshold, level, mode, background, image,
                  segments=None, pixels=None, windows=None, stack=None):
@@ -82,8 +100,9 @@ class Blobs:
             if self._stack is not None:
                 self._pixels = self._stack.pixels()
             else:
-                self._pixels = select_pixels(self._image, self.segments, level=self.level,
-                                             mode=self.mode, background=self._background)
+                self._pixels = blob_pixels(self._image, self.segments,
+                                           threshold=self.threshold, level=self.level,
+                                           mode=self.mode, background=self._background)
         return self._pixels
 
     @property
@@ -107,6 +126,13 @@ class Blobs:
             return self._stack.touches_border(self.shape)
         return self.segments.touches_border()
 
+    def boxes(self) -> np.ndarray:
+        """``(n_blobs, 4)`` int64 box ``[x_min, y_min, x_max, y_max]`` (inclusive) of each
+        blob's comparator pixels."""
+        if self._stack is not None:
+            return self._stack.boxes()
+        return self.segments.blob_bboxes()
+
     def bytes_per_frame(self, *, grey: bool, value_bytes: int = 1) -> int:
         """Data volume the camera sends for this frame (see :func:`core.detect.selection.bytes_per_frame`):
         6 bytes per comparator run for binary estimators; 6 per run of stored pixels plus
@@ -128,13 +154,15 @@ class Blobs:
                 windows.append(BlobWindows(
                     new[w.blob[m]], w.values[m], w.selected[m], w.above[m], w.comparator[m],
                     w.origin[m], w.background[m], w.plateau[m]))
-        return Blobs(
+        out = Blobs(
             self.shape, self.threshold, self.level, self.mode, self._background, self._image,
             None if self._segments is None else self._segments.select(keep_blobs),
             None if self._pixels is None else self._pixels.select(keep_blobs),
             windows,
             None if self._stack is None else self._stack.take(np.flatnonzero(keep_blobs)),
         )
+        out.oversized = self.oversized
+        return out
 
 
 def extract_blobs(
@@ -145,6 +173,8 @@ def extract_blobs(
     mode: str = "neighbours",
     background: float | None = None,
     row_pairs: np.ndarray | None = None,
+    max_area: int | None = None,
+    max_extent: int | None = None,
 ) -> Blobs:
     """Find the blobs of ``image > threshold`` and the grey pixels selected around them.
 
@@ -164,6 +194,11 @@ def extract_blobs(
         its 3 × 3 ring (see :func:`core.detect.selection.ring_background`).
     row_pairs : (H / 2, W) ndarray, optional
         :func:`row_pair_max` of ``image``, if the caller has it already.
+    max_area : int, optional
+        Blobs of more pixels above the threshold are dropped (counted in
+        :attr:`Blobs.oversized`) before any grey value is read; None: no limit.
+    max_extent : int, optional
+        Likewise for blobs whose box is wider or taller than this many pixels.
 
     Returns
     -------
@@ -171,22 +206,31 @@ def extract_blobs(
     """
     h, w = image.shape
     level = min(float(level), float(threshold))
-    general = Blobs((h, w), threshold, level, mode, background, image)
+    limits = {"max_area": max_area, "max_extent": max_extent}
     # the one-pass path pads with zeros, which must lie at or below the selection level
     if mode not in ("neighbours", "above") or not level >= 0:
-        return general
+        return find_blobs_general(image, threshold=threshold, level=level, mode=mode,
+                                  background=background, **limits)
     cut = window_cut(image, threshold=threshold, level=level, mode=mode, background=background,
-                     row_pairs=row_pairs)
-    if cut is None or (cut.stack is None and not cut.meeting.any()):
-        return general  # the whole image by the general path, or nothing above the level
-    if not cut.meeting.any():
-        return Blobs((h, w), threshold, level, mode, background, image, stack=cut.stack)
+                     row_pairs=row_pairs, **limits)
+    if cut is None:  # the whole image by the general path
+        return find_blobs_general(image, threshold=threshold, level=level, mode=mode,
+                                  background=background, **limits)
     threshold = float(threshold)
-    segments, pixels = crop_blobs(image, cut.grown[cut.meeting], threshold=threshold,
-                                  level=level, mode=mode, background=background,
-                                  grey=level < threshold)
-    crops = Blobs((h, w), threshold, level, mode, background, image, segments, pixels)
-    return crops if cut.stack is None else _MixedBlobs(crops, cut.stack)
+    args = ((h, w), threshold, level, mode, background, image)
+    n = len(cut.first) + (0 if cut.stack is None else len(cut.stack))
+    if n > MAX_BLOBS or not len(cut.first):
+        out = Blobs(*args, *_nothing((h, w), mode, level, level < threshold)) if (
+            n > MAX_BLOBS or cut.stack is None) else Blobs(*args, stack=cut.stack)
+        out.oversized, out.too_many = cut.oversized, n if n > MAX_BLOBS else 0
+        return out
+    segments, pixels = reach_blobs(image, cut.boxes, cut.first, threshold=threshold,
+                                   level=level, mode=mode, background=background,
+                                   grey=level < threshold, loose=cut.loose)
+    crops = Blobs(*args, segments, pixels)
+    out = crops if cut.stack is None else _MixedBlobs(crops, cut.stack)
+    out.oversized = cut.oversized
+    return out
 
 
 class _MixedBlobs(Blobs):
@@ -242,10 +286,14 @@ class _MixedBlobs(Blobs):
         return self._windows
 
     def _per_blob(self, of_stack, of_crops) -> np.ndarray:
-        out = np.empty(self.n_blobs, dtype=np.result_type(of_stack, of_crops))
+        out = np.empty((self.n_blobs, *np.shape(of_stack)[1:]),
+                       dtype=np.result_type(of_stack, of_crops))
         out[self._position[0]] = of_stack
         out[self._position[1]] = of_crops
         return out
+
+    def boxes(self) -> np.ndarray:
+        return self._per_blob(self._stack.boxes(), self._crops.boxes())
 
     def areas(self) -> np.ndarray:
         return self._per_blob(self._stack.areas(), self._crops.areas())
@@ -313,6 +361,31 @@ def _windows_from_pixels(pixels: BlobPixels, segments: Segments) -> list[BlobWin
     return out
 
 
-def find_blobs_general(image, *, threshold, level, mode="neighbours", background=None) -> Blobs:
-    """:func:`extract_blobs` without the one-pass path (tests compare the two)."""
-    return Blobs(image.shape, threshold, min(level, threshold), mode, background, image)
+def find_blobs_general(image, *, threshold, level, mode="neighbours", background=None,
+                       max_area=None, max_extent=None) -> Blobs:
+    """:func:`extract_blobs` without the one-pass path (tests compare the two): the
+    comparator's segments of the whole image, the oversized blobs dropped, each other
+    blob's selection on its reach box (:func:`blob_pixels`)."""
+    segments = find_segments(image, threshold)
+    big = oversized(segments.blob_areas(), segments.blob_bboxes(), max_area, max_extent)
+    if big.any():
+        segments = segments.select(~big)
+    level = min(float(level), float(threshold))
+    args = (image.shape, threshold, level, mode, background, image)
+    if segments.n_blobs > MAX_BLOBS:
+        out = Blobs(*args, *_nothing(image.shape, mode, level, True))
+        out.too_many = segments.n_blobs
+    else:
+        out = Blobs(*args, segments)
+    out.oversized = int(np.count_nonzero(big))
+    return out
+
+
+def blob_pixels(image, segments: Segments, *, threshold: float, level: float,
+                mode: str = "neighbours", background: float | None = None) -> BlobPixels:
+    """The data selector's pixels of the blobs of ``segments``, each on its reach box
+    (:func:`core.detect.crops.reach_blobs`), numbered as the segments' blobs."""
+    start = np.unique(segments.blob, return_index=True)[1]  # each blob's first segment
+    first = segments.y[start].astype(np.int64) * image.shape[1] + segments.x1[start]
+    return reach_blobs(image, segments.blob_bboxes(), first, threshold=threshold,
+                       level=level, mode=mode, background=background, grey=True)[1]

@@ -28,10 +28,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .windows import MARGIN, WindowStack, above_level, cut_windows
+from .crops import blobs_in_groups, reach_boxes
+from .windows import MARGIN, WindowStack, above_level, cut_windows, mask_boxes
 
 __all__ = ["MAX_WINDOW", "MAX_CROPS", "WindowCut", "window_cut", "component_boxes",
-           "boxes_that_meet", "row_pair_max"]
+           "boxes_that_meet", "oversized", "row_pair_max"]
 
 #: Largest window side (pixels) the one-pass path cuts; larger blobs take the general path
 #: (on crops where the compiled scan runs).
@@ -54,51 +55,99 @@ class WindowCut:
     Attributes
     ----------
     stack : WindowStack or None
-        One window per isolated component with one comparator blob, in raster order of
-        their first comparator pixels (None: none).
-    grown : (K, 4) int64
-        Every component's box ``[x_min, y_min, x_max, y_max]`` (inclusive) grown by a pixel
-        within the image.
-    meeting : (K,) bool
-        The components left to the general path on crops.
+        One window per isolated component with one comparator blob whose component lies in
+        the blob's inner box (:func:`core.detect.crops.reach_boxes`), in raster order of their
+        first comparator pixels (None: none).
+    boxes : (C, 4) int64
+        Comparator boxes ``[x_min, y_min, x_max, y_max]`` (inclusive) of the other blobs,
+        left to the general path on their reach boxes (:func:`core.detect.crops.reach_blobs`).
+    first : (C,) int64
+        Flat image index of each of those blobs' first pixel.
+    oversized : int
+        Blobs dropped for their size (area or extent above the limits): never cut out.
+    loose : (C,) bool or None
+        Which of those blobs are not contained (their component leaves their inner box or
+        holds other blobs), where the front end knows it exactly.
     """
 
     stack: WindowStack | None
-    grown: np.ndarray
-    meeting: np.ndarray
+    boxes: np.ndarray
+    first: np.ndarray
+    oversized: int = 0
+    loose: np.ndarray | None = None
 
 
 def window_cut(image, *, threshold: float, level: float, mode: str, background,
-               row_pairs=None) -> WindowCut | None:
+               row_pairs=None, max_area=None, max_extent=None) -> WindowCut | None:
     """The components of ``image`` above ``level`` as a :class:`WindowCut`, by the compiled
     scan where it runs, else by OpenCV's contours; None where the whole image must take the
     general path (too crowded, or a blob too large for a window without the scan).
-    ``row_pairs`` is :func:`row_pair_max` of ``image``, if the caller has it."""
+    ``row_pairs`` is :func:`row_pair_max` of ``image``, if the caller has it; blobs of more
+    than ``max_area`` pixels or wider or taller than ``max_extent`` are dropped."""
     from .kernels import scan  # imports numba
 
     found = scan.find_components(image, threshold, level)
     if found is not None:
-        return _scanned(image, found, threshold, level, mode, background)
-    return _contoured(image, threshold, level, mode, background, row_pairs)
+        return _scanned(image, found, threshold, level, mode, background, max_area,
+                        max_extent)
+    if level < threshold:  # too many runs above the level: the blobs alone, all on crops
+        found = scan.find_components(image, threshold, threshold)
+        if found is not None:
+            big = oversized(found.blob_areas, found.blob_boxes, max_area, max_extent)
+            return WindowCut(None, found.blob_boxes[~big], found.blob_first[~big],
+                             int(np.count_nonzero(big)))
+    if scan.AVAILABLE and image.dtype in (np.uint8, np.uint16) and image.flags.c_contiguous:
+        return None  # more runs above the threshold than the scan holds
+    return _contoured(image, threshold, level, mode, background, row_pairs, max_area,
+                      max_extent)
 
 
-_NOTHING = (None, np.zeros((0, 4), np.int64), np.zeros(0, bool))
+_NOTHING = (None, np.zeros((0, 4), np.int64), np.zeros(0, np.int64))
 
 
-def _scanned(image, found, threshold, level, mode, background) -> WindowCut | None:
-    """The cut from the compiled scan's exact components
-    (:func:`core.detect.kernels.scan.find_components`): components with no comparator pixel
-    are not markers."""
+def oversized(area, boxes, max_area, max_extent) -> np.ndarray:
+    """``(B,)`` bool: the blob has more than ``max_area`` pixels or its box ``(B, 4)`` is
+    wider or taller than ``max_extent`` pixels (None: no limit)."""
+    out = np.zeros(len(boxes), dtype=bool)
+    if max_area is not None:
+        out |= np.asarray(area) > max_area
+    if max_extent is not None:
+        out |= np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]) + 1 > max_extent
+    return out
+
+
+def _scanned(image, found, threshold, level, mode, background, max_area,
+             max_extent) -> WindowCut:
+    """The cut from the compiled scan's exact components and comparator blobs
+    (:func:`core.detect.kernels.scan.find_components`): oversized blobs are dropped; a
+    component is cut out as a window when it holds one blob, lies in that blob's inner box,
+    fits a window and meets no other component; the other blobs go to crops. Components
+    with no comparator pixel are not markers."""
     from .kernels import scan
 
     h, w = image.shape
     if len(found.boxes) == 0:
         return WindowCut(*_NOTHING)
-    grown, size, corner, edge, meeting, crowded = scan.squares(found, (h, w), MAX_WINDOW,
-                                                               MAX_CROPS)
-    if crowded:
-        return None
-    alone = np.flatnonzero(~meeting & (found.blobs > 0))
+    big = oversized(found.blob_areas, found.blob_boxes, max_area, max_extent)
+    one = np.full(len(found.boxes), -1, np.int64)  # the blob of each one-blob component
+    single = found.blobs[found.blob_component] == 1
+    one[found.blob_component[single]] = np.flatnonzero(single)
+    aside = found.blobs > 1
+    has_one = one >= 0
+    contained = np.zeros(len(found.boxes), dtype=bool)  # one blob, in its inner box
+    if has_one.any():  # the component must lie in its blob's inner box, the blob be kept
+        c = np.flatnonzero(has_one)
+        inner = reach_boxes(found.blob_boxes[one[c]], (h, w))[1]
+        box = found.boxes[c]
+        contained[c] = ~((box[:, :2] < inner[:, :2]) | (box[:, 2:] > inner[:, 2:])).any(axis=1)
+        aside[c] = ~contained[c] | big[one[c]]
+    grown, size, corner, edge, meeting, _ = scan.squares(found, (h, w), MAX_WINDOW,
+                                                         len(found.boxes), aside)
+    alone = np.flatnonzero(~meeting & has_one)
+    alone, size, corner = _window_budget(alone, grown, size, corner, image.size, (h, w))
+    cut = np.zeros(len(found.boxes), dtype=bool)
+    cut[alone] = True
+    rest = ~cut[found.blob_component] & ~big
     stack = None
     if len(alone):
         # blobs are numbered in raster order of their first comparator pixel
@@ -106,13 +155,41 @@ def _scanned(image, found, threshold, level, mode, background) -> WindowCut | No
         values = scan.cut_grown(image, corner[alone], grown[alone], size, MARGIN)
         stack = WindowStack(values, corner[alone], above_level(values, float(threshold)),
                             edge[alone], w, float(threshold), level, mode, background)
-    return WindowCut(stack, grown, meeting)
+    return WindowCut(stack, found.blob_boxes[rest], found.blob_first[rest],
+                     int(np.count_nonzero(big)), ~contained[found.blob_component[rest]])
 
 
-def _contoured(image, threshold, level, mode, background, row_pairs) -> WindowCut | None:
+def _window_budget(alone, grown, size, corner, n_pixels, shape):
+    """At most about ``n_pixels / 8`` window cells: where the windows of side ``size``
+    would hold more (thousands of speckles beside a few large markers), the side shrinks
+    to the largest that keeps the budget and the larger components go to crops. Returns
+    the windows kept, their side and the corners ``(K, 2)`` of the squares."""
+    if len(alone) == 0 or len(alone) * (size + MARGIN) ** 2 <= max(n_pixels // 8, 1 << 12):
+        return alone, size, corner
+    h, w = shape
+    extent = grown[alone, 2:] - grown[alone, :2]
+    side = extent.max(axis=1) + 1
+    sides = np.sort(side)
+    fits = np.arange(1, len(sides) + 1) * (sides + MARGIN) ** 2 <= max(n_pixels // 8, 1 << 12)
+    if not fits.any():
+        return alone[:0], size, corner
+    size = int(sides[np.flatnonzero(fits)[-1]])
+    keep = side <= size
+    alone, extent = alone[keep], extent[keep]
+    corner = corner.copy()
+    corner[alone] = np.minimum(np.maximum(grown[alone, :2] - (size - 1 - extent) // 2, 0),
+                               [w - size, h - size])
+    return alone, size, corner
+
+
+def _contoured(image, threshold, level, mode, background, row_pairs, max_area,
+               max_extent) -> WindowCut | None:
     """The cut from OpenCV's contours, traced on 2 × 2 cells (row pairs' maximum, then pairs
     of columns): a quarter of the pixels to scan; a box then spans whole cells, and a cell
-    may join components, which :func:`core.detect.windows.cut_windows` tells apart."""
+    may join components, which :func:`core.detect.windows.cut_windows` tells apart. A
+    window whose component leaves its blob's inner box, or whose blob is oversized, is
+    set aside like touching markers; the set-aside components' blobs are found on crops
+    (:func:`core.detect.crops.blobs_in_groups`)."""
     h, w = image.shape
     if row_pairs is None:
         row_pairs = row_pair_max(image)
@@ -142,6 +219,7 @@ def _contoured(image, threshold, level, mode, background, row_pairs) -> WindowCu
     if _crowded(meeting):
         return None
     stack = None
+    n_big = 0
     if not meeting.all():
         alone = np.flatnonzero(~meeting)
         args = (image, corner[alone], size, edge[alone], float(threshold), level, mode,
@@ -151,12 +229,31 @@ def _contoured(image, threshold, level, mode, background, row_pairs) -> WindowCu
         stack, several = cut_windows(*args, grown[alone] if meeting.any() else None)
         if several.any() and not meeting.any():
             stack, several = cut_windows(*args, grown[alone])
-        if several.any():  # touching markers and the like: on crops too
-            meeting[alone[stack.box[several]]] = True
-            if _crowded(meeting):
-                return None
-            stack = stack.take(np.flatnonzero(~several)) if not several.all() else None
-    return WindowCut(stack, grown, meeting)
+        if stack is not None:
+            loose, big = _window_checks(stack, (h, w), max_area, max_extent)
+            several |= loose
+            n_big = int(np.count_nonzero(big & ~several))
+            drop = several | big
+            if drop.any():  # touching markers and the like: on crops too
+                meeting[alone[stack.box[several]]] = True
+                if _crowded(meeting):
+                    return None
+                stack = stack.take(np.flatnonzero(~drop)) if not drop.all() else None
+    if not meeting.any():
+        return WindowCut(stack, *_NOTHING[1:], n_big)
+    boxes, first, area = blobs_in_groups(image, grown[meeting], threshold)
+    big = oversized(area, boxes, max_area, max_extent)
+    return WindowCut(stack, boxes[~big], first[~big], n_big + int(np.count_nonzero(big)))
+
+
+def _window_checks(stack: WindowStack, shape, max_area, max_extent):
+    """``(K,)`` bool each: the window's component leaves its blob's inner box; its blob is
+    oversized."""
+    comp = stack.boxes()
+    inner = reach_boxes(comp, shape)[1]
+    low = mask_boxes(stack.low, stack.corner) if stack.level < stack.threshold else comp
+    loose = ((low[:, :2] < inner[:, :2]) | (low[:, 2:] > inner[:, 2:])).any(axis=1)
+    return loose, oversized(stack.areas(), comp, max_area, max_extent)
 
 
 def row_pair_max(image: np.ndarray) -> np.ndarray | None:

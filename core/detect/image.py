@@ -123,6 +123,12 @@ def _to_grey(arr: np.ndarray, channel_order: str) -> np.ndarray:
     if channel_order not in ("rgb", "bgr"):
         raise ImageError(f"channel_order must be 'rgb' or 'bgr'; got {channel_order!r}")
     weights = _LUMA_RGB if channel_order == "rgb" else _LUMA_RGB[::-1]
+    if arr.dtype in (np.uint8, np.uint16, np.float32, np.float64):
+        # one pass in OpenCV (rounded to the nearest count for integers), no float copy of
+        # the frame; an alpha channel weighs 0
+        matrix = np.zeros((1, arr.shape[2]))
+        matrix[0, :3] = weights
+        return cv2.transform(np.ascontiguousarray(arr), matrix)
     grey = arr[:, :, :3].astype(np.float64) @ weights
     if arr.dtype.kind in "ui":
         return np.rint(grey).astype(arr.dtype)

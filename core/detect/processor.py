@@ -23,16 +23,30 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from .blobs import Blobs, extract_blobs
+from .blobs import MAX_BLOBS, Blobs, blob_pixels, extract_blobs
 from .components import row_pair_max
 from .estimators.registry import BINARY_ESTIMATORS, resolve_estimator
 from .image import GreyImage, as_grey, read_image
 from .masks import StaticMask, blobs_hitting_mask
 from .segments import Segments
-from .selection import SELECTION_MODES, BlobPixels, select_pixels
+from .selection import SELECTION_MODES, BlobPixels, default_level
 from .windows import BlobWindows
 
-__all__ = ["BlobContext", "MarkerImages", "detect_markers", "detect_file"]
+__all__ = ["BlobContext", "MarkerImages", "detect_markers", "detect_file", "MAX_AREA",
+           "MAX_EXTENT"]
+
+#: Default blob size limits of :func:`detect_markers`: a marker image of more pixels above
+#: the threshold, or wider or taller, is not a marker (a lamp, a window, a lit floor, a
+#: wrong exposure) and is dropped before any grey value is read. A 25 mm marker 0.5 m
+#: from a 1600-pixel camera of 60° field of view is about 70 px across (3 800 px); 5 000
+#: px is a disk of radius 40 px, and 200 px leaves room for elongated (motion-blurred)
+#: markers. Pass None for no limit.
+MAX_AREA = 5000
+MAX_EXTENT = 200
+
+#: Why blobs were dropped, the keys of :attr:`MarkerImages.dropped`.
+DROP_REASONS = ("oversized", "too_many", "small", "masked", "border", "round", "no_centre",
+                "outside")
 
 
 @dataclass(eq=False)
@@ -81,9 +95,10 @@ class BlobContext:
         if mode == self.blobs.mode:
             return self.blobs.pixels
         if mode not in self._other_modes:
-            self._other_modes[mode] = select_pixels(
+            self._other_modes[mode] = blob_pixels(
                 self.image.data,
                 self.segments,
+                threshold=self.threshold,
                 level=self.selection_level,
                 mode=mode,
                 background=self.background,
@@ -123,6 +138,13 @@ class MarkerImages:
         values, for grey estimators); computed on first access.
     notes : tuple of str
         Why markers were dropped or nothing was found, for the user.
+    dropped : dict of str → int
+        How many blobs were dropped, by reason (every key of :data:`DROP_REASONS`):
+        ``oversized`` (above ``max_area`` or ``max_extent``), ``too_many`` (blobs of a frame
+        with more than :data:`core.detect.blobs.MAX_BLOBS`), ``small`` (below ``min_area``),
+        ``masked``, ``border``, ``round`` (below ``min_circularity``), ``no_centre`` (the
+        estimator gave none), ``outside`` (the estimate fell outside the blob: off its
+        box, or on no pixel of it above the threshold).
     """
 
     xy: np.ndarray
@@ -132,6 +154,7 @@ class MarkerImages:
     shape: tuple[int, int]
     notes: tuple[str, ...] = ()
     _volume: object = field(default=None, repr=False)
+    dropped: dict = field(default_factory=lambda: dict.fromkeys(DROP_REASONS, 0))
 
     @property
     def bytes_per_frame(self) -> int:
@@ -165,9 +188,10 @@ def _csv_value(value) -> str:
     return f"{float(value):.6g}"
 
 
-def _empty(method, threshold, shape, notes):
+def _empty(method, threshold, shape, notes, dropped=None):
     q = {"area": np.zeros(0, np.int64), "radius": np.zeros(0), "border": np.zeros(0, bool)}
-    return MarkerImages(np.zeros((0, 2)), q, method, float(threshold), shape, tuple(notes), 0)
+    return MarkerImages(np.zeros((0, 2)), q, method, float(threshold), shape, tuple(notes), 0,
+                        {**dict.fromkeys(DROP_REASONS, 0), **(dropped or {})})
 
 
 def detect_markers(
@@ -180,7 +204,8 @@ def detect_markers(
     background: float | None = None,
     bits: int | None = None,
     min_area: int = 1,
-    max_area: int | None = None,
+    max_area: int | None = MAX_AREA,
+    max_extent: int | None = MAX_EXTENT,
     min_circularity: float | None = None,
     mask=None,
     drop_border: bool = False,
@@ -201,14 +226,22 @@ def detect_markers(
         Data-selector mode for the grey estimators (:mod:`core.detect.selection`).
     selection_level : float, optional
         Low level for selecting grey values, raw counts. Default: a quarter of the way
-        from the background (given, or the image minimum) to the threshold, so that
-        partly covered edge pixels are kept.
+        from the background (given, or the median of a sparse sample of the frame) to the
+        threshold and at least 3 noise σ above it, so that partly covered edge pixels are
+        kept and the background is not (:func:`core.detect.selection.default_level`).
+        Around a blob whose selection would flood past its surroundings the level is
+        raised above the local background (:mod:`core.detect.crops`).
     background : float, optional
         Known background level (raw counts); default: estimated per blob.
     bits : int, optional
         Signal bit depth of integer images (see :func:`core.detect.image.as_grey`).
     min_area, max_area : int, optional
-        Blob size limits in pixels above threshold.
+        Blob size limits in pixels above threshold; larger blobs are dropped before any
+        grey value is read (default :data:`MAX_AREA`, 5 000 px; None: no limit).
+    max_extent : int, optional
+        Blobs wider or taller than this many pixels are dropped likewise (default
+        :data:`MAX_EXTENT`, 200 px; None: no limit). The count of blobs dropped by the
+        two limits is ``dropped["oversized"]`` of the result.
     min_circularity : float, optional
         Drop markers whose ``circularity`` quality (1 for a perfect disk) is below this.
     mask : StaticMask or (H, W) bool array, optional
@@ -235,28 +268,18 @@ def detect_markers(
     def maximum():
         return float(np.maximum.reduce((data if pairs is None else pairs).ravel()))
 
-    # the background reference for the default selection level: the minimum of a sparse
-    # sample (every 8th row, every 4th column of those rows' minima)
-    lo = float(np.minimum.reduce(data[::8], axis=0)[::4].min())
-    hi = None
+    threshold = _default_threshold(threshold, maximum) if threshold is None else float(threshold)
     if threshold is None:
-        hi = maximum()
-        if hi <= 0:
-            return _empty(method, 0.0, data.shape, ["the image is black: no markers"])
-        threshold = 0.5 * hi
-    threshold = float(threshold)
+        return _empty(method, 0.0, data.shape, ["the image is black: no markers"])
     if not np.isfinite(threshold):
         raise InputError(f"threshold must be a finite number; got {threshold}")
-    if lo > threshold and lo == (maximum() if hi is None else hi) and float(data.min()) == lo:
-        return _empty(
-            method, threshold, data.shape,
-            [f"every pixel is {lo:g}, above the threshold {threshold:g}: the image is "
-             "saturated or the threshold too low; reduce exposure or raise the threshold"],
-        )
+    saturated = _saturated(data, threshold, maximum)
+    if saturated:
+        return _empty(method, threshold, data.shape, [saturated])
     notes: list[str] = []
+    dropped = dict.fromkeys(DROP_REASONS, 0)
     if selection_level is None:
-        base = lo if background is None else float(background)
-        selection_level = base + 0.25 * (threshold - base)
+        selection_level = default_level(data, threshold, background)
     selection_level = min(float(selection_level), threshold)
     binary = method in BINARY_ESTIMATORS
     blobs = extract_blobs(
@@ -266,12 +289,26 @@ def detect_markers(
         mode="above" if binary else selection,
         background=background,
         row_pairs=pairs,
+        max_area=max_area,
+        max_extent=max_extent,
     )
-    blobs = _filter_blobs(blobs, min_area, max_area, mask, drop_border, notes)
+    if blobs.oversized:
+        dropped["oversized"] = blobs.oversized
+        limits = [f"larger than {max_area} px"] if max_area is not None else []
+        limits += [f"wider or taller than {max_extent} px"] if max_extent is not None else []
+        notes.append(f"{blobs.oversized} blob(s) {' or '.join(limits)} dropped (not markers: "
+                     "a lamp, a window, a lit floor or a wrong exposure; see max_area, "
+                     "max_extent)")
+    if blobs.too_many:
+        dropped["too_many"] = blobs.too_many
+        notes.append(f"{blobs.too_many} blobs above the threshold {threshold:g}, more than "
+                     f"{MAX_BLOBS}: noise, not markers; raise the threshold or reduce the "
+                     "exposure")
+    blobs = _filter_blobs(blobs, min_area, mask, drop_border, notes, dropped)
     if blobs.n_blobs == 0:
         if not notes:
             notes.append(f"no pixel is above the threshold {threshold:g}")
-        return _empty(method, threshold, data.shape, notes)
+        return _empty(method, threshold, data.shape, notes, dropped)
     ctx = BlobContext(grey, blobs, threshold, selection_level, selection, background, options)
     xy, quality = estimate(ctx)
     area = blobs.areas()
@@ -286,49 +323,103 @@ def detect_markers(
     def volume():
         return blobs.bytes_per_frame(grey=not binary, value_bytes=value_bytes)
 
-    keep = np.isfinite(xy[:, 0]) & np.isfinite(xy[:, 1])
+    finite = np.isfinite(xy[:, 0]) & np.isfinite(xy[:, 1])
+    inside = _inside_blobs(xy, blobs.boxes(), data, threshold)
+    keep = finite & inside
     if min_circularity is not None and "circularity" in quality:
         keep &= quality["circularity"] >= min_circularity
-        n_round = int(np.count_nonzero(quality["circularity"] < min_circularity))
-        if n_round:
-            notes.append(f"{n_round} blob(s) below circularity {min_circularity:g} dropped")
+        dropped["round"] = int(np.count_nonzero(quality["circularity"] < min_circularity))
+        if dropped["round"]:
+            notes.append(f"{dropped['round']} blob(s) below circularity {min_circularity:g} "
+                         "dropped")
+    dropped["no_centre"] = int(np.count_nonzero(~finite))
+    if dropped["no_centre"]:
+        notes.append(f"{dropped['no_centre']} blob(s) without a centre estimate dropped")
+    dropped["outside"] = int(np.count_nonzero(finite & ~inside))
+    if dropped["outside"]:
+        notes.append(f"{dropped['outside']} blob(s) whose centre estimate fell outside the "
+                     "blob dropped (irregular blobs: noise, touching markers or a threshold "
+                     "near the background)")
     if not np.all(keep):
-        n_bad = int(np.count_nonzero(~np.all(np.isfinite(xy), axis=1)))
-        if n_bad:
-            notes.append(f"{n_bad} blob(s) without a centre estimate dropped")
         xy = xy[keep]
         quality = {k: np.asarray(v)[keep] for k, v in quality.items()}
     return MarkerImages(
         np.ascontiguousarray(xy, dtype=np.float64), quality, method, threshold,
-        data.shape, tuple(notes), volume,
+        data.shape, tuple(notes), volume, dropped,
     )
 
 
-def _filter_blobs(blobs: Blobs, min_area, max_area, mask, drop_border, notes) -> Blobs:
+def _default_threshold(threshold, maximum):
+    """Half of the image's maximum (None for a black image)."""
+    hi = maximum()
+    return None if hi <= 0 else 0.5 * hi
+
+
+def _saturated(data, threshold, maximum) -> str:
+    """Why nothing can be found where every pixel holds one value above the threshold, or
+    ''. A sparse sample's minimum tells most frames apart at once."""
+    lo = float(data[::16, ::8].min())
+    if lo <= threshold or lo != maximum() or float(data.min()) != lo:
+        return ""
+    return (f"every pixel is {lo:g}, above the threshold {threshold:g}: the image is "
+            "saturated or the threshold too low; reduce exposure or raise the threshold")
+
+
+def _inside_blobs(xy, boxes, data, threshold) -> np.ndarray:
+    """``(N,)`` bool: each centre lies on its blob: within its comparator box ``(N, 4)``
+    (pixel edges included, ``± 0.5`` px) and on a pixel above the threshold (one of the up
+    to four pixels whose squares hold it, on an edge or a corner). A blob that reaches the
+    image edge may have its centre beyond that edge (its box is open there); inside the
+    image the same holds for it. NaN centres give False. (Within a box, a pixel above the
+    threshold belongs to the blob unless two blobs' boxes interleave.)"""
+    h, w = data.shape
+    lo = boxes[:, :2] - 0.5
+    hi = boxes[:, 2:] + 0.5
+    beyond = np.zeros(len(xy), bool)
+    with np.errstate(invalid="ignore"):
+        for axis, size in ((0, w), (1, h)):
+            out = ((xy[:, axis] < -0.5) & (boxes[:, axis] == 0)) | (
+                (xy[:, axis] > size - 0.5) & (boxes[:, 2 + axis] == size - 1))
+            beyond |= out
+            lo[out, axis], hi[out, axis] = -np.inf, np.inf
+        inside = np.all((xy >= lo) & (xy <= hi), axis=1)
+    on = np.zeros(len(xy), bool)
+    if not inside.any():
+        return inside
+    x, y = xy[inside, 0], xy[inside, 1]
+    clip_x = np.clip(x, 0, w - 1)
+    clip_y = np.clip(y, 0, h - 1)
+    hit = np.zeros(len(x), bool)
+    for cx in (np.floor(clip_x + 0.5), np.ceil(clip_x - 0.5)):
+        for cy in (np.floor(clip_y + 0.5), np.ceil(clip_y - 0.5)):
+            c = np.clip(cx, 0, w - 1).astype(np.int64)
+            r = np.clip(cy, 0, h - 1).astype(np.int64)
+            hit |= data[r, c] > threshold
+    on[inside] = hit | beyond[inside]
+    return on
+
+
+def _filter_blobs(blobs: Blobs, min_area, mask, drop_border, notes, dropped) -> Blobs:
     """Apply the blob filters, noting what they dropped."""
-    if blobs.n_blobs == 0 or not (
-        (min_area and min_area > 1) or max_area is not None or mask is not None or drop_border
-    ):
+    if blobs.n_blobs == 0 or not ((min_area and min_area > 1) or mask is not None or drop_border):
         return blobs
     keep = np.ones(blobs.n_blobs, dtype=bool)
     area = blobs.areas()
     if min_area and min_area > 1:
         small = area < min_area
+        dropped["small"] = int(small.sum())
         if small.any():
             notes.append(f"{int(small.sum())} blob(s) smaller than {min_area} px dropped")
         keep &= ~small
-    if max_area is not None:
-        big = area > max_area
-        if big.any():
-            notes.append(f"{int(big.sum())} blob(s) larger than {max_area} px dropped")
-        keep &= ~big
     if mask is not None:
         hit = blobs_hitting_mask(blobs.segments, mask)
+        dropped["masked"] = int(hit.sum())
         if hit.any():
             notes.append(f"{int(hit.sum())} blob(s) on masked static reflections dropped")
         keep &= ~hit
     if drop_border:
         edge = blobs.touches_border()
+        dropped["border"] = int(edge.sum())
         if edge.any():
             notes.append(f"{int(edge.sum())} blob(s) touching the image edge dropped")
         keep &= ~edge

@@ -153,8 +153,11 @@ def segments_from_mask(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     xb = np.maximum.reduceat(pts[:, 0], first).astype(np.int64)
     ya = np.minimum.reduceat(pts[:, 1], first).astype(np.int64)
     yb = np.maximum.reduceat(pts[:, 1], first).astype(np.int64)
-    # every row of every bounding box, then every pixel of those rows
+    # every row of every bounding box, then every pixel of those rows, unless the boxes
+    # cover much of the image (a lit floor, a lamp): then the row transitions
     heights = yb - ya + 1
+    if int(np.sum(heights * (xb - xa + 1))) > m.size // 8:
+        return _row_transitions(m)
     box = np.repeat(np.arange(len(xa)), heights)
     rows = np.arange(int(heights.sum())) - np.repeat(np.cumsum(heights) - heights, heights)
     ry = ya[box] + rows
@@ -164,6 +167,20 @@ def segments_from_mask(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     keys = ys * w + xs
     keys = np.unique(keys[m.ravel()[keys] != 0])  # nested boxes repeat pixels; sorted = raster
     return _runs(keys // w, keys % w)
+
+
+def _row_transitions(m):
+    """Runs ``(y, x1, x2)`` (int32) of a uint8 mask from the transitions along its rows:
+    one pass of ``(H, W + 1)`` bytes, whatever the mask holds."""
+    h, w = m.shape
+    step = np.zeros((h, w + 1), np.int8)
+    on = (m != 0).view(np.int8)
+    step[:, :w] = on
+    step[:, 1:] -= on  # +1 where a run starts, -1 one past its end
+    starts = np.flatnonzero(step == 1)
+    ends = np.flatnonzero(step == -1)
+    y, x1 = np.divmod(starts, w + 1)
+    return y.astype(np.int32), x1.astype(np.int32), (ends - y * (w + 1) - 1).astype(np.int32)
 
 
 def _runs(ys, xs):

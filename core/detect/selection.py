@@ -34,9 +34,14 @@ from .segments import (
     segments_from_mask,
 )
 
-__all__ = ["SELECTION_MODES", "BlobPixels", "select_pixels", "bytes_per_frame", "merge_pixels"]
+__all__ = ["SELECTION_MODES", "FLOOR_SIGMAS", "BlobPixels", "select_pixels", "bytes_per_frame", "merge_pixels",
+           "frame_background", "default_level"]
 
 SELECTION_MODES = ("above", "neighbours", "boundary")
+
+#: Noise sigmas above the local background at which the selection level of a blob whose
+#: selection would flood past its surroundings is held (see :mod:`core.detect.crops`).
+FLOOR_SIGMAS = 3.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +106,58 @@ class BlobPixels:
             self.above[m], self.background[keep_blobs], self.plateau[keep_blobs],
             self.shared[keep_blobs], self.mode, self.level,
         )
+
+
+def frame_background(data: np.ndarray) -> tuple[float, float]:
+    """The frame's background level and read noise (raw counts) from a sparse sample: the
+    median of every 8th pixel of every 16th row, and the noise σ from the median absolute
+    difference of horizontally adjacent pixels on those rows (``σ = median / (0.6745 √2)``;
+    the differences cancel a smooth background, a gradient or vignetting). Markers cover
+    a small part of a marker image, so both ignore them.
+
+    Parameters
+    ----------
+    data : (H, W) ndarray
+        Grey image, raw counts.
+
+    Returns
+    -------
+    background, noise : float
+    """
+    rows = data[::16]
+    sample = rows[:, ::8].ravel()
+    pairs = rows[:, : 2 * (rows.shape[1] // 2)]
+    if data.dtype.kind == "u":
+        a = pairs[:, 0::2].astype(np.int32)
+        a -= pairs[:, 1::2]
+        diff = np.abs(a).ravel()
+        return _integer_median(sample), _integer_median(diff) / (0.6745 * np.sqrt(2.0))
+    diff = np.abs(pairs[:, 0::2].astype(np.float64) - pairs[:, 1::2]).ravel()
+    noise = float(np.median(diff)) / (0.6745 * np.sqrt(2.0)) if len(diff) else 0.0
+    return float(np.median(sample)), noise
+
+
+def _integer_median(values: np.ndarray) -> float:
+    """Median of non-negative integers by counting (faster than sorting here)."""
+    if len(values) == 0:
+        return 0.0
+    counts = np.cumsum(np.bincount(values))
+    n = int(counts[-1])
+    lo = int(np.searchsorted(counts, (n - 1) // 2 + 1))
+    hi = int(np.searchsorted(counts, n // 2 + 1))
+    return 0.5 * (lo + hi)
+
+
+def default_level(data: np.ndarray, threshold: float, background: float | None = None) -> float:
+    """The default selection level (raw counts): a quarter of the way from the background
+    to the threshold, and at least 3 noise σ above the background, so that partly covered
+    edge pixels are kept and the background's noise is not (:func:`frame_background`; a
+    given ``background`` replaces its level); at most the threshold. On a frame whose floor
+    is lit the level so stays above the floor, which the image minimum would not."""
+    base, noise = frame_background(data)
+    if background is not None:
+        base = float(background)
+    return min(base + max(0.25 * (threshold - base), 3.0 * noise), float(threshold))
 
 
 def select_pixels(
@@ -231,24 +288,33 @@ def _low_blob_of(py, px, ly, lx1, lx2, llab, stride):
     return out
 
 
+#: Most pixel-run distances :func:`_nearest_blob` holds at once (bounded memory).
+_DISTANCES = 1 << 18
+
+
 def _nearest_blob(py, px, segments, pairs, pix_low):
-    """Blob (among those sharing the pixel's low region) whose nearest run is closest."""
+    """Blob (among those sharing the pixel's low region) whose nearest run is closest (ties
+    to the lower blob number), the distances taken for a bounded number of pixels at a
+    time."""
     seg_xm = 0.5 * (segments.x1 + segments.x2)
     seg_half = 0.5 * segments.dx
     best = np.full(len(py), -1, dtype=np.int64)
     best_d = np.full(len(py), np.inf)
     for low, b in pairs:
-        sel = pix_low == low
-        if not np.any(sel):
+        idx = np.flatnonzero(pix_low == low)
+        if not len(idx):
             continue
         s = segments.blob == b
-        dy = py[sel, None] - segments.y[s][None, :]
-        dxs = np.maximum(np.abs(px[sel, None] - seg_xm[s][None, :]) - seg_half[s][None, :], 0)
-        d = np.min(dy * dy + dxs * dxs, axis=1)
-        idx = np.flatnonzero(sel)
-        better = d < best_d[idx]
-        best[idx[better]] = b
-        best_d[idx[better]] = d[better]
+        ry, rm, rh = segments.y[s], seg_xm[s], seg_half[s]
+        step = max(1, _DISTANCES // max(len(ry), 1))
+        for start in range(0, len(idx), step):
+            part = idx[start:start + step]
+            dy = py[part, None] - ry[None, :]
+            dxs = np.maximum(np.abs(px[part, None] - rm[None, :]) - rh[None, :], 0)
+            d = np.min(dy * dy + dxs * dxs, axis=1)
+            better = d < best_d[part]
+            best[part[better]] = b
+            best_d[part[better]] = d[better]
     return best
 
 

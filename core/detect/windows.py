@@ -16,8 +16,8 @@ import numpy as np
 from .segments import Segments
 from .selection import BlobPixels
 
-__all__ = ["MARGIN", "BlobWindows", "WindowStack", "above_level", "cut_windows", "several_blobs",
-           "window_index"]
+__all__ = ["MARGIN", "BlobWindows", "WindowStack", "above_level", "cut_windows", "mask_boxes",
+           "several_blobs", "window_index"]
 
 #: Empty rows and columns after each window (see :class:`BlobWindows`).
 MARGIN = 2
@@ -172,6 +172,11 @@ class WindowStack:
     def areas(self) -> np.ndarray:
         return self.comp.reshape(len(self), -1).view(np.uint8).sum(axis=1, dtype=np.int64)
 
+    def boxes(self) -> np.ndarray:
+        """``(K, 4)`` int64 image box ``[x_min, y_min, x_max, y_max]`` (inclusive) of each
+        window's comparator pixels."""
+        return mask_boxes(self.comp, self.corner)
+
     def touches_border(self, shape) -> np.ndarray:
         h, w = shape
         out = np.zeros(len(self), dtype=bool)
@@ -218,6 +223,18 @@ class WindowStack:
         mask = self.selected if grey else self.comp
         total = 6 * len(self._runs(mask)[0])
         return total + (value_bytes * int(np.count_nonzero(mask)) if grey else 0)
+
+
+def mask_boxes(mask: np.ndarray, corner: np.ndarray) -> np.ndarray:
+    """``(K, 4)`` int64 image box ``[x_min, y_min, x_max, y_max]`` (inclusive) of the cells
+    of each window of a ``(K, S, S)`` mask (each with some cell set), the windows' first
+    cells at ``corner`` ``(K, 2)`` (x, y)."""
+    n = mask.shape[1]
+    cols, rows = mask.any(axis=1), mask.any(axis=2)
+    x0, y0 = cols.argmax(axis=1), rows.argmax(axis=1)
+    x1 = n - 1 - cols[:, ::-1].argmax(axis=1)
+    y1 = n - 1 - rows[:, ::-1].argmax(axis=1)
+    return np.column_stack([x0, y0, x1, y1]).astype(np.int64) + np.tile(corner, 2)
 
 
 def above_level(values: np.ndarray, level: float) -> np.ndarray:

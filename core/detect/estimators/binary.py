@@ -40,13 +40,17 @@ Quality keys (besides the caller's ``area``, ``radius``, ``border``)
     px, ``bewri``: RMS per-axis standard deviation of the centre over the feasible set;
 ``infeasible``
     bool, ``bewri``: no disk rasterises to this blob (touching or distorted markers);
-    its centre is then the ``centroid`` and ``fit_radius`` ``sqrt(area/π)``.
+    its centre is then the ``centroid`` and ``fit_radius`` ``sqrt(area/π)``;
+``outside_prior``
+    bool, ``bewri`` with its ``radius_range`` option: only disks outside that radius range
+    rasterise to this blob (their mean is returned).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ... import jit
 from ...errors import InputError
 from .boundary import boundary_pixels, edge_points
 
@@ -165,15 +169,18 @@ def _padded(points, ptr, blobs):
     return points[np.minimum(ptr[blobs, None] + j, len(points) - 1)]
 
 
-def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=400_000):
+def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=400_000,
+                compiled: bool = jit.AVAILABLE):
     """Largest-margin ring between inner and outer boundary pixel centres, for all blobs.
 
     Maximises ``g(c) = min_out |q − c| − max_in |p − c|`` over the centre ``c`` by a
     shrinking ``n × n`` grid search around ``start`` (each level keeps the best grid point
     and shrinks the grid by 3/8; the search reaches about 1.6 ``half_width`` from
-    ``start``), vectorised over blobs of similar size at a time. ``g`` is close to concave
-    near the centre of a blob, so the search does not get stuck. Ties keep the grid's
-    centre, so a symmetric blob keeps its symmetric centre exactly.
+    ``start``), blob by blob in compiled code where numba is installed (``compiled``),
+    else vectorised over blobs of similar size at a time; both give the same numbers.
+    ``g`` is close to concave near the centre of a blob, so the search does not get
+    stuck. Ties keep the grid's centre, so a symmetric blob keeps its symmetric centre
+    exactly.
 
     Parameters
     ----------
@@ -191,8 +198,79 @@ def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=400_000):
     nb = len(start)
     t = np.linspace(-1.0, 1.0, n)
     offs = np.column_stack([np.repeat(t, n), np.tile(t, n)])
-    mid = len(offs) // 2
     centre = np.array(start, dtype=np.float64).reshape(nb, 2)
+    empty = (np.diff(bp.inner_ptr) == 0) | (np.diff(bp.outer_ptr) == 0)
+    if compiled:
+        r_in = np.full(nb, np.nan)
+        r_out = np.full(nb, np.nan)
+        _ring_search_blobs(bp.inner, bp.inner_ptr, bp.outer, bp.outer_ptr, offs,
+                           float(half_width), int(levels), empty, centre, r_in, r_out)
+    else:
+        r_in, r_out = _ring_search_arrays(bp, centre, offs, half_width, levels, chunk)
+    centre[empty] = np.nan
+    r_in[empty] = np.nan
+    r_out[empty] = np.nan
+    return centre, r_in, r_out
+
+
+def _ring_search_blobs(inner, inner_ptr, outer, outer_ptr, offs, half_width, levels, empty,
+                       centre, r_in, r_out):
+    """:func:`ring_search` blob by blob (compiled): ``centre``, ``r_in``, ``r_out`` in
+    place, the same arithmetic as :func:`_ring_search_arrays`."""
+    mid = offs.shape[0] // 2
+    for k in range(centre.shape[0]):
+        if empty[k]:
+            continue
+        i0, i1, o0, o1 = inner_ptr[k], inner_ptr[k + 1], outer_ptr[k], outer_ptr[k + 1]
+        cx, cy = centre[k, 0], centre[k, 1]
+        h = half_width
+        for _ in range(levels):
+            g_best, g_mid = -np.inf, -np.inf
+            bx, by = cx, cy
+            for j in range(offs.shape[0]):
+                x = cx + h * offs[j, 0]
+                y = cy + h * offs[j, 1]
+                far = -np.inf
+                for p in range(i0, i1):
+                    dx = inner[p, 0] - x
+                    dy = inner[p, 1] - y
+                    far = max(far, dx * dx + dy * dy)
+                near = np.inf
+                for q in range(o0, o1):
+                    dx = outer[q, 0] - x
+                    dy = outer[q, 1] - y
+                    near = min(near, dx * dx + dy * dy)
+                g = np.sqrt(near) - np.sqrt(far)
+                if j == mid:
+                    g_mid = g
+                if g > g_best:  # the first maximum, as argmax
+                    g_best, bx, by = g, x, y
+            if g_mid >= g_best - 1e-12:
+                bx, by = cx + h * offs[mid, 0], cy + h * offs[mid, 1]
+            cx, cy = bx, by
+            h *= 0.375
+        far = -np.inf
+        for p in range(i0, i1):
+            dx = inner[p, 0] - cx
+            dy = inner[p, 1] - cy
+            far = max(far, dx * dx + dy * dy)
+        near = np.inf
+        for q in range(o0, o1):
+            dx = outer[q, 0] - cx
+            dy = outer[q, 1] - cy
+            near = min(near, dx * dx + dy * dy)
+        centre[k, 0], centre[k, 1] = cx, cy
+        r_in[k], r_out[k] = np.sqrt(far), np.sqrt(near)
+
+
+jit.compile_kernels(globals(), ["_ring_search_blobs"])
+
+
+def _ring_search_arrays(bp, centre, offs, half_width, levels, chunk):
+    """:func:`ring_search` vectorised over blobs of similar size (``centre`` in place);
+    returns ``r_in, r_out``."""
+    nb = len(centre)
+    mid = len(offs) // 2
     r_in = np.full(nb, np.nan)
     r_out = np.full(nb, np.nan)
     size = np.maximum(np.diff(bp.inner_ptr), np.diff(bp.outer_ptr))
@@ -226,11 +304,7 @@ def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=400_000):
         r_out[blobs] = np.sqrt(_dist2(outer, c[:, None]).min(axis=2)[:, 0])
         centre[blobs] = c
         lo = hi
-    empty = (np.diff(bp.inner_ptr) == 0) | (np.diff(bp.outer_ptr) == 0)
-    centre[empty] = np.nan
-    r_in[empty] = np.nan
-    r_out[empty] = np.nan
-    return centre, r_in, r_out
+    return r_in, r_out
 
 
 def _prune(points, c, reach, *, farthest):

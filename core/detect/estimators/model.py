@@ -272,9 +272,8 @@ def model_fit(ctx):
     converged = np.zeros(n, dtype=bool)
     hw = np.column_stack([y_hi - y_lo + 1, x_hi - x_lo + 1])
     bucket = -(-hw // 4) * 4  # windows padded to multiples of 4 so that sizes batch together
-    for shape in np.unique(bucket, axis=0):
-        idx = np.flatnonzero(np.all(bucket == shape, axis=1))
-        h, w = int(shape[0]), int(shape[1])
+    for shape, idx in _batches(bucket):
+        h, w = shape
         gy = y_lo[idx, None, None] + np.arange(h)[None, :, None]
         gx = x_lo[idx, None, None] + np.arange(w)[None, None, :]
         valid = (gy <= y_hi[idx, None, None]) & (gx <= x_hi[idx, None, None])
@@ -305,6 +304,23 @@ def model_fit(ctx):
         "converged": converged & ~outside,
     }
     return xy, quality
+
+
+#: Most window cells one batch of fits holds (each cell costs some 20 float64 arrays of
+#: the model and its Jacobian, more with the blur's padding): bounded memory, and a blob
+#: whose fitted blur grows wide widens the convolutions of its own batch only.
+_BATCH_CELLS = 1 << 14
+
+
+def _batches(bucket):
+    """``((h, w), idx)`` of the blobs of each window shape ``bucket`` ``(B, 2)``, in chunks
+    of at most :data:`_BATCH_CELLS` cells (in blob order)."""
+    for shape in np.unique(bucket, axis=0):
+        idx = np.flatnonzero(np.all(bucket == shape, axis=1))
+        h, w = int(shape[0]), int(shape[1])
+        step = max(1, _BATCH_CELLS // (h * w))
+        for start in range(0, len(idx), step):
+            yield (h, w), idx[start:start + step]
 
 
 def _left_window(xy, radius, box, margin, shape):

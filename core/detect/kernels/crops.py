@@ -23,16 +23,59 @@ import numpy as np
 
 from ... import jit
 from ..segments import Segments
-from ..selection import BlobPixels
+from ..selection import FLOOR_SIGMAS, BlobPixels
 from . import scan as compiled_scan
 
 __all__ = ["group_blobs"]
 
 
-def _crop(flat, h, w, low, high, level, neighbours, background, given):
-    """Segments and selected pixels of the blobs of one ``h × w`` crop (``flat``, raster
-    order), as :func:`core.detect.segments.find_segments` and :func:`core.detect.selection.select_pixels`
-    give them."""
+def _nearest_run_blob(y, x, runs, cy, mid, half, cblob):
+    """The blob of the comparator run nearest to pixel ``(y, x)`` among ``runs`` (run
+    indices in raster order), by ``dy² + max(|x − x_mid| − dX / 2, 0)²``, ties to the lower
+    blob number: the runs are searched outward from the pixel's row, and a side is left
+    once its rows are farther than the best distance (so the search reads the rows near
+    the pixel, not every run)."""
+    n = len(runs)
+    lo, hi = 0, n  # the first run on a row at or below y
+    while lo < hi:
+        j = (lo + hi) // 2
+        if cy[runs[j]] < y:
+            lo = j + 1
+        else:
+            hi = j
+    best = np.inf
+    b = -1
+    down = lo  # runs[down:] lie on rows >= y, runs[:up + 1] on rows < y
+    up = lo - 1
+    while down < n or up >= 0:
+        for side in range(2):
+            j = down if side == 0 else up
+            if j < 0 or j >= n:
+                continue
+            i = runs[j]
+            ddy = float(y - cy[i])
+            if ddy * ddy > best:  # this side holds nothing nearer
+                if side == 0:
+                    down = n
+                else:
+                    up = -1
+                continue
+            ddx = max(abs(x - mid[i]) - half[i], 0.0)
+            d = ddy * ddy + ddx * ddx
+            if d < best or (d == best and cblob[i] < b):
+                best = d
+                b = cblob[i]
+            if side == 0:
+                down += 1
+            else:
+                up -= 1
+    return b
+
+
+def _crop(flat, h, w, low, high, level, neighbours, background, given, grey):
+    """Segments and (if ``grey``) selected pixels of the blobs of one ``h × w`` crop
+    (``flat``, raster order), as :func:`core.detect.segments.find_segments` and
+    :func:`core.detect.selection.select_pixels` give them."""
     # every run fits: a run and the pixel after it take two pixels at least
     n, m, runs = compiled_scan._scan(flat, h, w, low, high, h * ((w + 1) // 2) + 1)
     ry, rx0, rx1, cy, cx0, cx1, cowner = (runs[0], runs[1], runs[2], runs[3], runs[4],
@@ -44,6 +87,11 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given):
     compiled_scan._join_rows(cy, cx0, cx1, m, parent)
     cblob = np.empty(m, np.int32)
     n_blobs = compiled_scan._label_sets(parent, m, cblob)
+    if not grey:
+        e64 = np.zeros(0, np.int64)
+        return (cy[:m].copy(), cx0[:m].copy(), cx1[:m].copy(), cblob, n_blobs, e64, e64,
+                np.zeros(0), e64, np.zeros(n_blobs + 1, np.int64), np.zeros(0, np.bool_),
+                np.zeros(n_blobs), np.zeros(n_blobs), np.zeros(n_blobs, np.bool_))
     # the low blob of each blob, its owner (the last blob in raster order) and sharing
     owner = np.full(n_low, -1, np.int64)
     blob_low = np.empty(n_blobs, np.int64)
@@ -57,17 +105,34 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given):
     shared = np.empty(n_blobs, np.bool_)
     for b in range(n_blobs):
         shared[b] = count[blob_low[b]] > 1
-    # kept low pixels on a grid with a margin of one cell
+    # kept low pixels on a grid with a margin of one cell, and each row's first and last
+    # kept column (the pixels farther from them have no kept neighbour: not visited)
     grid = np.full((h + 2, w + 2), -1, np.int64)
+    row_lo = np.full(h + 2, w, np.int64)
+    row_hi = np.full(h + 2, -1, np.int64)
     for r in range(n):
         if owner[llab[r]] >= 0:
             for x in range(rx0[r], rx1[r] + 1):
                 grid[ry[r] + 1, x + 1] = llab[r]
+            row_lo[ry[r] + 1] = min(row_lo[ry[r] + 1], rx0[r])
+            row_hi[ry[r] + 1] = max(row_hi[ry[r] + 1], rx1[r])
     mid = np.empty(m)  # the comparator runs' midpoints and half lengths, for sharing
     half = np.empty(m)
     for i in range(m):
         mid[i] = 0.5 * (cx0[i] + cx1[i])
         half[i] = 0.5 * (cx1[i] - cx0[i] + 1)
+    # the comparator runs of each low blob, in raster order (a counting sort)
+    low_ptr = np.zeros(n_low + 1, np.int64)
+    for i in range(m):
+        low_ptr[blob_low[cblob[i]] + 1] += 1
+    for lo in range(n_low):
+        low_ptr[lo + 1] += low_ptr[lo]
+    low_runs = np.empty(m, np.int64)
+    at = low_ptr[:-1].copy()
+    for i in range(m):
+        lo = blob_low[cblob[i]]
+        low_runs[at[lo]] = i
+        at[lo] += 1
     py = np.empty(h * w, np.int64)
     px = np.empty(h * w, np.int64)
     pb = np.empty(h * w, np.int64)
@@ -76,7 +141,9 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given):
     p = 0
     n_ring = 0
     for y in range(h):
-        for x in range(w):
+        x_lo = min(row_lo[y], row_lo[y + 1], row_lo[y + 2]) - 1
+        x_hi = max(row_hi[y], row_hi[y + 1], row_hi[y + 2]) + 1
+        for x in range(max(x_lo, 0), min(x_hi, w - 1) + 1):
             lo = -1
             for dy in (0, -1, 1):
                 for dx in (0, -1, 1):
@@ -92,19 +159,8 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given):
                 n_ring += 1
                 continue
             if count[lo] > 1:
-                best = np.inf
-                for c in range(n_blobs):
-                    if blob_low[c] != lo:
-                        continue
-                    d_min = np.inf
-                    for i in range(m):
-                        if cblob[i] == c:
-                            ddy = y - cy[i]
-                            ddx = max(abs(x - mid[i]) - half[i], 0.0)
-                            d_min = min(d_min, ddy * ddy + ddx * ddx)
-                    if d_min < best:
-                        best = d_min
-                        b = c
+                b = _nearest_run_blob(y, x, low_runs[low_ptr[lo]:low_ptr[lo + 1]], cy, mid,
+                                      half, cblob)
             py[p] = y
             px[p] = x
             pb[p] = b
@@ -161,37 +217,106 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given):
             ptr, above, bg, plateau, shared)
 
 
-def _groups(image, rects, boxes, box_ptr, low, high, level, neighbours, background, given):
+def _median_of(values, n):
+    """Median of ``values[:n]`` (sorts them in place)."""
+    v = values[:n]
+    v.sort()
+    return 0.5 * (v[(n - 1) // 2] + v[n // 2])
+
+
+def _border_floor(sub, h, w, top, bottom, left, right, sigmas, scratch):
+    """:func:`core.detect.crops.local_floor` of one ``h × w`` box copied into ``sub`` (raster
+    order): the median of its border pixels (the sides on the image edge, where ``top``,
+    ``bottom``, ``left``, ``right`` are False, left out unless every side is) plus
+    ``sigmas`` × 1.4826 × their median absolute deviation."""
+    if not (top or bottom or left or right):
+        top = bottom = left = right = True
+    n = 0
+    for x in range(w):
+        if top:
+            scratch[n] = float(sub[x])
+            n += 1
+        if bottom and h > 1:
+            scratch[n] = float(sub[(h - 1) * w + x])
+            n += 1
+    for y in range(1, h - 1):
+        if left:
+            scratch[n] = float(sub[y * w])
+            n += 1
+        if right and w > 1:
+            scratch[n] = float(sub[y * w + w - 1])
+            n += 1
+    if n == 0:
+        return 0.0
+    median = _median_of(scratch, n)
+    for i in range(n):
+        scratch[i] = abs(scratch[i] - median)
+    return median + sigmas * 1.4826 * _median_of(scratch, n)
+
+
+def _grown(values, need):
+    """``values`` copied into a buffer of at least ``need`` entries (twice as long)."""
+    out = np.empty(max(need, 2 * len(values)), values.dtype)
+    out[:len(values)] = values
+    return out
+
+
+def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, sigmas,
+            neighbours, background, given, grey):
     """:func:`_crop` on each rectangle ``rects[g]`` of the image, keeping the blobs whose
     first comparator pixel lies in one of the group's ``boxes[box_ptr[g]:box_ptr[g + 1]]``
     (the others belong to other groups or windows), in image coordinates, blobs numbered
-    group by group."""
-    area = 0
-    for g in range(len(rects)):
-        area += (rects[g, 2] - rects[g, 0] + 1) * (rects[g, 3] - rects[g, 1] + 1)
-    sy = np.empty(area, np.int32)
-    sx2 = np.empty(area, np.int32)
-    sdx = np.empty(area, np.int32)
-    sb = np.empty(area, np.int32)
-    py = np.empty(area, np.int64)  # a crop's pixel is selected once at most
-    px = np.empty(area, np.int64)
-    pv = np.empty(area)
-    pb = np.empty(area, np.int64)
-    pa = np.empty(area, np.bool_)
-    bg = np.empty(area)
-    plateau = np.empty(area)
-    shared = np.empty(area, np.bool_)
+    group by group. Where ``loose[g]``, the crop's level is raised to its border's floor
+    (:func:`_border_floor`, at most ``threshold``) if that lies above ``levels[g]``."""
+    # output buffers, grown as they fill (a crop's pixel is selected once at most)
+    cap = 256
+    sy = np.empty(cap, np.int32)
+    sx2 = np.empty(cap, np.int32)
+    sdx = np.empty(cap, np.int32)
+    sb = np.empty(cap, np.int32)
+    py = np.empty(cap, np.int64)
+    px = np.empty(cap, np.int64)
+    pv = np.empty(cap)
+    pb = np.empty(cap, np.int64)
+    pa = np.empty(cap, np.bool_)
+    bg = np.empty(cap)
+    plateau = np.empty(cap)
+    shared = np.empty(cap, np.bool_)
     n_seg = 0
     n_px = 0
     n_blobs = 0
+    scratch = np.empty(1)
+    low = lows[:1].copy()
     for g in range(len(rects)):
         x0, y0, x1, y1 = rects[g, 0], rects[g, 1], rects[g, 2], rects[g, 3]
         h, w = y1 - y0 + 1, x1 - x0 + 1
+        level = levels[g]
+        low[0] = lows[g]
         sub = np.empty(h * w, image.dtype)
         for r in range(h):
             sub[r * w:(r + 1) * w] = image[y0 + r, x0:x1 + 1]
+        if loose[g]:
+            if len(scratch) < 2 * (h + w):
+                scratch = np.empty(2 * (h + w))
+            floor = min(threshold, max(level, _border_floor(
+                sub, h, w, y0 > 0, y1 < image.shape[0] - 1, x0 > 0, x1 < image.shape[1] - 1,
+                sigmas, scratch)))
+            if floor > level:
+                level = floor
+                low[0] = min(np.floor(level), float(high))  # v > level: v > floor(level)
         (cy, cx0, cx1, cblob, nb, oy, ox, value, ob, ptr, above, cbg, cplateau,
-         cshared) = _crop(sub, h, w, low, high, level, neighbours, background, given)
+         cshared) = _crop(sub, h, w, low[0], high, level, neighbours, background, given,
+                          grey)
+        if n_blobs + nb > len(bg):
+            bg, plateau, shared = (_grown(bg, n_blobs + nb), _grown(plateau, n_blobs + nb),
+                                   _grown(shared, n_blobs + nb))
+        if n_seg + len(cy) > len(sy):
+            sy, sx2 = _grown(sy, n_seg + len(cy)), _grown(sx2, n_seg + len(cy))
+            sdx, sb = _grown(sdx, n_seg + len(cy)), _grown(sb, n_seg + len(cy))
+        if n_px + len(oy) > len(py):
+            py, px = _grown(py, n_px + len(oy)), _grown(px, n_px + len(oy))
+            pv, pb, pa = (_grown(pv, n_px + len(oy)), _grown(pb, n_px + len(oy)),
+                          _grown(pa, n_px + len(oy)))
         seen = np.zeros(nb, np.bool_)
         kept = np.zeros(nb, np.bool_)
         for i in range(len(cy)):  # runs in raster order: a blob's first is its first pixel
@@ -232,11 +357,12 @@ def _groups(image, rects, boxes, box_ptr, low, high, level, neighbours, backgrou
             shared[:n_blobs])
 
 
-jit.compile_kernels(globals(), ["_crop", "_groups"])
+jit.compile_kernels(globals(), ["_nearest_run_blob", "_crop", "_median_of", "_border_floor",
+                                 "_grown", "_groups"])
 
 
-def group_blobs(image, rects, boxes, box_ptr, threshold: float, level: float, mode: str,
-                background: float | None, grey: bool):
+def group_blobs(image, rects, boxes, box_ptr, threshold: float, level, mode: str,
+                background: float | None, grey: bool, loose=None):
     """Segments and selected pixels of the blobs of several crops of ``image`` at once:
     :func:`core.detect.segments.find_segments` and :func:`core.detect.selection.select_pixels` on each
     crop, its blobs filtered and shifted as :func:`core.detect.blobs._with_crops` does.
@@ -251,13 +377,18 @@ def group_blobs(image, rects, boxes, box_ptr, threshold: float, level: float, mo
     box_ptr : (G + 1,) int
         Group ``g``'s boxes are ``boxes[box_ptr[g]:box_ptr[g + 1]]``; a crop's blob is
         kept when its first comparator pixel lies in one of them.
-    threshold, level : float
-        Comparator threshold and selection level (``0 <= level <= threshold``).
+    threshold : float
+        Comparator threshold.
+    level : float or (G,) float
+        Selection level of every crop, or of each (``0 <= level <= threshold``).
     mode : {"neighbours", "above"}
     background : float, optional
         Known background (else the ring's trimmed mean per blob).
     grey : bool
         Whether the pixels are wanted.
+    loose : (G,) bool, optional
+        Crops whose level is raised to the local floor of their border
+        (:func:`core.detect.crops.local_floor`) where that lies above ``level``.
 
     Returns
     -------
@@ -266,19 +397,23 @@ def group_blobs(image, rects, boxes, box_ptr, threshold: float, level: float, mo
         order within each); None where the kernel does not apply (no numba, another dtype
         or mode).
     """
+    levels = np.broadcast_to(np.asarray(level, np.float64), (len(rects),))
     if not compiled_scan.AVAILABLE or image.dtype not in (np.uint8, np.uint16) or (
-            mode not in ("neighbours", "above")) or not level >= 0:
+            mode not in ("neighbours", "above")) or not np.all(levels >= 0):
         return None
-    low = image.dtype.type(compiled_scan.integer_bound(level, image.dtype))
+    top = np.iinfo(image.dtype).max
+    lows = np.minimum(np.floor(levels), top).astype(image.dtype)  # v > level: v > floor(level)
     high = image.dtype.type(compiled_scan.integer_bound(threshold, image.dtype))
     given = background is not None
+    loose = np.zeros(len(rects), bool) if loose is None else np.asarray(loose, bool)
     (y, x2, dx, blob, n, py, px, value, pblob, above, bg, plateau, shared) = _groups(
         image, np.ascontiguousarray(rects, np.int64), np.ascontiguousarray(boxes, np.int64),
-        np.ascontiguousarray(box_ptr, np.int64), low, high, float(level),
-        mode == "neighbours", float(background) if given else 0.0, given)
+        np.ascontiguousarray(box_ptr, np.int64), lows, high, np.ascontiguousarray(levels),
+        loose, float(threshold), FLOOR_SIGMAS, mode == "neighbours",
+        float(background) if given else 0.0, given, bool(grey))
     segments = Segments(y, x2, dx, blob, int(n), image.shape)
     if not grey:
         return segments, None
     ptr = np.searchsorted(pblob, np.arange(int(n) + 1))  # grouped by blob already
     return segments, BlobPixels(py, px, value, pblob, ptr, above, bg, plateau, shared, mode,
-                                float(level))
+                                float(levels.min()) if len(levels) else 0.0)

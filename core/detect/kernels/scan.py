@@ -178,8 +178,11 @@ def _scan(flat, h, w, low, high, cap):
 def _components(flat, h, w, low, high, binary, cap):
     n, m, runs = _scan(flat, h, w, low, high, cap)
     if n < 0:
-        return np.zeros((0, 4), np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), False
-    ry, rx0, rx1, cy, cx0, cowner = runs[0], runs[1], runs[2], runs[3], runs[4], runs[6]
+        empty = np.zeros(0, np.int64)
+        return (np.zeros((0, 4), np.int64), empty, empty, np.zeros((0, 4), np.int64), empty,
+                empty, empty, False)
+    ry, rx0, rx1, cy, cx0, cx1, cowner = (runs[0], runs[1], runs[2], runs[3], runs[4], runs[5],
+                                          runs[6])
     parent = np.empty(max(n, m), np.int32)
     _join_rows(ry, rx0, rx1, n, parent)
     label = np.empty(n, np.int32)
@@ -197,15 +200,37 @@ def _components(flat, h, w, low, high, binary, cap):
         boxes[c, 3] = max(boxes[c, 3], ry[i])
     blobs = np.zeros(k, np.int64)
     first = np.full(k, -1, np.int64)
-    if not binary:
-        _join_rows(cy, cx0, runs[5], m, parent)
-    for i in range(m):
+    blob_of = np.empty(m, np.int32)  # the comparator blob of each comparator run
+    if binary:  # the comparator runs are the runs, their blobs the components
+        for i in range(m):
+            blob_of[i] = label[cowner[i]]
+        n_blobs = k
+    else:
+        _join_rows(cy, cx0, cx1, m, parent)
+        n_blobs = _label_sets(parent, m, blob_of)
+    blob_box = np.empty((n_blobs, 4), np.int64)
+    blob_box[:, 0] = w
+    blob_box[:, 1] = h
+    blob_box[:, 2] = -1
+    blob_box[:, 3] = -1
+    blob_area = np.zeros(n_blobs, np.int64)
+    blob_first = np.full(n_blobs, -1, np.int64)
+    blob_component = np.empty(n_blobs, np.int64)
+    for i in range(m):  # in raster order: a blob's first run holds its first pixel
         c = label[cowner[i]]
+        b = blob_of[i]
         if first[c] < 0:
             first[c] = np.int64(cy[i]) * w + cx0[i]
-        if _root(parent, i) == i:  # (when binary, the runs' own sets)
+        if blob_first[b] < 0:
+            blob_first[b] = np.int64(cy[i]) * w + cx0[i]
+            blob_component[b] = c
             blobs[c] += 1
-    return boxes, blobs, first, True
+        blob_box[b, 0] = min(blob_box[b, 0], cx0[i])
+        blob_box[b, 1] = min(blob_box[b, 1], cy[i])
+        blob_box[b, 2] = max(blob_box[b, 2], cx1[i])
+        blob_box[b, 3] = max(blob_box[b, 3], cy[i])
+        blob_area[b] += cx1[i] - cx0[i] + 1
+    return boxes, blobs, first, blob_box, blob_area, blob_first, blob_component, True
 
 
 def _label_runs(y, x1, x2, labels):
@@ -274,7 +299,8 @@ jit.compile_kernels(globals(), ["_block_max", "_next_run", "_scan_rows", "_root"
 
 
 class Components:
-    """The 8-connected components of ``image > level`` (see :func:`find_components`).
+    """The 8-connected components of ``image > level`` and the comparator blobs in them (see
+    :func:`find_components`).
 
     Attributes
     ----------
@@ -286,12 +312,28 @@ class Components:
     first : (K,) int64
         Flat image index ``y W + x`` of each one's first comparator pixel in raster order
         (-1 where it has none).
+    blob_boxes : (B, 4) int64
+        Every comparator blob's box ``[x_min, y_min, x_max, y_max]`` (inclusive), the blobs
+        in raster order of their first pixels.
+    blob_areas : (B,) int64
+        Pixels of each comparator blob.
+    blob_first : (B,) int64
+        Flat image index of each comparator blob's first pixel.
+    blob_component : (B,) int64
+        The component that holds each comparator blob.
     """
 
-    __slots__ = ("boxes", "blobs", "first")
+    __slots__ = ("boxes", "blobs", "first", "blob_boxes", "blob_areas", "blob_first",
+                 "blob_component")
 
-    def __init__(self, boxes, blobs, first):
+    def __init__(self, boxes, blobs, first, blob_boxes=None, blob_areas=None, blob_first=None,
+                 blob_component=None):
         self.boxes, self.blobs, self.first = boxes, blobs, first
+        empty = np.zeros(0, np.int64)
+        self.blob_boxes = np.zeros((0, 4), np.int64) if blob_boxes is None else blob_boxes
+        self.blob_areas = empty if blob_areas is None else blob_areas
+        self.blob_first = empty if blob_first is None else blob_first
+        self.blob_component = empty if blob_component is None else blob_component
 
 
 def integer_bound(level: float, dtype) -> int:
@@ -324,13 +366,13 @@ def find_components(image: np.ndarray, threshold: float, level: float) -> Compon
     h, w = image.shape
     low = integer_bound(level, image.dtype)
     high = integer_bound(threshold, image.dtype)
-    boxes, blobs, first, complete = _components(
+    *found, complete = _components(
         image.ravel(), h, w, image.dtype.type(low), image.dtype.type(high), low == high,
         MAX_RUNS)
-    return Components(boxes, blobs, first) if complete else None
+    return Components(*found) if complete else None
 
 
-def squares(found: Components, shape, max_window: int, limit: int):
+def squares(found: Components, shape, max_window: int, limit: int, aside=None):
     """The windows' geometry for the components ``found`` in an image of ``shape``
     (compiled; as :func:`core.detect.blobs._squares` and :func:`core.detect.blobs._meeting`, except that
     the windows are sized by the components they will hold and a component too large for
@@ -347,13 +389,16 @@ def squares(found: Components, shape, max_window: int, limit: int):
         around the grown boxes, inside the image (meaningful for those); ``edge`` (K,)
         bool: the box reaches the image edge; ``crowded``: more than ``limit`` are set
         aside (``meeting`` is then incomplete).
+
+    ``aside`` ``(K,)`` bool, optional, marks components to set aside beforehand (as if they
+    met another): they are not cut, and the components they meet are set aside too.
     """
     h, w = shape
     k = len(found.boxes)
     grown = np.empty((k, 4), np.int64)
     corner = np.zeros((k, 2), np.int64)
     edge = np.empty(k, np.bool_)
-    meeting = np.zeros(k, np.bool_)
+    meeting = np.zeros(k, np.bool_) if aside is None else np.array(aside, np.bool_)
     size, n = _squares(found.boxes, found.blobs, h, w, int(max_window), int(limit), grown,
                        corner, edge, meeting)
     return grown, int(size), corner, edge, meeting, n > limit

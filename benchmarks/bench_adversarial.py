@@ -1,0 +1,121 @@
+"""Marker detection on frames a camera node meets by accident: cost beside one OpenCV pass.
+
+A camera that looks at a window, a lamp or a lit floor, or runs with a wrong exposure,
+must neither die nor stall. Each frame below (1600 × 1200 unless named otherwise, the
+size of the real uEye frames of ``../shared/data/images``) goes through
+:func:`core.detect.detect_markers` with every centre estimator; the figures are
+
+- milliseconds per frame (median of ``REPEAT`` interleaved rounds after a warm-up),
+  beside one ``cv2.connectedComponentsWithStats`` pass over the same frame thresholded at
+  the same level (grey conversion included for colour frames), OpenCV on one thread
+  (``cv2.setNumThreads(1)``), and the ratio (the requirement: at most 3);
+- peak extra memory (``tracemalloc``: numpy's and Python's allocations, OpenCV's
+  scratch buffers excepted) beside the frame's bytes, and the ratio (at most 4).
+
+- the time on the frame tiled 2 × 2 (four times the pixels) beside four times the time on
+  the frame: the cost is linear in the pixels when the ratio is about 1.
+
+The frames are :mod:`core.synth.adversarial`'s (``markers`` is the reference scene).
+
+Run: ``.venv/bin/python benchmarks/bench_adversarial.py [estimator ...] [--frames=a,b]``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import tracemalloc
+
+import cv2
+import numpy as np
+
+from core.detect.estimators.registry import estimator_names
+from core.detect.image import as_grey
+from core.detect.processor import detect_markers
+from core.synth.adversarial import frames
+
+REPEAT = 5
+SLOW = ("bewri", "ring", "model", "circle")  # per-blob loops: fewer rounds
+
+
+def opencv_pass(image, threshold):
+    """One ``connectedComponentsWithStats`` pass over the frame thresholded at ``threshold``
+    (grey conversion first for colour frames)."""
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    binary = cv2.compare(image, threshold, cv2.CMP_GT)
+    return cv2.connectedComponentsWithStats(binary, connectivity=8, ltype=cv2.CV_32S)
+
+
+def peak_memory(f) -> int:
+    """Peak bytes allocated (tracemalloc) while ``f()`` runs."""
+    tracemalloc.start()
+    tracemalloc.reset_peak()
+    base = tracemalloc.get_traced_memory()[0]
+    f()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak - base
+
+
+def _median_ms(funcs, repeat):
+    for f in funcs.values():
+        f()
+    times = {k: [] for k in funcs}
+    for _ in range(repeat):
+        for k, f in funcs.items():
+            t0 = time.perf_counter()
+            f()
+            times[k].append(time.perf_counter() - t0)
+    return {k: 1e3 * float(np.median(v)) for k, v in times.items()}
+
+
+def main(methods=None, names=None, repeat=REPEAT) -> list[dict]:
+    cv2.setNumThreads(1)
+    methods = estimator_names() if methods is None else list(methods)
+    rows = []
+    for name, (image, threshold, _, _) in frames(names).items():
+        grey = as_grey(image, channel_order="bgr").data if image.ndim == 3 else image
+        rows.append(dict(stage="adversarial", figure=f"{name}: pixels above threshold",
+                         value=int(np.count_nonzero(grey > threshold)), baseline=grey.size,
+                         ratio=np.count_nonzero(grey > threshold) / grey.size,
+                         unit="px (baseline: frame)"))
+        tiled = np.tile(image, (2, 2, 1) if image.ndim == 3 else (2, 2))
+        for m in methods:
+            def run(m=m, image=image, threshold=threshold):
+                return detect_markers(image, threshold=threshold, method=m)
+
+            def run_tiled(m=m, image=tiled, threshold=threshold):
+                return detect_markers(image, threshold=threshold, method=m)
+
+            def baseline(image=image, threshold=threshold):
+                return opencv_pass(image, threshold)
+
+            rounds = max(2, repeat // 3) if m in SLOW else repeat
+            t = _median_ms({"cv": baseline, m: run}, rounds)
+            t4 = _median_ms({m: run_tiled}, max(2, rounds // 2))[m]
+            found = run()
+            mem = peak_memory(run)
+            rows.append(dict(stage="adversarial", figure=f"{name}: {m} ms ({len(found)} found)",
+                             value=t[m], baseline=t["cv"], ratio=t[m] / t["cv"],
+                             unit="ms (baseline: one CC pass, 1 thread)"))
+            rows.append(dict(stage="adversarial", figure=f"{name}: {m} peak memory",
+                             value=mem / 1e6, baseline=image.nbytes / 1e6,
+                             ratio=mem / image.nbytes, unit="MB (baseline: the frame)"))
+            rows.append(dict(stage="adversarial", figure=f"{name}: {m} tiled 2 x 2",
+                             value=t4, baseline=4 * t[m], ratio=t4 / (4 * t[m]),
+                             unit="ms (baseline: 4 x the frame's)"))
+    return rows
+
+
+if __name__ == "__main__":
+    from run_all import format_table
+
+    chosen = None
+    args = []
+    for a in sys.argv[1:]:
+        if a.startswith("--frames="):
+            chosen = a.split("=", 1)[1].split(",")
+        else:
+            args.append(a)
+    print(format_table(main(args or None, chosen)))
