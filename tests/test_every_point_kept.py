@@ -186,3 +186,67 @@ def test_a_recording_without_any_point_is_refused_with_the_reason(tmp_path, caps
                  str(tmp_path / "cal.toml"), "--out", str(tmp_path / "x.c3d")]) != 0
     assert "no 3-D point could be reconstructed" in capsys.readouterr().err
     assert not (tmp_path / "x.c3d").exists()
+
+
+def qualisys_rig(path):
+    """The 4 portrait cameras (1088 × 1920) of the Qualisys QTM calibration that Pose2Sim's
+    demo ships (``../shared/data/calibration``), read here for the test only: QTM gives
+    each camera's rotation ``r`` (world to a camera whose y points up and z backwards) and
+    its position in mm, and its intrinsics in sensor units of 1/64 px. World → OpenCV
+    camera: ``R = diag(1, -1, -1) r``, ``t = −R C``."""
+    import xml.etree.ElementTree as ET
+
+    from core.camera.model import Camera, CameraSet
+
+    cameras = []
+    for tag in ET.parse(path).getroot().findall("cameras/camera"):
+        tr, it = tag.find("transform").attrib, tag.find("intrinsic").attrib
+        fov = tag.find("fov_video").attrib
+        r = np.array([[float(tr[f"r{i}{j}"]) for j in (1, 2, 3)] for i in (1, 2, 3)])
+        centre = np.array([float(tr[k]) for k in "xyz"]) / 1000.0
+        K = np.array([[float(it["focalLengthU"]) / 64, 0.0, float(it["centerPointU"]) / 64],
+                      [0.0, float(it["focalLengthV"]) / 64, float(it["centerPointV"]) / 64],
+                      [0.0, 0.0, 1.0]])
+        dist = [float(it[k]) for k in ("radialDistortion1", "radialDistortion2",
+                                       "tangentalDistortion1", "tangentalDistortion2",
+                                       "radialDistortion3")]
+        R = np.diag([1.0, -1.0, -1.0]) @ r
+        cameras.append(Camera(tag.attrib["serial"], (int(fov["right"]) + 1,
+                                                     int(fov["bottom"]) + 1),
+                              K, np.array(dist), R, -R @ centre))
+    return CameraSet(cameras, {"units": "m", "source": str(path)})
+
+
+def test_jittered_body_points_through_the_real_qualisys_cameras(shared_data, tmp_path):
+    """The issue's case rebuilt: 21 body keypoints with a markerless model's jitter at
+    60 Hz, seen through the real 4-camera Qualisys calibration. Before: 77 % written."""
+    rig = qualisys_rig(shared_data / "calibration" / "qualisys-4cam.qca.txt")
+    scene = keypoint_walk(600, seed=1)
+    # the walk where the optical axes meet (least squares), on the floor z = 0
+    A, b = np.zeros((3, 3)), np.zeros(3)
+    for cam in rig:
+        axis = cam.R[2]  # the optical axis in the world
+        P = np.eye(3) - np.outer(axis, axis)
+        A, b = A + P, b + P @ (-cam.R.T @ cam.t)
+    middle = np.linalg.solve(A, b)
+    truth = scene.truth + (middle - np.nanmean(scene.truth, axis=(0, 1))) * [1, 1, 0]
+    scene = Scene(truth, scene.labels, scene.rate)
+    seen = observe(rig, scene.truth, sigma_px=0.3, seed=2)
+    views = np.zeros(scene.truth.shape[:2], np.int64)
+    np.add.at(views, (seen.frame, seen.marker), 1)
+    assert (views >= 2).mean() > 0.7  # the demo's cameras see most of the walk
+    write_observations(tmp_path / "obs.csv", seen.to_observations(identified=False))
+    save_calibration(tmp_path / "cal.toml", rig)
+    done = reconstruct_recording(tmp_path / "obs.csv", tmp_path / "cal.toml",
+                                 tmp_path / "take.c3d", rate=scene.rate)
+    points = done.reconstruction.points
+    found = np.zeros(views.shape, bool)
+    for f, p in enumerate(points):  # reconstructed points near a true one (2 cm)
+        if len(p.xyz):
+            d = np.linalg.norm(p.xyz[:, None] - truth[f][None], axis=2)
+            near = d.min(axis=1) < 0.02
+            found[f, d.argmin(axis=1)[near]] = True
+    assert found[views == 4].mean() > 0.99  # (3 views: 95 %, 2 views: 82 %)
+    _assert_every_point_written(done.take, points)
+    back = read_markers(tmp_path / "take.c3d")
+    assert back.valid().sum() == done.take.valid().sum()
