@@ -140,14 +140,15 @@ def reach_blobs(image, boxes, first, *, threshold: float, level: float, mode: st
     fy, fx = np.divmod(first, w)
     members = np.column_stack([fx, fy, fx, fy])  # each crop keeps its blob only
     ptr = np.arange(k + 1)
+    tight = np.clip(boxes + np.array([-2, -2, 2, 2]), 0, [w - 1, h - 1, w - 1, h - 1])
     segments, pixels = _crops(image, outer, members, ptr, threshold, level, mode, background,
-                              grey, loose if grey else None)
+                              grey, loose if grey else None, tight)
     if not grey or loose is not None:
         return segments, pixels
     redo = np.flatnonzero(~_contained(pixels, inner))
     if len(redo):  # made again at the blobs' own levels
         again = _crops(image, outer[redo], members[redo], np.arange(len(redo) + 1), threshold,
-                       level, mode, background, True, np.ones(len(redo), bool))[1]
+                       level, mode, background, True, np.ones(len(redo), bool), tight[redo])[1]
         kept = np.ones(k, dtype=bool)
         kept[redo] = False
         pixels = merge_pixels([pixels.select(kept), again], [np.flatnonzero(kept), redo], k)
@@ -166,14 +167,15 @@ def _contained(pixels: BlobPixels, inner: np.ndarray) -> np.ndarray:
 
 
 def _crops(image, rects, members, box_ptr, threshold, level, mode, background, grey,
-           loose=None):
+           loose=None, tight=None):
     """Segments and pixels of the blobs of crops ``rects`` that start in the crops' member
     boxes, numbered in raster order of their first pixels; the ``loose`` crops at their
-    border's floor where it is higher than ``level``."""
+    border's floor where it is higher than ``level`` (on the ``tight`` boxes where that
+    reaches the threshold: :func:`core.detect.kernels.crops.group_blobs`)."""
     from .kernels import crops  # imports numba
 
     found = crops.group_blobs(image, rects, members, box_ptr, threshold, level, mode,
-                              background, grey, loose)
+                              background, grey, loose, tight)
     if found is not None:  # all crops in one compiled pass
         segments, pixels = [found[0]], [found[1]]
     else:

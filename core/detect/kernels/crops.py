@@ -262,12 +262,16 @@ def _grown(values, need):
 
 
 def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, sigmas,
-            neighbours, background, given, grey):
+            neighbours, background, given, grey, tight):
     """:func:`_crop` on each rectangle ``rects[g]`` of the image, keeping the blobs whose
     first comparator pixel lies in one of the group's ``boxes[box_ptr[g]:box_ptr[g + 1]]``
     (the others belong to other groups or windows), in image coordinates, blobs numbered
     group by group. Where ``loose[g]``, the crop's level is raised to its border's floor
-    (:func:`_border_floor`, at most ``threshold``) if that lies above ``levels[g]``."""
+    (:func:`_border_floor`, at most ``threshold``) if that lies above ``levels[g]``; where
+    that reaches the threshold and ``tight`` has a row per crop, the crop shrinks to
+    ``tight[g]`` (the blob's box grown by 2 px: at the threshold its selection is its
+    pixels and their neighbours, and every neighbour's own neighbours lie within that box,
+    so the selection is the same)."""
     # output buffers, grown as they fill (a crop's pixel is selected once at most)
     cap = 256
     sy = np.empty(cap, np.int32)
@@ -304,6 +308,12 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
             if floor > level:
                 level = floor
                 low[0] = min(np.floor(level), float(high))  # v > level: v > floor(level)
+            if level >= threshold and len(tight) == len(rects):
+                x0, y0, x1, y1 = tight[g, 0], tight[g, 1], tight[g, 2], tight[g, 3]
+                h, w = y1 - y0 + 1, x1 - x0 + 1
+                sub = np.empty(h * w, image.dtype)
+                for r in range(h):
+                    sub[r * w:(r + 1) * w] = image[y0 + r, x0:x1 + 1]
         (cy, cx0, cx1, cblob, nb, oy, ox, value, ob, ptr, above, cbg, cplateau,
          cshared) = _crop(sub, h, w, low[0], high, level, neighbours, background, given,
                           grey)
@@ -362,7 +372,7 @@ jit.compile_kernels(globals(), ["_nearest_run_blob", "_crop", "_median_of", "_bo
 
 
 def group_blobs(image, rects, boxes, box_ptr, threshold: float, level, mode: str,
-                background: float | None, grey: bool, loose=None):
+                background: float | None, grey: bool, loose=None, tight=None):
     """Segments and selected pixels of the blobs of several crops of ``image`` at once:
     :func:`core.detect.segments.find_segments` and :func:`core.detect.selection.select_pixels` on each
     crop, its blobs filtered and shifted as :func:`core.detect.blobs._with_crops` does.
@@ -389,6 +399,10 @@ def group_blobs(image, rects, boxes, box_ptr, threshold: float, level, mode: str
     loose : (G,) bool, optional
         Crops whose level is raised to the local floor of their border
         (:func:`core.detect.crops.local_floor`) where that lies above ``level``.
+    tight : (G, 4) int, optional
+        ``[x0, y0, x1, y1]`` of the box of the blob of each crop grown by 2 px, within the
+        crop: a loose crop whose level reaches the threshold is made on it (the same
+        segments and pixels, fewer pixels scanned).
 
     Returns
     -------
@@ -410,7 +424,8 @@ def group_blobs(image, rects, boxes, box_ptr, threshold: float, level, mode: str
         image, np.ascontiguousarray(rects, np.int64), np.ascontiguousarray(boxes, np.int64),
         np.ascontiguousarray(box_ptr, np.int64), lows, high, np.ascontiguousarray(levels),
         loose, float(threshold), FLOOR_SIGMAS, mode == "neighbours",
-        float(background) if given else 0.0, given, bool(grey))
+        float(background) if given else 0.0, given, bool(grey),
+        np.zeros((0, 4), np.int64) if tight is None else np.ascontiguousarray(tight, np.int64))
     segments = Segments(y, x2, dx, blob, int(n), image.shape)
     if not grey:
         return segments, None
