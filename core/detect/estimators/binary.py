@@ -213,6 +213,22 @@ def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=400_000,
     return centre, r_in, r_out
 
 
+def _ring_radii2(inner, i0, i1, outer, o0, o1, x, y):
+    """Squared distances from ``(x, y)`` to the farthest inner boundary pixel
+    ``inner[i0:i1]`` and to the nearest outer one ``outer[o0:o1]`` (compiled)."""
+    far = -np.inf
+    for p in range(i0, i1):
+        dx = inner[p, 0] - x
+        dy = inner[p, 1] - y
+        far = max(far, dx * dx + dy * dy)
+    near = np.inf
+    for q in range(o0, o1):
+        dx = outer[q, 0] - x
+        dy = outer[q, 1] - y
+        near = min(near, dx * dx + dy * dy)
+    return far, near
+
+
 def _ring_search_blobs(inner, inner_ptr, outer, outer_ptr, offs, half_width, levels, empty,
                        centre, r_in, r_out):
     """:func:`ring_search` blob by blob (compiled): ``centre``, ``r_in``, ``r_out`` in
@@ -230,16 +246,7 @@ def _ring_search_blobs(inner, inner_ptr, outer, outer_ptr, offs, half_width, lev
             for j in range(offs.shape[0]):
                 x = cx + h * offs[j, 0]
                 y = cy + h * offs[j, 1]
-                far = -np.inf
-                for p in range(i0, i1):
-                    dx = inner[p, 0] - x
-                    dy = inner[p, 1] - y
-                    far = max(far, dx * dx + dy * dy)
-                near = np.inf
-                for q in range(o0, o1):
-                    dx = outer[q, 0] - x
-                    dy = outer[q, 1] - y
-                    near = min(near, dx * dx + dy * dy)
+                far, near = _ring_radii2(inner, i0, i1, outer, o0, o1, x, y)
                 g = np.sqrt(near) - np.sqrt(far)
                 if j == mid:
                     g_mid = g
@@ -249,21 +256,12 @@ def _ring_search_blobs(inner, inner_ptr, outer, outer_ptr, offs, half_width, lev
                 bx, by = cx + h * offs[mid, 0], cy + h * offs[mid, 1]
             cx, cy = bx, by
             h *= 0.375
-        far = -np.inf
-        for p in range(i0, i1):
-            dx = inner[p, 0] - cx
-            dy = inner[p, 1] - cy
-            far = max(far, dx * dx + dy * dy)
-        near = np.inf
-        for q in range(o0, o1):
-            dx = outer[q, 0] - cx
-            dy = outer[q, 1] - cy
-            near = min(near, dx * dx + dy * dy)
+        far, near = _ring_radii2(inner, i0, i1, outer, o0, o1, cx, cy)
         centre[k, 0], centre[k, 1] = cx, cy
         r_in[k], r_out[k] = np.sqrt(far), np.sqrt(near)
 
 
-jit.compile_kernels(globals(), ["_ring_search_blobs"])
+jit.compile_kernels(globals(), ["_ring_radii2", "_ring_search_blobs"])
 
 
 def _ring_search_arrays(bp, centre, offs, half_width, levels, chunk):
