@@ -217,34 +217,75 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given, grey):
             ptr, above, bg, plateau, shared)
 
 
+def _select(v, n, k):
+    """``v[:n]`` rearranged in place so that ``v[k]`` is its ``k``-th smallest value,
+    ``v[:k] <= v[k] <= v[k + 1:n]`` (Hoare's selection, median-of-three pivots; sorts
+    when the partitions shrink too slowly, so the cost stays ``O(n log n)`` at worst)."""
+    lo, hi = 0, n - 1
+    budget = 2 * (int(np.log2(n + 1)) + 2)
+    while hi > lo:
+        if budget == 0:
+            v[lo:hi + 1].sort()
+            return
+        budget -= 1
+        mid = (lo + hi) // 2
+        a, b, c = v[lo], v[mid], v[hi]
+        pivot = max(min(a, b), min(max(a, b), c))
+        i, j = lo, hi
+        while i <= j:
+            while v[i] < pivot:
+                i += 1
+            while v[j] > pivot:
+                j -= 1
+            if i <= j:
+                v[i], v[j] = v[j], v[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            return
+
+
 def _median_of(values, n):
-    """Median of ``values[:n]`` (sorts them in place)."""
-    v = values[:n]
-    v.sort()
-    return 0.5 * (v[(n - 1) // 2] + v[n // 2])
+    """Median of ``values[:n]`` (rearranges them), the mean of the two middle values for
+    even ``n``: the same number as sorting gives, in linear time."""
+    k = (n - 1) // 2
+    _select(values, n, k)
+    lower = values[k]
+    if n % 2:
+        return 0.5 * (lower + lower)
+    upper = values[k + 1]
+    for i in range(k + 2, n):
+        upper = min(upper, values[i])
+    return 0.5 * (lower + upper)
 
 
-def _border_floor(sub, h, w, top, bottom, left, right, sigmas, scratch):
-    """:func:`core.detect.crops.local_floor` of one ``h × w`` box copied into ``sub`` (raster
-    order): the median of its border pixels (the sides on the image edge, where ``top``,
-    ``bottom``, ``left``, ``right`` are False, left out unless every side is) plus
-    ``sigmas`` × 1.4826 × their median absolute deviation."""
+def _border_floor(image, x0, y0, x1, y1, sigmas, scratch):
+    """:func:`core.detect.crops.local_floor` of the box ``[x0, x1] × [y0, y1]`` of
+    ``image``, read in place: the median of its border pixels (the sides on the image edge
+    left out unless every side is) plus ``sigmas`` × 1.4826 × their median absolute
+    deviation. ``scratch`` holds at least ``2 (h + w)`` values."""
+    top, bottom = y0 > 0, y1 < image.shape[0] - 1
+    left, right = x0 > 0, x1 < image.shape[1] - 1
     if not (top or bottom or left or right):
         top = bottom = left = right = True
     n = 0
-    for x in range(w):
+    for x in range(x0, x1 + 1):
         if top:
-            scratch[n] = float(sub[x])
+            scratch[n] = float(image[y0, x])
             n += 1
-        if bottom and h > 1:
-            scratch[n] = float(sub[(h - 1) * w + x])
+        if bottom and y1 > y0:
+            scratch[n] = float(image[y1, x])
             n += 1
-    for y in range(1, h - 1):
+    for y in range(y0 + 1, y1):
         if left:
-            scratch[n] = float(sub[y * w])
+            scratch[n] = float(image[y, x0])
             n += 1
-        if right and w > 1:
-            scratch[n] = float(sub[y * w + w - 1])
+        if right and x1 > x0:
+            scratch[n] = float(image[y, x1])
             n += 1
     if n == 0:
         return 0.0
@@ -296,24 +337,20 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
         h, w = y1 - y0 + 1, x1 - x0 + 1
         level = levels[g]
         low[0] = lows[g]
-        sub = np.empty(h * w, image.dtype)
-        for r in range(h):
-            sub[r * w:(r + 1) * w] = image[y0 + r, x0:x1 + 1]
         if loose[g]:
             if len(scratch) < 2 * (h + w):
                 scratch = np.empty(2 * (h + w))
-            floor = min(threshold, max(level, _border_floor(
-                sub, h, w, y0 > 0, y1 < image.shape[0] - 1, x0 > 0, x1 < image.shape[1] - 1,
-                sigmas, scratch)))
+            floor = min(threshold, max(level, _border_floor(image, x0, y0, x1, y1, sigmas,
+                                                            scratch)))
             if floor > level:
                 level = floor
                 low[0] = min(np.floor(level), float(high))  # v > level: v > floor(level)
             if level >= threshold and len(tight) == len(rects):
                 x0, y0, x1, y1 = tight[g, 0], tight[g, 1], tight[g, 2], tight[g, 3]
                 h, w = y1 - y0 + 1, x1 - x0 + 1
-                sub = np.empty(h * w, image.dtype)
-                for r in range(h):
-                    sub[r * w:(r + 1) * w] = image[y0 + r, x0:x1 + 1]
+        sub = np.empty(h * w, image.dtype)
+        for r in range(h):
+            sub[r * w:(r + 1) * w] = image[y0 + r, x0:x1 + 1]
         (cy, cx0, cx1, cblob, nb, oy, ox, value, ob, ptr, above, cbg, cplateau,
          cshared) = _crop(sub, h, w, low[0], high, level, neighbours, background, given,
                           grey)
@@ -367,7 +404,7 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
             shared[:n_blobs])
 
 
-jit.compile_kernels(globals(), ["_nearest_run_blob", "_crop", "_median_of", "_border_floor",
+jit.compile_kernels(globals(), ["_nearest_run_blob", "_crop", "_select", "_median_of", "_border_floor",
                                  "_grown", "_groups"])
 
 
