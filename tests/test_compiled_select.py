@@ -104,3 +104,23 @@ def _offsets(parts):
         out.append((p, n))
         n += p.n_blobs
     return out
+
+
+@pytest.mark.parametrize("order", ["random", "sorted", "reversed", "constant"])
+def test_the_selection_median_is_the_sorted_median(order):
+    """The local floor's median (Hoare selection) is exactly the median of the sorted
+    values, for odd and even counts, ties, and the sorted inputs that defeat naive pivots."""
+    from core.detect.kernels.crops import _median_of
+
+    rng = np.random.default_rng(5)
+    for n in list(range(1, 40)) + [255, 256, 1000, 4097]:
+        values = rng.integers(0, 7 if n % 3 else 65536, n).astype(np.float64)
+        if order == "sorted":
+            values.sort()
+        elif order == "reversed":
+            values = np.sort(values)[::-1].copy()
+        elif order == "constant":
+            values[:] = 42.0
+        ordered = np.sort(values)
+        want = 0.5 * (ordered[(n - 1) // 2] + ordered[n // 2])
+        assert _median_of(values.copy(), n) == want, n
