@@ -56,6 +56,21 @@ disk centred on a pixel centre or corner) gets that centre to rounding error. Wh
 point is feasible (``S`` empty: touching, merged, distorted or partly hidden markers) the
 blob is flagged ``infeasible`` and its centroid is returned.
 
+Cost
+----
+A blob no disk can rasterise to is recognised before any search: the ring-fit margin
+``g(c) = min_out |q − c| − max_in |p − c|`` bounds ``r_hi(c) − r_lo(c) ≤ g(c) + 1/√2`` (a
+disk that does not reach a pixel's centre covers at most half of it, one of radius
+``d + 1/√2`` all of it, and both rules lie between), ``g`` changes by at most twice the
+distance moved, and every centre the search of the feasible set tries lies within
+``1/√2`` px of the ring-fit centre, so a blob whose margin there is below
+:data:`HOPELESS_MARGIN` is infeasible under either rule and any radius prior: it gets its
+centroid at once (on a frame of lamps and halos, 84 of 3 792 blobs). Blobs of the same
+shape (the same inner and outer boundary pixels up to a shift by whole pixels) have the
+same feasible set shifted, so each shape is integrated once per frame and its result
+shifted to the others (to rounding: 1e-13 px); frames of noise or speckles are mostly
+blobs of a few shapes (5 000 speckles: 92 shapes).
+
 Limits
 ------
 For a blob touching the image edge the pixels beyond it are unobserved, so the feasible
@@ -79,7 +94,7 @@ from .binary import _options, centroid, ring_search
 from .boundary import boundary_pixels
 from .coverage import pixel_coverage
 
-__all__ = ["bewri", "feasible_mean"]
+__all__ = ["HOPELESS_MARGIN", "bewri", "feasible_mean"]
 
 #: smallest radius that can cover half a pixel (πr² = 1/2)
 _R_MIN = np.sqrt(0.5 / np.pi)
@@ -88,6 +103,9 @@ _RAYS = np.exp(1j * np.pi * np.arange(16) / 8)
 _NO_PRIOR = (0.0, np.inf)
 #: the bracketing distances of :func:`_extent`: 2 px down to 2 / 2**11 px
 _STEPS = 2.0 * 0.5 ** np.arange(12)
+#: ring-fit margin (px) below which no disk rasterises to the blob: the bound of the module
+#: docstring's Cost section is 2.13 px; 2.5 leaves room for the exact rule's rounding
+HOPELESS_MARGIN = -2.5
 
 
 def _half_radius(points, cx, cy, *, exact: bool, iterations: int = 3):
@@ -319,6 +337,17 @@ def _radius_range(value):
     return lo, hi
 
 
+def _blob_mean(inner, outer, start, grid, exact, prior):
+    """:func:`feasible_mean` of one blob within the radius prior, else without it:
+    ``(mean, radius, std, outside_prior)``."""
+    mean, r, s = feasible_mean(inner, outer, start, grid=grid, exact=exact,
+                               radius_range=prior)
+    if prior is not None and not np.isfinite(mean[0]):
+        mean, r, s = feasible_mean(inner, outer, start, grid=grid, exact=exact)
+        return mean, r, s, bool(np.isfinite(mean[0]))
+    return mean, r, s, False
+
+
 def bewri(ctx):
     """BEWRI centre estimate of every blob (per-blob loop; see the module docstring).
 
@@ -352,24 +381,26 @@ def bewri(ctx):
     base, _ = centroid(ctx)
     n = ctx.n_blobs
     bp = boundary_pixels(ctx.segments)
-    start, _, _ = ring_search(bp, base)
+    start, r_in, r_out = ring_search(bp, base)
     xy = base.copy()
     radius = np.sqrt(ctx.segments.blob_areas() / np.pi)
     std = np.full(n, np.nan)
     infeasible = np.ones(n, dtype=bool)
     outside = np.zeros(n, dtype=bool)
-    for k in range(n):
-        if not np.isfinite(start[k, 0]):
-            continue
+    shapes = {}  # a blob's shape → (its origin, mean, radius, std, outside prior)
+    hopeless = ~(r_out - r_in >= HOPELESS_MARGIN)  # NaN too: no inner or outer pixels
+    for k in np.flatnonzero(~hopeless):
         inner = bp.inner[bp.inner_ptr[k] : bp.inner_ptr[k + 1]]
         outer = bp.outer[bp.outer_ptr[k] : bp.outer_ptr[k + 1]]
-        mean, r, s = feasible_mean(inner, outer, start[k], grid=grid, exact=exact,
-                                   radius_range=prior)
-        if prior is not None and not np.isfinite(mean[0]):
-            mean, r, s = feasible_mean(inner, outer, start[k], grid=grid, exact=exact)
-            outside[k] = np.isfinite(mean[0])
+        origin = outer.min(axis=0)
+        shape = (inner - origin).tobytes() + b"|" + (outer - origin).tobytes()
+        known = shapes.get(shape)
+        if known is None:
+            known = shapes[shape] = (origin, *_blob_mean(inner, outer, start[k], grid,
+                                                         exact, prior))
+        mean, r, s, off_prior = known[1] - known[0] + origin, *known[2:]
         if np.isfinite(mean[0]):
-            xy[k], radius[k], std[k], infeasible[k] = mean, r, s, False
+            xy[k], radius[k], std[k], infeasible[k], outside[k] = mean, r, s, False, off_prior
     quality = {"fit_radius": radius, "posterior_std": std, "infeasible": infeasible}
     if prior is not None:
         quality["outside_prior"] = outside

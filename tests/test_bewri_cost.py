@@ -1,0 +1,104 @@
+"""bewri's cost on frames of many blobs: the shortcuts change no answer.
+
+A blob whose ring-fit margin is below ``HOPELESS_MARGIN`` is infeasible under either rule;
+blobs of one shape are integrated once and the result shifted.
+"""
+
+import numpy as np
+import pytest
+
+from core.detect.estimators import bewri as bewri_module
+from core.detect.estimators.bewri import HOPELESS_MARGIN, feasible_mean
+from core.detect.estimators.binary import ring_search
+from core.detect.estimators.boundary import boundary_pixels
+from core.detect.processor import detect_markers
+from core.detect.segments import find_segments
+from core.synth.disks import render_disks
+
+
+def _odd_shapes(seed, n=60, size=(48, 48)):
+    """Binary images of single blobs no disk rasterises to: ellipses of aspect 1.3-4,
+    rings, L shapes and thresholded smooth noise."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[: size[0], : size[1]].astype(float)
+    cx, cy = size[1] / 2, size[0] / 2
+    for i in range(n):
+        kind = i % 4
+        if kind == 0:
+            a = rng.uniform(3, 12)
+            b = a / rng.uniform(1.3, 4)
+            t = rng.uniform(0, np.pi)
+            u = (xx - cx) * np.cos(t) + (yy - cy) * np.sin(t)
+            v = -(xx - cx) * np.sin(t) + (yy - cy) * np.cos(t)
+            on = (u / a) ** 2 + (v / b) ** 2 < 1
+        elif kind == 1:
+            d = np.hypot(xx - cx - rng.uniform(0, 1), yy - cy - rng.uniform(0, 1))
+            r = rng.uniform(6, 15)
+            on = (d < r) & (d > r - rng.uniform(1.5, 4))
+        elif kind == 2:
+            w, h, t = rng.integers(6, 20), rng.integers(6, 20), rng.integers(2, 5)
+            on = np.zeros(size, bool)
+            on[10 : 10 + h, 10 : 10 + t] = True
+            on[10 + h - t : 10 + h, 10 : 10 + w] = True
+        else:
+            noise = rng.normal(size=(6, 6))
+            big = np.kron(noise, np.ones((6, 6)))[: size[0] - 8, : size[1] - 8]
+            on = np.zeros(size, bool)
+            on[4 : 4 + big.shape[0], 4 : 4 + big.shape[1]] = big > 0.3
+        yield on.astype(np.uint8)
+
+
+def _centroids(seg):
+    """(B, 2) centroids of the blobs of ``seg`` from their segments."""
+    w = seg.dx.astype(float)
+    mid = seg.x2 + 0.5 - 0.5 * w
+    n = seg.n_blobs
+    total = np.bincount(seg.blob, w, n)
+    return np.column_stack([np.bincount(seg.blob, w * mid, n) / total,
+                            np.bincount(seg.blob, w * seg.y, n) / total])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_blob_below_the_margin_is_infeasible_under_both_rules(seed):
+    hopeless = 0
+    for image in _odd_shapes(seed):
+        seg = find_segments(image, 0.5)
+        bp = boundary_pixels(seg)
+        start, r_in, r_out = ring_search(bp, _centroids(seg))
+        for k in np.flatnonzero(r_out - r_in < HOPELESS_MARGIN):
+            inner = bp.inner[bp.inner_ptr[k] : bp.inner_ptr[k + 1]]
+            outer = bp.outer[bp.outer_ptr[k] : bp.outer_ptr[k + 1]]
+            for exact in (False, True):
+                mean, _, _ = feasible_mean(inner, outer, start[k], exact=exact)
+                assert np.isnan(mean).all(), (k, exact, r_out[k] - r_in[k])
+            hopeless += 1
+    assert hopeless >= 20  # the shapes reach the shortcut
+
+
+def test_blobs_of_one_shape_are_integrated_once(monkeypatch):
+    """The same disk image at whole-pixel shifts gets its centre shifted (to 1e-9 px) and
+    is integrated once; another phase is another shape."""
+    rng = np.random.default_rng(11)
+    phases = rng.uniform(0, 1, (3, 2))
+    shifts = np.array([[x, y] for x in (10, 40, 70) for y in (10, 40)], float)
+    rows = [shifts + [0, 80 * i] for i in range(len(phases))]  # a band of each phase
+    truth = np.concatenate([r + p for r, p in zip(rows, phases, strict=True)])
+    image = render_disks((250, 100), truth, 3.3, bits=1)
+    calls = []
+    real = bewri_module.feasible_mean
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(bewri_module, "feasible_mean", counted)
+    res = detect_markers(image, threshold=0.5, method="bewri")
+    assert len(res) == len(truth) and len(calls) == len(phases)
+    monkeypatch.setattr(bewri_module, "feasible_mean", real)
+    order = np.argmin(np.linalg.norm(res.xy[:, None] - truth[None], axis=2), axis=0)
+    for i, p in enumerate(phases):
+        got = res.xy[order[i * len(shifts) : (i + 1) * len(shifts)]] - rows[i]
+        alone = detect_markers(render_disks((30, 30), [shifts[0] + p - 5], 3.3, bits=1),
+                               threshold=0.5, method="bewri").xy[0] - shifts[0] + 5
+        np.testing.assert_allclose(got, np.broadcast_to(alone, got.shape), atol=1e-9)
+        assert not res.quality["infeasible"][order[i * len(shifts)]]
