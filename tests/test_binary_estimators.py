@@ -471,7 +471,8 @@ def test_edge_points_of_a_pixel_and_border():
 @pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
 def test_compiled_and_array_paths_agree():
     """ring_search and bewri's first-order limits run compiled where numba is installed;
-    the array code (without numba) gives the same numbers."""
+    the array code (without numba) gives the same numbers (to rounding: the compiled
+    search runs once per shape and shifts the result to the blob's copies)."""
     image, truth = _field(3.3, 60, 5)
     seg = find_segments(image, 0.5)
     bp = boundary_pixels(seg)
@@ -479,7 +480,7 @@ def test_compiled_and_array_paths_agree():
     fast = ring_search(bp, start, compiled=True)
     slow = ring_search(bp, start, compiled=False)
     for a, b in zip(fast, slow, strict=True):
-        np.testing.assert_array_equal(a, b)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
     rng = np.random.default_rng(0)
     for k in range(seg.n_blobs):
         inner = bp.inner[bp.inner_ptr[k] : bp.inner_ptr[k + 1]]

@@ -141,7 +141,9 @@ def reach_blobs(image, boxes, first, *, threshold: float, level: float, mode: st
     members = np.column_stack([fx, fy, fx, fy])  # each crop keeps its blob only
     ptr = np.arange(k + 1)
     tight = np.clip(boxes + np.array([-2, -2, 2, 2]), 0, [w - 1, h - 1, w - 1, h - 1])
-    segments, pixels = _crops(image, outer, members, ptr, threshold, level, mode, background,
+    # without grey values a blob's segments lie in its box: its pixels and their paths
+    rects = outer if grey else boxes
+    segments, pixels = _crops(image, rects, members, ptr, threshold, level, mode, background,
                               grey, loose if grey else None, tight)
     if not grey or loose is not None:
         return segments, pixels

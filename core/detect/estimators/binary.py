@@ -177,7 +177,9 @@ def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=400_000,
     shrinking ``n × n`` grid search around ``start`` (each level keeps the best grid point
     and shrinks the grid by 3/8; the search reaches about 1.6 ``half_width`` from
     ``start``), blob by blob in compiled code where numba is installed (``compiled``),
-    else vectorised over blobs of similar size at a time; both give the same numbers.
+    else vectorised over blobs of similar size at a time; both give the same numbers
+    (the compiled search runs once per shape: blobs with the same boundary pixels and
+    start up to a whole-pixel shift get the first one's result shifted, to rounding).
     ``g`` is close to concave near the centre of a blob, so the search does not get
     stuck. Ties keep the grid's centre, so a symmetric blob keeps its symmetric centre
     exactly.
@@ -203,8 +205,14 @@ def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=400_000,
     if compiled:
         r_in = np.full(nb, np.nan)
         r_out = np.full(nb, np.nan)
+        rep, origin = _representatives(bp, centre)
+        alone = rep == np.arange(nb)
         _ring_search_blobs(bp.inner, bp.inner_ptr, bp.outer, bp.outer_ptr, offs,
-                           float(half_width), int(levels), empty, centre, r_in, r_out)
+                           float(half_width), int(levels), alone & ~empty, centre, r_in,
+                           r_out)
+        copies = np.flatnonzero(~alone)
+        centre[copies] = centre[rep[copies]] - origin[rep[copies]] + origin[copies]
+        r_in[copies], r_out[copies] = r_in[rep[copies]], r_out[rep[copies]]
     else:
         r_in, r_out = _ring_search_arrays(bp, centre, offs, half_width, levels, chunk)
     centre[empty] = np.nan
@@ -229,24 +237,68 @@ def _ring_radii2(inner, i0, i1, outer, o0, o1, x, y):
     return far, near
 
 
-def _ring_search_blobs(inner, inner_ptr, outer, outer_ptr, offs, half_width, levels, empty,
+def _binding(points, i0, i1, x, y, reach, farthest, keep):
+    """Indices (into ``keep``, returned count) of ``points[i0:i1]`` that can be the farthest
+    (nearest) from a centre within ``reach`` of ``(x, y)``: distances change by at most
+    ``reach``, so only points within ``2 reach`` of the extreme at ``(x, y)`` can bind."""
+    best = -np.inf if farthest else np.inf
+    for p in range(i0, i1):
+        d = np.sqrt((points[p, 0] - x) ** 2 + (points[p, 1] - y) ** 2)
+        best = max(best, d) if farthest else min(best, d)
+    n = 0
+    for p in range(i0, i1):
+        d = np.sqrt((points[p, 0] - x) ** 2 + (points[p, 1] - y) ** 2)
+        if (d >= best - 2.0 * reach - 1e-9) if farthest else (d <= best + 2.0 * reach + 1e-9):
+            keep[n] = p
+            n += 1
+    return n
+
+
+def _radii2_of(inner, kin, n_in, outer, kout, n_out, x, y):
+    """:func:`_ring_radii2` over the pixels ``inner[kin[:n_in]]``, ``outer[kout[:n_out]]``."""
+    far = -np.inf
+    for i in range(n_in):
+        dx = inner[kin[i], 0] - x
+        dy = inner[kin[i], 1] - y
+        far = max(far, dx * dx + dy * dy)
+    near = np.inf
+    for i in range(n_out):
+        dx = outer[kout[i], 0] - x
+        dy = outer[kout[i], 1] - y
+        near = min(near, dx * dx + dy * dy)
+    return far, near
+
+
+def _ring_search_blobs(inner, inner_ptr, outer, outer_ptr, offs, half_width, levels, todo,
                        centre, r_in, r_out):
-    """:func:`ring_search` blob by blob (compiled): ``centre``, ``r_in``, ``r_out`` in
-    place, the same arithmetic as :func:`_ring_search_arrays`."""
+    """:func:`ring_search` of the blobs ``todo`` (compiled): ``centre``, ``r_in``, ``r_out``
+    in place, the same arithmetic as :func:`_ring_search_arrays`. Each level's grid is
+    searched over the pixels that can bind within its reach (:func:`_binding`): the same
+    extremes, fewer distances."""
     mid = offs.shape[0] // 2
+    longest = 1
     for k in range(centre.shape[0]):
-        if empty[k]:
+        longest = max(longest, inner_ptr[k + 1] - inner_ptr[k], outer_ptr[k + 1] - outer_ptr[k])
+    kin = np.empty(longest, np.int64)
+    kout = np.empty(longest, np.int64)
+    spread = 0.0  # the largest offset of a grid point from the grid's centre
+    for j in range(offs.shape[0]):
+        spread = max(spread, np.sqrt(offs[j, 0] ** 2 + offs[j, 1] ** 2))
+    for k in range(centre.shape[0]):
+        if not todo[k]:
             continue
         i0, i1, o0, o1 = inner_ptr[k], inner_ptr[k + 1], outer_ptr[k], outer_ptr[k + 1]
         cx, cy = centre[k, 0], centre[k, 1]
         h = half_width
         for _ in range(levels):
+            n_in = _binding(inner, i0, i1, cx, cy, h * spread, True, kin)
+            n_out = _binding(outer, o0, o1, cx, cy, h * spread, False, kout)
             g_best, g_mid = -np.inf, -np.inf
             bx, by = cx, cy
             for j in range(offs.shape[0]):
                 x = cx + h * offs[j, 0]
                 y = cy + h * offs[j, 1]
-                far, near = _ring_radii2(inner, i0, i1, outer, o0, o1, x, y)
+                far, near = _radii2_of(inner, kin, n_in, outer, kout, n_out, x, y)
                 g = np.sqrt(near) - np.sqrt(far)
                 if j == mid:
                     g_mid = g
@@ -261,7 +313,80 @@ def _ring_search_blobs(inner, inner_ptr, outer, outer_ptr, offs, half_width, lev
         r_in[k], r_out[k] = np.sqrt(far), np.sqrt(near)
 
 
-jit.compile_kernels(globals(), ["_ring_radii2", "_ring_search_blobs"])
+def _shape_keys(inner, inner_ptr, outer, outer_ptr, start, keys, origin):
+    """A 64-bit hash of each blob's shape (FNV-1a over its boundary pixel counts and
+    offsets from ``origin``, the corner of its outer pixels' box, and its start's offset
+    in 2**-30 px), and that origin, in place."""
+    prime = np.uint64(1099511628211)
+    for k in range(len(keys)):
+        o0, o1 = outer_ptr[k], outer_ptr[k + 1]
+        ox, oy = np.inf, np.inf
+        for q in range(o0, o1):
+            ox = min(ox, outer[q, 0])
+            oy = min(oy, outer[q, 1])
+        if o1 == o0:  # no outer pixels: no search either
+            ox, oy = 0.0, 0.0
+        origin[k, 0], origin[k, 1] = ox, oy
+        h = np.uint64(14695981039346656037)
+        h = (h ^ np.uint64(inner_ptr[k + 1] - inner_ptr[k])) * prime
+        h = (h ^ np.uint64(o1 - o0)) * prime
+        for p in range(inner_ptr[k], inner_ptr[k + 1]):
+            h = (h ^ np.uint64(np.int64(inner[p, 0] - ox) & 0xFFFFFFFF)) * prime
+            h = (h ^ np.uint64(np.int64(inner[p, 1] - oy) & 0xFFFFFFFF)) * prime
+        for q in range(o0, o1):
+            h = (h ^ np.uint64(np.int64(outer[q, 0] - ox) & 0xFFFFFFFF)) * prime
+            h = (h ^ np.uint64(np.int64(outer[q, 1] - oy) & 0xFFFFFFFF)) * prime
+        if o1 > o0:
+            for a in range(2):
+                shift = np.round((start[k, a] - origin[k, a]) * 2.0 ** 30)
+                h = (h ^ np.uint64(np.int64(shift) & 0x7FFFFFFFFFFFFFFF)) * prime
+        keys[k] = h
+
+
+def _confirm_shapes(inner, inner_ptr, outer, outer_ptr, start, origin, rep):
+    """``rep[k] = k`` where blob ``k`` is not its representative ``rep[k]`` shifted (a hash
+    collision): other pixel counts or offsets, or a start offset off by more than 1e-9 px."""
+    for k in range(len(rep)):
+        r = rep[k]
+        if r == k:
+            continue
+        same = (inner_ptr[k + 1] - inner_ptr[k] == inner_ptr[r + 1] - inner_ptr[r]
+                and outer_ptr[k + 1] - outer_ptr[k] == outer_ptr[r + 1] - outer_ptr[r])
+        for a in range(2):
+            same = same and abs((start[k, a] - origin[k, a])
+                                - (start[r, a] - origin[r, a])) <= 1e-9
+        i = 0
+        while same and i < inner_ptr[k + 1] - inner_ptr[k]:
+            p, s = inner_ptr[k] + i, inner_ptr[r] + i
+            same = (inner[p, 0] - origin[k, 0] == inner[s, 0] - origin[r, 0]
+                    and inner[p, 1] - origin[k, 1] == inner[s, 1] - origin[r, 1])
+            i += 1
+        i = 0
+        while same and i < outer_ptr[k + 1] - outer_ptr[k]:
+            p, s = outer_ptr[k] + i, outer_ptr[r] + i
+            same = (outer[p, 0] - origin[k, 0] == outer[s, 0] - origin[r, 0]
+                    and outer[p, 1] - origin[k, 1] == outer[s, 1] - origin[r, 1])
+            i += 1
+        if not same:
+            rep[k] = k
+
+
+jit.compile_kernels(globals(), ["_ring_radii2", "_binding", "_radii2_of", "_ring_search_blobs",
+                                 "_shape_keys", "_confirm_shapes"])
+
+
+def _representatives(bp, start):
+    """For each blob the first blob of its shape (itself if none before it), and the
+    blobs' origins (the corner of their outer pixels' box), for :func:`ring_search`:
+    blobs of one shape and start offset have the same search, shifted."""
+    nb = len(start)
+    keys = np.empty(nb, np.uint64)
+    origin = np.empty((nb, 2))
+    _shape_keys(bp.inner, bp.inner_ptr, bp.outer, bp.outer_ptr, start, keys, origin)
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    rep = first[inverse].astype(np.int64)
+    _confirm_shapes(bp.inner, bp.inner_ptr, bp.outer, bp.outer_ptr, start, origin, rep)
+    return rep, origin
 
 
 def _ring_search_arrays(bp, centre, offs, half_width, levels, chunk):
