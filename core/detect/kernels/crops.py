@@ -72,72 +72,102 @@ def _nearest_run_blob(y, x, runs, cy, mid, half, cblob):
     return b
 
 
-def _crop(flat, h, w, low, high, level, neighbours, background, given, grey):
+def _workspace_need(h, w):
+    """Entries of each :func:`_crop` workspace buffer an ``h × w`` crop may use."""
+    return 24 * (h + 2) * (w + 2) + 64
+
+
+def _take(buffer, at, n):
+    """``buffer[at[0]:at[0] + n]``, moving ``at[0]`` past it."""
+    start = at[0]
+    at[0] = start + n
+    return buffer[start:start + n]
+
+
+def _crop(flat, h, w, low, high, level, neighbours, background, given, grey, wi, wf, wb):
     """Segments and (if ``grey``) selected pixels of the blobs of one ``h × w`` crop
     (``flat``, raster order), as :func:`core.detect.segments.find_segments` and
-    :func:`core.detect.selection.select_pixels` give them."""
+    :func:`core.detect.selection.select_pixels` give them. The arrays are cut from the
+    int32/int64, float64 and bool workspaces ``wi``, ``wf``, ``wb`` (views, valid until the
+    next crop; each at least :func:`_workspace_need` long, ``wi`` as int64)."""
+    at_i = np.zeros(1, np.int64)
+    at_f = np.zeros(1, np.int64)
+    at_b = np.zeros(1, np.int64)
     # every run fits: a run and the pixel after it take two pixels at least
-    n, m, runs = compiled_scan._scan(flat, h, w, low, high, h * ((w + 1) // 2) + 1)
+    cap = h * ((w + 1) // 2) + 1
+    runs = _take(wi, at_i, 7 * cap).view(np.int32).reshape((14, cap))
     ry, rx0, rx1, cy, cx0, cx1, cowner = (runs[0], runs[1], runs[2], runs[3], runs[4],
                                           runs[5], runs[6])
-    parent = np.empty(max(n, m, 1), np.int32)
+    n, m = compiled_scan._scan_rows(flat, h, w, low, high, ry, rx0, rx1, cy, cx0, cx1, cowner)
+    parent, llab, cblob = runs[7], runs[8], runs[9]
     compiled_scan._join_rows(ry, rx0, rx1, n, parent)
-    llab = np.empty(n, np.int32)
     n_low = compiled_scan._label_sets(parent, n, llab)
     compiled_scan._join_rows(cy, cx0, cx1, m, parent)
-    cblob = np.empty(m, np.int32)
     n_blobs = compiled_scan._label_sets(parent, m, cblob)
+    cblob = cblob[:m]
     if not grey:
-        e64 = np.zeros(0, np.int64)
-        return (cy[:m].copy(), cx0[:m].copy(), cx1[:m].copy(), cblob, n_blobs, e64, e64,
-                np.zeros(0), e64, np.zeros(n_blobs + 1, np.int64), np.zeros(0, np.bool_),
-                np.zeros(n_blobs), np.zeros(n_blobs), np.zeros(n_blobs, np.bool_))
+        e64 = _take(wi, at_i, 0)
+        ptr = _take(wi, at_i, n_blobs + 1)
+        ptr[:] = 0
+        nothing = _take(wf, at_f, n_blobs)
+        nothing[:] = 0.0
+        alone = _take(wb, at_b, n_blobs)
+        alone[:] = False
+        return (cy[:m], cx0[:m], cx1[:m], cblob, n_blobs, e64, e64, _take(wf, at_f, 0), e64,
+                ptr, _take(wb, at_b, 0), nothing, nothing, alone)
     # the low blob of each blob, its owner (the last blob in raster order) and sharing
-    owner = np.full(n_low, -1, np.int64)
-    blob_low = np.empty(n_blobs, np.int64)
-    count = np.zeros(n_low, np.int64)
+    owner = _take(wi, at_i, n_low)
+    owner[:] = -1
+    blob_low = _take(wi, at_i, n_blobs)
+    count = _take(wi, at_i, n_low)
+    count[:] = 0
     for i in range(m):
         lo = llab[cowner[i]]
         owner[lo] = cblob[i]
         blob_low[cblob[i]] = lo
     for b in range(n_blobs):
         count[blob_low[b]] += 1
-    shared = np.empty(n_blobs, np.bool_)
+    shared = _take(wb, at_b, n_blobs)
     for b in range(n_blobs):
         shared[b] = count[blob_low[b]] > 1
     # kept low pixels on a grid with a margin of one cell, and each row's first and last
     # kept column (the pixels farther from them have no kept neighbour: not visited)
-    grid = np.full((h + 2, w + 2), -1, np.int64)
-    row_lo = np.full(h + 2, w, np.int64)
-    row_hi = np.full(h + 2, -1, np.int64)
+    grid = _take(wi, at_i, (h + 2) * (w + 2)).reshape((h + 2, w + 2))
+    grid[:] = -1
+    row_lo = _take(wi, at_i, h + 2)
+    row_lo[:] = w
+    row_hi = _take(wi, at_i, h + 2)
+    row_hi[:] = -1
     for r in range(n):
         if owner[llab[r]] >= 0:
             for x in range(rx0[r], rx1[r] + 1):
                 grid[ry[r] + 1, x + 1] = llab[r]
             row_lo[ry[r] + 1] = min(row_lo[ry[r] + 1], rx0[r])
             row_hi[ry[r] + 1] = max(row_hi[ry[r] + 1], rx1[r])
-    mid = np.empty(m)  # the comparator runs' midpoints and half lengths, for sharing
-    half = np.empty(m)
+    mid = _take(wf, at_f, m)  # the comparator runs' midpoints and half lengths, for sharing
+    half = _take(wf, at_f, m)
     for i in range(m):
         mid[i] = 0.5 * (cx0[i] + cx1[i])
         half[i] = 0.5 * (cx1[i] - cx0[i] + 1)
     # the comparator runs of each low blob, in raster order (a counting sort)
-    low_ptr = np.zeros(n_low + 1, np.int64)
+    low_ptr = _take(wi, at_i, n_low + 1)
+    low_ptr[:] = 0
     for i in range(m):
         low_ptr[blob_low[cblob[i]] + 1] += 1
     for lo in range(n_low):
         low_ptr[lo + 1] += low_ptr[lo]
-    low_runs = np.empty(m, np.int64)
-    at = low_ptr[:-1].copy()
+    low_runs = _take(wi, at_i, m)
+    at = _take(wi, at_i, n_low)
+    at[:] = low_ptr[:-1]
     for i in range(m):
         lo = blob_low[cblob[i]]
         low_runs[at[lo]] = i
         at[lo] += 1
-    py = np.empty(h * w, np.int64)
-    px = np.empty(h * w, np.int64)
-    pb = np.empty(h * w, np.int64)
-    ring_v = np.empty(h * w)  # the ring: below-level pixels next to a kept low blob,
-    ring_b = np.empty(h * w, np.int64)  # in raster order, and the blob of each
+    py = _take(wi, at_i, h * w)
+    px = _take(wi, at_i, h * w)
+    pb = _take(wi, at_i, h * w)
+    ring_v = _take(wf, at_f, h * w)  # the ring: below-level pixels next to a kept low blob,
+    ring_b = _take(wi, at_i, h * w)  # in raster order, and the blob of each
     p = 0
     n_ring = 0
     for y in range(h):
@@ -170,17 +200,19 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given, grey):
                 ring_b[n_ring] = b
                 n_ring += 1
     # grouped by blob, raster order within each (a stable counting sort)
-    ptr = np.zeros(n_blobs + 1, np.int64)
+    ptr = _take(wi, at_i, n_blobs + 1)
+    ptr[:] = 0
     for i in range(p):
         ptr[pb[i] + 1] += 1
     for b in range(n_blobs):
         ptr[b + 1] += ptr[b]
-    fill = ptr[:-1].copy()
-    oy = np.empty(p, np.int64)
-    ox = np.empty(p, np.int64)
-    ob = np.empty(p, np.int64)
-    value = np.empty(p)
-    above = np.empty(p, np.bool_)
+    fill = _take(wi, at_i, n_blobs)
+    fill[:] = ptr[:-1]
+    oy = _take(wi, at_i, p)
+    ox = _take(wi, at_i, p)
+    ob = _take(wi, at_i, p)
+    value = _take(wf, at_f, p)
+    above = _take(wb, at_b, p)
     for i in range(p):
         j = fill[pb[i]]
         fill[pb[i]] += 1
@@ -189,22 +221,29 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given, grey):
         ob[j] = pb[i]
         value[j] = float(flat[py[i] * w + px[i]])
         above[j] = value[j] > level
-    plateau = np.zeros(n_blobs)
+    plateau = _take(wf, at_f, n_blobs)
+    plateau[:] = 0.0
     for b in range(n_blobs):
         if ptr[b + 1] > ptr[b]:
             top = value[ptr[b]]
             for j in range(ptr[b], ptr[b + 1]):
                 top = max(top, value[j])
             plateau[b] = max(top, 0.0)
-    bg = np.full(n_blobs, background)
+    bg = _take(wf, at_f, n_blobs)
+    bg[:] = background
     if not given:  # the ring's trimmed mean (core.detect.selection.ring_background)
-        total = np.zeros(n_blobs)
-        k = np.zeros(n_blobs, np.int64)
+        total = _take(wf, at_f, n_blobs)
+        total[:] = 0.0
+        k = _take(wi, at_i, n_blobs)
+        k[:] = 0
         for i in range(n_ring):
             total[ring_b[i]] += ring_v[i]
             k[ring_b[i]] += 1
-        first = total / np.maximum(k, 1)
-        limit = first + 0.25 * (level - first)
+        first = _take(wf, at_f, n_blobs)
+        limit = _take(wf, at_f, n_blobs)
+        for b in range(n_blobs):
+            first[b] = total[b] / max(k[b], 1)
+            limit[b] = first[b] + 0.25 * (level - first[b])
         total[:] = 0.0
         k[:] = 0
         for i in range(n_ring):
@@ -213,8 +252,8 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given, grey):
                 k[ring_b[i]] += 1
         for b in range(n_blobs):
             bg[b] = total[b] / k[b] if k[b] > 0 else first[b]
-    return (cy[:m].copy(), cx0[:m].copy(), cx1[:m].copy(), cblob, n_blobs, oy, ox, value, ob,
-            ptr, above, bg, plateau, shared)
+    return (cy[:m], cx0[:m], cx1[:m], cblob, n_blobs, oy, ox, value, ob, ptr, above, bg,
+            plateau, shared)
 
 
 def _select(v, n, k):
@@ -332,6 +371,11 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
     n_blobs = 0
     scratch = np.empty(1)
     low = lows[:1].copy()
+    wi = np.empty(0, np.int64)  # the crops' workspaces
+    wf = np.empty(0)
+    wb = np.empty(0, np.bool_)
+    flags = np.empty(0, np.int64)  # seen, kept and new number of each blob of a crop
+    pixels = np.empty(0, image.dtype)  # the crop's pixels, raster order
     for g in range(len(rects)):
         x0, y0, x1, y1 = rects[g, 0], rects[g, 1], rects[g, 2], rects[g, 3]
         h, w = y1 - y0 + 1, x1 - x0 + 1
@@ -348,12 +392,18 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
             if level >= threshold and len(tight) == len(rects):
                 x0, y0, x1, y1 = tight[g, 0], tight[g, 1], tight[g, 2], tight[g, 3]
                 h, w = y1 - y0 + 1, x1 - x0 + 1
-        sub = np.empty(h * w, image.dtype)
+        if len(pixels) < h * w:
+            pixels = np.empty(2 * h * w, image.dtype)
+        sub = pixels[:h * w]
         for r in range(h):
             sub[r * w:(r + 1) * w] = image[y0 + r, x0:x1 + 1]
+        need = _workspace_need(h, w)
+        if len(wi) < need:
+            wi, wf, wb = (np.empty(2 * need, np.int64), np.empty(2 * need),
+                          np.empty(2 * need, np.bool_))
         (cy, cx0, cx1, cblob, nb, oy, ox, value, ob, ptr, above, cbg, cplateau,
          cshared) = _crop(sub, h, w, low[0], high, level, neighbours, background, given,
-                          grey)
+                          grey, wi, wf, wb)
         if n_blobs + nb > len(bg):
             bg, plateau, shared = (_grown(bg, n_blobs + nb), _grown(plateau, n_blobs + nb),
                                    _grown(shared, n_blobs + nb))
@@ -364,19 +414,22 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
             py, px = _grown(py, n_px + len(oy)), _grown(px, n_px + len(oy))
             pv, pb, pa = (_grown(pv, n_px + len(oy)), _grown(pb, n_px + len(oy)),
                           _grown(pa, n_px + len(oy)))
-        seen = np.zeros(nb, np.bool_)
-        kept = np.zeros(nb, np.bool_)
+        if len(flags) < 3 * nb:
+            flags = np.empty(6 * nb, np.int64)
+        seen, kept, new = flags[:nb], flags[nb:2 * nb], flags[2 * nb:3 * nb]
+        seen[:] = 0
+        kept[:] = 0
         for i in range(len(cy)):  # runs in raster order: a blob's first is its first pixel
             b = cblob[i]
             if seen[b]:
                 continue
-            seen[b] = True
+            seen[b] = 1
             fx, fy = cx0[i] + x0, cy[i] + y0
             for j in range(box_ptr[g], box_ptr[g + 1]):
                 if boxes[j, 0] <= fx <= boxes[j, 2] and boxes[j, 1] <= fy <= boxes[j, 3]:
-                    kept[b] = True
+                    kept[b] = 1
                     break
-        new = np.full(nb, -1, np.int64)  # the kept ones' numbers, in their order
+        new[:] = -1  # the kept ones' numbers, in their order
         for b in range(nb):
             if kept[b]:
                 new[b] = n_blobs
@@ -404,7 +457,8 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
             shared[:n_blobs])
 
 
-jit.compile_kernels(globals(), ["_nearest_run_blob", "_crop", "_select", "_median_of", "_border_floor",
+jit.compile_kernels(globals(), ["_nearest_run_blob", "_workspace_need", "_take", "_crop",
+                                 "_select", "_median_of", "_border_floor",
                                  "_grown", "_groups"])
 
 
