@@ -31,8 +31,10 @@ from dataclasses import replace
 
 import numpy as np
 
+from .. import jit
 from .components import oversized, window_cut
 from .crops import _nothing, reach_blobs
+from .kernels.windows import scatter_windows
 from .segments import Segments, find_segments, merge_segments, segment_pixels
 from .selection import BlobPixels, bytes_per_frame, merge_pixels
 from .windows import MARGIN, BlobWindows
@@ -335,24 +337,29 @@ def _windows_from_pixels(pixels: BlobPixels, segments: Segments) -> list[BlobWin
         size = int(side[blobs].max()) + MARGIN
         slot = np.full(n, -1)
         slot[blobs] = np.arange(len(blobs))
-        m = slot[pixels.blob] >= 0
-        k = slot[pixels.blob[m]]
-        r = pixels.y[m] - y0[pixels.blob[m]]
-        c = pixels.x[m] - x0[pixels.blob[m]]
         shape = (len(blobs), size, size)
         values = np.zeros(shape)
         selected = np.zeros(shape, dtype=bool)
         above = np.zeros(shape, dtype=bool)
-        values[k, r, c] = pixels.value[m]
-        selected[k, r, c] = True
-        above[k, r, c] = pixels.above[m]
         comparator = np.zeros(shape, dtype=bool)
-        sm = slot[comp_owner] >= 0
-        sk = slot[comp_owner[sm]]
-        seg_idx = np.flatnonzero(sm)
-        sp, sx = segment_pixels(segments.x1[seg_idx], segments.x2[seg_idx])
-        comparator[sk[sp], segments.y[seg_idx][sp] - y0[comp_owner[seg_idx][sp]],
-                   sx - x0[comp_owner[seg_idx][sp]]] = True
+        if jit.AVAILABLE:
+            scatter_windows(slot, x0, y0, pixels.y, pixels.x, pixels.value, pixels.blob,
+                            pixels.above, segments.y, segments.x1, segments.x2, comp_owner,
+                            values, selected, above, comparator)
+        else:
+            m = slot[pixels.blob] >= 0
+            k = slot[pixels.blob[m]]
+            r = pixels.y[m] - y0[pixels.blob[m]]
+            c = pixels.x[m] - x0[pixels.blob[m]]
+            values[k, r, c] = pixels.value[m]
+            selected[k, r, c] = True
+            above[k, r, c] = pixels.above[m]
+            sm = slot[comp_owner] >= 0
+            sk = slot[comp_owner[sm]]
+            seg_idx = np.flatnonzero(sm)
+            sp, sx = segment_pixels(segments.x1[seg_idx], segments.x2[seg_idx])
+            comparator[sk[sp], segments.y[seg_idx][sp] - y0[comp_owner[seg_idx][sp]],
+                       sx - x0[comp_owner[seg_idx][sp]]] = True
         out.append(BlobWindows(
             blobs, values, selected, above, comparator,
             np.column_stack([x0[blobs], y0[blobs]]),

@@ -439,11 +439,14 @@ def bytes_per_frame(segments: Segments, pixels: BlobPixels | None = None, *, val
 def merge_pixels(parts: list[BlobPixels], labels: list, n_blobs: int) -> BlobPixels:
     """One :class:`BlobPixels` of several parts holding disjoint blobs (image coordinates),
     the blobs of part ``i`` renumbered ``labels[i]`` (see
-    :func:`core.detect.segments.merge_segments`); pixels sorted by blob, then in raster order."""
+    :func:`core.detect.segments.merge_segments`); pixels sorted by blob, then in raster order.
+    Each part holds its pixels so, and a blob lies in one part: a stable sort by the new
+    blob numbers keeps raster order (the parts' numbers increase: sorted runs, merged in
+    linear time)."""
     blob = np.concatenate([lab[p.blob] for p, lab in zip(parts, labels, strict=True)])
     y = np.concatenate([p.y for p in parts])
     x = np.concatenate([p.x for p in parts])
-    order = np.lexsort((x, y, blob))
+    order = np.argsort(blob, kind="stable")
     per_blob = {}
     for name in ("background", "plateau", "shared"):
         out = np.zeros(n_blobs, dtype=getattr(parts[0], name).dtype)

@@ -176,8 +176,30 @@ def _weighted_windows(values, selected, background, out):
         out[k, 2] = sw
 
 
+def scatter_windows(slot, x0, y0, py, px, pvalue, pblob, pabove, sy, sx1, sx2, sblob,
+                    values, selected, above, comparator):
+    """Scatter the selected pixels (``py, px, pvalue, pblob, pabove``) and the comparator
+    segments (``sy, sx1, sx2, sblob``) of the blobs with ``slot[b] >= 0`` into their windows
+    ``values, selected, above, comparator`` (K, S, S), window ``slot[b]`` with its corner
+    at ``(x0[b], y0[b])``; in place (compiled)."""
+    for i in range(len(py)):
+        b = pblob[i]
+        k = slot[b]
+        if k >= 0:
+            r, c = py[i] - y0[b], px[i] - x0[b]
+            values[k, r, c] = pvalue[i]
+            selected[k, r, c] = True
+            above[k, r, c] = pabove[i]
+    for j in range(len(sy)):
+        b = sblob[j]
+        k = slot[b]
+        if k >= 0:
+            for x in range(sx1[j], sx2[j] + 1):
+                comparator[k, sy[j] - y0[b], x - x0[b]] = True
+
+
 jit.compile_kernels(globals(), ["_edge_sum", "_end_position", "_interpolated_windows",
-                                 "_window_statistics", "_weighted_windows"])
+                                 "_window_statistics", "_weighted_windows", "scatter_windows"])
 
 
 def window_statistics(values, low, level, *, inner: int):
