@@ -124,3 +124,38 @@ def test_the_selection_median_is_the_sorted_median(order):
         ordered = np.sort(values)
         want = 0.5 * (ordered[(n - 1) // 2] + ordered[n // 2])
         assert _median_of(values.copy(), n) == want, n
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_the_compiled_local_floor_is_the_array_floor(dtype):
+    """The crop kernel's floor of a box border (counted where the values span few levels,
+    else by selection) is :func:`core.detect.crops.local_floor`'s, boxes on the image edges
+    and one pixel wide included."""
+    from core.detect.crops import FLOOR_SIGMAS, local_floor
+    from core.detect.kernels.crops import _border_floor
+
+    rng = np.random.default_rng(3)
+    h, w = 40, 50
+    top = np.iinfo(dtype).max
+    for spread in (3, 200, top):
+        image = np.clip(rng.normal(top / 3, spread, (h, w)), 0, top).astype(dtype)
+        x0 = rng.integers(0, w, 200)
+        y0 = rng.integers(0, h, 200)
+        boxes = np.column_stack([x0, y0, np.minimum(x0 + rng.integers(0, 30, 200), w - 1),
+                                 np.minimum(y0 + rng.integers(0, 30, 200), h - 1)])
+        boxes[:4] = [[0, 0, w - 1, h - 1], [0, 5, w - 1, 5], [7, 0, 7, h - 1], [3, 3, 3, 3]]
+        want = local_floor(image, boxes)
+        scratch = np.empty(2 * (h + w))
+        for counts in (np.empty(1024, np.int64), np.empty(1, np.int64)):
+            got = [_border_floor(image, *box, FLOOR_SIGMAS, scratch, counts) for box in boxes]
+            np.testing.assert_array_equal(got, want)
+
+
+def test_group_median_of_bright_16_bit_values_does_not_wrap():
+    """The mean of two middle 16-bit levels is taken in float64: 65 535 and 65 533 give
+    65 534, not their sum wrapped round 2**16."""
+    from core.detect.selection import group_median
+
+    values = np.array([65535, 65533, 7, 9, 65535, 65535], np.uint16)
+    groups = np.array([0, 0, 1, 1, 2, 2])
+    np.testing.assert_array_equal(group_median(values, groups, 3), [65534.0, 8.0, 65535.0])

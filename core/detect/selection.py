@@ -412,7 +412,8 @@ def group_median(values: np.ndarray, groups: np.ndarray, n: int) -> np.ndarray:
         idx_lo = starts + (counts - 1) // 2
         idx_hi = starts + counts // 2
         has = counts > 0
-        out[has] = 0.5 * (v[idx_lo[has]] + v[idx_hi[has]])
+        # in float64: the sum of two middle grey levels overflows their own integer type
+        out[has] = 0.5 * (v[idx_lo[has]].astype(np.float64) + v[idx_hi[has]])
     out[counts == 0] = 0.0
     return out
 

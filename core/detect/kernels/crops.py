@@ -302,11 +302,13 @@ def _median_of(values, n):
     return 0.5 * (lower + upper)
 
 
-def _border_floor(image, x0, y0, x1, y1, sigmas, scratch):
+def _border_floor(image, x0, y0, x1, y1, sigmas, scratch, counts):
     """:func:`core.detect.crops.local_floor` of the box ``[x0, x1] × [y0, y1]`` of
     ``image``, read in place: the median of its border pixels (the sides on the image edge
     left out unless every side is) plus ``sigmas`` × 1.4826 × their median absolute
-    deviation. ``scratch`` holds at least ``2 (h + w)`` values."""
+    deviation. ``scratch`` holds at least ``2 (h + w)`` values; ``counts`` (int64) is the
+    scratch of :func:`_counted_median_mad`, used where the values span fewer levels than
+    its length."""
     top, bottom = y0 > 0, y1 < image.shape[0] - 1
     left, right = x0 > 0, x1 < image.shape[1] - 1
     if not (top or bottom or left or right):
@@ -328,10 +330,58 @@ def _border_floor(image, x0, y0, x1, y1, sigmas, scratch):
             n += 1
     if n == 0:
         return 0.0
+    lo, hi = scratch[0], scratch[0]
+    for i in range(1, n):
+        lo = min(lo, scratch[i])
+        hi = max(hi, scratch[i])
+    if hi - lo < len(counts):  # integer values over a short range: counted
+        median, mad = _counted_median_mad(scratch, n, lo, int(hi - lo) + 1, counts)
+        return median + sigmas * 1.4826 * mad
     median = _median_of(scratch, n)
     for i in range(n):
         scratch[i] = abs(scratch[i] - median)
     return median + sigmas * 1.4826 * _median_of(scratch, n)
+
+
+def _counted_median_mad(values, n, lo, bins, counts):
+    """Median and median absolute deviation of the integer ``values[:n]`` in
+    ``[lo, lo + bins)``, from their counts (``counts`` holds ``bins`` at least): the numbers
+    sorting gives, in ``O(n + bins)`` and without a data-dependent branch per value."""
+    counts[:bins] = 0
+    for i in range(n):
+        counts[int(values[i] - lo)] += 1
+    k = (n - 1) // 2  # the middle ranks: k and n // 2
+    seen = 0
+    a = -1
+    b = -1
+    for u in range(bins):
+        seen += counts[u]
+        if a < 0 and seen > k:
+            a = u
+        if seen > n // 2:
+            b = u
+            break
+    median = 0.5 * ((lo + a) + (lo + b))
+    # deviations in increasing order: walk down from the median on the left, up on the right
+    left = int(np.floor(median - lo))  # the largest bin at or below the median
+    right = left + 1
+    seen = 0
+    dev_a = -1.0
+    while True:
+        d_left = median - (lo + left) if left >= 0 else np.inf
+        d_right = (lo + right) - median if right < bins else np.inf
+        if d_left <= d_right:
+            seen += counts[left]
+            d = d_left
+            left -= 1
+        else:
+            seen += counts[right]
+            d = d_right
+            right += 1
+        if dev_a < 0 and seen > k:
+            dev_a = d
+        if seen > n // 2:
+            return median, 0.5 * (dev_a + d)
 
 
 def _grown(values, need):
@@ -370,6 +420,7 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
     n_px = 0
     n_blobs = 0
     scratch = np.empty(1)
+    counts = np.empty(1024, np.int64)  # of the border values of a crop
     low = lows[:1].copy()
     wi = np.empty(0, np.int64)  # the crops' workspaces
     wf = np.empty(0)
@@ -385,7 +436,7 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
             if len(scratch) < 2 * (h + w):
                 scratch = np.empty(2 * (h + w))
             floor = min(threshold, max(level, _border_floor(image, x0, y0, x1, y1, sigmas,
-                                                            scratch)))
+                                                            scratch, counts)))
             if floor > level:
                 level = floor
                 low[0] = min(np.floor(level), float(high))  # v > level: v > floor(level)
@@ -458,7 +509,7 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
 
 
 jit.compile_kernels(globals(), ["_nearest_run_blob", "_workspace_need", "_take", "_crop",
-                                 "_select", "_median_of", "_border_floor",
+                                 "_select", "_median_of", "_counted_median_mad", "_border_floor",
                                  "_grown", "_groups"])
 
 
