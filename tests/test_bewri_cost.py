@@ -7,6 +7,7 @@ blobs of one shape are integrated once and the result shifted.
 import numpy as np
 import pytest
 
+from core import jit
 from core.detect.estimators import bewri as bewri_module
 from core.detect.estimators.bewri import HOPELESS_MARGIN, feasible_mean
 from core.detect.estimators.binary import ring_search
@@ -85,16 +86,16 @@ def test_blobs_of_one_shape_are_integrated_once(monkeypatch):
     truth = np.concatenate([r + p for r, p in zip(rows, phases, strict=True)])
     image = render_disks((250, 100), truth, 3.3, bits=1)
     calls = []
-    real = bewri_module.feasible_mean
+    real = bewri_module._shape_mean
 
     def counted(*args, **kwargs):
         calls.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(bewri_module, "feasible_mean", counted)
+    monkeypatch.setattr(bewri_module, "_shape_mean", counted)
     res = detect_markers(image, threshold=0.5, method="bewri")
     assert len(res) == len(truth) and len(calls) == len(phases)
-    monkeypatch.setattr(bewri_module, "feasible_mean", real)
+    monkeypatch.setattr(bewri_module, "_shape_mean", real)
     order = np.argmin(np.linalg.norm(res.xy[:, None] - truth[None], axis=2), axis=0)
     for i, p in enumerate(phases):
         got = res.xy[order[i * len(shifts) : (i + 1) * len(shifts)]] - rows[i]
@@ -102,3 +103,27 @@ def test_blobs_of_one_shape_are_integrated_once(monkeypatch):
                                threshold=0.5, method="bewri").xy[0] - shifts[0] + 5
         np.testing.assert_allclose(got, np.broadcast_to(alone, got.shape), atol=1e-9)
         assert not res.quality["infeasible"][order[i * len(shifts)]]
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("radius", [0.8, 2.2, 4.5, 9.0])
+def test_the_compiled_first_order_mean_is_the_array_mean(radius):
+    """bewri's compiled first-order integration gives feasible_mean's centre, radius and
+    spread (to 1e-9 px), with and without a radius prior; where it finds no feasible set
+    it says so and the array code takes over."""
+    rng = np.random.default_rng(int(radius * 10))
+    truth = np.column_stack([rng.uniform(12, 188, 30), rng.uniform(12, 188, 30)])
+    seg = find_segments(render_disks((200, 200), truth, radius, bits=1), 0.5)
+    bp = boundary_pixels(seg)
+    start, _, _ = ring_search(bp, _centroids(seg))
+    compared = 0
+    for k in range(seg.n_blobs):
+        inner = bp.inner[bp.inner_ptr[k] : bp.inner_ptr[k + 1]]
+        outer = bp.outer[bp.outer_ptr[k] : bp.outer_ptr[k + 1]]
+        for prior in (None, (radius - 0.2, radius + 0.2)):
+            got = bewri_module._shape_mean(inner, outer, start[k], 24, False, prior)
+            want = feasible_mean(inner, outer, start[k], radius_range=prior)
+            np.testing.assert_allclose(np.r_[got[0], got[1:]], np.r_[want[0], want[1:]],
+                                       rtol=0, atol=1e-9)
+            compared += np.isfinite(want[0][0])
+    assert compared >= seg.n_blobs  # the disks are feasible
