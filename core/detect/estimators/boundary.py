@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ... import jit
 from ..segments import Segments, segment_pixels
 
 __all__ = ["BoundaryPixels", "boundary_pixels", "edge_points"]
@@ -69,12 +70,60 @@ def _ptr(blob: np.ndarray, n: int) -> np.ndarray:
     return ptr
 
 
-def boundary_pixels(seg: Segments) -> BoundaryPixels:
+def _is_on(row_ptr, rx1, rx2, y, x):
+    """Whether pixel ``(x, y)`` lies in one of the runs of row ``y`` (``rx1[row_ptr[y]:
+    row_ptr[y + 1]]`` … ``rx2``, sorted by their first column): a binary search."""
+    lo, hi = row_ptr[y], row_ptr[y + 1]
+    while lo < hi:  # the first run ending at or after x
+        mid = (lo + hi) // 2
+        if rx2[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo < row_ptr[y + 1] and rx1[lo] <= x
+
+
+def _scan_boundaries(y, x1, x2, blob, row_ptr, rx1, rx2, h, w, dy, dx, inner_out, pairs):
+    """The inner boundary pixels ``(x, y, blob)`` of the runs ``y, x1, x2, blob`` in their
+    order and, when ``pairs`` has room, each (blob, raster key of an off neighbour) pair
+    (compiled). Returns the counts of both (the second also when there is no room)."""
+    n_in = 0
+    n_pairs = 0
+    stride = w + 2
+    for s in range(len(y)):
+        for x in range(x1[s], x2[s] + 1):
+            boundary = False
+            for k in range(8):
+                ny, nx = y[s] + dy[k], x + dx[k]
+                if ny < 0 or ny >= h or nx < 0 or nx >= w or _is_on(row_ptr, rx1, rx2, ny, nx):
+                    continue
+                boundary = True
+                if n_pairs < len(pairs):
+                    pairs[n_pairs, 0] = blob[s]
+                    pairs[n_pairs, 1] = (ny + 1) * stride + (nx + 1)
+                n_pairs += 1
+            if boundary:
+                if n_in < len(inner_out):
+                    inner_out[n_in, 0] = x
+                    inner_out[n_in, 1] = y[s]
+                    inner_out[n_in, 2] = blob[s]
+                n_in += 1
+    return n_in, n_pairs
+
+
+jit.compile_kernels(globals(), ["_is_on", "_scan_boundaries"])
+
+
+def boundary_pixels(seg: Segments, *, compiled: bool = jit.AVAILABLE) -> BoundaryPixels:
     """Inner and outer boundary pixels of every blob of ``seg``.
 
     Parameters
     ----------
     seg : Segments
+    compiled : bool
+        Scan the runs in compiled code (numba installed): memory in proportion to the
+        boundary pixels; else arrays of eight neighbours for every pixel. Both give the
+        same pixels in the same order.
 
     Returns
     -------
@@ -82,6 +131,8 @@ def boundary_pixels(seg: Segments) -> BoundaryPixels:
     """
     h, w = seg.shape
     n = seg.n_blobs
+    if compiled:
+        return _boundary_pixels_compiled(seg)
     y, x, b = _blob_pixels(seg)
     stride = np.int64(w) + 2
     key = (y + 1) * stride + (x + 1)
@@ -107,6 +158,35 @@ def boundary_pixels(seg: Segments) -> BoundaryPixels:
     rest = okey % span
     outer = np.column_stack([rest % stride - 1, rest // stride - 1]).astype(np.float64)
     return BoundaryPixels(inner, _ptr(ib, n), outer, _ptr(ob, n))
+
+
+def _boundary_pixels_compiled(seg: Segments) -> BoundaryPixels:
+    """:func:`boundary_pixels` by :func:`_scan_boundaries`: the runs of each row sorted by
+    column for the look-ups, two passes (count, then fill)."""
+    h, w = seg.shape
+    n = seg.n_blobs
+    y = np.asarray(seg.y, np.int64)
+    x1 = np.asarray(seg.x1, np.int64)
+    x2 = np.asarray(seg.x2, np.int64)
+    blob = np.asarray(seg.blob, np.int64)
+    order = np.lexsort((x1, y))
+    rx1, rx2 = x1[order], x2[order]
+    row_ptr = np.searchsorted(y[order], np.arange(h + 1))
+    args = (y, x1, x2, blob, row_ptr, rx1, rx2, h, w, _DY, _DX)
+    n_in, n_pairs = _scan_boundaries(*args, np.empty((0, 3), np.int64),
+                                     np.empty((0, 2), np.int64))
+    found = np.empty((n_in, 3), np.int64)
+    pairs = np.empty((n_pairs, 2), np.int64)
+    _scan_boundaries(*args, found, pairs)
+    io = np.argsort(found[:, 2], kind="stable")
+    inner = found[io, :2].astype(np.float64)
+    stride = np.int64(w) + 2
+    span = np.int64(h + 2) * stride
+    okey = np.unique(pairs[:, 0] * span + pairs[:, 1])
+    ob = okey // span
+    rest = okey % span
+    outer = np.column_stack([rest % stride - 1, rest // stride - 1]).astype(np.float64)
+    return BoundaryPixels(inner, _ptr(found[io, 2], n), outer, _ptr(ob, n))
 
 
 def edge_points(seg: Segments, *, columns: bool = True):

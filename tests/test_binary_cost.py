@@ -1,7 +1,8 @@
-"""bewri's cost on frames of many blobs: the shortcuts change no answer.
+"""The binary estimators on frames of many blobs: their shortcuts change no answer.
 
 A blob whose ring-fit margin is below ``HOPELESS_MARGIN`` is infeasible under either rule;
-blobs of one shape are integrated once and the result shifted.
+blobs of one shape are integrated once and the result shifted; the compiled integration and
+boundary scan give the array code's numbers.
 """
 
 import numpy as np
@@ -127,3 +128,18 @@ def test_the_compiled_first_order_mean_is_the_array_mean(radius):
                                        rtol=0, atol=1e-9)
             compared += np.isfinite(want[0][0])
     assert compared >= seg.n_blobs  # the disks are feasible
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_boundary_scan_is_the_array_scan(seed):
+    """The same inner and outer boundary pixels in the same order, on noise blobs that
+    touch each other's outer pixels and the image edges."""
+    rng = np.random.default_rng(seed)
+    image = (rng.random((37, 53)) < [0.1, 0.3, 0.5, 0.7][seed]).astype(np.uint8)
+    seg = find_segments(image, 0.5)
+    a = boundary_pixels(seg, compiled=True)
+    b = boundary_pixels(seg, compiled=False)
+    for name in ("inner", "inner_ptr", "outer", "outer_ptr"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert len(a.outer) > 0 and len(a.inner) > 0
