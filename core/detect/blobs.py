@@ -329,7 +329,9 @@ def _windows_from_pixels(pixels: BlobPixels, segments: Segments) -> list[BlobWin
     y0 = pixels.y[pixels.ptr[:-1]]
     y1 = pixels.y[pixels.ptr[1:] - 1]
     side = np.maximum(x1 - x0, y1 - y0) + 1
-    bucket = np.ceil(np.log2(np.maximum(side, 8))).astype(int)  # 8, 16, 32, ... px windows
+    # windows of each side up to 8 px, then of 16, 32, ... px: a frame of thousands of
+    # small blobs (noise, speckles) gets small windows
+    bucket = np.where(side <= 8, side, 8 * np.ceil(np.log2(np.maximum(side, 8))).astype(int))
     comp_owner = segments.blob
     out = []
     for b in np.unique(bucket):

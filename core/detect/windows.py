@@ -133,10 +133,6 @@ class WindowStack:
         return self.dilated if self.mode == "neighbours" else self.low
 
     @property
-    def fvalues(self) -> np.ndarray:
-        return self._get("fvalues", lambda: self.values.astype(np.float64))
-
-    @property
     def plateau(self) -> np.ndarray:
         # every cell above the level is the blob's own and selected: the window maximum
         self._statistics()
@@ -214,7 +210,8 @@ class WindowStack:
         x = image_index - y * self.width
         blob = flat // self.values[0].size
         return BlobPixels(
-            y, x, self.fvalues.ravel()[flat], blob, np.searchsorted(blob, np.arange(n + 1)),
+            y, x, self.values.ravel()[flat].astype(np.float64), blob,
+            np.searchsorted(blob, np.arange(n + 1)),
             self.low.ravel()[flat], self.background, self.plateau,
             np.zeros(n, dtype=bool), self.mode, self.level,
         )

@@ -258,11 +258,28 @@ def weighted_boundary(ctx):
     px = _pixels(ctx)
     w, contrast, fill = _fills(px)
     data = ctx.image.data
-    h, wd = data.shape
     # only partly filled pixels move; full and empty ones keep their centres
     part = np.flatnonzero((fill > 0.0) & (fill < 1.0))
-    y, x = px.y[part], px.x[part]
-    bg = px.background[px.blob[part]]
+    xs = px.x.astype(np.float64)
+    ys = px.y.astype(np.float64)
+    for start in range(0, len(part), _CHUNK):  # bounded temporaries on crowded frames
+        at = part[start:start + _CHUNK]
+        dx, dy = _edge_shift(data, px.y[at], px.x[at], px.background[px.blob[at]], fill[at])
+        xs[at] += dx
+        ys[at] += dy
+    xy, total = _weighted_mean(px, w, xs, ys)
+    return xy, {"peak": contrast, "sum": total}
+
+
+#: Pixels of :func:`weighted_boundary` corrected at a time (its temporaries: some 15 float64
+#: arrays of this length).
+_CHUNK = 1 << 13
+
+
+def _edge_shift(data, y, x, bg, fill):
+    """The shift ``m n`` of the covered part's centroid of partly filled pixels ``(y, x)``
+    (see :func:`weighted_boundary`; neighbours outside the image read ``bg``)."""
+    h, wd = data.shape
     flat = data.ravel()
     at = y * wd + x
     edge = (x == 0) | (x == wd - 1) | (y == 0) | (y == h - 1)
@@ -280,11 +297,6 @@ def weighted_boundary(ctx):
         nx = np.where(norm > 0, gx / norm, 0.0)
         ny = np.where(norm > 0, gy / norm, 0.0)
     ax, ay = np.abs(nx), np.abs(ny)
-    m = _covered_offset(fill[part], np.maximum(ax, ay), np.minimum(ax, ay))
-    xs = px.x.astype(np.float64)
-    ys = px.y.astype(np.float64)
-    xs[part] += m * nx
-    ys[part] += m * ny
-    xy, total = _weighted_mean(px, w, xs, ys)
-    return xy, {"peak": contrast, "sum": total}
+    m = _covered_offset(fill, np.maximum(ax, ay), np.minimum(ax, ay))
+    return m * nx, m * ny
 
