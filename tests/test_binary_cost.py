@@ -143,3 +143,38 @@ def test_the_compiled_boundary_scan_is_the_array_scan(seed):
     for name in ("inner", "inner_ptr", "outer", "outer_ptr"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert len(a.outer) > 0 and len(a.inner) > 0
+
+
+def test_the_half_coverage_radius_lies_between_d_and_its_bound():
+    """Both rules' radius covering half of a pixel at distance d lies in [d, sqrt(d² + 1/2)]:
+    the bound bewri's infeasibility certificate rests on."""
+    rng = np.random.default_rng(2)
+    pixels = rng.integers(-6, 7, (400, 2)).astype(float)
+    cx, cy = rng.uniform(-1, 1, 400), rng.uniform(-1, 1, 400)
+    for exact in (False, True):
+        rho = np.diagonal(bewri_module._half_radius(pixels, cx, cy, exact=exact))
+        d = np.hypot(pixels[:, 0] - cx, pixels[:, 1] - cy)
+        assert np.all(rho >= d - 1e-9) and np.all(rho <= np.sqrt(d * d + 0.5) + 1e-9)
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
+def test_a_certainly_infeasible_blob_has_no_feasible_centre():
+    """Where the grid certificate says no disk fits near the ring centre, the searches of
+    both rules find none; it speaks for most of the odd shapes."""
+    said = total = 0
+    for seed in range(2):
+        for image in _odd_shapes(seed, n=40):
+            seg = find_segments(image, 0.5)
+            bp = boundary_pixels(seg)
+            start, _, _ = ring_search(bp, _centroids(seg))
+            for k in range(seg.n_blobs):
+                inner = bp.inner[bp.inner_ptr[k] : bp.inner_ptr[k + 1]]
+                outer = bp.outer[bp.outer_ptr[k] : bp.outer_ptr[k + 1]]
+                if not (len(inner) and len(outer)):
+                    continue
+                total += 1
+                if bewri_module._certainly_infeasible(inner, outer, *start[k]):
+                    said += 1
+                    for exact in (False, True):
+                        assert np.isnan(feasible_mean(inner, outer, start[k], exact=exact)[0]).all()
+    assert said >= total // 2

@@ -66,11 +66,14 @@ disk that does not reach a pixel's centre covers at most half of it, one of radi
 distance moved, and every centre the search of the feasible set tries lies within
 ``1/√2`` px of the ring-fit centre, so a blob whose margin there is below
 :data:`HOPELESS_MARGIN` is infeasible under either rule and any radius prior: it gets its
-centroid at once (on a frame of lamps and halos, 84 of 3 792 blobs). Blobs of the same
-shape (the same inner and outer boundary pixels up to a shift by whole pixels) have the
-same feasible set shifted, so each shape is integrated once per frame and its result
-shifted to the others (to rounding: 1e-13 px); frames of noise or speckles are mostly
-blobs of a few shapes (5 000 speckles: 92 shapes).
+centroid at once (on a frame of lamps and halos, 84 of 3 792 blobs). Where the compiled
+first-order search finds no feasible centre, a finer certificate
+(:func:`_certainly_infeasible`: ``d <= ρ <= sqrt(d² + 1/2)`` for both rules, checked cell
+by cell over the search region) spares most of the exact rule's search, which costs some
+10 ms a blob. Blobs of the same shape (the same inner and outer boundary pixels and ring
+centre up to a shift by whole pixels) have the same feasible set shifted, so each shape
+is integrated once per frame and its result shifted to the others (to rounding: 1e-13 px);
+frames of noise or speckles are mostly blobs of a few shapes (5 000 speckles: 92).
 
 Limits
 ------
@@ -91,7 +94,7 @@ import numpy as np
 
 from ... import jit
 from ...errors import InputError
-from .binary import _options, centroid, ring_search
+from .binary import _options, centroid, ring_search, shape_representatives
 from .boundary import boundary_pixels
 from .coverage import pixel_coverage
 
@@ -281,8 +284,40 @@ def _first_order_mean(inner, outer, x0, y0, grid, lo, hi, rays, steps, out):
     return True
 
 
+def _certainly_infeasible(inner, outer, x0, y0, reach=0.5, cells=21):
+    """Whether no disk of either rule rasterises to the blob with its centre within
+    ``reach`` (per axis) of ``(x0, y0)``: the region every centre :func:`_most_feasible`
+    tries lies in (compiled).
+
+    A pixel at distance ``d`` from the centre is covered by more than half only by disks
+    of radius above ``d`` (the disk must reach past the line through the pixel's centre)
+    and is covered by half at least by one of radius ``sqrt(d² + 1/2)`` (which holds the
+    half of the pixel on the centre's side of that line: its points ``x`` have
+    ``|x − c|² <= 1/2 + d²``); the first-order ``ρ`` lies between too. So ``r_hi − r_lo <=
+    sqrt(near² + 1/2) − far`` (nearest outer and farthest inner pixel centres). On a
+    ``cells × cells`` grid of cell centres over the region, distances move by the cell's
+    half-diagonal ``e`` at most within a cell, so a cell with ``sqrt((near + e)² + 1/2) −
+    far + e < 0`` holds no feasible centre."""
+    step = 2.0 * reach / cells
+    e = 0.5 * step * np.sqrt(2.0)
+    for i in range(cells):
+        for j in range(cells):
+            x = x0 - reach + (i + 0.5) * step
+            y = y0 - reach + (j + 0.5) * step
+            far = 0.0
+            for p in range(inner.shape[0]):
+                far = max(far, (inner[p, 0] - x) ** 2 + (inner[p, 1] - y) ** 2)
+            near = np.inf
+            for q in range(outer.shape[0]):
+                near = min(near, (outer[q, 0] - x) ** 2 + (outer[q, 1] - y) ** 2)
+            if np.sqrt((np.sqrt(near) + e) ** 2 + 0.5) - np.sqrt(far) + e >= 0.0:
+                return False
+    return True
+
+
 jit.compile_kernels(globals(), ["_rho", "_first_order_limits", "_bound_limits",
-                                 "_binding_pixels", "_first_order_mean"])
+                                 "_binding_pixels", "_first_order_mean",
+                                 "_certainly_infeasible"])
 
 
 def _limits(inner, outer, cx, cy, *, exact: bool, prior=_NO_PRIOR, tol: float = 0.08,
@@ -469,6 +504,8 @@ def _shape_mean(inner, outer, start, grid, exact, prior):
         if _first_order_mean(inner, outer, float(start[0]), float(start[1]), int(grid),
                              float(lo), float(hi), _RAY_XY, _STEPS, out):
             return out[:2].copy(), float(out[2]), float(out[3])
+    if jit.AVAILABLE and _certainly_infeasible(inner, outer, float(start[0]), float(start[1])):
+        return np.full(2, np.nan), np.nan, np.nan
     return feasible_mean(inner, outer, start, grid=grid, exact=exact, radius_range=prior)
 
 
@@ -511,20 +548,20 @@ def bewri(ctx):
     std = np.full(n, np.nan)
     infeasible = np.ones(n, dtype=bool)
     outside = np.zeros(n, dtype=bool)
-    shapes = {}  # a blob's shape → (its origin, mean, radius, std, outside prior)
     hopeless = ~(r_out - r_in >= HOPELESS_MARGIN)  # NaN too: no inner or outer pixels
-    for k in np.flatnonzero(~hopeless):
+    rep, origin = shape_representatives(bp, start)
+    first = rep == np.arange(n)
+    for k in np.flatnonzero(first & ~hopeless):
         inner = bp.inner[bp.inner_ptr[k] : bp.inner_ptr[k + 1]]
         outer = bp.outer[bp.outer_ptr[k] : bp.outer_ptr[k + 1]]
-        origin = outer.min(axis=0)
-        shape = (inner - origin).tobytes() + b"|" + (outer - origin).tobytes()
-        known = shapes.get(shape)
-        if known is None:
-            known = shapes[shape] = (origin, *_blob_mean(inner, outer, start[k], grid,
-                                                         exact, prior))
-        mean, r, s, off_prior = known[1] - known[0] + origin, *known[2:]
+        mean, r, s, off_prior = _blob_mean(inner, outer, start[k], grid, exact, prior)
         if np.isfinite(mean[0]):
             xy[k], radius[k], std[k], infeasible[k], outside[k] = mean, r, s, False, off_prior
+    copies = np.flatnonzero(~first & ~infeasible[rep])  # the others keep their centroids
+    of = rep[copies]
+    xy[copies] = xy[of] - origin[of] + origin[copies]
+    radius[copies], std[copies], outside[copies] = radius[of], std[of], outside[of]
+    infeasible[copies] = False
     quality = {"fit_radius": radius, "posterior_std": std, "infeasible": infeasible}
     if prior is not None:
         quality["outside_prior"] = outside

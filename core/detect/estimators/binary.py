@@ -54,7 +54,7 @@ from ... import jit
 from ...errors import InputError
 from .boundary import boundary_pixels, edge_points
 
-__all__ = ["centroid", "circle_fit", "ring_fit", "ring_search"]
+__all__ = ["centroid", "circle_fit", "ring_fit", "ring_search", "shape_representatives"]
 
 
 def _options(ctx, defaults: dict, method: str) -> dict:
@@ -205,7 +205,7 @@ def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=400_000,
     if compiled:
         r_in = np.full(nb, np.nan)
         r_out = np.full(nb, np.nan)
-        rep, origin = _representatives(bp, centre)
+        rep, origin = shape_representatives(bp, centre)
         alone = rep == np.arange(nb)
         _ring_search_blobs(bp.inner, bp.inner_ptr, bp.outer, bp.outer_ptr, offs,
                            float(half_width), int(levels), alone & ~empty, centre, r_in,
@@ -375,10 +375,17 @@ jit.compile_kernels(globals(), ["_ring_radii2", "_binding", "_radii2_of", "_ring
                                  "_shape_keys", "_confirm_shapes"])
 
 
-def _representatives(bp, start):
+def shape_representatives(bp, start):
     """For each blob the first blob of its shape (itself if none before it), and the
-    blobs' origins (the corner of their outer pixels' box), for :func:`ring_search`:
-    blobs of one shape and start offset have the same search, shifted."""
+    blobs' origins (the corner of their outer pixels' box): blobs with the same boundary
+    pixels and start up to a whole-pixel shift have the same search, shifted
+    (:func:`ring_search`, bewri).
+
+    Returns
+    -------
+    rep : (B,) int64
+    origin : (B, 2) float64
+    """
     nb = len(start)
     keys = np.empty(nb, np.uint64)
     origin = np.empty((nb, 2))
