@@ -156,3 +156,18 @@ def test_squares_lay_out_the_windows(seed):
         c, g = corner[cut], grown[cut]
         assert (c >= 0).all() and (c + size <= [shape[1], shape[0]]).all()
         assert (c <= g[:, :2]).all() and (g[:, 2:] < c + size).all()
+
+
+def test_room_for_runs_grows_with_the_frame():
+    """A large frame with more runs than MAX_RUNS, but fewer than one per PIXELS_PER_RUN
+    pixels, still takes the compiled scan: the cost stays linear in the pixels (a 2 x 2
+    tiling of a crowded frame once fell to the general path and cost three times as much
+    per pixel)."""
+    from core.detect.kernels.scan import PIXELS_PER_RUN
+
+    image = np.zeros((1200, 2400), np.uint8)
+    image[::6, ::6] = 200  # one-pixel dots: one run each
+    runs = int(np.count_nonzero(image))
+    assert MAX_RUNS < runs < image.size // PIXELS_PER_RUN
+    found = find_components(image, 100, 50)
+    assert found is not None and len(found.boxes) == runs

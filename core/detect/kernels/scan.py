@@ -32,9 +32,12 @@ __all__ = ["AVAILABLE", "MAX_RUNS", "Components", "cut_grown", "find_components"
 #: True when the kernels can be compiled (numba is installed).
 AVAILABLE = jit.AVAILABLE
 
-#: Most runs one frame may hold for the compiled scan (more: a frame of noise or glare,
-#: which the caller hands to the general path).
+#: Fewest runs the compiled scan makes room for; a frame gets one run for every
+#: :data:`PIXELS_PER_RUN` pixels if that is more (more runs: a frame of noise or glare,
+#: which the caller hands to the general path). The room (7 int32 a run) stays below two
+#: bytes a pixel.
 MAX_RUNS = 1 << 16
+PIXELS_PER_RUN = 16
 
 #: Pixels per block whose maximum decides whether the block is looked into, and per
 #: sub-block of such a block whose maximum decides whether it is scanned pixel by pixel.
@@ -358,7 +361,8 @@ def find_components(image: np.ndarray, threshold: float, level: float) -> Compon
     -------
     Components or None
         None where the kernels cannot run (no numba, another dtype, a view that is not
-        C-contiguous) or the frame holds more than :data:`MAX_RUNS` runs.
+        C-contiguous) or the frame holds more than :data:`MAX_RUNS` runs and more than one
+        per :data:`PIXELS_PER_RUN` pixels (so the cost stays linear in the pixels).
     """
     if not AVAILABLE or image.dtype not in (np.uint8, np.uint16) or image.ndim != 2 or (
             not image.flags.c_contiguous) or image.size == 0:
@@ -368,7 +372,7 @@ def find_components(image: np.ndarray, threshold: float, level: float) -> Compon
     high = integer_bound(threshold, image.dtype)
     *found, complete = _components(
         image.ravel(), h, w, image.dtype.type(low), image.dtype.type(high), low == high,
-        MAX_RUNS)
+        max(MAX_RUNS, h * w // PIXELS_PER_RUN))
     return Components(*found) if complete else None
 
 
