@@ -13,11 +13,17 @@ size of the real uEye frames of ``../shared/data/images``) goes through
   scratch buffers excepted) beside the frame's bytes, and the ratio (at most 4).
 
 - the time on the frame tiled 2 × 2 (four times the pixels) beside four times the time on
-  the frame: the cost is linear in the pixels when the ratio is about 1.
+  the frame: the cost is linear in the pixels when the ratio is about 1;
+- with ``--rss``, the peak resident memory a process adds while it processes the frame a
+  second time (the first run loads the code; then the freed heap is handed back with
+  glibc's ``malloc_trim`` and the high-water mark reset through ``/proc/self/clear_refs``;
+  ``VmHWM`` after, ``VmRSS`` before; Linux only), beside the frame: it counts what
+  tracemalloc cannot see, the compiled kernels' buffers and OpenCV's.
 
 The frames are :mod:`core.synth.adversarial`'s (``markers`` is the reference scene).
 
-Run: ``.venv/bin/python benchmarks/bench_adversarial.py [estimator ...] [--frames=a,b]``.
+Run: ``.venv/bin/python benchmarks/bench_adversarial.py [estimator ...] [--frames=a,b]
+[--rss]``.
 """
 
 from __future__ import annotations
@@ -108,6 +114,49 @@ def main(methods=None, names=None, repeat=REPEAT) -> list[dict]:
     return rows
 
 
+_RSS_CHILD = """
+import ctypes, gc, sys, numpy as np
+from core.detect.processor import detect_markers
+def status(key):
+    for line in open('/proc/self/status'):
+        if line.startswith(key):
+            return int(line.split()[1]) * 1024
+image = np.load(sys.argv[1]); threshold = float(sys.argv[2]); method = sys.argv[3]
+detect_markers(image, threshold=threshold, method=method)  # code and caches loaded
+gc.collect()
+ctypes.CDLL('libc.so.6').malloc_trim(0)  # the freed heap back to the system
+with open('/proc/self/clear_refs', 'w') as f:
+    f.write('5')
+before = status('VmRSS')
+detect_markers(image, threshold=threshold, method=method)
+print(status('VmHWM') - before)
+"""
+
+
+def resident_rows(methods=None, names=None) -> list[dict]:
+    """Peak resident memory added by :func:`detect_markers` in a fresh process, per frame
+    and estimator (the ``--rss`` figures of the module docstring)."""
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    methods = estimator_names() if methods is None else list(methods)
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        for name, (image, threshold, _, _) in frames(names).items():
+            path = Path(folder) / "frame.npy"
+            np.save(path, image)
+            for m in methods:
+                out = subprocess.run([sys.executable, "-c", _RSS_CHILD, str(path),
+                                      str(threshold), m], capture_output=True, text=True,
+                                     check=True, cwd=Path(__file__).resolve().parents[1])
+                extra = int(out.stdout.split()[-1])
+                rows.append(dict(stage="adversarial", figure=f"{name}: {m} peak resident",
+                                 value=extra / 1e6, baseline=image.nbytes / 1e6,
+                                 ratio=extra / image.nbytes, unit="MB (baseline: the frame)"))
+    return rows
+
+
 if __name__ == "__main__":
     from run_all import format_table
 
@@ -116,6 +165,9 @@ if __name__ == "__main__":
     for a in sys.argv[1:]:
         if a.startswith("--frames="):
             chosen = a.split("=", 1)[1].split(",")
-        else:
+        elif a != "--rss":
             args.append(a)
-    print(format_table(main(args or None, chosen)))
+    if "--rss" in sys.argv[1:]:
+        print(format_table(resident_rows(args or None, chosen)))
+    else:
+        print(format_table(main(args or None, chosen)))
