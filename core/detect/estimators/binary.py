@@ -355,24 +355,25 @@ def _confirm_shapes(inner, inner_ptr, outer, outer_ptr, start, origin, rep):
         for a in range(2):
             same = same and abs((start[k, a] - origin[k, a])
                                 - (start[r, a] - origin[r, a])) <= 1e-9
-        i = 0
-        while same and i < inner_ptr[k + 1] - inner_ptr[k]:
-            p, s = inner_ptr[k] + i, inner_ptr[r] + i
-            same = (inner[p, 0] - origin[k, 0] == inner[s, 0] - origin[r, 0]
-                    and inner[p, 1] - origin[k, 1] == inner[s, 1] - origin[r, 1])
-            i += 1
-        i = 0
-        while same and i < outer_ptr[k + 1] - outer_ptr[k]:
-            p, s = outer_ptr[k] + i, outer_ptr[r] + i
-            same = (outer[p, 0] - origin[k, 0] == outer[s, 0] - origin[r, 0]
-                    and outer[p, 1] - origin[k, 1] == outer[s, 1] - origin[r, 1])
-            i += 1
+        same = (same and _same_offsets(inner, inner_ptr, k, r, origin)
+                and _same_offsets(outer, outer_ptr, k, r, origin))
         if not same:
             rep[k] = k
 
 
+def _same_offsets(points, ptr, k, r, origin):
+    """Whether blob ``k``'s ``points[ptr[k]:ptr[k + 1]]`` are blob ``r``'s, as many, shifted
+    from ``origin[r]`` to ``origin[k]`` (compiled)."""
+    for i in range(ptr[k + 1] - ptr[k]):
+        p, s = ptr[k] + i, ptr[r] + i
+        if (points[p, 0] - origin[k, 0] != points[s, 0] - origin[r, 0]
+                or points[p, 1] - origin[k, 1] != points[s, 1] - origin[r, 1]):
+            return False
+    return True
+
+
 jit.compile_kernels(globals(), ["_ring_radii2", "_binding", "_radii2_of", "_ring_search_blobs",
-                                 "_shape_keys", "_confirm_shapes"])
+                                 "_shape_keys", "_same_offsets", "_confirm_shapes"])
 
 
 def shape_representatives(bp, start):
