@@ -17,8 +17,9 @@ size of the real uEye frames of ``../shared/data/images``) goes through
 - with ``--rss``, the peak resident memory a process adds while it processes the frame a
   second time (the first run loads the code; then the freed heap is handed back with
   glibc's ``malloc_trim`` and the high-water mark reset through ``/proc/self/clear_refs``;
-  ``VmHWM`` after, ``VmRSS`` before; Linux only), beside the frame: it counts what
-  tracemalloc cannot see, the compiled kernels' buffers and OpenCV's.
+  ``VmHWM`` after, ``VmRSS`` before; Linux only), beside the frame: the pages really
+  touched (a buffer allocated but not written costs none, where tracemalloc counts it
+  whole) and what tracemalloc does not trace (OpenCV's buffers, the allocator's own).
 
 The frames are :mod:`core.synth.adversarial`'s (``markers`` is the reference scene).
 
