@@ -92,6 +92,25 @@ def add_vector(channelbag, data_path: str, frames, values, *, group=None,
                        interpolation=interpolation) for i in range(values.shape[1])]
 
 
+def animated_empty(name: str, collection, action, frames, locations, valid, *,
+                   display: str, size: float, created: list):
+    """An empty named ``name`` in ``collection``, its location keyed from ``action``'s
+    slot ``name`` at the ``valid`` samples of ``locations`` (N, 3) (placed at the first
+    one), appended to ``created`` as soon as it exists. Returns the object and its
+    channelbag."""
+    obj = bpy.data.objects.new(name, None)
+    created.append(obj)
+    obj.empty_display_type = display
+    obj.empty_display_size = size
+    collection.objects.link(obj)
+    bag = assign_action(obj, action, name)
+    valid = np.asarray(valid, dtype=bool)
+    if valid.any():
+        obj.location = locations[np.argmax(valid)]
+        add_vector(bag, "location", np.asarray(frames)[valid], locations[valid])
+    return obj, bag
+
+
 def add_visibility(channelbag, frames, valid, *, group=None):
     """Hide-while-missing: ``hide_viewport`` and ``hide_render`` keyed (CONSTANT) where the
     validity changes, so a gap between two samples is never shown as an interpolated path.

@@ -54,20 +54,13 @@ def build_outputs(take, parent, name: str, frames, created: list):
     action = bake.new_action(f"{name} outputs")
     created.append(action)
     for k, label in enumerate(outputs.labels):
-        obj = bpy.data.objects.new(label, None)
-        created.append(obj)
-        obj.empty_display_type = "PLAIN_AXES"
-        obj.empty_display_size = 0.01
+        obj, _ = bake.animated_empty(label, collection, action, frames, values[:, k],
+                                     valid[:, k], display="PLAIN_AXES", size=0.01,
+                                     created=created)
         obj["primas_output"] = label
         obj["primas_kind"] = kinds[label]
         unit = point.get(UNIT_PARAMETERS.get(kinds[label], ""), "")
         obj["primas_units"] = str(unit if isinstance(unit, str) else "").strip()
-        collection.objects.link(obj)
-        bag = bake.assign_action(obj, action, label)
-        keep = valid[:, k]
-        if keep.any():
-            obj.location = values[np.argmax(keep), k]
-            bake.add_vector(bag, "location", frames[keep], values[keep, k])
     return collection
 
 

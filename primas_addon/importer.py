@@ -103,18 +103,11 @@ def build_take(context, take, *, name: str, use_file_rate: bool = True,
         action = bake.new_action(f"{name} markers")
         created.append(action)
         for k, label in enumerate(take.labels):
-            obj = bpy.data.objects.new(label, None)
-            created.append(obj)
-            obj.empty_display_type = "SPHERE"
-            obj.empty_display_size = empty_size
+            obj, bag = bake.animated_empty(label, collection, action, frames, xyz[:, k],
+                                           valid[:, k], display="SPHERE", size=empty_size,
+                                           created=created)
             obj["primas_label"] = label
-            collection.objects.link(obj)
-            bag = bake.assign_action(obj, action, label)
-            keep = valid[:, k]
-            if keep.any():
-                obj.location = xyz[np.argmax(keep), k]
-                bake.add_vector(bag, "location", frames[keep], xyz[keep, k])
-            bake.add_visibility(bag, frames, keep)
+            bake.add_visibility(bag, frames, valid[:, k])
             progress.progress_update(k + 1)
         _build_extras(context, full, collection, name, frames, (offset, step),
                       (rotation, scale), dict(outputs=outputs, analog=analog, events=events),
