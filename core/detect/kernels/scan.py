@@ -178,6 +178,23 @@ def _scan(flat, h, w, low, high, cap):
     return n, m, runs
 
 
+def _run_boxes(label, y, x0, x1, n, k, w, h):
+    """``(k, 4)`` box ``[x_min, y_min, x_max, y_max]`` of each of ``k`` sets of the runs
+    ``y, x0, x1`` (the first ``n``), run ``i`` in set ``label[i]`` (compiled)."""
+    boxes = np.empty((k, 4), np.int64)
+    boxes[:, 0] = w
+    boxes[:, 1] = h
+    boxes[:, 2] = -1
+    boxes[:, 3] = -1
+    for i in range(n):
+        c = label[i]
+        boxes[c, 0] = min(boxes[c, 0], x0[i])
+        boxes[c, 1] = min(boxes[c, 1], y[i])
+        boxes[c, 2] = max(boxes[c, 2], x1[i])
+        boxes[c, 3] = max(boxes[c, 3], y[i])
+    return boxes
+
+
 def _components(flat, h, w, low, high, binary, cap):
     n, m, runs = _scan(flat, h, w, low, high, cap)
     if n < 0:
@@ -190,17 +207,7 @@ def _components(flat, h, w, low, high, binary, cap):
     _join_rows(ry, rx0, rx1, n, parent)
     label = np.empty(n, np.int32)
     k = _label_sets(parent, n, label)
-    boxes = np.empty((k, 4), np.int64)
-    boxes[:, 0] = w
-    boxes[:, 1] = h
-    boxes[:, 2] = -1
-    boxes[:, 3] = -1
-    for i in range(n):
-        c = label[i]
-        boxes[c, 0] = min(boxes[c, 0], rx0[i])
-        boxes[c, 1] = min(boxes[c, 1], ry[i])
-        boxes[c, 2] = max(boxes[c, 2], rx1[i])
-        boxes[c, 3] = max(boxes[c, 3], ry[i])
+    boxes = _run_boxes(label, ry, rx0, rx1, n, k, w, h)
     blobs = np.zeros(k, np.int64)
     first = np.full(k, -1, np.int64)
     blob_of = np.empty(m, np.int32)  # the comparator blob of each comparator run
@@ -211,11 +218,7 @@ def _components(flat, h, w, low, high, binary, cap):
     else:
         _join_rows(cy, cx0, cx1, m, parent)
         n_blobs = _label_sets(parent, m, blob_of)
-    blob_box = np.empty((n_blobs, 4), np.int64)
-    blob_box[:, 0] = w
-    blob_box[:, 1] = h
-    blob_box[:, 2] = -1
-    blob_box[:, 3] = -1
+    blob_box = _run_boxes(blob_of, cy, cx0, cx1, m, n_blobs, w, h)
     blob_area = np.zeros(n_blobs, np.int64)
     blob_first = np.full(n_blobs, -1, np.int64)
     blob_component = np.empty(n_blobs, np.int64)
@@ -228,10 +231,6 @@ def _components(flat, h, w, low, high, binary, cap):
             blob_first[b] = np.int64(cy[i]) * w + cx0[i]
             blob_component[b] = c
             blobs[c] += 1
-        blob_box[b, 0] = min(blob_box[b, 0], cx0[i])
-        blob_box[b, 1] = min(blob_box[b, 1], cy[i])
-        blob_box[b, 2] = max(blob_box[b, 2], cx1[i])
-        blob_box[b, 3] = max(blob_box[b, 3], cy[i])
         blob_area[b] += cx1[i] - cx0[i] + 1
     return boxes, blobs, first, blob_box, blob_area, blob_first, blob_component, True
 
@@ -297,8 +296,8 @@ def _cut_grown(flat, w, corner, grown, size, margin, out):
 
 
 jit.compile_kernels(globals(), ["_block_max", "_next_run", "_scan_rows", "_root", "_join_rows",
-                                 "_label_sets", "_scan", "_components", "_cut_grown", "_squares",
-                                 "_label_runs"])
+                                 "_label_sets", "_scan", "_run_boxes", "_components",
+                                 "_cut_grown", "_squares", "_label_runs"])
 
 
 class Components:
