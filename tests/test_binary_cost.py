@@ -13,8 +13,10 @@ from core.detect.estimators import bewri as bewri_module
 from core.detect.estimators.bewri import HOPELESS_MARGIN, feasible_mean
 from core.detect.estimators.binary import ring_search
 from core.detect.estimators.boundary import boundary_pixels
+from core.detect.estimators.budget import FrameBudget
 from core.detect.processor import detect_markers
 from core.detect.segments import find_segments
+from core.errors import InputError
 from core.synth.disks import render_disks
 
 
@@ -122,7 +124,8 @@ def test_the_compiled_first_order_mean_is_the_array_mean(radius):
         inner = bp.inner[bp.inner_ptr[k] : bp.inner_ptr[k + 1]]
         outer = bp.outer[bp.outer_ptr[k] : bp.outer_ptr[k + 1]]
         for prior in (None, (radius - 0.2, radius + 0.2)):
-            got = bewri_module._shape_mean(inner, outer, start[k], 24, False, prior)
+            got = bewri_module._shape_mean(inner, outer, start[k], 24, False, prior,
+                                           FrameBudget(np.inf))
             want = feasible_mean(inner, outer, start[k], radius_range=prior)
             np.testing.assert_allclose(np.r_[got[0], got[1:]], np.r_[want[0], want[1:]],
                                        rtol=0, atol=1e-9)
@@ -178,3 +181,54 @@ def test_a_certainly_infeasible_blob_has_no_feasible_centre():
                     for exact in (False, True):
                         assert np.isnan(feasible_mean(inner, outer, start[k], exact=exact)[0]).all()
     assert said >= total // 2
+
+
+def _speckled_binary_frame():
+    """1600 × 1200 binary frame: 30 disks of radius 4 at known positions and 4 000
+    speckles of one to three pixels, each of its own shape mostly."""
+    rng = np.random.default_rng(8)
+    truth = np.column_stack([rng.uniform(40, 1560, 30), rng.uniform(40, 1160, 30)])
+    image = render_disks((1200, 1600), truth, 4.0, bits=1)
+    ys, xs = rng.integers(1, 1199, 4000), rng.integers(1, 1599, 4000)
+    far = np.min(np.hypot(xs[:, None] - truth[:, 0], ys[:, None] - truth[:, 1]), axis=1) > 10
+    image[ys[far], xs[far]] = 1
+    image[ys[far] + rng.integers(0, 2, far.sum()), xs[far] + rng.integers(-1, 2, far.sum())] = 1
+    return image, truth
+
+
+def test_bewri_search_budget_bounds_the_work_and_searches_the_markers_first(monkeypatch):
+    image, truth = _speckled_binary_frame()
+    spent = []
+    original = FrameBudget.take
+
+    def counting(self, units):
+        taken = original(self, units)
+        spent.append(units if taken else 0.0)
+        return taken
+
+    monkeypatch.setattr(FrameBudget, "take", counting)
+    found = detect_markers(image, threshold=0.5, method="bewri")
+    assert 0 < sum(spent) <= bewri_module.FIT_BUDGET * image.size  # the work is bounded
+    fitted = found.quality["fitted"]
+    assert not np.all(fitted)
+    assert any("fit_budget" in note and f"{np.count_nonzero(~fitted)} marker" in note
+               for note in found.notes)
+    j = np.argmin(np.hypot(*(found.xy[:, None] - truth[None]).T), axis=1)
+    assert np.all(fitted[j]) and not np.any(found.quality["infeasible"][j])
+    np.testing.assert_allclose(found.xy[j], truth, atol=0.25)  # binary: the bewri error
+    # the blobs it did not reach keep their centroids, neither feasible nor infeasible
+    assert np.all(np.isnan(found.quality["posterior_std"][~fitted]))
+    assert not np.any(found.quality["infeasible"][~fitted])
+    spent.clear()
+    whole = detect_markers(image, threshold=0.5, method="bewri", fit_budget=np.inf)
+    assert np.all(whole.quality["fitted"]) and sum(spent) > bewri_module.FIT_BUDGET * image.size
+    same = np.flatnonzero(fitted)
+    assert len(whole) == len(found)  # the same blobs: only the refinement differs
+    np.testing.assert_allclose(whole.xy[same], found.xy[same], atol=1e-12)
+
+
+def test_bewri_fit_budget_is_checked():
+    image = render_disks((40, 40), [[20.2, 19.7]], 4.0, bits=1)
+    for bad in (-1, "lots", True, np.nan):
+        with pytest.raises(InputError, match="fit_budget"):
+            detect_markers(image, threshold=0.5, method="bewri", fit_budget=bad)

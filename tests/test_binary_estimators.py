@@ -56,6 +56,8 @@ def _field(radius, n, seed):
 
 
 def _errors(image, truth, method, **options):
+    if method == "bewri":  # the wide draws hold 5 000 disks a frame: all of them searched
+        options.setdefault("fit_budget", np.inf)
     res = detect_markers(image, threshold=0.5, method=method, **options)
     order = match(res.xy, truth)
     return res.xy[order] - truth, {k: np.asarray(v)[order] for k, v in res.quality.items()}
@@ -525,8 +527,10 @@ def test_bewri_radius_range_option():
     assert not inside.quality["outside_prior"].any()
     assert np.all((inside.quality["fit_radius"] >= 3.5) & (inside.quality["fit_radius"] <= 4.5))
     assert np.all(np.linalg.norm(inside.xy - truth, axis=1) < 0.2)
-    # no disk of the range fits: the mean without the prior, flagged
-    outside = detect_markers(image, threshold=0.5, method="bewri", radius_range=(2.0, 3.0))
+    # no disk of the range fits: the mean without the prior, flagged (proving that takes
+    # the array code's search, more than the default budget of so small a frame)
+    outside = detect_markers(image, threshold=0.5, method="bewri", radius_range=(2.0, 3.0),
+                             fit_budget=np.inf)
     assert outside.quality["outside_prior"].all() and not outside.quality["infeasible"].any()
     np.testing.assert_array_equal(outside.xy, plain.xy)
     for bad in ((3.0, 2.0), (-1.0, 2.0), (1.0,), "wide", (np.nan, 2.0), (2.0, 2.0)):

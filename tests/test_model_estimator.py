@@ -138,6 +138,9 @@ def _wide(radius, noise=0.0, **options):
     """Errors ``(N, 2)``, quality and true radii of ``model`` on the wide draw of a band."""
     centres, radii, cov = band_field(radius)
     image = quantise(cov, 8, noise=noise, rng=radius)
+    # 5 000 marker images in one frame: more than the default fit budget of a frame this
+    # size covers; the accuracy is the fit's, so every one of them is fitted
+    options.setdefault("fit_budget", np.inf)
     found = detect_markers(image, threshold=THRESHOLD, method="model", **options)
     j = match(found.xy, centres)
     return found.xy[j] - centres, {k: np.asarray(v)[j] for k, v in found.quality.items()}, radii
@@ -275,3 +278,107 @@ def test_options_are_checked():
     for bad in ({"blurr": 0.5}, {"blur": -1.0}, {"read_noise": 0.0}, {"margin": 1.5}):
         with pytest.raises(InputError):
             detect_markers(image, method="model", **bad)
+
+
+# --- the frame's fit budget ----------------------------------------------------------------
+
+
+def _speckled_frame():
+    """1600 × 1200 frame of 3 000 bright one-to-four-pixel speckles and 20 marker images
+    (radius 4, a known position each)."""
+    rng = np.random.default_rng(5)
+    truth = np.column_stack([rng.uniform(50, 1550, 20), rng.uniform(50, 1150, 20)])
+    image = render_disks((1200, 1600), truth, 4.0)
+    ys, xs = rng.integers(0, 1200, 3000), rng.integers(0, 1600, 3000)
+    far = np.min(np.hypot(xs[:, None] - truth[:, 0], ys[:, None] - truth[:, 1]), axis=1) > 12
+    image[ys[far], xs[far]] = 250
+    image[ys[far], np.minimum(xs[far] + 1, 1599)] = 180
+    return image, truth
+
+
+def test_fit_budget_bounds_the_work_and_fits_the_markers_first(monkeypatch):
+    import core.detect.estimators.model as model_module
+
+    image, truth = _speckled_frame()
+    evaluated = []
+    original = model_module.evaluate
+
+    def counting(theta, x_lo, y_lo, shape, opts, top):
+        evaluated.append(model_module._cells(theta, shape).sum())
+        return original(theta, x_lo, y_lo, shape, opts, top)
+
+    monkeypatch.setattr(model_module, "evaluate", counting)
+    found = detect_markers(image, threshold=THRESHOLD, method="model")
+    budget = model_module.FIT_BUDGET * image.size
+    assert 0 < sum(evaluated) <= budget  # the work stops at the budget ...
+    fitted = found.quality["fitted"]
+    assert 0 < fitted.sum() < len(found)  # ... which does not cover 3 000 speckles
+    assert any("fit_budget" in note and f"{np.count_nonzero(~fitted)} marker" in note
+               for note in found.notes)
+    # the marker images hold the most signal: they are fitted first, and converge
+    j = np.argmin(np.hypot(*(found.xy[:, None] - truth[None]).T), axis=1)
+    assert np.all(fitted[j]) and np.all(found.quality["converged"][j])
+    np.testing.assert_allclose(found.xy[j], truth, atol=0.01)
+    # the blobs left over keep a centre inside themselves, flagged, without fit figures
+    rest = ~fitted
+    assert np.all(np.isnan(found.quality["residual"][rest]))
+    assert not np.any(found.quality["converged"][rest])
+    evaluated.clear()
+    whole = detect_markers(image, threshold=THRESHOLD, method="model", fit_budget=np.inf)
+    assert np.all(whole.quality["fitted"]) and sum(evaluated) > budget
+    assert not any("fit_budget" in note for note in whole.notes)
+
+
+def test_small_frames_are_fitted_whole_within_the_floor():
+    """A frame smaller than the budget's floor still fits its few markers."""
+    rng = np.random.default_rng(3)
+    truth = 30.0 + 40.0 * np.stack(np.meshgrid(np.arange(4), np.arange(4)), -1).reshape(-1, 2)
+    truth = truth + rng.random(truth.shape)
+    image = render_disks((180, 180), truth, 5.0)
+    found = detect_markers(image, threshold=THRESHOLD, method="model")
+    assert len(found) == 16 and np.all(found.quality["fitted"]) and not found.notes
+
+
+@pytest.mark.parametrize("bad", [-1.0, "lots", None, np.nan])
+def test_fit_budget_is_checked(bad):
+    image = render_disks((40, 40), [[20.2, 19.7]], 4.0)
+    with pytest.raises(InputError, match="fit_budget"):
+        detect_markers(image, method="model", fit_budget=bad)
+
+
+def test_compiled_forward_model_is_the_array_code():
+    """The compiled model image and Jacobian (each blob padded by its own blur) equal the
+    array code's for one blob at a time, sharp, blurred, off-centre and cut by the window."""
+    from core.detect.estimators.model_image import blurred_disk
+    from core.detect.kernels import model as compiled
+
+    if not compiled.AVAILABLE:
+        pytest.skip("numba is not installed: the array code runs alone")
+    rng = np.random.default_rng(11)
+    h, w = 12, 16
+    for fit_blur in (True, False):
+        for _ in range(40):
+            theta = np.array([[rng.uniform(-2, w + 2) + 100, rng.uniform(-2, h + 2) + 50,
+                               rng.uniform(0.3, 6.0), rng.uniform(10, 200), rng.uniform(0, 40),
+                               rng.choice([0.0, rng.uniform(0.05, 2.5)])]])
+            corner = np.array([100]), np.array([50])
+            model, jac = blurred_disk(*corner, (h, w), theta, fit_blur=fit_blur)
+            out_model = np.empty((1, h * w))
+            out_jac = np.empty((1, h * w, 6 if fit_blur else 5))
+            compiled.blurred_disks(corner[0], corner[1], h, w, theta, theta[:, 5].copy(),
+                                   fit_blur, out_model, out_jac)
+            np.testing.assert_allclose(out_model, model, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(out_jac, jac, rtol=0, atol=1e-9)
+
+
+def test_array_code_fits_as_the_compiled_code(monkeypatch):
+    """Without numba the array code runs the same fits (to the blur's truncation)."""
+    from core.detect.kernels import model as compiled
+
+    rng = np.random.default_rng(4)
+    image, centres = next(_frames(1, rng, noise=0.01, blur_sigma=0.6))
+    fast = detect_markers(image, threshold=THRESHOLD, method="model")
+    monkeypatch.setattr(compiled, "AVAILABLE", False)
+    slow = detect_markers(image, threshold=THRESHOLD, method="model")
+    np.testing.assert_allclose(slow.xy, fast.xy, atol=1e-4)
+    np.testing.assert_allclose(slow.quality["blur"], fast.quality["blur"], atol=1e-3)

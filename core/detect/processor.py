@@ -343,10 +343,25 @@ def detect_markers(
     if not np.all(keep):
         xy = xy[keep]
         quality = {k: np.asarray(v)[keep] for k, v in quality.items()}
+    notes.extend(_unrefined_note(method, quality))
     return MarkerImages(
         np.ascontiguousarray(xy, dtype=np.float64), quality, method, threshold,
         data.shape, tuple(notes), volume, dropped,
     )
+
+
+def _unrefined_note(method, quality) -> list[str]:
+    """The note on the markers an estimator with a per-frame budget of work
+    (:mod:`core.detect.estimators.budget`) did not refine: quality ``fitted`` False."""
+    if "fitted" not in quality:
+        return []
+    left = int(np.count_nonzero(~np.asarray(quality["fitted"], dtype=bool)))
+    if not left:
+        return []
+    return [f"{left} marker(s) not refined by the '{method}' estimator: the frame's budget of "
+            "work ran out (the frame holds many blobs: noise, a lamp or a lit floor; raise "
+            "the threshold, or the option fit_budget); they keep the estimator's cheap "
+            "centre, flagged fitted = 0 (the likeliest marker images were refined first)"]
 
 
 def _default_threshold(threshold, maximum):

@@ -73,7 +73,10 @@ by cell over the search region) spares most of the exact rule's search, which co
 10 ms a blob. Blobs of the same shape (the same inner and outer boundary pixels and ring
 centre up to a shift by whole pixels) have the same feasible set shifted, so each shape
 is integrated once per frame and its result shifted to the others (to rounding: 1e-13 px);
-frames of noise or speckles are mostly blobs of a few shapes (5 000 speckles: 92).
+frames of noise or speckles are mostly blobs of a few shapes (5 000 speckles: 92). The
+searches share the frame's budget (:mod:`.budget`, ``fit_budget``: a unit a boundary pixel
+searched compiled, :data:`ARRAY_SEARCH_COST` by the array code), largest shapes first;
+where it runs out the rest keep their centroids, ``fitted`` False (``exact``: no budget).
 
 Limits
 ------
@@ -96,9 +99,10 @@ from ... import jit
 from ...errors import InputError
 from .binary import _options, centroid, ring_search, shape_representatives
 from .boundary import boundary_pixels
+from .budget import frame_budget
 from .coverage import pixel_coverage
 
-__all__ = ["HOPELESS_MARGIN", "bewri", "feasible_mean"]
+__all__ = ["FIT_BUDGET", "HOPELESS_MARGIN", "bewri", "feasible_mean"]
 
 #: smallest radius that can cover half a pixel (πr² = 1/2)
 _R_MIN = np.sqrt(0.5 / np.pi)
@@ -111,6 +115,11 @@ _STEPS = 2.0 * 0.5 ** np.arange(12)
 #: ring-fit margin (px) below which no disk rasterises to the blob: the bound of the module
 #: docstring's Cost section is 2.13 px; 2.5 leaves room for the exact rule's rounding
 HOPELESS_MARGIN = -2.5
+#: Default ``fit_budget``: boundary pixels searched per pixel of the frame (see Cost).
+FIT_BUDGET = 0.003
+#: Search units every frame may spend, whatever its size (some 60 marker images); a
+#: boundary pixel costs :data:`ARRAY_SEARCH_COST` in a search by the array code
+MIN_SEARCH_UNITS, ARRAY_SEARCH_COST = 4096, 256
 
 
 def _half_radius(points, cx, cy, *, exact: bool, iterations: int = 3):
@@ -485,27 +494,32 @@ def _radius_range(value):
     return lo, hi
 
 
-def _blob_mean(inner, outer, start, grid, exact, prior):
+def _blob_mean(inner, outer, start, grid, exact, prior, budget):
     """:func:`feasible_mean` of one blob within the radius prior, else without it:
-    ``(mean, radius, std, outside_prior)``."""
-    mean, r, s = _shape_mean(inner, outer, start, grid, exact, prior)
-    if prior is not None and not np.isfinite(mean[0]):
-        mean, r, s = _shape_mean(inner, outer, start, grid, exact, None)
-        return mean, r, s, bool(np.isfinite(mean[0]))
-    return mean, r, s, False
+    ``(mean, radius, std, outside_prior)``, or None where the budget ran out."""
+    found = _shape_mean(inner, outer, start, grid, exact, prior, budget)
+    if found is not None and prior is not None and not np.isfinite(found[0][0]):
+        found = _shape_mean(inner, outer, start, grid, exact, None, budget)
+        return None if found is None else (*found, bool(np.isfinite(found[0][0])))
+    return None if found is None else (*found, False)
 
 
-def _shape_mean(inner, outer, start, grid, exact, prior):
-    """:func:`feasible_mean`, by the compiled first-order code where it applies (numba
-    installed, the first-order rule, and a feasible set it finds)."""
-    if jit.AVAILABLE and not exact:
+def _shape_mean(inner, outer, start, grid, exact, prior, budget):
+    """:func:`feasible_mean`, by the compiled first-order code where it applies (numba, the
+    first-order rule, a feasible set it finds); None where the ``budget`` is spent."""
+    size = len(inner) + len(outer)
+    if jit.AVAILABLE and not exact and budget.take(size):
         out = np.empty(4)
         lo, hi = _NO_PRIOR if prior is None else prior
         if _first_order_mean(inner, outer, float(start[0]), float(start[1]), int(grid),
                              float(lo), float(hi), _RAY_XY, _STEPS, out):
             return out[:2].copy(), float(out[2]), float(out[3])
+    elif jit.AVAILABLE and not exact:  # the budget is spent
+        return None
     if jit.AVAILABLE and _certainly_infeasible(inner, outer, float(start[0]), float(start[1])):
         return np.full(2, np.nan), np.nan, np.nan
+    if not budget.take(ARRAY_SEARCH_COST * size):
+        return None
     return feasible_mean(inner, outer, start, grid=grid, exact=exact, radius_range=prior)
 
 
@@ -523,6 +537,8 @@ def bewri(ctx):
         ``lo <= r <= hi`` (uniform prior there). None: no radius information. A blob no
         disk of that range rasterises to, but a disk of another radius does, gets the
         mean without the prior (``outside_prior`` True).
+    fit_budget : float, default FIT_BUDGET (inf with ``exact``)
+        Search budget, boundary pixels a frame pixel (Cost; outside the prior: array code).
 
     Returns
     -------
@@ -530,15 +546,21 @@ def bewri(ctx):
     quality : dict
         ``fit_radius`` (mean feasible radius), ``posterior_std`` (RMS per-axis std of the
         feasible centres), ``infeasible`` (bool: empty feasible set; then the centroid,
-        ``fit_radius = sqrt(area/π)`` and ``posterior_std`` NaN); with ``radius_range``
-        also ``outside_prior`` (bool).
+        ``fit_radius = sqrt(area/π)`` and ``posterior_std`` NaN), ``fitted`` (bool: False
+        where the budget ran out: the centroid, neither feasible nor infeasible); with
+        ``radius_range`` also ``outside_prior`` (bool).
     """
-    opts = _options(ctx, {"grid": 24, "exact": False, "radius_range": None}, "bewri")
+    opts = _options(ctx, {"grid": 24, "exact": False, "radius_range": None,
+                          "fit_budget": None}, "bewri")
     grid = opts["grid"]
     if not isinstance(grid, (int, np.integer)) or grid < 4:
         raise InputError(f"bewri option grid must be an integer >= 4; got {grid!r}")
     exact = bool(opts["exact"])
     prior = _radius_range(opts["radius_range"])
+    given = opts["fit_budget"]
+    budget = frame_budget((np.inf if exact else FIT_BUDGET) if given is None else given,
+                          ctx.image.data.size, MIN_SEARCH_UNITS, method="bewri",
+                          unit="boundary pixels searched")
     base, _ = centroid(ctx)
     n = ctx.n_blobs
     bp = boundary_pixels(ctx.segments)
@@ -551,18 +573,28 @@ def bewri(ctx):
     hopeless = ~(r_out - r_in >= HOPELESS_MARGIN)  # NaN too: no inner or outer pixels
     rep, origin = shape_representatives(bp, start)
     first = rep == np.arange(n)
-    for k in np.flatnonzero(first & ~hopeless):
+    searched = np.flatnonzero(first & ~hopeless)
+    undecided = np.zeros(n, dtype=bool)
+    order = searched[np.argsort(-radius[searched], kind="stable")]  # marker images first
+    for i, k in enumerate(order):
         inner = bp.inner[bp.inner_ptr[k] : bp.inner_ptr[k + 1]]
         outer = bp.outer[bp.outer_ptr[k] : bp.outer_ptr[k + 1]]
-        mean, r, s, off_prior = _blob_mean(inner, outer, start[k], grid, exact, prior)
+        found = _blob_mean(inner, outer, start[k], grid, exact, prior, budget)
+        if found is None:  # the budget is spent: this blob and the smaller ones undecided
+            undecided[order[i:]] = True
+            break
+        mean, r, s, off_prior = found
         if np.isfinite(mean[0]):
             xy[k], radius[k], std[k], infeasible[k], outside[k] = mean, r, s, False, off_prior
-    copies = np.flatnonzero(~first & ~infeasible[rep])  # the others keep their centroids
+    undecided = undecided[rep]
+    infeasible[undecided] = False
+    copies = np.flatnonzero(~first & ~infeasible[rep] & ~undecided)  # others: centroids
     of = rep[copies]
     xy[copies] = xy[of] - origin[of] + origin[copies]
     radius[copies], std[copies], outside[copies] = radius[of], std[of], outside[of]
     infeasible[copies] = False
-    quality = {"fit_radius": radius, "posterior_std": std, "infeasible": infeasible}
+    quality = {"fit_radius": radius, "posterior_std": std, "infeasible": infeasible,
+               "fitted": ~undecided}
     if prior is not None:
         quality["outside_prior"] = outside
     return xy, quality

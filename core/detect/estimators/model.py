@@ -39,8 +39,9 @@ the disk, biases the centre very little (see the tests for the measured effect).
 
 Algorithm
 ---------
-Levenberg–Marquardt (Marquardt's diagonal scaling), vectorised over all blobs of equal
-window size, with analytic derivatives of the coverage: with ``F(x, y)`` the disk area in
+Levenberg–Marquardt (Marquardt's diagonal scaling), vectorised over the blobs of equal
+window size (the model and its normal equations compiled, :mod:`core.detect.kernels.model`,
+where numba is installed), with analytic derivatives of the coverage: with ``F(x, y)`` the disk area in
 ``[0, x] × [0, y]`` (odd in ``x`` and ``y``), ``∂F/∂x = sgn(y) min(|y|, √(r² − x²))`` (the
 chord length), ``∂F/∂y`` likewise and ``∂F/∂r = sgn(x) sgn(y) r max(0, asin(min(|y|/r, 1)) −
 acos(min(|x|/r, 1)))`` (the arc length inside the rectangle). The start is the
@@ -63,6 +64,28 @@ max_iter : int
     Iteration limit (default 50).
 tol : float
     Convergence: centre and radius steps below this, in pixels (default 1e-6).
+fit_budget : float
+    Model cells the frame's fits may evaluate, per pixel of the frame (default
+    :data:`FIT_BUDGET`, 0.1; at least :data:`MIN_FIT_CELLS` a frame; ``inf``: no limit).
+    See Cost.
+
+Cost
+----
+One evaluation of a blob's model costs a cell per pixel of its window, padded by its
+blur's reach (``(h + 2⌈4σ⌉)(w + 2⌈4σ⌉)``); a marker image of radius 4 px takes some 2 000
+cells to converge (8 evaluations), some 0.3 ms. A frame of thousands of blobs (speckles,
+a lit floor, a lamp's halo) would take seconds, so the frame has a budget of work, linear
+in its pixels: 0.1 cells a pixel is 192 000 cells on a 1600 × 1200 frame, some 90 marker
+images. Blobs are fitted in the order of their signal (the sum of their selected grey
+values above the background: marker images before noise), 64 at a time, each first for at
+most :data:`FIRST_PASS` iterations; the fits that need more go on once the budget has
+taken every blob it can. A blob whose one evaluation would cost more than a sixteenth of
+the budget is not fitted. Where the budget runs out, the blobs it did not take keep the
+background-subtracted weighted centroid of their selected pixels, with ``fitted`` False
+(and no ``residual``, ``sigma_x``, ``sigma_y``), fits it stopped are not ``converged``, and
+the result's notes say how many; the budget counts cells, not seconds, so the same frame
+gives the same centres on any machine. ``benchmarks/bench_adversarial.py`` measures the
+time beside one OpenCV pass.
 
 Quality
 -------
@@ -76,137 +99,28 @@ sigma_x, sigma_y
     LSB²) or else the residual variance of the pixels the clipping at 0 and full scale
     does not reach.
 converged
-    The iteration met ``tol`` within ``max_iter``.
+    The iteration met ``tol`` within ``max_iter`` (and the budget).
+fitted
+    The fit ran (see Cost); False: the centre is the blob's weighted centroid.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import ndtr
 
 from ...errors import InputError
-from .coverage import pixel_coverage
+from .budget import frame_budget
+from .model_image import blurred_disk, coverage_derivatives, evaluate
 
 __all__ = ["model_fit", "coverage_derivatives", "blurred_disk"]
 
-_OPTIONS = ("blur", "blur_start", "margin", "read_noise", "max_iter", "tol")
+_OPTIONS = ("blur", "blur_start", "margin", "read_noise", "max_iter", "tol", "fit_budget")
+
+#: Default ``fit_budget``: model cells evaluated per pixel of the frame.
+FIT_BUDGET = 0.1
+#: Model cells every frame may evaluate, whatever its size (some 20 marker images).
+MIN_FIT_CELLS = 1 << 16
 _MIN_RADIUS = 0.05
-
-
-def coverage_derivatives(px, py, x0, y0, r):
-    """Exact pixel coverage of a disk and its derivatives wrt ``x0``, ``y0`` and ``r``.
-
-    Parameters
-    ----------
-    px, py : array_like
-        Pixel centres (broadcast together with ``x0, y0, r``).
-    x0, y0, r : array_like
-        Disk centre and radius.
-
-    Returns
-    -------
-    cov, d_x0, d_y0, d_r : ndarray
-        Coverage in [0, 1] and its partial derivatives (per pixel of shift / radius).
-    """
-    px = np.asarray(px, dtype=np.float64)
-    py = np.asarray(py, dtype=np.float64)
-    cov = pixel_coverage(px, py, x0, y0, r)
-    xa = px - x0 - 0.5
-    ya = py - y0 - 0.5
-    r = np.asarray(r, dtype=np.float64)
-    d_x0 = d_y0 = d_r = 0.0
-    for xs, ys, sign in ((xa + 1, ya + 1, 1), (xa, ya + 1, -1), (xa + 1, ya, -1), (xa, ya, 1)):
-        chord_x = np.sqrt(np.maximum(r * r - xs * xs, 0.0))
-        chord_y = np.sqrt(np.maximum(r * r - ys * ys, 0.0))
-        fx = np.sign(ys) * np.minimum(np.abs(ys), chord_x)
-        fy = np.sign(xs) * np.minimum(np.abs(xs), chord_y)
-        arc = np.arcsin(np.minimum(np.abs(ys) / r, 1.0)) - np.arccos(np.minimum(np.abs(xs) / r, 1.0))
-        fr = np.sign(xs) * np.sign(ys) * r * np.maximum(arc, 0.0)
-        d_x0 = d_x0 - sign * fx
-        d_y0 = d_y0 - sign * fy
-        d_r = d_r + sign * fr
-    return cov, d_x0, d_y0, d_r
-
-
-def _kernel(sigma, half):
-    """Sampled normalised Gaussians ``(G, 2 half + 1)`` and their derivative wrt σ."""
-    k = np.arange(-half, half + 1, dtype=np.float64)
-    s = np.maximum(sigma, 1e-3)[:, None]
-    e = np.exp(-0.5 * (k / s) ** 2)
-    de = e * k * k / s**3
-    total = e.sum(axis=1, keepdims=True)
-    g = e / total
-    dg = (de - g * de.sum(axis=1, keepdims=True)) / total
-    return g, dg
-
-
-def _conv(img, gy, gx, half):
-    """Separable 'valid' convolution of ``(G, H + 2h, W + 2h)`` with per-blob kernels."""
-    n = 2 * half + 1
-    h = img.shape[1] - 2 * half
-    w = img.shape[2] - 2 * half
-    rows = sum(gy[:, k, None, None] * img[:, k : k + h, :] for k in range(n))
-    return sum(gx[:, k, None, None] * rows[:, :, k : k + w] for k in range(n))
-
-
-def _half_width(sigma):
-    top = float(np.max(sigma)) if np.size(sigma) else 0.0
-    return int(np.ceil(4.0 * top)) if top > 0 else 0
-
-
-def blurred_disk(px0, py0, shape, theta, *, fit_blur, half=None):
-    """Model image and Jacobian on pixel windows, for a batch of blobs.
-
-    Parameters
-    ----------
-    px0, py0 : (G,) int arrays
-        Column and row of each window's top-left pixel.
-    shape : (int, int)
-        Window ``(h, w)``.
-    theta : (G, 5) or (G, 6) float array
-        ``x0, y0, r, amplitude, background[, σ]``.
-    fit_blur : bool
-        ``theta[:, 5]`` is a fitted σ (adds a Jacobian column).
-
-    Returns
-    -------
-    model : (G, h·w) ndarray
-    jac : (G, h·w, P) ndarray
-        ``∂model/∂theta``.
-    """
-    g_n = len(theta)
-    h, w = shape
-    sigma = theta[:, 5] if theta.shape[1] > 5 else np.zeros(g_n)
-    half = _half_width(sigma) if half is None else half
-    ys = py0[:, None, None] + np.arange(-half, h + half)[None, :, None]
-    xs = px0[:, None, None] + np.arange(-half, w + half)[None, None, :]
-    x0, y0, r = (theta[:, j, None, None] for j in range(3))
-    cov, d_x, d_y, d_r = coverage_derivatives(xs, ys, x0, y0, r)
-    cov, d_x, d_y, d_r = (np.broadcast_to(a, (g_n, h + 2 * half, w + 2 * half)) for a in (cov, d_x, d_y, d_r))
-    extra = []
-    if half:
-        g, dg = _kernel(sigma, half)
-        if fit_blur:
-            extra.append(_conv(cov, dg, g, half) + _conv(cov, g, dg, half))
-        cov, d_x, d_y, d_r = (_conv(a, g, g, half) for a in (cov, d_x, d_y, d_r))
-    elif fit_blur:
-        extra.append(np.zeros((g_n, h, w)))
-    amp = theta[:, 3, None, None]
-    model = theta[:, 4, None, None] + amp * cov
-    cols = [amp * d_x, amp * d_y, amp * d_r, cov, np.ones_like(cov)] + [amp * e for e in extra]
-    jac = np.stack([np.broadcast_to(c, (g_n, h, w)) for c in cols], axis=-1)
-    return model.reshape(g_n, h * w), jac.reshape(g_n, h * w, len(cols))
-
-
-def _clipped(model, jac, noise, top):
-    """Mean of ``clip(model + n, 0, top)``, ``n ~ N(0, noise²)``, and its Jacobian."""
-    alpha = -model / noise
-    beta = (top - model) / noise
-    phi_a = np.exp(-0.5 * alpha**2) / np.sqrt(2 * np.pi)
-    phi_b = np.exp(-0.5 * beta**2) / np.sqrt(2 * np.pi)
-    inside = ndtr(beta) - ndtr(alpha)
-    mean = model * inside + noise * (phi_a - phi_b) + top * (1.0 - ndtr(beta))
-    return mean, jac * inside[..., None]
 
 
 def _options(ctx):
@@ -232,6 +146,7 @@ def _options(ctx):
         "read_noise": noise,
         "max_iter": int(opts.get("max_iter", 50)),
         "tol": float(opts.get("tol", 1e-6)),
+        "fit_budget": opts.get("fit_budget", FIT_BUDGET),
     }
 
 
@@ -270,9 +185,22 @@ def model_fit(ctx):
     theta = np.full((n, n_par), np.nan)
     out = {k: np.full(n, np.nan) for k in ("residual", "sigma_x", "sigma_y")}
     converged = np.zeros(n, dtype=bool)
+    fitted = np.zeros(n, dtype=bool)
     hw = np.column_stack([y_hi - y_lo + 1, x_hi - x_lo + 1])
     bucket = -(-hw // 4) * 4  # windows padded to multiples of 4 so that sizes batch together
-    for shape, idx in _batches(bucket):
+    budget = frame_budget(opts["fit_budget"], img_h * img_w, MIN_FIT_CELLS, method="model",
+                          unit="model cells evaluated", blob_share=1.0 / 16.0)
+    signal = np.bincount(pix.blob, np.maximum(pix.value - pix.background[pix.blob], 0.0), n)
+    top = float(ctx.image.full_scale)
+    pending = []
+
+    def record(fit):
+        blobs = fit.blobs
+        theta[blobs], out["residual"][blobs], out["sigma_x"][blobs], out["sigma_y"][blobs], \
+            converged[blobs] = fit.summary(ctx.image)
+        fitted[blobs] = True
+
+    for shape, idx in _batches(bucket, np.argsort(-signal, kind="stable"), budget):
         h, w = shape
         gy = y_lo[idx, None, None] + np.arange(h)[None, :, None]
         gx = x_lo[idx, None, None] + np.arange(w)[None, None, :]
@@ -286,10 +214,22 @@ def model_fit(ctx):
         mask = valid.reshape(len(idx), h * w).astype(np.float64)
         values = np.where(valid, values, 0.0).reshape(len(idx), h * w)
         start = _start(values, mask, gx, gy, pix.background[idx], pix.plateau[idx], opts, n_par)
-        fit = _levenberg_marquardt(values, mask, x_lo[idx], y_lo[idx], (h, w), start, opts, ctx)
-        theta[idx], res, sx, sy, conv = fit
-        out["residual"][idx], out["sigma_x"][idx], out["sigma_y"][idx] = res, sx, sy
-        converged[idx] = conv
+        take = budget.admit(_cells(start, shape))
+        if len(take) == 0:
+            continue
+        fit = _Fit(values[take], mask[take], x_lo[idx[take]], y_lo[idx[take]], (h, w),
+                   start[take], idx[take], opts, top)
+        fit.iterate(FIRST_PASS, budget)
+        record(fit)
+        rest = fit.unfinished()
+        if rest is not None:
+            pending.append(rest)
+    for fit in pending:  # the slow fits go on, while the budget lasts
+        fit.iterate(opts["max_iter"], budget)
+        record(fit)
+    rest = np.flatnonzero(~fitted)
+    if len(rest):
+        theta[rest] = _unfitted(pix, signal, rest, n_par, opts)
     xy = theta[:, :2].copy()
     xy[_left_window(xy, theta[:, 2], box, m, (img_h, img_w))] = np.nan
     outside = np.isnan(xy[:, 0])
@@ -302,6 +242,7 @@ def model_fit(ctx):
         "sigma_x": out["sigma_x"],
         "sigma_y": out["sigma_y"],
         "converged": converged & ~outside,
+        "fitted": fitted,
     }
     return xy, quality
 
@@ -311,16 +252,64 @@ def model_fit(ctx):
 #: whose fitted blur grows wide widens the convolutions of its own batch only.
 _BATCH_CELLS = 1 << 14
 
+#: Iterations every fit the budget takes gets first; the fits that need more go on once
+#: every blob has had these (a fit of noise that does not converge takes no more than
+#: its share from the marker images after it).
+FIRST_PASS = 12
 
-def _batches(bucket):
-    """``((h, w), idx)`` of the blobs of each window shape ``bucket`` ``(B, 2)``, in chunks
-    of at most :data:`_BATCH_CELLS` cells (in blob order)."""
-    for shape in np.unique(bucket, axis=0):
-        idx = np.flatnonzero(np.all(bucket == shape, axis=1))
+#: Blobs taken at a time in the order of their signal, while the fit budget lasts.
+_PRIORITY_CHUNK = 64
+
+
+def _cells(theta, shape):
+    """Model cells one evaluation of each blob costs: its window padded by its blur."""
+    h, w = shape
+    if theta.shape[1] < 6:
+        return np.full(len(theta), float(h * w))
+    half = np.ceil(4.0 * np.maximum(theta[:, 5], 0.0))
+    return (h + 2 * half) * (w + 2 * half)
+
+
+def _batches(bucket, order, budget):
+    """``((h, w), idx)`` of blobs of one window shape ``bucket`` ``(B, 2)``, in chunks of
+    at most :data:`_BATCH_CELLS` cells: blobs in ``order`` (the most signal first) while
+    the ``budget`` lasts."""
+    first = 0
+    while first < len(order) and not budget.spent:
+        chunk = order[first:first + _PRIORITY_CHUNK]
+        first += len(chunk)
+        yield from _by_shape(bucket, chunk)
+
+
+def _by_shape(bucket, blobs):
+    """The batches of ``blobs``: one window shape after the other, in the order of each
+    shape's first blob; blobs in their given order."""
+    shapes, first, inverse = np.unique(bucket[blobs], axis=0, return_index=True,
+                                       return_inverse=True)
+    inverse = inverse.ravel()
+    for s_i in np.argsort(first, kind="stable"):
+        shape = shapes[s_i]
+        idx = blobs[inverse == s_i]
         h, w = int(shape[0]), int(shape[1])
         step = max(1, _BATCH_CELLS // (h * w))
         for start in range(0, len(idx), step):
             yield (h, w), idx[start:start + step]
+
+
+def _unfitted(pix, signal, blobs, n_par, opts):
+    """Parameters of the ``blobs`` the budget did not fit: the background-subtracted
+    weighted centroid of each one's selected pixels, its equivalent radius and contrast,
+    its background (and the start σ)."""
+    n = len(signal)
+    weight = np.maximum(pix.value - pix.background[pix.blob], 0.0)
+    safe = np.where(signal > 0, signal, 1.0)
+    cx = np.bincount(pix.blob, weight * pix.x, n) / safe
+    cy = np.bincount(pix.blob, weight * pix.y, n) / safe
+    amp = np.maximum(pix.plateau - pix.background, 1e-9)
+    theta = np.column_stack([cx, cy, np.sqrt(signal / (np.pi * amp)), amp, pix.background,
+                             np.full(n, opts["blur_start"])][:n_par])[blobs]
+    theta[signal[blobs] <= 0, :2] = np.nan  # no pixel above the background: no centre
+    return theta
 
 
 def _left_window(xy, radius, box, margin, shape):
@@ -355,15 +344,18 @@ def _start(values, mask, gx, gy, background, plateau, opts, n_par):
     return theta
 
 
-def _evaluate(theta, x_lo, y_lo, shape, opts, top):
-    if opts["blur"] is None:
-        model, jac = blurred_disk(x_lo, y_lo, shape, theta, fit_blur=True)
-    else:
-        full = np.column_stack([theta, np.full(len(theta), opts["blur"])])
-        model, jac = blurred_disk(x_lo, y_lo, shape, full, fit_blur=False)
-    if opts["read_noise"] is not None:
-        model, jac = _clipped(model, jac, opts["read_noise"], top)
-    return model, jac
+def _normal_equations(jac, mask, res, rows):
+    """``(JᵀJ, Jᵀr)`` of the masked Jacobian of the blobs ``rows``: ``(A, P, P), (A, P)``."""
+    from ..kernels import model as compiled
+
+    if compiled.AVAILABLE:
+        n_par = jac.shape[2]
+        normal = np.empty((len(rows), n_par, n_par))
+        grad = np.empty((len(rows), n_par))
+        compiled.normal_equations(jac, mask, res, rows.astype(np.int64), normal, grad)
+        return normal, grad
+    ja = jac[rows] * mask[rows, :, None]
+    return np.einsum("gnp,gnq->gpq", ja, ja), np.einsum("gnp,gn->gp", ja, res[rows])
 
 
 def _constrain(theta, shape):
@@ -391,46 +383,88 @@ def _noise_variance(model, res, mask, cost, n_eff, n_par, opts, image, top):
     return np.where(n_free > 2 * n_par, s2_free, s_all[:, 0] ** 2)
 
 
-def _levenberg_marquardt(values, mask, x_lo, y_lo, shape, theta, opts, ctx):
-    """Batched Levenberg–Marquardt over the blobs of one window size."""
-    top = float(ctx.image.full_scale)
-    g_n, n_par = theta.shape
-    lam = np.full(g_n, 1e-3)
-    model, jac = _evaluate(theta, x_lo, y_lo, shape, opts, top)
-    res = (values - model) * mask
-    cost = np.einsum("gn,gn->g", res, res)
-    done = np.zeros(g_n, dtype=bool)
-    for _ in range(opts["max_iter"]):
-        act = np.flatnonzero(~done)
-        if len(act) == 0:
-            break
-        ja = jac[act] * mask[act, :, None]
-        normal = np.einsum("gnp,gnq->gpq", ja, ja)
-        grad = np.einsum("gnp,gn->gp", ja, res[act])
-        diag = np.maximum(np.einsum("gpp->gp", normal), 1e-12)
-        damped = normal + lam[act, None, None] * (diag[:, :, None] * np.eye(n_par))
-        step = np.linalg.solve(damped, grad[..., None])[..., 0]
-        if n_par > 5:  # trust region for the blur: its curvature changes quickly
-            step[:, 5] = np.clip(step[:, 5], -0.5, 0.5)
-        trial = _constrain(theta[act] + step, shape)
-        m_t, j_t = _evaluate(trial, x_lo[act], y_lo[act], shape, opts, top)
-        r_t = (values[act] - m_t) * mask[act]
-        c_t = np.einsum("gn,gn->g", r_t, r_t)
-        better = np.isfinite(c_t) & (c_t <= cost[act])
-        acc = act[better]
-        moved = np.max(np.abs(trial[better, :3] - theta[acc, :3]), axis=1)
-        theta[acc], model[acc], jac[acc], res[acc], cost[acc] = (
-            trial[better], m_t[better], j_t[better], r_t[better], c_t[better]
-        )
-        lam[acc] = np.maximum(lam[acc] / 3.0, 1e-9)
-        lam[act[~better]] *= 8.0
-        done[acc[moved < opts["tol"]]] = True
-        done[lam > 1e12] = True
-    n_eff = mask.sum(axis=1)
-    jm = jac * mask[:, :, None]
-    cov = np.linalg.pinv(np.einsum("gnp,gnq->gpq", jm, jm))
-    residual = np.sqrt(cost / np.maximum(n_eff, 1.0)) / np.abs(theta[:, 3])
-    s2 = _noise_variance(model, res, mask, cost, n_eff, n_par, opts, ctx.image, top)
-    sx = np.sqrt(np.maximum(cov[:, 0, 0], 0.0) * s2)
-    sy = np.sqrt(np.maximum(cov[:, 1, 1], 0.0) * s2)
-    return theta, residual, sx, sy, done
+class _Fit:
+    """Levenberg–Marquardt over a batch of blobs of one window size, resumable: each
+    :meth:`iterate` call goes on where the last stopped. An iteration that would overrun
+    the frame's budget goes on with the blobs the budget still takes (in batch order, which
+    is priority order); the others are halted, not converged. The caller has admitted the
+    first evaluation, made here."""
+
+    def __init__(self, values, mask, x_lo, y_lo, shape, theta, blobs, opts, top):
+        self.values, self.mask, self.x_lo, self.y_lo = values, mask, x_lo, y_lo
+        self.shape, self.theta, self.blobs = shape, theta, blobs
+        self.opts, self.top = opts, top
+        g_n = len(theta)
+        self.lam = np.full(g_n, 1e-3)
+        self.done = np.zeros(g_n, dtype=bool)
+        self.halted = np.zeros(g_n, dtype=bool)
+        self.iterations = 0
+        self.model, self.jac = evaluate(theta, x_lo, y_lo, shape, opts, top)
+        self.res = (values - self.model) * mask
+        self.cost = np.einsum("gn,gn->g", self.res, self.res)
+
+    def iterate(self, count, budget):
+        """Up to ``count`` more iterations (``max_iter`` in all)."""
+        opts, top = self.opts, self.top
+        theta, shape, mask, values = self.theta, self.shape, self.mask, self.values
+        model, jac, res, cost, lam, done = (self.model, self.jac, self.res, self.cost,
+                                            self.lam, self.done)
+        n_par = theta.shape[1]
+        for _ in range(min(count, opts["max_iter"] - self.iterations)):
+            act = np.flatnonzero(~done)
+            if len(act) == 0:
+                break
+            self.iterations += 1
+            normal, grad = _normal_equations(jac, mask, res, act)
+            diag = np.maximum(np.einsum("gpp->gp", normal), 1e-12)
+            damped = normal + lam[act, None, None] * (diag[:, :, None] * np.eye(n_par))
+            step = np.linalg.solve(damped, grad[..., None])[..., 0]
+            if n_par > 5:  # trust region for the blur: its curvature changes quickly
+                step[:, 5] = np.clip(step[:, 5], -0.5, 0.5)
+            trial = _constrain(theta[act] + step, shape)
+            take = budget.admit(_cells(trial, shape))
+            if len(take) < len(act):  # the budget is spent: the blobs past it stop here
+                self.halted[np.setdiff1d(act, act[take])] = True
+                done |= self.halted
+                act, trial = act[take], trial[take]
+                if len(act) == 0:
+                    break
+            m_t, j_t = evaluate(trial, self.x_lo[act], self.y_lo[act], shape, opts, top)
+            r_t = (values[act] - m_t) * mask[act]
+            c_t = np.einsum("gn,gn->g", r_t, r_t)
+            better = np.isfinite(c_t) & (c_t <= cost[act])
+            acc = act[better]
+            moved = np.max(np.abs(trial[better, :3] - theta[acc, :3]), axis=1)
+            theta[acc], model[acc], jac[acc], res[acc], cost[acc] = (
+                trial[better], m_t[better], j_t[better], r_t[better], c_t[better]
+            )
+            lam[acc] = np.maximum(lam[acc] / 3.0, 1e-9)
+            lam[act[~better]] *= 8.0
+            done[acc[moved < opts["tol"]]] = True
+            done[lam > 1e12] = True
+
+    def unfinished(self):
+        """A fit of the blobs still iterating (state carried over), or None."""
+        rows = np.flatnonzero(~self.done)
+        if len(rows) == 0 or self.iterations >= self.opts["max_iter"]:
+            return None
+        rest = object.__new__(_Fit)
+        rest.__dict__.update(self.__dict__)
+        for name in ("values", "mask", "x_lo", "y_lo", "theta", "blobs", "lam", "done",
+                     "halted", "model", "jac", "res", "cost"):
+            setattr(rest, name, getattr(self, name)[rows])
+        return rest
+
+    def summary(self, image):
+        """``(theta, residual, sigma_x, sigma_y, converged)`` of the fits (see the module's
+        Quality)."""
+        mask, cost, theta, opts = self.mask, self.cost, self.theta, self.opts
+        g_n, n_par = theta.shape
+        n_eff = mask.sum(axis=1)
+        cov = np.linalg.pinv(_normal_equations(self.jac, mask, self.res, np.arange(g_n))[0])
+        residual = np.sqrt(cost / np.maximum(n_eff, 1.0)) / np.abs(theta[:, 3])
+        s2 = _noise_variance(self.model, self.res, mask, cost, n_eff, n_par, opts, image,
+                             self.top)
+        sx = np.sqrt(np.maximum(cov[:, 0, 0], 0.0) * s2)
+        sy = np.sqrt(np.maximum(cov[:, 1, 1], 0.0) * s2)
+        return theta, residual, sx, sy, self.done & ~self.halted

@@ -1,0 +1,68 @@
+"""The frame's budget of work for the estimators that refine each blob by a search or a fit
+(``model``, ``bewri``).
+
+A frame of thousands of blobs (speckles, a lit floor, the halo of a lamp) would cost such an
+estimator seconds, where a camera node has milliseconds. Each frame gets a budget linear
+in its pixels (the option ``fit_budget``, in the estimator's own units of work per pixel,
+with a floor for small frames), the blobs are refined in the estimator's order of
+priority (marker images before noise) while it lasts, and the blobs it does not cover keep
+the estimator's cheap estimate with the quality ``fitted`` False; the processor's notes
+say how many. The budget counts units of work, not seconds, so a frame gives the same
+centres on any machine.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...errors import InputError
+
+__all__ = ["FrameBudget", "frame_budget"]
+
+
+class FrameBudget:
+    """Units of work a frame has left.
+
+    Parameters
+    ----------
+    units : float
+        The whole budget.
+    blob_share : float
+        The most one step of one blob may cost, as a fraction of the whole (see
+        :meth:`admit`).
+    """
+
+    def __init__(self, units: float, *, blob_share: float = 1.0):
+        self.left = float(units)
+        self.blob_cap = float(units) * blob_share
+        #: some blob was turned away for want of budget
+        self.spent = False
+
+    def take(self, units: float) -> bool:
+        """Spend ``units`` if they are left (True); else spend nothing (False)."""
+        if units > self.left:
+            self.spent = True
+            return False
+        self.left -= units
+        return True
+
+    def admit(self, costs) -> np.ndarray:
+        """Positions of the blobs costing ``costs`` ``(B,)`` that the budget takes, in
+        order, up to the first that would overrun it (blobs above the one-blob cap are
+        passed over); spent."""
+        costs = np.asarray(costs, dtype=np.float64)
+        small = np.flatnonzero(costs <= self.blob_cap)
+        within = int(np.searchsorted(np.cumsum(costs[small]), self.left, side="right"))
+        self.left -= float(np.sum(costs[small[:within]]))
+        self.spent |= within < len(small)
+        return small[:within]
+
+
+def frame_budget(value, pixels: int, floor: float, *, method: str, unit: str,
+                 blob_share: float = 1.0) -> FrameBudget:
+    """The budget of a frame of ``pixels`` pixels from the option ``fit_budget`` (``value``
+    ``unit`` per pixel, at least ``floor``), checked."""
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and value >= 0):
+        raise InputError(f"{method} option fit_budget must be the {unit} per frame pixel, a "
+                         f"number >= 0 (inf: no limit); got {value!r}")
+    return FrameBudget(max(float(value) * pixels, floor), blob_share=blob_share)

@@ -1,0 +1,212 @@
+"""Compiled forward model of the ``model`` estimator (numba): the blurred disk image of each
+blob's window and its Jacobian, with the results of the array code
+:func:`core.detect.estimators.model.blurred_disk`.
+
+The array code evaluates the exact coverage of every cell of every window of a batch,
+padded by the blur of the widest blob in the batch, and convolves with Python-level sums of
+shifted arrays: on a frame of thousands of noise blobs (a lit floor) a blob whose fitted
+blur grows wide makes the whole batch's windows wide, and the evaluation is nearly all of
+the fit's time. Here each blob is padded by its own blur's reach (``ceil(4σ)`` pixels, the
+truncation the estimator documents), cells that the disk cannot touch are skipped (their
+coverage and derivatives are exactly zero), and the separable blur runs as two passes over
+the blob's own cells.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ... import jit
+
+__all__ = ["AVAILABLE", "blurred_disks", "normal_equations"]
+
+#: True when the kernel can be compiled (numba is installed).
+AVAILABLE = jit.AVAILABLE
+
+
+def _area_under(u, r):
+    u = min(max(u, 0.0), r)
+    return 0.5 * (u * math.sqrt(max(r * r - u * u, 0.0)) + r * r * math.asin(u / r))
+
+
+def _sign(v):
+    return 1.0 if v > 0 else (-1.0 if v < 0 else 0.0)
+
+
+def _quadrant_area(x, y, r):
+    """``F(x, y)`` of :mod:`core.detect.estimators.coverage`: the disk's area in
+    ``[0, x] × [0, y]``, odd in x and y."""
+    s = _sign(x) * _sign(y)
+    x = min(abs(x), r)
+    y = min(abs(y), r)
+    if x * x + y * y <= r * r:
+        return s * x * y
+    xc = math.sqrt(max(r * r - y * y, 0.0))
+    return s * (xc * y + _area_under(x, r) - _area_under(xc, r))
+
+
+def _corner_terms(xs, ys, r):
+    """The chord lengths and the arc length of one pixel corner (the terms of
+    :func:`~core.detect.estimators.model.coverage_derivatives`)."""
+    chord_x = math.sqrt(max(r * r - xs * xs, 0.0))
+    chord_y = math.sqrt(max(r * r - ys * ys, 0.0))
+    fx = _sign(ys) * min(abs(ys), chord_x)
+    fy = _sign(xs) * min(abs(xs), chord_y)
+    arc = math.asin(min(abs(ys) / r, 1.0)) - math.acos(min(abs(xs) / r, 1.0))
+    fr = _sign(xs) * _sign(ys) * r * max(arc, 0.0)
+    return fx, fy, fr
+
+
+def _gaussian(sigma, half, g, dg):
+    """Sampled normalised Gaussian ``g`` (``2 half + 1``) and its derivative wrt σ, in place."""
+    s = max(sigma, 1e-3)
+    total = 0.0
+    dtotal = 0.0
+    for k in range(2 * half + 1):
+        u = (k - half) / s
+        e = math.exp(-0.5 * u * u)
+        g[k] = e
+        dg[k] = e * (k - half) * (k - half) / (s * s * s)
+        total += e
+        dtotal += dg[k]
+    for k in range(2 * half + 1):
+        g[k] = g[k] / total
+        dg[k] = (dg[k] - g[k] * dtotal) / total
+
+
+def _coverage_cells(x0, y0, r, left, top, cells):
+    """Coverage and its derivatives wrt ``x0, y0, r`` of the cells ``cells[:, :, 0..3]``
+    whose top-left cell is the pixel ``(left, top)``."""
+    for i in range(cells.shape[0]):
+        c = top + i - y0 - 0.5
+        d = c + 1.0
+        for j in range(cells.shape[1]):
+            a = left + j - x0 - 0.5
+            b = a + 1.0
+            if a >= r or b <= -r or c >= r or d <= -r:
+                for q in range(4):
+                    cells[i, j, q] = 0.0
+                continue
+            area = (_quadrant_area(b, d, r) - _quadrant_area(a, d, r)
+                    - _quadrant_area(b, c, r) + _quadrant_area(a, c, r))
+            cells[i, j, 0] = min(max(area, 0.0), 1.0)
+            fx1, fy1, fr1 = _corner_terms(b, d, r)
+            fx2, fy2, fr2 = _corner_terms(a, d, r)
+            fx3, fy3, fr3 = _corner_terms(b, c, r)
+            fx4, fy4, fr4 = _corner_terms(a, c, r)
+            cells[i, j, 1] = -(fx1 - fx2 - fx3 + fx4)
+            cells[i, j, 2] = -(fy1 - fy2 - fy3 + fy4)
+            cells[i, j, 3] = fr1 - fr2 - fr3 + fr4
+
+
+def blurred_disks(px0, py0, h, w, theta, sigma, fit_blur, model, jac):
+    """Model images and Jacobians of a batch of blobs, in place.
+
+    Parameters
+    ----------
+    px0, py0 : (G,) int64
+        Column and row of each window's top-left pixel.
+    h, w : int
+        Window size.
+    theta : (G, ≥5) float64
+        ``x0, y0, r, amplitude, background``.
+    sigma : (G,) float64
+        Blur σ of each blob (pixels; 0 for the sharp disk).
+    fit_blur : bool
+        Write the derivative wrt σ as the Jacobian's sixth column.
+    model : (G, h·w) float64
+        Out: ``background + amplitude · (G_σ ⊛ C)``.
+    jac : (G, h·w, 5 or 6) float64
+        Out: ``∂model/∂(x0, y0, r, amplitude, background[, σ])``.
+    """
+    for g_i in range(theta.shape[0]):
+        x0, y0, r = theta[g_i, 0], theta[g_i, 1], theta[g_i, 2]
+        amp, back = theta[g_i, 3], theta[g_i, 4]
+        half = int(math.ceil(4.0 * sigma[g_i])) if sigma[g_i] > 0 else 0
+        n_k = 2 * half + 1
+        cells = np.empty((h + 2 * half, w + 2 * half, 4))
+        _coverage_cells(x0, y0, r, px0[g_i] - half, py0[g_i] - half, cells)
+        if half == 0:
+            for i in range(h):
+                for j in range(w):
+                    p = i * w + j
+                    model[g_i, p] = back + amp * cells[i, j, 0]
+                    jac[g_i, p, 0] = amp * cells[i, j, 1]
+                    jac[g_i, p, 1] = amp * cells[i, j, 2]
+                    jac[g_i, p, 2] = amp * cells[i, j, 3]
+                    jac[g_i, p, 3] = cells[i, j, 0]
+                    jac[g_i, p, 4] = 1.0
+                    if fit_blur:
+                        jac[g_i, p, 5] = 0.0
+            continue
+        g = np.empty(n_k)
+        dg = np.empty(n_k)
+        _gaussian(sigma[g_i], half, g, dg)
+        # down the columns: the four channels with g, the coverage also with dg
+        rows = np.zeros((h, w + 2 * half, 5))
+        for i in range(h):
+            for k in range(n_k):
+                gk, dgk = g[k], dg[k]
+                for j in range(w + 2 * half):
+                    cell = cells[i + k, j]
+                    if cell[0] == 0.0 and cell[1] == 0.0 and cell[2] == 0.0 and cell[3] == 0.0:
+                        continue
+                    for q in range(4):
+                        rows[i, j, q] += gk * cell[q]
+                    rows[i, j, 4] += dgk * cell[0]
+        # along the rows
+        for i in range(h):
+            for j in range(w):
+                cov = dx = dy = dr = blur = 0.0
+                for k in range(n_k):
+                    row = rows[i, j + k]
+                    cov += g[k] * row[0]
+                    dx += g[k] * row[1]
+                    dy += g[k] * row[2]
+                    dr += g[k] * row[3]
+                    blur += g[k] * row[4] + dg[k] * row[0]
+                p = i * w + j
+                model[g_i, p] = back + amp * cov
+                jac[g_i, p, 0] = amp * dx
+                jac[g_i, p, 1] = amp * dy
+                jac[g_i, p, 2] = amp * dr
+                jac[g_i, p, 3] = cov
+                jac[g_i, p, 4] = 1.0
+                if fit_blur:
+                    jac[g_i, p, 5] = amp * blur
+
+
+def normal_equations(jac, mask, res, rows, normal, grad):
+    """``JᵀJ`` and ``Jᵀr`` of the masked Jacobian of the blobs ``rows``, in place.
+
+    ``jac`` (G, n, P), ``mask`` and ``res`` (G, n) float64, ``rows`` (A,) int64;
+    ``normal`` (A, P, P) and ``grad`` (A, P) are written. The same sums as
+    ``einsum("gnp,gnq->gpq", J, J)`` with ``J = jac[rows] · mask[rows]``, without the copy.
+    """
+    n_par = jac.shape[2]
+    for a in range(rows.shape[0]):
+        g_i = rows[a]
+        for p in range(n_par):
+            grad[a, p] = 0.0
+            for q in range(n_par):
+                normal[a, p, q] = 0.0
+        for c in range(jac.shape[1]):
+            m = mask[g_i, c]
+            if m == 0.0:
+                continue
+            r = res[g_i, c]
+            for p in range(n_par):
+                jp = jac[g_i, c, p] * m
+                grad[a, p] += jp * r
+                for q in range(p, n_par):
+                    normal[a, p, q] += jp * jac[g_i, c, q] * m
+        for p in range(n_par):
+            for q in range(p):
+                normal[a, p, q] = normal[a, q, p]
+
+
+jit.compile_kernels(globals(), ("_area_under", "_sign", "_quadrant_area", "_corner_terms",
+                                "_gaussian", "_coverage_cells", "blurred_disks",
+                                "normal_equations"))
