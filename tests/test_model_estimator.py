@@ -300,17 +300,20 @@ def test_fit_budget_bounds_the_work_and_fits_the_markers_first(monkeypatch):
     import core.detect.estimators.model as model_module
 
     image, truth = _speckled_frame()
-    evaluated = []
-    original = model_module.evaluate
+    budgets = []
+    original = model_module.frame_budget
 
-    def counting(theta, x_lo, y_lo, shape, opts, top):
-        evaluated.append(model_module._cells(theta, shape).sum())
-        return original(theta, x_lo, y_lo, shape, opts, top)
+    def kept(*args, **kwargs):
+        budgets.append(original(*args, **kwargs))
+        budgets.append(budgets[-1].left)
+        return budgets[-2]
 
-    monkeypatch.setattr(model_module, "evaluate", counting)
+    monkeypatch.setattr(model_module, "frame_budget", kept)
     found = detect_markers(image, threshold=THRESHOLD, method="model")
-    budget = model_module.FIT_BUDGET * image.size
-    assert 0 < sum(evaluated) <= budget  # the work stops at the budget ...
+    budget, whole_budget = budgets[0], budgets[1]
+    limit = max(model_module.FIT_BUDGET * image.size, model_module.MIN_FIT_CELLS)
+    assert whole_budget == limit and budget.spent  # the work stops at the budget ...
+    assert 0 <= budget.left < 0.01 * limit
     fitted = found.quality["fitted"]
     assert 0 < fitted.sum() < len(found)  # ... which does not cover 3 000 speckles
     assert any("fit_budget" in note and f"{np.count_nonzero(~fitted)} marker" in note
@@ -323,9 +326,8 @@ def test_fit_budget_bounds_the_work_and_fits_the_markers_first(monkeypatch):
     rest = ~fitted
     assert np.all(np.isnan(found.quality["residual"][rest]))
     assert not np.any(found.quality["converged"][rest])
-    evaluated.clear()
     whole = detect_markers(image, threshold=THRESHOLD, method="model", fit_budget=np.inf)
-    assert np.all(whole.quality["fitted"]) and sum(evaluated) > budget
+    assert np.all(whole.quality["fitted"]) and not budgets[2].spent
     assert not any("fit_budget" in note for note in whole.notes)
 
 

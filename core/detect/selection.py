@@ -445,19 +445,23 @@ def merge_pixels(parts: list[BlobPixels], labels: list, n_blobs: int) -> BlobPix
     blob numbers keeps raster order (the parts' numbers increase: sorted runs, merged in
     linear time)."""
     blob = np.concatenate([lab[p.blob] for p, lab in zip(parts, labels, strict=True)])
-    y = np.concatenate([p.y for p in parts])
-    x = np.concatenate([p.x for p in parts])
     order = np.argsort(blob, kind="stable")
+    if len(order) < 1 << 31:  # half the memory for the permutation every field goes through
+        order = order.astype(np.int32)
+    blob = blob[order]
     per_blob = {}
     for name in ("background", "plateau", "shared"):
         out = np.zeros(n_blobs, dtype=getattr(parts[0], name).dtype)
         for p, lab in zip(parts, labels, strict=True):
             out[lab] = getattr(p, name)
         per_blob[name] = out
-    blob = blob[order]
+
+    def merged(name):  # one field at a time: its concatenation is freed at once
+        return np.concatenate([getattr(p, name) for p in parts])[order]
+
     return BlobPixels(
-        y[order], x[order], np.concatenate([p.value for p in parts])[order], blob,
-        np.searchsorted(blob, np.arange(n_blobs + 1)),
-        np.concatenate([p.above for p in parts])[order], per_blob["background"],
-        per_blob["plateau"], per_blob["shared"], parts[0].mode, parts[0].level,
+        merged("y"), merged("x"), merged("value"), blob,
+        np.searchsorted(blob, np.arange(n_blobs + 1)), merged("above"),
+        per_blob["background"], per_blob["plateau"], per_blob["shared"], parts[0].mode,
+        parts[0].level,
     )

@@ -99,7 +99,7 @@ class WindowStack:
 
     @property
     def index(self) -> np.ndarray:
-        """``(K, S + M, S + M)`` int64 flat image index of every cell (see
+        """``(K, S + M, S + M)`` flat image index of every cell (int32 or int64, see
         :func:`window_index`)."""
         return self._get("index", lambda: window_index(
             self.corner, self.values.shape[1] - MARGIN, self.width))
@@ -193,7 +193,7 @@ class WindowStack:
 
     def segments(self, shape) -> Segments:
         starts, length = self._runs(self.comp)
-        first = self.index.ravel()[starts]
+        first = self.index.ravel()[starts].astype(np.int64)
         order = np.argsort(first, kind="stable")  # raster order over all windows
         y, x1 = np.divmod(first[order], self.width)
         length = length[order]
@@ -205,14 +205,16 @@ class WindowStack:
     def pixels(self) -> BlobPixels:
         n = len(self)
         flat = np.flatnonzero(self.selected)
-        image_index = self.index.ravel()[flat]
-        y = image_index // self.width
-        x = image_index - y * self.width
-        blob = flat // self.values[0].size
+        value = self.values.ravel()[flat].astype(np.float64)
+        low = self.low.ravel()[flat]
+        x = self.index.ravel()[flat].astype(np.int64)  # the image index; x in place below
+        blob = np.floor_divide(flat, self.values[0].size, out=flat)
+        y = x // self.width
+        x -= y * self.width
         return BlobPixels(
-            y, x, self.values.ravel()[flat].astype(np.float64), blob,
+            y, x, value, blob,
             np.searchsorted(blob, np.arange(n + 1)),
-            self.low.ravel()[flat], self.background, self.plateau,
+            low, self.background, self.plateau,
             np.zeros(n, dtype=bool), self.mode, self.level,
         )
 
@@ -301,11 +303,15 @@ def _ring_background(values, ring, level):
 
 
 def window_index(corner, size, width) -> np.ndarray:
-    """``(K, S + M, S + M)`` int64 flat image indices ``y W + x`` of the cells of the
-    ``S × S`` windows at ``corner`` (``(K, 2)`` x, y) of an image ``width`` wide; the
-    separator rows and columns repeat the last row's and column's indices."""
+    """``(K, S + M, S + M)`` flat image indices ``y W + x`` of the cells of the ``S × S``
+    windows at ``corner`` (``(K, 2)`` x, y) of an image ``width`` wide; the separator rows
+    and columns repeat the last row's and column's indices. int32 (half the memory of the
+    window stack's largest array) where every index fits, else int64."""
     at = np.minimum(np.arange(size + MARGIN), size - 1)
-    index = (corner[:, 1] * width + corner[:, 0])[:, None] + ((at * width)[:, None] + at).ravel()
+    top = (int(corner[:, 1].max()) + size) * width if len(corner) else 0
+    dtype = np.int32 if top < 1 << 31 else np.int64
+    start = (corner[:, 1].astype(dtype) * dtype(width) + corner[:, 0].astype(dtype))
+    index = start[:, None] + ((at * width)[:, None] + at).ravel().astype(dtype)
     return index.reshape(len(corner), size + MARGIN, size + MARGIN)
 
 

@@ -35,8 +35,8 @@ class FrameBudget:
     def __init__(self, units: float, *, blob_share: float = 1.0):
         self.left = float(units)
         self.blob_cap = float(units) * blob_share
-        #: some blob was turned away for want of budget
-        self.spent = False
+        #: some blob was turned away for want of budget (or there is none)
+        self.spent = not self.left > 0
 
     def take(self, units: float) -> bool:
         """Spend ``units`` if they are left (True); else spend nothing (False)."""

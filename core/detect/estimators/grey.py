@@ -90,13 +90,17 @@ def _pixels(ctx):
 
 
 def _fills(px):
-    """Per-pixel weight ``max(v − B, 0)``, the blob contrast ``P − B`` and the fill."""
-    bg = px.background[px.blob]
+    """Per-pixel weight ``max(v − B, 0)``, the blob contrast ``P − B`` and the fill (each
+    per-pixel array made in place: one temporary at a time on crowded frames)."""
     contrast = px.plateau - px.background
-    w = np.maximum(px.value - bg, 0.0)
+    w = px.background[px.blob]
+    np.subtract(px.value, w, out=w)
+    np.maximum(w, 0.0, out=w)
     with np.errstate(divide="ignore", invalid="ignore"):
         scale = np.where(contrast > 0, 1.0 / contrast, 0.0)
-    return w, contrast, w * scale[px.blob]
+    fill = scale[px.blob]
+    fill *= w
+    return w, contrast, fill
 
 
 def _clipped_fills(px):
@@ -258,20 +262,23 @@ def weighted_boundary(ctx):
     px = _pixels(ctx)
     w, contrast, fill = _fills(px)
     data = ctx.image.data
-    # only partly filled pixels move; full and empty ones keep their centres
-    part = np.flatnonzero((fill > 0.0) & (fill < 1.0))
-    xs = px.x.astype(np.float64)
-    ys = px.y.astype(np.float64)
-    for start in range(0, len(part), _CHUNK):  # bounded temporaries on crowded frames
-        at = part[start:start + _CHUNK]
+    n = px.n_blobs
+    moved = np.zeros((2, n))  # Σ w·(dx, dy) of each blob's moved pixels
+    for start in range(0, len(fill), _CHUNK):  # bounded temporaries on crowded frames
+        # only partly filled pixels move; full and empty ones keep their centres
+        chunk = fill[start:start + _CHUNK]
+        at = start + np.flatnonzero((chunk > 0.0) & (chunk < 1.0))
         dx, dy = _edge_shift(data, px.y[at], px.x[at], px.background[px.blob[at]], fill[at])
-        xs[at] += dx
-        ys[at] += dy
-    xy, total = _weighted_mean(px, w, xs, ys)
+        moved[0] += np.bincount(px.blob[at], w[at] * dx, n)
+        moved[1] += np.bincount(px.blob[at], w[at] * dy, n)
+    del fill
+    xy, total = _weighted_mean(px, w, px.x, px.y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy += (moved / total).T  # NaN stays NaN where no weight
     return xy, {"peak": contrast, "sum": total}
 
 
-#: Pixels of :func:`weighted_boundary` corrected at a time (its temporaries: some 15 float64
+#: Pixels of :func:`weighted_boundary` looked at a time (its temporaries: some 15 float64
 #: arrays of this length).
 _CHUNK = 1 << 13
 

@@ -39,9 +39,9 @@ the disk, biases the centre very little (see the tests for the measured effect).
 
 Algorithm
 ---------
-Levenberg–Marquardt (Marquardt's diagonal scaling), vectorised over the blobs of equal
-window size (the model and its normal equations compiled, :mod:`core.detect.kernels.model`,
-where numba is installed), with analytic derivatives of the coverage: with ``F(x, y)`` the disk area in
+Levenberg–Marquardt (Marquardt's diagonal scaling), blob after blob in a compiled kernel
+where numba is installed (:mod:`core.detect.kernels.model`), else vectorised over the blobs
+of one window size, with analytic derivatives of the coverage: with ``F(x, y)`` the disk area in
 ``[0, x] × [0, y]`` (odd in ``x`` and ``y``), ``∂F/∂x = sgn(y) min(|y|, √(r² − x²))`` (the
 chord length), ``∂F/∂y`` likewise and ``∂F/∂r = sgn(x) sgn(y) r max(0, asin(min(|y|/r, 1)) −
 acos(min(|x|/r, 1)))`` (the arc length inside the rectangle). The start is the
@@ -73,10 +73,10 @@ Cost
 ----
 One evaluation of a blob's model costs a cell per pixel of its window, padded by its
 blur's reach (``(h + 2⌈4σ⌉)(w + 2⌈4σ⌉)``); a marker image of radius 4 px takes some 2 000
-cells to converge (8 evaluations), some 0.3 ms. A frame of thousands of blobs (speckles,
-a lit floor, a lamp's halo) would take seconds, so the frame has a budget of work, linear
-in its pixels: 0.1 cells a pixel is 192 000 cells on a 1600 × 1200 frame, some 90 marker
-images. Blobs are fitted in the order of their signal (the sum of their selected grey
+cells to converge (8 evaluations), some 0.15 ms compiled. A frame of thousands of blobs
+(speckles, a lit floor, a lamp's halo) would take seconds, so the frame has a budget of
+work, linear in its pixels: 0.1 cells a pixel, at least 262 144 cells (some 100 marker
+images; a 1600 × 1200 frame gets the floor, a 4K frame 0.1 a pixel). Blobs are fitted in the order of their signal (the sum of their selected grey
 values above the background: marker images before noise), 64 at a time, each first for at
 most :data:`FIRST_PASS` iterations; the fits that need more go on once the budget has
 taken every blob it can. A blob whose one evaluation would cost more than a sixteenth of
@@ -118,8 +118,8 @@ _OPTIONS = ("blur", "blur_start", "margin", "read_noise", "max_iter", "tol", "fi
 
 #: Default ``fit_budget``: model cells evaluated per pixel of the frame.
 FIT_BUDGET = 0.1
-#: Model cells every frame may evaluate, whatever its size (some 20 marker images).
-MIN_FIT_CELLS = 1 << 16
+#: Model cells every frame may evaluate, whatever its size (some 100 marker images).
+MIN_FIT_CELLS = 1 << 18
 _MIN_RADIUS = 0.05
 
 
@@ -177,10 +177,7 @@ def model_fit(ctx):
     m = opts["margin"]
     x_lo, y_lo = np.maximum(box[:, 0] - m, 0), np.maximum(box[:, 1] - m, 0)
     x_hi, y_hi = np.minimum(box[:, 2] + m, img_w - 1), np.minimum(box[:, 3] + m, img_h - 1)
-    # owner of every selected pixel, looked up by raster key
-    key = pix.y * np.int64(img_w) + pix.x
-    order = np.argsort(key, kind="stable")
-    owner_key, owner = key[order], pix.blob[order]
+    owner_key, owner = _owners(pix, img_h, img_w)
     n_par = 6 if opts["blur"] is None else 5
     theta = np.full((n, n_par), np.nan)
     out = {k: np.full(n, np.nan) for k in ("residual", "sigma_x", "sigma_y")}
@@ -190,7 +187,7 @@ def model_fit(ctx):
     bucket = -(-hw // 4) * 4  # windows padded to multiples of 4 so that sizes batch together
     budget = frame_budget(opts["fit_budget"], img_h * img_w, MIN_FIT_CELLS, method="model",
                           unit="model cells evaluated", blob_share=1.0 / 16.0)
-    signal = np.bincount(pix.blob, np.maximum(pix.value - pix.background[pix.blob], 0.0), n)
+    signal, moments = _signal(pix, n)
     top = float(ctx.image.full_scale)
     pending = []
 
@@ -206,7 +203,7 @@ def model_fit(ctx):
         gx = x_lo[idx, None, None] + np.arange(w)[None, None, :]
         valid = (gy <= y_hi[idx, None, None]) & (gx <= x_hi[idx, None, None])
         values = data[np.minimum(gy, img_h - 1), np.minimum(gx, img_w - 1)].astype(np.float64)
-        k = np.broadcast_to(gy * np.int64(img_w) + gx, valid.shape)
+        k = np.broadcast_to((gy * np.int64(img_w) + gx).astype(owner_key.dtype), valid.shape)
         pos = np.clip(np.searchsorted(owner_key, k), 0, max(len(owner_key) - 1, 0))
         if len(owner_key):
             taken = (owner_key[pos] == k) & (owner[pos] != idx[:, None, None])
@@ -224,12 +221,15 @@ def model_fit(ctx):
         rest = fit.unfinished()
         if rest is not None:
             pending.append(rest)
-    for fit in pending:  # the slow fits go on, while the budget lasts
-        fit.iterate(opts["max_iter"], budget)
-        record(fit)
+    # the slow fits go on while the budget lasts; the others keep their first pass's result
+    for rest in pending:
+        fit = _Fit.resume(rest, budget, opts, top)
+        if fit is not None:
+            fit.iterate(opts["max_iter"], budget)
+            record(fit)
     rest = np.flatnonzero(~fitted)
     if len(rest):
-        theta[rest] = _unfitted(pix, signal, rest, n_par, opts)
+        theta[rest] = _unfitted(pix, signal, moments, rest, n_par, opts)
     xy = theta[:, :2].copy()
     xy[_left_window(xy, theta[:, 2], box, m, (img_h, img_w))] = np.nan
     outside = np.isnan(xy[:, 0])
@@ -250,7 +250,7 @@ def model_fit(ctx):
 #: Most window cells one batch of fits holds (each cell costs some 20 float64 arrays of
 #: the model and its Jacobian, more with the blur's padding): bounded memory, and a blob
 #: whose fitted blur grows wide widens the convolutions of its own batch only.
-_BATCH_CELLS = 1 << 14
+_BATCH_CELLS = 1 << 13
 
 #: Iterations every fit the budget takes gets first; the fits that need more go on once
 #: every blob has had these (a fit of noise that does not converge takes no more than
@@ -296,15 +296,31 @@ def _by_shape(bucket, blobs):
             yield (h, w), idx[start:start + step]
 
 
-def _unfitted(pix, signal, blobs, n_par, opts):
+def _owners(pix, img_h, img_w):
+    """The raster keys ``y W + x`` of every selected pixel, sorted, and the blob owning
+    each: ``(P,), (P,)``, int32 where the frame allows (half the memory)."""
+    wide = img_h * img_w >= 1 << 31 or len(pix.blob) and pix.blob[-1] >= 1 << 31
+    dtype = np.int64 if wide else np.int32
+    key = pix.y.astype(dtype) * dtype(img_w) + pix.x.astype(dtype)
+    order = np.argsort(key, kind="stable")
+    return key[order], pix.blob[order].astype(dtype)
+
+
+def _signal(pix, n):
+    """Each blob's signal, the sum of its selected values above its background ``(n,)``,
+    and their first moments ``(2, n)`` (x, y)."""
+    above = pix.value - pix.background[pix.blob]
+    np.maximum(above, 0.0, out=above)
+    return np.bincount(pix.blob, above, n), np.stack(
+        [np.bincount(pix.blob, above * pix.x, n), np.bincount(pix.blob, above * pix.y, n)])
+
+
+def _unfitted(pix, signal, moments, blobs, n_par, opts):
     """Parameters of the ``blobs`` the budget did not fit: the background-subtracted
     weighted centroid of each one's selected pixels, its equivalent radius and contrast,
     its background (and the start σ)."""
     n = len(signal)
-    weight = np.maximum(pix.value - pix.background[pix.blob], 0.0)
-    safe = np.where(signal > 0, signal, 1.0)
-    cx = np.bincount(pix.blob, weight * pix.x, n) / safe
-    cy = np.bincount(pix.blob, weight * pix.y, n) / safe
+    cx, cy = moments / np.where(signal > 0, signal, 1.0)
     amp = np.maximum(pix.plateau - pix.background, 1e-9)
     theta = np.column_stack([cx, cy, np.sqrt(signal / (np.pi * amp)), amp, pix.background,
                              np.full(n, opts["blur_start"])][:n_par])[blobs]
@@ -398,23 +414,42 @@ class _Fit:
         self.lam = np.full(g_n, 1e-3)
         self.done = np.zeros(g_n, dtype=bool)
         self.halted = np.zeros(g_n, dtype=bool)
-        self.iterations = 0
+        self.iters = np.zeros(g_n, dtype=np.int64)
         self.model, self.jac = evaluate(theta, x_lo, y_lo, shape, opts, top)
         self.res = (values - self.model) * mask
         self.cost = np.einsum("gn,gn->g", self.res, self.res)
 
     def iterate(self, count, budget):
-        """Up to ``count`` more iterations (``max_iter`` in all)."""
+        """Up to ``count`` more iterations of each blob (``max_iter`` in all): blob after
+        blob by the compiled kernel where numba is installed, else all at once."""
+        from ..kernels import model as compiled
+
+        opts = self.opts
+        if compiled.AVAILABLE:
+            left = np.array([budget.left, budget.blob_cap])
+            noise = opts["read_noise"] or 0.0
+            blur = 0.0 if opts["blur"] is None else opts["blur"]
+            spent = compiled.levenberg_marquardt(
+                self.values, self.mask, self.x_lo.astype(np.int64), self.y_lo.astype(np.int64),
+                *self.shape, self.theta, self.lam, self.done, self.halted, self.iters,
+                self.model, self.jac, self.res, self.cost, int(count), opts["max_iter"],
+                opts["tol"], float(blur), float(noise), self.top, _MIN_RADIUS, left)
+            budget.left = float(left[0])
+            budget.spent |= bool(spent)
+            return
+        self._iterate_arrays(count, budget)
+
+    def _iterate_arrays(self, count, budget):
         opts, top = self.opts, self.top
         theta, shape, mask, values = self.theta, self.shape, self.mask, self.values
         model, jac, res, cost, lam, done = (self.model, self.jac, self.res, self.cost,
                                             self.lam, self.done)
         n_par = theta.shape[1]
-        for _ in range(min(count, opts["max_iter"] - self.iterations)):
-            act = np.flatnonzero(~done)
+        for _ in range(count):
+            act = np.flatnonzero(~done & (self.iters < opts["max_iter"]))
             if len(act) == 0:
                 break
-            self.iterations += 1
+            self.iters[act] += 1
             normal, grad = _normal_equations(jac, mask, res, act)
             diag = np.maximum(np.einsum("gpp->gp", normal), 1e-12)
             damped = normal + lam[act, None, None] * (diag[:, :, None] * np.eye(n_par))
@@ -444,16 +479,27 @@ class _Fit:
             done[lam > 1e12] = True
 
     def unfinished(self):
-        """A fit of the blobs still iterating (state carried over), or None."""
-        rows = np.flatnonzero(~self.done)
-        if len(rows) == 0 or self.iterations >= self.opts["max_iter"]:
+        """The blobs still iterating, to go on later (:meth:`resume`): their data, window
+        corners, parameters, damping and blob numbers, without the model and Jacobian
+        (evaluated anew: little memory held while the other blobs are fitted); or None."""
+        rows = np.flatnonzero(~self.done & (self.iters < self.opts["max_iter"]))
+        if len(rows) == 0:
             return None
-        rest = object.__new__(_Fit)
-        rest.__dict__.update(self.__dict__)
-        for name in ("values", "mask", "x_lo", "y_lo", "theta", "blobs", "lam", "done",
-                     "halted", "model", "jac", "res", "cost"):
-            setattr(rest, name, getattr(self, name)[rows])
-        return rest
+        return self.shape, *(getattr(self, name)[rows] for name in (
+            "values", "mask", "x_lo", "y_lo", "theta", "blobs", "lam", "iters"))
+
+    @classmethod
+    def resume(cls, unfinished, budget, opts, top):
+        """The fit of :meth:`unfinished`'s blobs that the budget takes (their model
+        evaluated again), or None."""
+        shape, values, mask, x_lo, y_lo, theta, blobs, lam, iters = unfinished
+        take = budget.admit(_cells(theta, shape))
+        if len(take) == 0:
+            return None
+        fit = cls(values[take], mask[take], x_lo[take], y_lo[take], shape, theta[take],
+                  blobs[take], opts, top)
+        fit.lam, fit.iters = lam[take], iters[take]
+        return fit
 
     def summary(self, image):
         """``(theta, residual, sigma_x, sigma_y, converged)`` of the fits (see the module's

@@ -1,6 +1,7 @@
-"""Compiled forward model of the ``model`` estimator (numba): the blurred disk image of each
+"""Compiled kernels of the ``model`` estimator (numba): the blurred disk image of each
 blob's window and its Jacobian, with the results of the array code
-:func:`core.detect.estimators.model.blurred_disk`.
+:func:`core.detect.estimators.model_image.blurred_disk`, and the Levenberg–Marquardt
+iterations blob after blob (:func:`levenberg_marquardt`).
 
 The array code evaluates the exact coverage of every cell of every window of a batch,
 padded by the blur of the widest blob in the batch, and convolves with Python-level sums of
@@ -20,7 +21,7 @@ import numpy as np
 
 from ... import jit
 
-__all__ = ["AVAILABLE", "blurred_disks", "normal_equations"]
+__all__ = ["AVAILABLE", "blurred_disks", "levenberg_marquardt", "normal_equations"]
 
 #: True when the kernel can be compiled (numba is installed).
 AVAILABLE = jit.AVAILABLE
@@ -178,6 +179,28 @@ def blurred_disks(px0, py0, h, w, theta, sigma, fit_blur, model, jac):
                     jac[g_i, p, 5] = amp * blur
 
 
+def _blob_normal(jac, mask, res, g, normal, grad):
+    """``JᵀJ`` ``(P, P)`` and ``Jᵀr`` ``(P,)`` of blob ``g``'s masked Jacobian, in place."""
+    n_par = jac.shape[2]
+    for p in range(n_par):
+        grad[p] = 0.0
+        for q in range(n_par):
+            normal[p, q] = 0.0
+    for c in range(jac.shape[1]):
+        m = mask[g, c]
+        if m == 0.0:
+            continue
+        r = res[g, c]
+        for p in range(n_par):
+            jp = jac[g, c, p] * m
+            grad[p] += jp * r
+            for q in range(p, n_par):
+                normal[p, q] += jp * jac[g, c, q] * m
+    for p in range(n_par):
+        for q in range(p):
+            normal[p, q] = normal[q, p]
+
+
 def normal_equations(jac, mask, res, rows, normal, grad):
     """``JᵀJ`` and ``Jᵀr`` of the masked Jacobian of the blobs ``rows``, in place.
 
@@ -185,28 +208,145 @@ def normal_equations(jac, mask, res, rows, normal, grad):
     ``normal`` (A, P, P) and ``grad`` (A, P) are written. The same sums as
     ``einsum("gnp,gnq->gpq", J, J)`` with ``J = jac[rows] · mask[rows]``, without the copy.
     """
-    n_par = jac.shape[2]
     for a in range(rows.shape[0]):
-        g_i = rows[a]
-        for p in range(n_par):
-            grad[a, p] = 0.0
-            for q in range(n_par):
-                normal[a, p, q] = 0.0
-        for c in range(jac.shape[1]):
-            m = mask[g_i, c]
-            if m == 0.0:
-                continue
-            r = res[g_i, c]
+        _blob_normal(jac, mask, res, rows[a], normal[a], grad[a])
+
+
+def _solve(a, b, n):
+    """``a x = b`` for the ``n × n`` system in place (Gaussian elimination with partial
+    pivoting); ``b`` becomes ``x``. False where ``a`` is singular."""
+    for c in range(n):
+        piv = c
+        for r in range(c + 1, n):
+            if abs(a[r, c]) > abs(a[piv, c]):
+                piv = r
+        if a[piv, c] == 0.0:
+            return False
+        if piv != c:
+            for k in range(n):
+                a[c, k], a[piv, k] = a[piv, k], a[c, k]
+            b[c], b[piv] = b[piv], b[c]
+        for r in range(c + 1, n):
+            f = a[r, c] / a[c, c]
+            for k in range(c, n):
+                a[r, k] -= f * a[c, k]
+            b[r] -= f * b[c]
+    for c in range(n - 1, -1, -1):
+        total = b[c]
+        for k in range(c + 1, n):
+            total -= a[c, k] * b[k]
+        b[c] = total / a[c, c]
+    return True
+
+
+def _clip(model, jac, noise, top):
+    """The mean of ``clip(model + n, 0, top)``, ``n ~ N(0, noise²)``, and its Jacobian, in
+    place (see :func:`core.detect.estimators.model_image._clipped`)."""
+    root2 = math.sqrt(2.0)
+    norm = 1.0 / math.sqrt(2.0 * math.pi)
+    for c in range(model.shape[0]):
+        mu = model[c]
+        alpha = -mu / noise
+        beta = (top - mu) / noise
+        cdf_a = 0.5 * math.erfc(-alpha / root2)
+        cdf_b = 0.5 * math.erfc(-beta / root2)
+        inside = cdf_b - cdf_a
+        model[c] = (mu * inside + noise * norm * (math.exp(-0.5 * alpha * alpha)
+                    - math.exp(-0.5 * beta * beta)) + top * (1.0 - cdf_b))
+        for p in range(jac.shape[1]):
+            jac[c, p] *= inside
+
+
+def levenberg_marquardt(values, mask, x_lo, y_lo, h, w, theta, lam, done, halted, iters,
+                        model, jac, res, cost, count, max_iter, tol, blur, noise, top,
+                        min_radius, budget):
+    """Up to ``count`` more Levenberg–Marquardt iterations of each blob of a batch, blob
+    after blob, in place; the compiled :meth:`core.detect.estimators.model._Fit.iterate`.
+
+    ``theta`` (G, P) the parameters (``P = 6``: σ fitted; else ``blur`` fixed, 0 sharp);
+    ``model``, ``jac``, ``res``, ``cost`` the state at ``theta``; ``lam``, ``done``,
+    ``halted``, ``iters`` (G,) the damping, convergence, budget stop and iterations so
+    far; ``noise`` > 0 models the clipping. ``budget`` (2,) float64: the model cells
+    left, and the most one evaluation may cost; a blob whose trial overruns them is
+    halted, and once the budget is short no later blob starts. Returns True where the
+    budget turned a blob away.
+    """
+    n_par = theta.shape[1]
+    n_cells = h * w
+    fit_blur = n_par == 6
+    trial = np.empty((1, n_par))
+    sigma = np.empty(1)
+    m_t = np.empty((1, n_cells))
+    j_t = np.empty((1, n_cells, n_par))
+    normal = np.empty((n_par, n_par))
+    step = np.empty(n_par)
+    spent = False
+    for g in range(theta.shape[0]):
+        if done[g]:
+            continue
+        if spent:
+            halted[g] = True
+            done[g] = True
+            continue
+        for _ in range(min(count, max_iter - iters[g])):
+            iters[g] += 1
+            _blob_normal(jac, mask, res, g, normal, step)
             for p in range(n_par):
-                jp = jac[g_i, c, p] * m
-                grad[a, p] += jp * r
-                for q in range(p, n_par):
-                    normal[a, p, q] += jp * jac[g_i, c, q] * m
-        for p in range(n_par):
-            for q in range(p):
-                normal[a, p, q] = normal[a, q, p]
+                normal[p, p] += lam[g] * max(normal[p, p], 1e-12)
+            if not _solve(normal, step, n_par):
+                for p in range(n_par):
+                    step[p] = np.nan
+            if fit_blur:  # trust region for the blur: its curvature changes quickly
+                step[5] = min(max(step[5], -0.5), 0.5)
+            for p in range(n_par):
+                trial[0, p] = theta[g, p] + step[p]
+            trial[0, 2] = max(trial[0, 2], min_radius)
+            if fit_blur:  # a blur wider than the window is not identifiable from it
+                trial[0, 5] = min(max(trial[0, 5], 0.0), 0.5 * min(h, w))
+                sigma[0] = trial[0, 5]
+                half = math.ceil(4.0 * trial[0, 5]) if trial[0, 5] > 0 else 0.0
+                cells = (h + 2.0 * half) * (w + 2.0 * half)
+            else:
+                sigma[0] = blur
+                cells = float(n_cells)
+            if not cells <= budget[1] or cells > budget[0]:
+                halted[g] = True
+                done[g] = True
+                spent = cells > budget[0]
+                break
+            budget[0] -= cells
+            blurred_disks(x_lo[g:g + 1], y_lo[g:g + 1], h, w, trial, sigma, fit_blur, m_t, j_t)
+            if noise > 0:
+                _clip(m_t[0], j_t[0], noise, top)
+            c_t = 0.0
+            for c in range(n_cells):
+                r = (values[g, c] - m_t[0, c]) * mask[g, c]
+                c_t += r * r
+            if np.isfinite(c_t) and c_t <= cost[g]:
+                moved = 0.0
+                for p in range(3):
+                    moved = max(moved, abs(trial[0, p] - theta[g, p]))
+                for p in range(n_par):
+                    theta[g, p] = trial[0, p]
+                for c in range(n_cells):
+                    model[g, c] = m_t[0, c]
+                    res[g, c] = (values[g, c] - m_t[0, c]) * mask[g, c]
+                    for p in range(n_par):
+                        jac[g, c, p] = j_t[0, c, p]
+                cost[g] = c_t
+                lam[g] = max(lam[g] / 3.0, 1e-9)
+                if moved < tol:
+                    done[g] = True
+            else:
+                lam[g] *= 8.0
+            if lam[g] > 1e12:
+                done[g] = True
+            if done[g]:
+                break
+    return spent
 
 
-jit.compile_kernels(globals(), ("_area_under", "_sign", "_quadrant_area", "_corner_terms",
-                                "_gaussian", "_coverage_cells", "blurred_disks",
-                                "normal_equations"))
+jit.compile_kernels(globals(), (
+    "_area_under", "_sign", "_quadrant_area", "_corner_terms", "_gaussian", "_coverage_cells",
+    "blurred_disks", "_blob_normal", "normal_equations", "_solve", "_clip",
+    "levenberg_marquardt"))
