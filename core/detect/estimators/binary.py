@@ -169,7 +169,7 @@ def _padded(points, ptr, blobs):
     return points[np.minimum(ptr[blobs, None] + j, len(points) - 1)]
 
 
-def ring_search(bp, start, *, half_width=1.0, levels=9, n=9, chunk=400_000,
+def ring_search(bp, start, *, half_width=1.0, levels=9, n=7, chunk=400_000,
                 compiled: bool = jit.AVAILABLE):
     """Largest-margin ring between inner and outer boundary pixel centres, for all blobs.
 
