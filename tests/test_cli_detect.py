@@ -203,7 +203,24 @@ def test_bad_options(tmp_path, capsys):
     assert main(["detect", str(path), "--min-area", "10", "--max-area", "5"]) == 1
     assert main(["detect", str(path), "--threshold", "nan"]) == 1
     assert main(["detect", str(path), "--bits", "4"]) == 1  # values above the 4-bit range
-    capsys.readouterr()
+    assert main(["detect", str(path), "--fit-budget", "1"]) == 1  # interpolated has none
+    assert main(["detect", str(path), "--method", "model", "--fit-budget", "-1"]) == 1
+    assert "fit_budget" in capsys.readouterr().err
+
+
+def test_fit_budget_option_reaches_the_estimator(tmp_path, capsys):
+    """``--fit-budget 0``: no fits, every marker left at its cheap centre and flagged, and
+    a note saying so; the default fits them all."""
+    path = _write(tmp_path / "cam.png", np.rint(_coverage() * 204).astype(np.uint8))
+    for method in ("model", "bewri"):
+        assert main(["detect", str(path), "--method", method, "--fit-budget", "0"]) == 0
+        out = capsys.readouterr()
+        header, values = _rows(out.out)
+        assert len(values) == 3 and np.all(values[:, header.index("fitted")] == 0)
+        assert "not refined" in out.err and "fit_budget" in out.err
+        assert main(["detect", str(path), "--method", method]) == 0
+        header, values = _rows(capsys.readouterr().out)
+        assert np.all(values[:, header.index("fitted")] == 1)
 
 
 def test_demo_checks_its_arguments_before_any_work(tmp_path, capsys):

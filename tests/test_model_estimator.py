@@ -341,7 +341,7 @@ def test_small_frames_are_fitted_whole_within_the_floor():
     assert len(found) == 16 and np.all(found.quality["fitted"]) and not found.notes
 
 
-@pytest.mark.parametrize("bad", [-1.0, "lots", None, np.nan])
+@pytest.mark.parametrize("bad", [-1.0, "lots", True, np.nan])
 def test_fit_budget_is_checked(bad):
     image = render_disks((40, 40), [[20.2, 19.7]], 4.0)
     with pytest.raises(InputError, match="fit_budget"):

@@ -39,6 +39,9 @@ def add_arguments(parser) -> None:
                         help="static-reflection mask (.npz or .png) of this camera")
     parser.add_argument("--bits", type=int, default=None,
                         help="signal bit depth of integer images (e.g. 12 for 12-bit data in 16-bit files)")
+    parser.add_argument("--fit-budget", type=float, default=None, metavar="B",
+                        help="model and bewri: the frame's budget of work per pixel (default the "
+                             "estimator's; inf: no limit); the notes say when it ran out")
 
 
 def run(args) -> int:
@@ -48,11 +51,17 @@ def run(args) -> int:
         raise InputError(f"--min-area must be at least 1; got {args.min_area}")
     if args.max_area is not None and args.max_area < args.min_area:
         raise InputError(f"--max-area ({args.max_area}) is below --min-area ({args.min_area})")
+    options = {}
+    if args.fit_budget is not None:
+        if args.method not in ("model", "bewri"):
+            raise InputError(f"--fit-budget applies to --method model or bewri (the estimators "
+                             f"that fit or search each blob); got --method {args.method}")
+        options["fit_budget"] = args.fit_budget
     markers = detect_file(
         args.image, bits=args.bits, mask=args.mask, threshold=args.threshold,
         method=args.method, selection=args.selection, min_area=args.min_area,
         max_area=args.max_area, min_circularity=args.min_circularity,
-        drop_border=args.drop_border,
+        drop_border=args.drop_border, **options,
     )
     sys.stdout.write(markers.to_csv())
     for note in markers.notes:

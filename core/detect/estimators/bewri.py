@@ -538,7 +538,7 @@ def bewri(ctx):
         disk of that range rasterises to, but a disk of another radius does, gets the
         mean without the prior (``outside_prior`` True).
     fit_budget : float, default FIT_BUDGET (inf with ``exact``)
-        Search budget, boundary pixels a frame pixel (Cost; outside the prior: array code).
+        Boundary pixels searched a frame pixel (Cost); the default has a floor, a value not.
 
     Returns
     -------
@@ -557,10 +557,9 @@ def bewri(ctx):
         raise InputError(f"bewri option grid must be an integer >= 4; got {grid!r}")
     exact = bool(opts["exact"])
     prior = _radius_range(opts["radius_range"])
-    given = opts["fit_budget"]
-    budget = frame_budget((np.inf if exact else FIT_BUDGET) if given is None else given,
-                          ctx.image.data.size, MIN_SEARCH_UNITS, method="bewri",
-                          unit="boundary pixels searched")
+    budget = frame_budget(opts["fit_budget"], ctx.image.data.size,
+                          default=np.inf if exact else FIT_BUDGET, floor=MIN_SEARCH_UNITS,
+                          method="bewri", unit="boundary pixels searched")
     base, _ = centroid(ctx)
     n = ctx.n_blobs
     bp = boundary_pixels(ctx.segments)

@@ -3,8 +3,8 @@
 
 A frame of thousands of blobs (speckles, a lit floor, the halo of a lamp) would cost such an
 estimator seconds, where a camera node has milliseconds. Each frame gets a budget linear
-in its pixels (the option ``fit_budget``, in the estimator's own units of work per pixel,
-with a floor for small frames), the blobs are refined in the estimator's order of
+in its pixels (the option ``fit_budget``, in the estimator's own units of work per pixel;
+the default has a floor for small frames), the blobs are refined in the estimator's order of
 priority (marker images before noise) while it lasts, and the blobs it does not cover keep
 the estimator's cheap estimate with the quality ``fitted`` False; the processor's notes
 say how many. The budget counts units of work, not seconds, so a frame gives the same
@@ -58,11 +58,14 @@ class FrameBudget:
         return small[:within]
 
 
-def frame_budget(value, pixels: int, floor: float, *, method: str, unit: str,
+def frame_budget(value, pixels: int, *, default: float, floor: float, method: str, unit: str,
                  blob_share: float = 1.0) -> FrameBudget:
-    """The budget of a frame of ``pixels`` pixels from the option ``fit_budget`` (``value``
-    ``unit`` per pixel, at least ``floor``), checked."""
+    """The budget of a frame of ``pixels`` pixels from the option ``fit_budget``, checked:
+    ``value`` ``unit`` per pixel as given, or, where it is None, ``default`` per pixel and
+    at least ``floor`` (a small frame still refines a marker set)."""
+    if value is None:
+        return FrameBudget(max(float(default) * pixels, floor), blob_share=blob_share)
     if isinstance(value, bool) or not (isinstance(value, (int, float)) and value >= 0):
         raise InputError(f"{method} option fit_budget must be the {unit} per frame pixel, a "
                          f"number >= 0 (inf: no limit); got {value!r}")
-    return FrameBudget(max(float(value) * pixels, floor), blob_share=blob_share)
+    return FrameBudget(float(value) * pixels, blob_share=blob_share)

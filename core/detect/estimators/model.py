@@ -66,8 +66,8 @@ tol : float
     Convergence: centre and radius steps below this, in pixels (default 1e-6).
 fit_budget : float
     Model cells the frame's fits may evaluate, per pixel of the frame (default
-    :data:`FIT_BUDGET`, 0.1; at least :data:`MIN_FIT_CELLS` a frame; ``inf``: no limit).
-    See Cost.
+    :data:`FIT_BUDGET`, 0.1, and at least :data:`MIN_FIT_CELLS` a frame; a value given is
+    used as it is: 0 fits nothing, ``inf`` has no limit). See Cost.
 
 Cost
 ----
@@ -146,7 +146,7 @@ def _options(ctx):
         "read_noise": noise,
         "max_iter": int(opts.get("max_iter", 50)),
         "tol": float(opts.get("tol", 1e-6)),
-        "fit_budget": opts.get("fit_budget", FIT_BUDGET),
+        "fit_budget": opts.get("fit_budget"),
     }
 
 
@@ -185,8 +185,9 @@ def model_fit(ctx):
     fitted = np.zeros(n, dtype=bool)
     hw = np.column_stack([y_hi - y_lo + 1, x_hi - x_lo + 1])
     bucket = -(-hw // 4) * 4  # windows padded to multiples of 4 so that sizes batch together
-    budget = frame_budget(opts["fit_budget"], img_h * img_w, MIN_FIT_CELLS, method="model",
-                          unit="model cells evaluated", blob_share=1.0 / 16.0)
+    budget = frame_budget(opts["fit_budget"], img_h * img_w, default=FIT_BUDGET,
+                          floor=MIN_FIT_CELLS, method="model", unit="model cells evaluated",
+                          blob_share=1.0 / 16.0)
     signal, moments = _signal(pix, n)
     top = float(ctx.image.full_scale)
     pending = []
