@@ -360,8 +360,9 @@ def _unrefined_note(method, quality) -> list[str]:
         return []
     return [f"{left} marker(s) not refined by the '{method}' estimator: the frame's budget of "
             "work ran out (the frame holds many blobs: noise, a lamp or a lit floor; raise "
-            "the threshold, or the option fit_budget); they keep the estimator's cheap "
-            "centre, flagged fitted = 0 (the likeliest marker images were refined first)"]
+            "the threshold, or the option fit_budget: --fit-budget of primas detect); they "
+            "keep the estimator's cheap centre, flagged fitted = 0 (the likeliest marker "
+            "images were refined first)"]
 
 
 def _default_threshold(threshold, maximum):
