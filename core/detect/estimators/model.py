@@ -76,10 +76,10 @@ blur's reach (``(h + 2⌈4σ⌉)(w + 2⌈4σ⌉)``); a marker image of radius 4 
 cells to converge (8 evaluations), some 0.15 ms compiled. A frame of thousands of blobs
 (speckles, a lit floor, a lamp's halo) would take seconds, so the frame has a budget of
 work, linear in its pixels: 0.1 cells a pixel, at least 262 144 cells (some 100 marker
-images; a 1600 × 1200 frame gets the floor, a 4K frame 0.1 a pixel). Blobs are fitted in the order of their signal (the sum of their selected grey
-values above the background: marker images before noise), 64 at a time, each first for at
-most :data:`FIRST_PASS` iterations; the fits that need more go on once the budget has
-taken every blob it can. A blob whose one evaluation would cost more than a sixteenth of
+images; a 1600 × 1200 frame gets the floor, a 4K frame 0.1 a pixel). Blobs are fitted in
+the order of their signal (the sum of their selected grey values above the background:
+marker images before noise), 64 at a time, each first for at most :data:`FIRST_PASS`
+iterations; the fits that need more go on once the budget has taken every blob it can. A blob whose one evaluation would cost more than a sixteenth of
 the budget is not fitted. Where the budget runs out, the blobs it did not take keep the
 background-subtracted weighted centroid of their selected pixels, with ``fitted`` False
 (and no ``residual``, ``sigma_x``, ``sigma_y``), fits it stopped are not ``converged``, and
@@ -401,11 +401,11 @@ def _noise_variance(model, res, mask, cost, n_eff, n_par, opts, image, top):
 
 
 class _Fit:
-    """Levenberg–Marquardt over a batch of blobs of one window size, resumable: each
-    :meth:`iterate` call goes on where the last stopped. An iteration that would overrun
-    the frame's budget goes on with the blobs the budget still takes (in batch order, which
-    is priority order); the others are halted, not converged. The caller has admitted the
-    first evaluation, made here."""
+    """Levenberg–Marquardt over a batch of blobs of one window size (in priority order),
+    resumable: each :meth:`iterate` call goes on where the last stopped. A blob whose next
+    evaluation the frame's budget does not cover is halted, not converged, and so are the
+    blobs after it (the array code: an iteration goes on with the blobs the budget still
+    takes). The caller has admitted the first evaluation, made here."""
 
     def __init__(self, values, mask, x_lo, y_lo, shape, theta, blobs, opts, top):
         self.values, self.mask, self.x_lo, self.y_lo = values, mask, x_lo, y_lo
