@@ -300,19 +300,19 @@ def test_fit_budget_bounds_the_work_and_fits_the_markers_first(monkeypatch):
     import core.detect.estimators.model as model_module
 
     image, truth = _speckled_frame()
-    budgets = []
+    budgets = []  # (the frame's budget, the cells it started with) of each call
     original = model_module.frame_budget
 
     def kept(*args, **kwargs):
-        budgets.append(original(*args, **kwargs))
-        budgets.append(budgets[-1].left)
-        return budgets[-2]
+        budget = original(*args, **kwargs)
+        budgets.append((budget, budget.left))
+        return budget
 
     monkeypatch.setattr(model_module, "frame_budget", kept)
     found = detect_markers(image, threshold=THRESHOLD, method="model")
-    budget, whole_budget = budgets[0], budgets[1]
+    budget, start = budgets[0]
     limit = max(model_module.FIT_BUDGET * image.size, model_module.MIN_FIT_CELLS)
-    assert whole_budget == limit and budget.spent  # the work stops at the budget ...
+    assert start == limit and budget.spent  # the work stops at the budget ...
     assert 0 <= budget.left < 0.01 * limit
     fitted = found.quality["fitted"]
     assert 0 < fitted.sum() < len(found)  # ... which does not cover 3 000 speckles
@@ -322,12 +322,12 @@ def test_fit_budget_bounds_the_work_and_fits_the_markers_first(monkeypatch):
     j = np.argmin(np.hypot(*(found.xy[:, None] - truth[None]).T), axis=1)
     assert np.all(fitted[j]) and np.all(found.quality["converged"][j])
     np.testing.assert_allclose(found.xy[j], truth, atol=0.01)
-    # the blobs left over keep a centre inside themselves, flagged, without fit figures
+    # the blobs left over keep their cheap centre, flagged, without fit figures
     rest = ~fitted
     assert np.all(np.isnan(found.quality["residual"][rest]))
     assert not np.any(found.quality["converged"][rest])
     whole = detect_markers(image, threshold=THRESHOLD, method="model", fit_budget=np.inf)
-    assert np.all(whole.quality["fitted"]) and not budgets[2].spent
+    assert np.all(whole.quality["fitted"]) and not budgets[1][0].spent
     assert not any("fit_budget" in note for note in whole.notes)
 
 
