@@ -106,10 +106,14 @@ def _offsets(parts):
     return out
 
 
-@pytest.mark.parametrize("order", ["random", "sorted", "reversed", "constant"])
-def test_the_selection_median_is_the_sorted_median(order):
-    """The local floor's median (Hoare selection) is exactly the median of the sorted
-    values, for odd and even counts, ties, and the sorted inputs that defeat naive pivots."""
+@pytest.mark.parametrize("order", ["random", "sorted", "reversed", "constant", "outlier",
+                                   "two levels"])
+def test_the_counted_median_is_the_sorted_median(order):
+    """The local floor's median (counted, over coarse bins where the values span many
+    levels) is exactly the median of the sorted values, for odd and even counts, ties, a
+    dense cluster beside one far value (the coarse bin then holds nearly every value) and
+    two far levels (the middle ranks in different bins); the values are left as they
+    were."""
     from core.detect.kernels.crops import _median_of
 
     rng = np.random.default_rng(5)
@@ -121,15 +125,23 @@ def test_the_selection_median_is_the_sorted_median(order):
             values = np.sort(values)[::-1].copy()
         elif order == "constant":
             values[:] = 42.0
+        elif order == "outlier":
+            values = rng.permutation(np.arange(n) % 300).astype(np.float64)
+            values[0] = 65535.0
+        elif order == "two levels":
+            values = np.where(np.arange(n) % 2, 65535.0, 3.0)
         ordered = np.sort(values)
         want = 0.5 * (ordered[(n - 1) // 2] + ordered[n // 2])
-        assert _median_of(values.copy(), n) == want, n
+        given = values.copy()
+        for bins in (1024, 256):
+            assert _median_of(given, n, np.empty(bins, np.int64), np.empty(n)) == want, n
+            np.testing.assert_array_equal(given, values)
 
 
 @pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
 def test_the_compiled_local_floor_is_the_array_floor(dtype):
-    """The crop kernel's floor of a box border (counted where the values span few levels,
-    else by selection) is :func:`core.detect.crops.local_floor`'s, boxes on the image edges
+    """The crop kernel's floor of a box border (counted, over coarse bins where the values
+    span many levels) is :func:`core.detect.crops.local_floor`'s, boxes on the image edges
     and one pixel wide included."""
     from core.detect.crops import FLOOR_SIGMAS, local_floor
     from core.detect.kernels.crops import _border_floor
@@ -145,9 +157,10 @@ def test_the_compiled_local_floor_is_the_array_floor(dtype):
                                  np.minimum(y0 + rng.integers(0, 30, 200), h - 1)])
         boxes[:4] = [[0, 0, w - 1, h - 1], [0, 5, w - 1, 5], [7, 0, 7, h - 1], [3, 3, 3, 3]]
         want = local_floor(image, boxes)
-        scratch = np.empty(2 * (h + w))
-        for counts in (np.empty(1024, np.int64), np.empty(1, np.int64)):
-            got = [_border_floor(image, *box, FLOOR_SIGMAS, scratch, counts) for box in boxes]
+        scratch, work = np.empty(2 * (h + w)), np.empty(2 * (h + w))
+        for counts in (np.empty(1024, np.int64), np.empty(256, np.int64)):
+            got = [_border_floor(image, *box, FLOOR_SIGMAS, scratch, counts, work)
+                   for box in boxes]
             np.testing.assert_array_equal(got, want)
 
 

@@ -256,59 +256,90 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given, grey, wi,
             plateau, shared)
 
 
-def _select(v, n, k):
-    """``v[:n]`` rearranged in place so that ``v[k]`` is its ``k``-th smallest value,
-    ``v[:k] <= v[k] <= v[k + 1:n]`` (Hoare's selection, median-of-three pivots; sorts
-    when the partitions shrink too slowly, so the cost stays ``O(n log n)`` at worst)."""
-    lo, hi = 0, n - 1
-    budget = 2 * (int(np.log2(n + 1)) + 2)
-    while hi > lo:
-        if budget == 0:
-            v[lo:hi + 1].sort()
-            return
-        budget -= 1
-        mid = (lo + hi) // 2
-        a, b, c = v[lo], v[mid], v[hi]
-        pivot = max(min(a, b), min(max(a, b), c))
-        i, j = lo, hi
-        while i <= j:
-            while v[i] < pivot:
-                i += 1
-            while v[j] > pivot:
-                j -= 1
-            if i <= j:
-                v[i], v[j] = v[j], v[i]
-                i += 1
-                j -= 1
-        if k <= j:
-            hi = j
-        elif k >= i:
-            lo = i
-        else:
-            return
+#: The most bins of one coarse counting pass of :func:`_rank_value`.
+_RANK_BINS = 256
 
 
-def _median_of(values, n):
-    """Median of ``values[:n]`` (rearranges them), the mean of the two middle values for
-    even ``n``: the same number as sorting gives, in linear time."""
+def _rank_value(values, n, r, counts, work):
+    """The ``r``-th smallest of the integer-valued ``values[:n]`` (0-based; ``values`` is
+    left as it is, ``work`` holds at least ``n``): counted over ``len(counts)`` bins
+    (int64) when the values span fewer levels; else counted over bins of ``2^s`` levels
+    each (about one value a bin: the power of two from 16 to :data:`_RANK_BINS` nearest
+    above ``n``), the values of the bin holding rank ``r`` copied to ``work`` and the count
+    repeated on them. Each repetition divides the span by 16 at least, so a 16-bit value
+    takes four at most: ``O(n + bins)`` whatever the values, without a data-dependent swap
+    per value."""
+    src = values
+    m = n
+    while True:
+        lo, hi = src[0], src[0]
+        for i in range(1, m):
+            lo = min(lo, src[i])
+            hi = max(hi, src[i])
+        span = int(hi - lo)
+        if span < len(counts):
+            counts[:span + 1] = 0
+            for i in range(m):
+                counts[int(src[i] - lo)] += 1
+            seen = 0
+            for u in range(span + 1):
+                seen += counts[u]
+                if seen > r:
+                    return lo + u
+        bins = 16  # about one value a bin
+        while bins < m and bins < _RANK_BINS:
+            bins *= 2
+        shift = 0
+        while (span >> shift) >= bins:
+            shift += 1
+        counts[:bins] = 0
+        for i in range(m):
+            counts[int(src[i] - lo) >> shift] += 1
+        seen = 0
+        a = 0
+        for u in range(bins):
+            if seen + counts[u] > r:
+                a = u
+                break
+            seen += counts[u]
+        r -= seen
+        kept = 0  # the values of bin a, compacted to the front of work
+        for i in range(m):
+            if (int(src[i] - lo) >> shift) == a:
+                work[kept] = src[i]
+                kept += 1
+        src = work
+        m = kept
+
+
+def _median_of(values, n, counts, work):
+    """Median of the integer-valued ``values[:n]`` (``work``: :func:`_rank_value`'s), the
+    mean of the two middle values for even ``n``: the number sorting gives, in linear
+    time."""
     k = (n - 1) // 2
-    _select(values, n, k)
-    lower = values[k]
+    lower = _rank_value(values, n, k, counts, work)
     if n % 2:
-        return 0.5 * (lower + lower)
-    upper = values[k + 1]
-    for i in range(k + 2, n):
-        upper = min(upper, values[i])
+        return lower
+    # the next rank: ``lower`` again if more than k + 1 values are at most it, else the
+    # smallest value above it
+    at_most = 0
+    upper = np.inf
+    for i in range(n):
+        if values[i] <= lower:
+            at_most += 1
+        else:
+            upper = min(upper, values[i])
+    if at_most > k + 1:
+        upper = lower
     return 0.5 * (lower + upper)
 
 
-def _border_floor(image, x0, y0, x1, y1, sigmas, scratch, counts):
+def _border_floor(image, x0, y0, x1, y1, sigmas, scratch, counts, work):
     """:func:`core.detect.crops.local_floor` of the box ``[x0, x1] × [y0, y1]`` of
     ``image``, read in place: the median of its border pixels (the sides on the image edge
     left out unless every side is) plus ``sigmas`` × 1.4826 × their median absolute
-    deviation. ``scratch`` holds at least ``2 (h + w)`` values; ``counts`` (int64) is the
-    scratch of :func:`_counted_median_mad`, used where the values span fewer levels than
-    its length."""
+    deviation. ``scratch`` and ``work`` hold at least ``2 (h + w)`` values each; ``counts``
+    (int64, at least :data:`_RANK_BINS` long) and ``work`` are :func:`_rank_value`'s."""
     top, bottom = y0 > 0, y1 < image.shape[0] - 1
     left, right = x0 > 0, x1 < image.shape[1] - 1
     if not (top or bottom or left or right):
@@ -330,58 +361,10 @@ def _border_floor(image, x0, y0, x1, y1, sigmas, scratch, counts):
             n += 1
     if n == 0:
         return 0.0
-    lo, hi = scratch[0], scratch[0]
-    for i in range(1, n):
-        lo = min(lo, scratch[i])
-        hi = max(hi, scratch[i])
-    if hi - lo < len(counts):  # integer values over a short range: counted
-        median, mad = _counted_median_mad(scratch, n, lo, int(hi - lo) + 1, counts)
-        return median + sigmas * 1.4826 * mad
-    median = _median_of(scratch, n)
-    for i in range(n):
-        scratch[i] = abs(scratch[i] - median)
-    return median + sigmas * 1.4826 * _median_of(scratch, n)
-
-
-def _counted_median_mad(values, n, lo, bins, counts):
-    """Median and median absolute deviation of the integer ``values[:n]`` in
-    ``[lo, lo + bins)``, from their counts (``counts`` holds ``bins`` at least): the numbers
-    sorting gives, in ``O(n + bins)`` and without a data-dependent branch per value."""
-    counts[:bins] = 0
-    for i in range(n):
-        counts[int(values[i] - lo)] += 1
-    k = (n - 1) // 2  # the middle ranks: k and n // 2
-    seen = 0
-    a = -1
-    b = -1
-    for u in range(bins):
-        seen += counts[u]
-        if a < 0 and seen > k:
-            a = u
-        if seen > n // 2:
-            b = u
-            break
-    median = 0.5 * ((lo + a) + (lo + b))
-    # deviations in increasing order: walk down from the median on the left, up on the right
-    left = int(np.floor(median - lo))  # the largest bin at or below the median
-    right = left + 1
-    seen = 0
-    dev_a = -1.0
-    while True:
-        d_left = median - (lo + left) if left >= 0 else np.inf
-        d_right = (lo + right) - median if right < bins else np.inf
-        if d_left <= d_right:
-            seen += counts[left]
-            d = d_left
-            left -= 1
-        else:
-            seen += counts[right]
-            d = d_right
-            right += 1
-        if dev_a < 0 and seen > k:
-            dev_a = d
-        if seen > n // 2:
-            return median, 0.5 * (dev_a + d)
+    median = _median_of(scratch, n, counts, work)
+    for i in range(n):  # twice the deviations: integers, as the median is a half-integer
+        scratch[i] = abs(2.0 * scratch[i] - 2.0 * median)
+    return median + sigmas * 1.4826 * 0.5 * _median_of(scratch, n, counts, work)
 
 
 def _grown(values, need):
@@ -419,8 +402,9 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
     n_seg = 0
     n_px = 0
     n_blobs = 0
-    scratch = np.empty(1)
-    counts = np.empty(1024, np.int64)  # of the border values of a crop
+    scratch = np.empty(1)  # the border values of a crop, and room to count them
+    work = np.empty(1)
+    counts = np.empty(1024, np.int64)
     low = lows[:1].copy()
     wi = np.empty(0, np.int64)  # the crops' workspaces
     wf = np.empty(0)
@@ -434,9 +418,9 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
         low[0] = lows[g]
         if loose[g]:
             if len(scratch) < 2 * (h + w):
-                scratch = np.empty(2 * (h + w))
+                scratch, work = np.empty(2 * (h + w)), np.empty(2 * (h + w))
             floor = min(threshold, max(level, _border_floor(image, x0, y0, x1, y1, sigmas,
-                                                            scratch, counts)))
+                                                            scratch, counts, work)))
             if floor > level:
                 level = floor
                 low[0] = min(np.floor(level), float(high))  # v > level: v > floor(level)
@@ -509,7 +493,7 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
 
 
 jit.compile_kernels(globals(), ["_nearest_run_blob", "_workspace_need", "_take", "_crop",
-                                 "_select", "_median_of", "_counted_median_mad", "_border_floor",
+                                 "_rank_value", "_median_of", "_border_floor",
                                  "_grown", "_groups"])
 
 
