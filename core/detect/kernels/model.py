@@ -86,8 +86,14 @@ def _coverage_cells(x0, y0, r, left, top, cells):
         for j in range(cells.shape[1]):
             a = left + j - x0 - 0.5
             b = a + 1.0
-            if a >= r or b <= -r or c >= r or d <= -r:
-                for q in range(4):
+            near_x = 0.0 if a <= 0.0 <= b else min(abs(a), abs(b))
+            near_y = 0.0 if c <= 0.0 <= d else min(abs(c), abs(d))
+            far = max(a * a, b * b) + max(c * c, d * d)
+            if near_x * near_x + near_y * near_y >= r * r or far <= r * r:
+                # the disk misses the cell, or covers it: no edge crosses it, so the
+                # coverage is 0 or 1 and its derivatives are 0
+                cells[i, j, 0] = 1.0 if far <= r * r else 0.0
+                for q in range(1, 4):
                     cells[i, j, q] = 0.0
                 continue
             area = (_quadrant_area(b, d, r) - _quadrant_area(a, d, r)
