@@ -114,7 +114,7 @@ def test_the_counted_median_is_the_sorted_median(order):
     dense cluster beside one far value (the coarse bin then holds nearly every value) and
     two far levels (the middle ranks in different bins); the values are left as they
     were."""
-    from core.detect.kernels.crops import _median_of
+    from core.detect.kernels.floors import median_of
 
     rng = np.random.default_rng(5)
     for n in list(range(1, 40)) + [255, 256, 1000, 4097]:
@@ -134,7 +134,7 @@ def test_the_counted_median_is_the_sorted_median(order):
         want = 0.5 * (ordered[(n - 1) // 2] + ordered[n // 2])
         given = values.copy()
         for bins in (1024, 256):
-            assert _median_of(given, n, np.empty(bins, np.int64), np.empty(n)) == want, n
+            assert median_of(given, n, np.empty(bins, np.int64), np.empty(n)) == want, n
             np.testing.assert_array_equal(given, values)
 
 
@@ -144,7 +144,7 @@ def test_the_compiled_local_floor_is_the_array_floor(dtype):
     span many levels) is :func:`core.detect.crops.local_floor`'s, boxes on the image edges
     and one pixel wide included."""
     from core.detect.crops import FLOOR_SIGMAS, local_floor
-    from core.detect.kernels.crops import _border_floor
+    from core.detect.kernels.floors import border_floor
 
     rng = np.random.default_rng(3)
     h, w = 40, 50
@@ -159,7 +159,7 @@ def test_the_compiled_local_floor_is_the_array_floor(dtype):
         want = local_floor(image, boxes)
         scratch, work = np.empty(2 * (h + w)), np.empty(2 * (h + w))
         for counts in (np.empty(1024, np.int64), np.empty(256, np.int64)):
-            got = [_border_floor(image, *box, FLOOR_SIGMAS, scratch, counts, work)
+            got = [border_floor(image, *box, FLOOR_SIGMAS, scratch, counts, work)
                    for box in boxes]
             np.testing.assert_array_equal(got, want)
 
@@ -172,3 +172,43 @@ def test_group_median_of_bright_16_bit_values_does_not_wrap():
     values = np.array([65535, 65533, 7, 9, 65535, 65535], np.uint16)
     groups = np.array([0, 0, 1, 1, 2, 2])
     np.testing.assert_array_equal(group_median(values, groups, 3), [65534.0, 8.0, 65535.0])
+
+
+@pytest.mark.parametrize("mode", ["neighbours", "above"])
+@pytest.mark.parametrize("scale", [1, 257])
+def test_crowded_blobs_on_a_lit_floor_equal_the_array_code(mode, scale):
+    """Noise blobs on a background near the threshold (a lamp's halo): the floor of each
+    blob's crop reaches the threshold, so the kernel selects on the blob's box grown by
+    2 px, one blob at a time, where most such boxes also hold pixels of other blobs; its
+    segments and pixels are the array code's on the whole crops, 8- and 16-bit."""
+    from core.detect.crops import crops_by_arrays, local_floor, reach_boxes
+
+    rng = np.random.default_rng(21)
+    image = (np.clip(rng.normal(96, 6, (70, 90)), 0, 255).astype(np.uint16) * scale)
+    image = image.astype(np.uint8) if scale == 1 else image
+    threshold, level = 100.0 * scale, 50.0 * scale
+    blobs = find_segments(image, threshold)
+    boxes = blobs.blob_bboxes()
+    start = np.unique(blobs.blob, return_index=True)[1]
+    first = np.column_stack([blobs.x1[start], blobs.y[start]])
+    members = np.column_stack([first, first]).astype(np.int64)
+    outer = reach_boxes(boxes, image.shape)[0]
+    tight = np.clip(boxes + [-2, -2, 2, 2], 0, [89, 69, 89, 69])
+    ptr = np.arange(len(boxes) + 1)
+    loose = np.ones(len(boxes), bool)
+    seg, px = group_blobs(image, outer, members, ptr, threshold, level, mode, None, True,
+                          loose, tight)
+    want_seg, want_px = crops_by_arrays(image, outer, members, ptr, threshold, level, mode,
+                                        None, True, loose)
+    crowded = [np.count_nonzero(image[y0:y1 + 1, x0:x1 + 1] > threshold) > area
+               for (x0, y0, x1, y1), area in zip(tight, blobs.blob_areas(), strict=True)]
+    assert len(boxes) > 100 and np.mean(crowded) > 0.5
+    assert np.mean(local_floor(image, outer) >= threshold) > 0.9
+    assert seg.n_blobs == len(boxes)
+    for f in SEG:
+        np.testing.assert_array_equal(
+            getattr(seg, f), np.concatenate([getattr(w, f) + (o if f == "blob" else 0)
+                                             for w, o in _offsets(want_seg)]), err_msg=f)
+    for f in ("y", "x", "value", "above", "background", "plateau", "shared"):
+        np.testing.assert_array_equal(
+            getattr(px, f), np.concatenate([getattr(w, f) for w in want_px]), err_msg=f)

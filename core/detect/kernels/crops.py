@@ -15,6 +15,11 @@ in the order centre, left, right, then the row above and the row below (each cen
 right); in a low blob shared by several blobs, a pixel goes to the blob with the nearest
 comparator run (``dy² + max(|x − x_mid| − dX / 2, 0)²``, ties to the lower blob number);
 the background is the ring's trimmed mean (:func:`core.detect.selection.ring_background`).
+
+A crop whose floor reaches the threshold is usually one noise blob among others on a lit
+background (a lamp's halo): there the blob is found by a flood from its first pixel and
+selected on its own box grown by 2 px (:func:`_lone_blob`), the same pixels by the same
+rules without labelling the crop's other blobs.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from ... import jit
 from ..segments import Segments
 from ..selection import FLOOR_SIGMAS, BlobPixels
 from . import scan as compiled_scan
+from .floors import border_floor
 
 __all__ = ["group_blobs"]
 
@@ -102,8 +108,12 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given, grey, wi,
     parent, llab, cblob = runs[7], runs[8], runs[9]
     compiled_scan._join_rows(ry, rx0, rx1, n, parent)
     n_low = compiled_scan._label_sets(parent, n, llab)
-    compiled_scan._join_rows(cy, cx0, cx1, m, parent)
-    n_blobs = compiled_scan._label_sets(parent, m, cblob)
+    if low >= high:  # each low blob is its comparator blob: the same runs
+        cblob[:m] = llab[:m]
+        n_blobs = n_low
+    else:
+        compiled_scan._join_rows(cy, cx0, cx1, m, parent)
+        n_blobs = compiled_scan._label_sets(parent, m, cblob)
     cblob = cblob[:m]
     if not grey:
         e64 = _take(wi, at_i, 0)
@@ -144,25 +154,29 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given, grey, wi,
                 grid[ry[r] + 1, x + 1] = llab[r]
             row_lo[ry[r] + 1] = min(row_lo[ry[r] + 1], rx0[r])
             row_hi[ry[r] + 1] = max(row_hi[ry[r] + 1], rx1[r])
-    mid = _take(wf, at_f, m)  # the comparator runs' midpoints and half lengths, for sharing
-    half = _take(wf, at_f, m)
-    for i in range(m):
-        mid[i] = 0.5 * (cx0[i] + cx1[i])
-        half[i] = 0.5 * (cx1[i] - cx0[i] + 1)
-    # the comparator runs of each low blob, in raster order (a counting sort)
-    low_ptr = _take(wi, at_i, n_low + 1)
-    low_ptr[:] = 0
-    for i in range(m):
-        low_ptr[blob_low[cblob[i]] + 1] += 1
+    sharing = False  # some low blob holds several blobs
     for lo in range(n_low):
-        low_ptr[lo + 1] += low_ptr[lo]
-    low_runs = _take(wi, at_i, m)
-    at = _take(wi, at_i, n_low)
-    at[:] = low_ptr[:-1]
-    for i in range(m):
-        lo = blob_low[cblob[i]]
-        low_runs[at[lo]] = i
-        at[lo] += 1
+        sharing |= count[lo] > 1
+    mid = _take(wf, at_f, m if sharing else 0)  # the comparator runs' midpoints and half
+    half = _take(wf, at_f, m if sharing else 0)  # lengths
+    low_ptr = _take(wi, at_i, n_low + 1)
+    low_runs = _take(wi, at_i, m if sharing else 0)
+    if sharing:
+        for i in range(m):
+            mid[i] = 0.5 * (cx0[i] + cx1[i])
+            half[i] = 0.5 * (cx1[i] - cx0[i] + 1)
+        # the comparator runs of each low blob, in raster order (a counting sort)
+        low_ptr[:] = 0
+        for i in range(m):
+            low_ptr[blob_low[cblob[i]] + 1] += 1
+        for lo in range(n_low):
+            low_ptr[lo + 1] += low_ptr[lo]
+        at = _take(wi, at_i, n_low)
+        at[:] = low_ptr[:-1]
+        for i in range(m):
+            lo = blob_low[cblob[i]]
+            low_runs[at[lo]] = i
+            at[lo] += 1
     py = _take(wi, at_i, h * w)
     px = _take(wi, at_i, h * w)
     pb = _take(wi, at_i, h * w)
@@ -256,122 +270,104 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given, grey, wi,
             plateau, shared)
 
 
-#: The most bins of one coarse counting pass of :func:`_rank_value`.
-_RANK_BINS = 256
-
-
-def _rank_value(values, n, r, counts, work):
-    """The ``r``-th smallest of the integer-valued ``values[:n]`` (0-based; ``values`` is
-    left as it is, ``work`` holds at least ``n``): counted over ``len(counts)`` bins
-    (int64) when the values span fewer levels; else counted over bins of ``2^s`` levels
-    each (about one value a bin: the power of two from 16 to :data:`_RANK_BINS` nearest
-    above ``n``), the values of the bin holding rank ``r`` copied to ``work`` and the count
-    repeated on them. Each repetition divides the span by 16 at least, so a 16-bit value
-    takes four at most: ``O(n + bins)`` whatever the values, without a data-dependent swap
-    per value."""
-    src = values
-    m = n
-    while True:
-        lo, hi = src[0], src[0]
-        for i in range(1, m):
-            lo = min(lo, src[i])
-            hi = max(hi, src[i])
-        span = int(hi - lo)
-        if span < len(counts):
-            counts[:span + 1] = 0
-            for i in range(m):
-                counts[int(src[i] - lo)] += 1
-            seen = 0
-            for u in range(span + 1):
-                seen += counts[u]
-                if seen > r:
-                    return lo + u
-        bins = 16  # about one value a bin
-        while bins < m and bins < _RANK_BINS:
-            bins *= 2
-        shift = 0
-        while (span >> shift) >= bins:
-            shift += 1
-        counts[:bins] = 0
-        for i in range(m):
-            counts[int(src[i] - lo) >> shift] += 1
-        seen = 0
-        a = 0
-        for u in range(bins):
-            if seen + counts[u] > r:
-                a = u
-                break
-            seen += counts[u]
-        r -= seen
-        kept = 0  # the values of bin a, compacted to the front of work
-        for i in range(m):
-            if (int(src[i] - lo) >> shift) == a:
-                work[kept] = src[i]
-                kept += 1
-        src = work
-        m = kept
-
-
-def _median_of(values, n, counts, work):
-    """Median of the integer-valued ``values[:n]`` (``work``: :func:`_rank_value`'s), the
-    mean of the two middle values for even ``n``: the number sorting gives, in linear
-    time."""
-    k = (n - 1) // 2
-    lower = _rank_value(values, n, k, counts, work)
-    if n % 2:
-        return lower
-    # the next rank: ``lower`` again if more than k + 1 values are at most it, else the
-    # smallest value above it
-    at_most = 0
-    upper = np.inf
-    for i in range(n):
-        if values[i] <= lower:
-            at_most += 1
-        else:
-            upper = min(upper, values[i])
-    if at_most > k + 1:
-        upper = lower
-    return 0.5 * (lower + upper)
-
-
-def _border_floor(image, x0, y0, x1, y1, sigmas, scratch, counts, work):
-    """:func:`core.detect.crops.local_floor` of the box ``[x0, x1] × [y0, y1]`` of
-    ``image``, read in place: the median of its border pixels (the sides on the image edge
-    left out unless every side is) plus ``sigmas`` × 1.4826 × their median absolute
-    deviation. ``scratch`` and ``work`` hold at least ``2 (h + w)`` values each; ``counts``
-    (int64, at least :data:`_RANK_BINS` long) and ``work`` are :func:`_rank_value`'s."""
-    top, bottom = y0 > 0, y1 < image.shape[0] - 1
-    left, right = x0 > 0, x1 < image.shape[1] - 1
-    if not (top or bottom or left or right):
-        top = bottom = left = right = True
-    n = 0
-    for x in range(x0, x1 + 1):
-        if top:
-            scratch[n] = float(image[y0, x])
-            n += 1
-        if bottom and y1 > y0:
-            scratch[n] = float(image[y1, x])
-            n += 1
-    for y in range(y0 + 1, y1):
-        if left:
-            scratch[n] = float(image[y, x0])
-            n += 1
-        if right and x1 > x0:
-            scratch[n] = float(image[y, x1])
-            n += 1
-    if n == 0:
-        return 0.0
-    median = _median_of(scratch, n, counts, work)
-    for i in range(n):  # twice the deviations: integers, as the median is a half-integer
-        scratch[i] = abs(2.0 * scratch[i] - 2.0 * median)
-    return median + sigmas * 1.4826 * 0.5 * _median_of(scratch, n, counts, work)
-
-
 def _grown(values, need):
     """``values`` copied into a buffer of at least ``need`` entries (twice as long)."""
     out = np.empty(max(need, 2 * len(values)), values.dtype)
     out[:len(values)] = values
     return out
+
+
+def _lone_blob(image, x0, y0, x1, y1, fx, fy, high, level, neighbours, grid, todo, out_y,
+               out_x, out_v, out_a, seg, ring):
+    """:func:`_crop` of the box ``[x0, x1] × [y0, y1]`` of ``image`` at the comparator's
+    level (``level`` >= the threshold, ``high`` its integer bound) for the one comparator
+    blob of pixel ``(fx, fy)``, the box holding all of it: the blob by a flood from that
+    pixel; its selection the pixels of the box whose first neighbour above the level (in
+    :func:`_crop`'s order: centre, left, right, then the row above and the row below, each
+    centre, left, right) is the blob's, the blob alone with ``neighbours`` False; in raster
+    order. Writes the pixels (image coordinates, values, above the level) to ``out_*``, the
+    blob's runs ``(y, x_last, length)`` to ``seg`` and the values of its ring (the pixels
+    below the level so assigned to it) to ``ring``, and returns the numbers of pixels, runs
+    and ring values; ``(-1, -1, -1)`` where ``(fx, fy)`` is not a comparator pixel of the
+    box. ``grid`` holds at least ``(h + 2) (w + 2)`` int8 and ``todo`` ``2 h w`` int64; the
+    outputs ``h w`` each."""
+    h, w = y1 - y0 + 1, x1 - x0 + 1
+    gw = w + 2
+    if not (x0 <= fx <= x1 and y0 <= fy <= y1) or not image[fy, fx] > high:
+        return -1, -1, -1
+    grid[:(h + 2) * gw] = 0  # 1: the blob's pixels, 2: other comparator pixels
+    grid[(fy - y0 + 1) * gw + fx - x0 + 1] = 1
+    todo[0] = fy
+    todo[1] = fx
+    n_todo = 1
+    while n_todo > 0:  # the 8-connected blob of (fx, fy)
+        n_todo -= 1
+        y, x = todo[2 * n_todo], todo[2 * n_todo + 1]
+        for ny in range(max(y - 1, y0), min(y + 1, y1) + 1):
+            for nx in range(max(x - 1, x0), min(x + 1, x1) + 1):
+                c = (ny - y0 + 1) * gw + nx - x0 + 1
+                if grid[c] == 0 and image[ny, nx] > high:
+                    grid[c] = 1
+                    todo[2 * n_todo] = ny
+                    todo[2 * n_todo + 1] = nx
+                    n_todo += 1
+    for r in range(h):
+        for c in range(w):
+            at = (r + 1) * gw + c + 1
+            if grid[at] == 0 and image[y0 + r, x0 + c] > high:
+                grid[at] = 2
+    n_px = 0
+    n_seg = 0
+    n_ring = 0
+    for r in range(h):
+        run = -1  # the first column of the open run
+        for c in range(w):
+            centre = (r + 1) * gw + c + 1
+            inside = grid[centre] == 1
+            if inside and run < 0:
+                run = c
+            if not inside and run >= 0:
+                seg[n_seg, 0], seg[n_seg, 1], seg[n_seg, 2] = y0 + r, x0 + c - 1, c - run
+                n_seg += 1
+                run = -1
+            owner = 0
+            for dy in (0, -1, 1):
+                for dx in (0, -1, 1):
+                    if owner == 0:
+                        owner = grid[centre + dy * gw + dx]
+            if owner != 1:
+                continue
+            v = float(image[y0 + r, x0 + c])
+            if not inside:
+                ring[n_ring] = v
+                n_ring += 1
+                if not neighbours:
+                    continue
+            out_y[n_px], out_x[n_px], out_v[n_px] = y0 + r, x0 + c, v
+            out_a[n_px] = v > level
+            n_px += 1
+        if run >= 0:
+            seg[n_seg, 0], seg[n_seg, 1], seg[n_seg, 2] = y0 + r, x0 + w - 1, w - run
+            n_seg += 1
+    return n_px, n_seg, n_ring
+
+
+def _trimmed_ring_mean(ring, n, level):
+    """:func:`core.detect.selection.ring_background` of the ring values ``ring[:n]`` (in
+    raster order): the mean of those at most a quarter of the way from their mean to the
+    level, or that mean where there are none (0 for no ring)."""
+    total = 0.0
+    for i in range(n):
+        total += ring[i]
+    first = total / max(n, 1)
+    limit = first + 0.25 * (level - first)
+    total = 0.0
+    k = 0
+    for i in range(n):
+        if ring[i] <= limit:
+            total += ring[i]
+            k += 1
+    return total / k if k > 0 else first
 
 
 def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, sigmas,
@@ -380,11 +376,12 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
     first comparator pixel lies in one of the group's ``boxes[box_ptr[g]:box_ptr[g + 1]]``
     (the others belong to other groups or windows), in image coordinates, blobs numbered
     group by group. Where ``loose[g]``, the crop's level is raised to its border's floor
-    (:func:`_border_floor`, at most ``threshold``) if that lies above ``levels[g]``; where
-    that reaches the threshold and ``tight`` has a row per crop, the crop shrinks to
-    ``tight[g]`` (the blob's box grown by 2 px: at the threshold its selection is its
-    pixels and their neighbours, and every neighbour's own neighbours lie within that box,
-    so the selection is the same)."""
+    (:func:`~core.detect.kernels.floors.border_floor`, at most ``threshold``) if that lies
+    above ``levels[g]``; where that reaches the threshold and ``tight`` has a row per
+    crop, the crop shrinks to ``tight[g]`` (the blob's box grown by 2 px: at the threshold
+    its selection is its pixels and their neighbours, and every neighbour's own neighbours
+    lie within that box, so the selection is the same), and a crop of one member pixel
+    takes :func:`_lone_blob` (its blob alone, not every blob of the crop)."""
     # output buffers, grown as they fill (a crop's pixel is selected once at most)
     cap = 256
     sy = np.empty(cap, np.int32)
@@ -409,6 +406,12 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
     wi = np.empty(0, np.int64)  # the crops' workspaces
     wf = np.empty(0)
     wb = np.empty(0, np.bool_)
+    grid = np.empty(0, np.int8)  # the workspace of _lone_blob
+    todo = np.empty(0, np.int64)
+    lone_y = lone_x = todo
+    lone_v = ring = np.empty(0)
+    lone_a = np.empty(0, np.bool_)
+    lone_seg = np.empty((0, 3), np.int64)
     flags = np.empty(0, np.int64)  # seen, kept and new number of each blob of a crop
     pixels = np.empty(0, image.dtype)  # the crop's pixels, raster order
     for g in range(len(rects)):
@@ -419,7 +422,7 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
         if loose[g]:
             if len(scratch) < 2 * (h + w):
                 scratch, work = np.empty(2 * (h + w)), np.empty(2 * (h + w))
-            floor = min(threshold, max(level, _border_floor(image, x0, y0, x1, y1, sigmas,
+            floor = min(threshold, max(level, border_floor(image, x0, y0, x1, y1, sigmas,
                                                             scratch, counts, work)))
             if floor > level:
                 level = floor
@@ -427,6 +430,47 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
             if level >= threshold and len(tight) == len(rects):
                 x0, y0, x1, y1 = tight[g, 0], tight[g, 1], tight[g, 2], tight[g, 3]
                 h, w = y1 - y0 + 1, x1 - x0 + 1
+        j = box_ptr[g]
+        if (grey and loose[g] and level >= threshold and len(tight) == len(rects)
+                and box_ptr[g + 1] - j == 1 and boxes[j, 0] == boxes[j, 2]
+                and boxes[j, 1] == boxes[j, 3]):  # one blob, at the threshold
+            if len(grid) < (h + 2) * (w + 2):
+                grid = np.empty(2 * (h + 2) * (w + 2), np.int8)
+                todo = np.empty(4 * h * w, np.int64)
+                lone_v, ring = np.empty(2 * h * w), np.empty(2 * h * w)
+                lone_y, lone_x = np.empty(2 * h * w, np.int64), np.empty(2 * h * w, np.int64)
+                lone_a = np.empty(2 * h * w, np.bool_)
+                lone_seg = np.empty((2 * h * w, 3), np.int64)
+            if n_blobs + 1 > len(bg):
+                bg, plateau, shared = (_grown(bg, n_blobs + 1), _grown(plateau, n_blobs + 1),
+                                       _grown(shared, n_blobs + 1))
+            found, runs, n_ring = _lone_blob(
+                image, x0, y0, x1, y1, boxes[j, 0], boxes[j, 1], high, level, neighbours,
+                grid, todo, lone_y, lone_x, lone_v, lone_a, lone_seg, ring)
+            if found >= 0:
+                if n_seg + runs > len(sy):
+                    sy, sx2 = _grown(sy, n_seg + runs), _grown(sx2, n_seg + runs)
+                    sdx, sb = _grown(sdx, n_seg + runs), _grown(sb, n_seg + runs)
+                if n_px + found > len(py):
+                    py, px = _grown(py, n_px + found), _grown(px, n_px + found)
+                    pv, pb, pa = (_grown(pv, n_px + found), _grown(pb, n_px + found),
+                                  _grown(pa, n_px + found))
+                for i in range(runs):
+                    sy[n_seg], sx2[n_seg] = lone_seg[i, 0], lone_seg[i, 1]
+                    sdx[n_seg], sb[n_seg] = lone_seg[i, 2], n_blobs
+                    n_seg += 1
+                top = lone_v[0]
+                for i in range(found):
+                    py[n_px], px[n_px], pv[n_px] = lone_y[i], lone_x[i], lone_v[i]
+                    pb[n_px], pa[n_px] = n_blobs, lone_a[i]
+                    top = max(top, lone_v[i])
+                    n_px += 1
+                plateau[n_blobs] = max(top, 0.0)
+                bg[n_blobs] = background if given else _trimmed_ring_mean(ring, n_ring,
+                                                                          level)
+                shared[n_blobs] = False
+                n_blobs += 1
+                continue
         if len(pixels) < h * w:
             pixels = np.empty(2 * h * w, image.dtype)
         sub = pixels[:h * w]
@@ -493,7 +537,7 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
 
 
 jit.compile_kernels(globals(), ["_nearest_run_blob", "_workspace_need", "_take", "_crop",
-                                 "_rank_value", "_median_of", "_border_floor",
+                                 "_lone_blob", "_trimmed_ring_mean",
                                  "_grown", "_groups"])
 
 
