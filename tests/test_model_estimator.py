@@ -311,7 +311,14 @@ def test_fit_budget_bounds_the_work_and_fits_the_markers_first(monkeypatch):
     monkeypatch.setattr(model_module, "frame_budget", kept)
     found = detect_markers(image, threshold=THRESHOLD, method="model")
     budget, start = budgets[0]
-    limit = max(model_module.FIT_BUDGET * image.size, model_module.MIN_FIT_CELLS)
+    # some 3 000 blobs take the front end's share of the frame's work: the least is left
+    from core.detect.segments import find_segments
+
+    blobs = find_segments(image, THRESHOLD).n_blobs
+    share = max(model_module.FIT_BUDGET * image.size, model_module.MIN_FIT_CELLS) - (
+        model_module.BLOB_CELLS * blobs)
+    limit = max(share, model_module.LEAST_FIT_CELLS)
+    assert share < model_module.LEAST_FIT_CELLS
     assert start == limit and budget.spent  # the work stops at the budget ...
     assert 0 <= budget.left < 0.01 * limit
     fitted = found.quality["fitted"]
@@ -329,6 +336,29 @@ def test_fit_budget_bounds_the_work_and_fits_the_markers_first(monkeypatch):
     whole = detect_markers(image, threshold=THRESHOLD, method="model", fit_budget=np.inf)
     assert np.all(whole.quality["fitted"]) and not budgets[1][0].spent
     assert not any("fit_budget" in note for note in whole.notes)
+
+
+def test_a_frame_of_markers_keeps_its_budget_less_the_blobs_share(monkeypatch):
+    """The default budget is 0.1 cells a pixel less 64 a blob: a 1600 × 1200 frame of 60
+    marker images keeps nearly all of it and fits every marker."""
+    import core.detect.estimators.model as model_module
+
+    rng = np.random.default_rng(6)
+    truth = 60.0 + np.stack(np.meshgrid(np.arange(10) * 150.0, np.arange(6) * 180.0),
+                            -1).reshape(-1, 2) + rng.random((60, 2))
+    image = render_disks((1200, 1600), truth, 4.5)
+    starts = []
+    original = model_module.frame_budget
+
+    def kept(*args, **kwargs):
+        budget = original(*args, **kwargs)
+        starts.append(budget.left)
+        return budget
+
+    monkeypatch.setattr(model_module, "frame_budget", kept)
+    found = detect_markers(image, threshold=THRESHOLD, method="model")
+    assert starts == [model_module.FIT_BUDGET * image.size - model_module.BLOB_CELLS * 60]
+    assert len(found) == 60 and np.all(found.quality["fitted"]) and not found.notes
 
 
 def test_small_frames_are_fitted_whole_within_the_floor():

@@ -75,8 +75,11 @@ centre up to a shift by whole pixels) have the same feasible set shifted, so eac
 is integrated once per frame and its result shifted to the others (to rounding: 1e-13 px);
 frames of noise or speckles are mostly blobs of a few shapes (5 000 speckles: 92). The
 searches share the frame's budget (:mod:`.budget`, ``fit_budget``: a unit a boundary pixel
-searched compiled, :data:`ARRAY_SEARCH_COST` by the array code), largest shapes first;
-where it runs out the rest keep their centroids, ``fitted`` False (``exact``: no budget).
+searched compiled, :data:`ARRAY_SEARCH_COST` by the array code; by default 0.003 a frame
+pixel, at least :data:`MIN_SEARCH_UNITS`, less :data:`BLOB_UNITS` a blob, at least
+:data:`LEAST_SEARCH_UNITS`), largest shapes
+first; where it runs out the rest keep their centroids, ``fitted`` False (``exact``: no
+budget).
 
 Limits
 ------
@@ -117,9 +120,13 @@ _STEPS = 2.0 * 0.5 ** np.arange(12)
 HOPELESS_MARGIN = -2.5
 #: Default ``fit_budget``: boundary pixels searched per pixel of the frame (see Cost).
 FIT_BUDGET = 0.003
-#: Search units every frame may spend, whatever its size (some 60 marker images); a
-#: boundary pixel costs :data:`ARRAY_SEARCH_COST` in a search by the array code
-MIN_SEARCH_UNITS, ARRAY_SEARCH_COST = 4096, 256
+#: Search units a frame may spend, whatever its size (some 60 marker images of radius 4),
+#: before the blobs' share, and whatever it holds (some 30); a boundary pixel costs
+#: :data:`ARRAY_SEARCH_COST` in a search by the array code
+MIN_SEARCH_UNITS, LEAST_SEARCH_UNITS, ARRAY_SEARCH_COST = 4096, 2048, 256
+#: The front end's work on one blob (some 5 µs), in search units (some 4 µs each), taken
+#: off the default budget for each blob (:mod:`.budget`)
+BLOB_UNITS = 1.25
 
 
 def _half_radius(points, cx, cy, *, exact: bool, iterations: int = 3):
@@ -538,7 +545,9 @@ def bewri(ctx):
         disk of that range rasterises to, but a disk of another radius does, gets the
         mean without the prior (``outside_prior`` True).
     fit_budget : float, default FIT_BUDGET (inf with ``exact``)
-        Boundary pixels searched a frame pixel (Cost); the default has a floor, a value not.
+        Boundary pixels searched a frame pixel (Cost); the default, at least
+        :data:`MIN_SEARCH_UNITS`, is less :data:`BLOB_UNITS` a blob and at least
+        :data:`LEAST_SEARCH_UNITS`; a value given is used as it is.
 
     Returns
     -------
@@ -559,7 +568,8 @@ def bewri(ctx):
     prior = _radius_range(opts["radius_range"])
     budget = frame_budget(opts["fit_budget"], ctx.image.data.size,
                           default=np.inf if exact else FIT_BUDGET, floor=MIN_SEARCH_UNITS,
-                          method="bewri", unit="boundary pixels searched")
+                          method="bewri", unit="boundary pixels searched",
+                          blobs=ctx.n_blobs, per_blob=BLOB_UNITS, least=LEAST_SEARCH_UNITS)
     base, _ = centroid(ctx)
     n = ctx.n_blobs
     bp = boundary_pixels(ctx.segments)

@@ -3,12 +3,19 @@
 
 A frame of thousands of blobs (speckles, a lit floor, the halo of a lamp) would cost such an
 estimator seconds, where a camera node has milliseconds. Each frame gets a budget linear
-in its pixels (the option ``fit_budget``, in the estimator's own units of work per pixel;
-the default has a floor for small frames), the blobs are refined in the estimator's order of
-priority (marker images before noise) while it lasts, and the blobs it does not cover keep
-the estimator's cheap estimate with the quality ``fitted`` False; the processor's notes
-say how many. The budget counts units of work, not seconds, so a frame gives the same
-centres on any machine.
+in its pixels (the option ``fit_budget``, in the estimator's own units of work per pixel),
+the blobs are refined in the estimator's order of priority (marker images before noise)
+while it lasts, and the blobs it does not cover keep the estimator's cheap estimate with
+the quality ``fitted`` False; the processor's notes say how many. The budget counts units
+of work, not seconds, so a frame gives the same centres on any machine.
+
+The default shares the frame's work with the front end: every blob found costs the
+detection some microseconds before any refinement (its selection, background and cheap
+centre), so each takes that share, in the estimator's units, off the frame's budget (at
+least a floor for a small frame's marker set). A frame of a few dozen markers keeps nearly
+all of it; a frame of thousands of noise blobs, whose front end already costs about twice
+an OpenCV pass, is left a smaller floor: enough for the dozen marker images with the most
+signal among the noise.
 """
 
 from __future__ import annotations
@@ -59,12 +66,17 @@ class FrameBudget:
 
 
 def frame_budget(value, pixels: int, *, default: float, floor: float, method: str, unit: str,
-                 blob_share: float = 1.0) -> FrameBudget:
-    """The budget of a frame of ``pixels`` pixels from the option ``fit_budget``, checked:
-    ``value`` ``unit`` per pixel as given, or, where it is None, ``default`` per pixel and
-    at least ``floor`` (a small frame still refines a marker set)."""
+                 blob_share: float = 1.0, blobs: int = 0, per_blob: float = 0.0,
+                 least: float | None = None) -> FrameBudget:
+    """The budget of a frame of ``pixels`` pixels and ``blobs`` blobs from the option
+    ``fit_budget``, checked: ``value`` ``unit`` per pixel as given, or, where it is None,
+    ``default`` per pixel and at least ``floor`` (a small frame's marker set), less
+    ``per_blob`` for each blob (the front end's share of the frame's work, see the module
+    docstring), and at least ``least`` (``floor`` where None) whatever the frame holds."""
     if value is None:
-        return FrameBudget(max(float(default) * pixels, floor), blob_share=blob_share)
+        units = max(float(default) * pixels, floor) - float(per_blob) * blobs
+        return FrameBudget(max(units, floor if least is None else least),
+                           blob_share=blob_share)
     if isinstance(value, bool) or not (isinstance(value, (int, float)) and value >= 0):
         raise InputError(f"{method} option fit_budget must be the {unit} per frame pixel, a "
                          f"number >= 0 (inf: no limit); got {value!r}")

@@ -66,8 +66,9 @@ tol : float
     Convergence: centre and radius steps below this, in pixels (default 1e-6).
 fit_budget : float
     Model cells the frame's fits may evaluate, per pixel of the frame (default
-    :data:`FIT_BUDGET`, 0.1, and at least :data:`MIN_FIT_CELLS` a frame; a value given is
-    used as it is: 0 fits nothing, ``inf`` has no limit). See Cost.
+    :data:`FIT_BUDGET`, 0.1, at least :data:`MIN_FIT_CELLS`, less :data:`BLOB_CELLS` for
+    each blob of the frame, and at least :data:`LEAST_FIT_CELLS`; a value given is used as
+    it is: 0 fits nothing, ``inf`` has no limit). See Cost.
 
 Cost
 ----
@@ -75,8 +76,11 @@ One evaluation of a blob's model costs a cell per pixel of its window, padded by
 blur's reach (``(h + 2⌈4σ⌉)(w + 2⌈4σ⌉)``); a marker image of radius 4 px takes some 2 000
 cells to converge (8 evaluations), some 0.15 ms compiled. A frame of thousands of blobs
 (speckles, a lit floor, a lamp's halo) would take seconds, so the frame has a budget of
-work, linear in its pixels: 0.1 cells a pixel, at least 262 144 cells (some 100 marker
-images; a 1600 × 1200 frame gets the floor, a 4K frame 0.1 a pixel). Blobs are fitted in
+work, linear in its pixels: 0.1 cells a pixel (192 000 on a 1600 × 1200 frame, some 70
+marker images of radius 5) and at least 131 072 (a small frame's 40), less 64 cells for
+each blob the front end found (:mod:`.budget`: its share of the frame's work), and at
+least 32 768 (some 2 ms: the dozen marker images with the most signal among thousands of
+noise blobs). Blobs are fitted in
 the order of their signal (the sum of their selected grey values above the background:
 marker images before noise), 64 at a time, each first for at most :data:`FIRST_PASS`
 iterations; the fits that need more go on once the budget has taken every blob it can. A blob whose one evaluation would cost more than a sixteenth of
@@ -118,8 +122,12 @@ _OPTIONS = ("blur", "blur_start", "margin", "read_noise", "max_iter", "tol", "fi
 
 #: Default ``fit_budget``: model cells evaluated per pixel of the frame.
 FIT_BUDGET = 0.1
-#: Model cells every frame may evaluate, whatever its size (some 100 marker images).
-MIN_FIT_CELLS = 1 << 18
+#: The front end's work on one blob (some 5 µs: its selection, background and cheap
+#: centre), in model cells (some 75 ns each), taken off the default budget for each blob.
+BLOB_CELLS = 64
+#: Model cells a frame may evaluate, whatever its size (some 40 marker images of radius 5),
+#: before the blobs' share; and whatever it holds (some 12).
+MIN_FIT_CELLS, LEAST_FIT_CELLS = 1 << 17, 1 << 15
 _MIN_RADIUS = 0.05
 
 
@@ -187,7 +195,8 @@ def model_fit(ctx):
     bucket = -(-hw // 4) * 4  # windows padded to multiples of 4 so that sizes batch together
     budget = frame_budget(opts["fit_budget"], img_h * img_w, default=FIT_BUDGET,
                           floor=MIN_FIT_CELLS, method="model", unit="model cells evaluated",
-                          blob_share=1.0 / 16.0)
+                          blob_share=1.0 / 16.0, blobs=n, per_blob=BLOB_CELLS,
+                          least=LEAST_FIT_CELLS)
     signal, moments = _signal(pix, n)
     top = float(ctx.image.full_scale)
     pending = []
