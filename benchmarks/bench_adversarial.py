@@ -5,7 +5,8 @@ must neither die nor stall. Each frame below (1600 × 1200 unless named otherwis
 size of the real uEye frames of ``../shared/data/images``) goes through
 :func:`core.detect.detect_markers` with every centre estimator; the figures are
 
-- milliseconds per frame (median of ``REPEAT`` interleaved rounds after a warm-up),
+- milliseconds per frame (median of interleaved rounds after a warm-up: as many as fit in
+  about :data:`SECONDS` a figure, from :data:`MIN_ROUNDS` to :data:`MAX_ROUNDS`),
   beside one ``cv2.connectedComponentsWithStats`` pass over the same frame thresholded at
   the same level (grey conversion included for colour frames), OpenCV on one thread
   (``cv2.setNumThreads(1)``), and the ratio (the requirement: at most 3);
@@ -21,10 +22,13 @@ size of the real uEye frames of ``../shared/data/images``) goes through
   touched (a buffer allocated but not written costs none, where tracemalloc counts it
   whole) and what tracemalloc does not trace (OpenCV's buffers, the allocator's own).
 
-The frames are :mod:`core.synth.adversarial`'s (``markers`` is the reference scene).
+The frames are :mod:`core.synth.adversarial`'s (``markers`` is the reference scene); with
+``--size=WxH`` each is cut to its centre ``W × H`` pixels (the same content at the same
+density on a smaller frame: a VGA camera's, say), where every pixel costs the same but a
+frame's fixed costs and each blob's weigh more against one OpenCV pass.
 
 Run: ``.venv/bin/python benchmarks/bench_adversarial.py [estimator ...] [--frames=a,b]
-[--rss]``.
+[--size=WxH] [--rss]``.
 """
 
 from __future__ import annotations
@@ -41,8 +45,8 @@ from core.detect.image import as_grey
 from core.detect.processor import detect_markers
 from core.synth.adversarial import frames
 
-REPEAT = 5
-SLOW = ("bewri", "ring", "model", "circle")  # per-blob loops: fewer rounds
+#: Seconds of rounds each time figure takes, about; and the fewest and most rounds.
+SECONDS, MIN_ROUNDS, MAX_ROUNDS = 0.6, 3, 25
 
 
 def opencv_pass(image, threshold):
@@ -77,11 +81,34 @@ def _median_ms(funcs, repeat):
     return {k: 1e3 * float(np.median(v)) for k, v in times.items()}
 
 
-def main(methods=None, names=None, repeat=REPEAT) -> list[dict]:
+def centre_cut(image, size):
+    """The centre ``(W, H)`` = ``size`` pixels of ``image`` (all of it where ``size`` is None
+    or not smaller)."""
+    if size is None:
+        return image
+    w, h = size
+    y0 = max((image.shape[0] - h) // 2, 0)
+    x0 = max((image.shape[1] - w) // 2, 0)
+    return np.ascontiguousarray(image[y0:y0 + h, x0:x0 + w])
+
+
+def _frames(names, size):
+    """Name → (image, threshold) of the adversarial frames, cut to ``size``."""
+    return {name: (centre_cut(f.image, size), f.threshold) for name, f in frames(names).items()}
+
+
+def _rounds(seconds_each: float) -> int:
+    """Rounds that take about :data:`SECONDS` where one takes ``seconds_each``."""
+    return int(np.clip(SECONDS / max(seconds_each, 1e-6), MIN_ROUNDS, MAX_ROUNDS))
+
+
+def main(methods=None, names=None, size=None) -> list[dict]:
     cv2.setNumThreads(1)
     methods = estimator_names() if methods is None else list(methods)
     rows = []
-    for name, (image, threshold, _, _) in frames(names).items():
+    for name, (image, threshold) in _frames(names, size).items():
+        if size is not None:
+            name = f"{name} {image.shape[1]}x{image.shape[0]}"
         grey = as_grey(image, channel_order="bgr").data if image.ndim == 3 else image
         rows.append(dict(stage="adversarial", figure=f"{name}: pixels above threshold",
                          value=int(np.count_nonzero(grey > threshold)), baseline=grey.size,
@@ -98,9 +125,11 @@ def main(methods=None, names=None, repeat=REPEAT) -> list[dict]:
             def baseline(image=image, threshold=threshold):
                 return opencv_pass(image, threshold)
 
-            rounds = max(2, repeat // 3) if m in SLOW else repeat
+            start = time.perf_counter()
+            run()
+            rounds = _rounds(time.perf_counter() - start)
             t = _median_ms({"cv": baseline, m: run}, rounds)
-            t4 = _median_ms({m: run_tiled}, max(2, rounds // 2))[m]
+            t4 = _median_ms({m: run_tiled}, max(MIN_ROUNDS, rounds // 4))[m]
             found = run()
             mem = peak_memory(run)
             rows.append(dict(stage="adversarial", figure=f"{name}: {m} ms ({len(found)} found)",
@@ -134,7 +163,7 @@ print(status('VmHWM') - before)
 """
 
 
-def resident_rows(methods=None, names=None) -> list[dict]:
+def resident_rows(methods=None, names=None, size=None) -> list[dict]:
     """Peak resident memory added by :func:`detect_markers` in a fresh process, per frame
     and estimator (the ``--rss`` figures of the module docstring)."""
     import subprocess
@@ -144,7 +173,7 @@ def resident_rows(methods=None, names=None) -> list[dict]:
     methods = estimator_names() if methods is None else list(methods)
     rows = []
     with tempfile.TemporaryDirectory() as folder:
-        for name, (image, threshold, _, _) in frames(names).items():
+        for name, (image, threshold) in _frames(names, size).items():
             path = Path(folder) / "frame.npy"
             np.save(path, image)
             for m in methods:
@@ -162,13 +191,21 @@ if __name__ == "__main__":
     from run_all import format_table
 
     chosen = None
+    cut = None
     args = []
     for a in sys.argv[1:]:
         if a.startswith("--frames="):
             chosen = a.split("=", 1)[1].split(",")
+        elif a.startswith("--size="):
+            try:
+                cut = tuple(int(v) for v in a.split("=", 1)[1].lower().split("x"))
+            except ValueError:
+                cut = ()
+            if len(cut) != 2 or min(cut) < 1:
+                sys.exit(f"--size takes WIDTHxHEIGHT in pixels, e.g. --size=640x480; got {a}")
         elif a != "--rss":
             args.append(a)
     if "--rss" in sys.argv[1:]:
-        print(format_table(resident_rows(args or None, chosen)))
+        print(format_table(resident_rows(args or None, chosen, cut)))
     else:
-        print(format_table(main(args or None, chosen)))
+        print(format_table(main(args or None, chosen, size=cut)))
