@@ -14,8 +14,8 @@ detection some microseconds before any refinement (its selection, background and
 centre), so each takes that share, in the estimator's units, off the frame's budget (at
 least a floor for a small frame's marker set). A frame of a few dozen markers keeps nearly
 all of it; a frame of thousands of noise blobs, whose front end already costs about twice
-an OpenCV pass, is left a smaller floor: enough for the dozen marker images with the most
-signal among the noise.
+an OpenCV pass, is left a smaller floor: enough for a couple of dozen marker images, those
+with the most signal among the noise.
 """
 
 from __future__ import annotations

@@ -79,7 +79,7 @@ cells to converge (8 evaluations), some 0.15 ms compiled. A frame of thousands o
 work, linear in its pixels: 0.1 cells a pixel (192 000 on a 1600 × 1200 frame, some 70
 marker images of radius 5) and at least 131 072 (a small frame's 40), less 64 cells for
 each blob the front end found (:mod:`.budget`: its share of the frame's work), and at
-least 32 768 (some 2 ms: the dozen marker images with the most signal among thousands of
+least 65 536 (some 5 ms: the 25 marker images with the most signal among thousands of
 noise blobs). Blobs are fitted in
 the order of their signal (the sum of their selected grey values above the background:
 marker images before noise), 64 at a time, each first for at most :data:`FIRST_PASS`
@@ -126,8 +126,8 @@ FIT_BUDGET = 0.1
 #: centre), in model cells (some 75 ns each), taken off the default budget for each blob.
 BLOB_CELLS = 64
 #: Model cells a frame may evaluate, whatever its size (some 40 marker images of radius 5),
-#: before the blobs' share; and whatever it holds (some 12).
-MIN_FIT_CELLS, LEAST_FIT_CELLS = 1 << 17, 1 << 15
+#: before the blobs' share; and whatever it holds (some 25).
+MIN_FIT_CELLS, LEAST_FIT_CELLS = 1 << 17, 1 << 16
 _MIN_RADIUS = 0.05
 
 
