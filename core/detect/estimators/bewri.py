@@ -75,11 +75,9 @@ centre up to a shift by whole pixels) have the same feasible set shifted, so eac
 is integrated once per frame and its result shifted to the others (to rounding: 1e-13 px);
 frames of noise or speckles are mostly blobs of a few shapes (5 000 speckles: 92). The
 searches share the frame's budget (:mod:`.budget`, ``fit_budget``: a unit a boundary pixel
-searched compiled, :data:`ARRAY_SEARCH_COST` by the array code; by default 0.003 a frame
-pixel, at least :data:`MIN_SEARCH_UNITS`, less :data:`BLOB_UNITS` a blob, at least
-:data:`LEAST_SEARCH_UNITS`), largest shapes
-first; where it runs out the rest keep their centroids, ``fitted`` False (``exact``: no
-budget).
+searched compiled, 256 by the array code; by default 0.003 a pixel, at least 4 096, less
+1.25 a blob, at least 2 048), largest shapes first; where it runs out the rest keep their
+centroids, ``fitted`` False (``exact``: no budget).
 
 Limits
 ------
@@ -111,8 +109,7 @@ __all__ = ["FIT_BUDGET", "HOPELESS_MARGIN", "bewri", "feasible_mean"]
 _R_MIN = np.sqrt(0.5 / np.pi)
 _RAYS = np.exp(1j * np.pi * np.arange(16) / 8)
 _RAY_XY = np.column_stack([_RAYS.real, _RAYS.imag])
-#: no radius information: every radius a disk can have
-_NO_PRIOR = (0.0, np.inf)
+_NO_PRIOR = (0.0, np.inf)  # no radius information: every radius a disk can have
 #: the bracketing distances of :func:`_extent`: 2 px down to 2 / 2**11 px
 _STEPS = 2.0 * 0.5 ** np.arange(12)
 #: ring-fit margin (px) below which no disk rasterises to the blob: the bound of the module
@@ -120,13 +117,10 @@ _STEPS = 2.0 * 0.5 ** np.arange(12)
 HOPELESS_MARGIN = -2.5
 #: Default ``fit_budget``: boundary pixels searched per pixel of the frame (see Cost).
 FIT_BUDGET = 0.003
-#: Search units a frame may spend, whatever its size (some 60 marker images of radius 4),
-#: before the blobs' share, and whatever it holds (some 30); a boundary pixel costs
-#: :data:`ARRAY_SEARCH_COST` in a search by the array code
-MIN_SEARCH_UNITS, LEAST_SEARCH_UNITS, ARRAY_SEARCH_COST = 4096, 2048, 256
-#: The front end's work on one blob (some 5 µs), in search units (some 4 µs each), taken
-#: off the default budget for each blob (:mod:`.budget`)
-BLOB_UNITS = 1.25
+#: Search units of a frame whatever its size (some 60 marker images of radius 4), before
+#: the blobs' shares of :data:`BLOB_UNITS` (the front end's 5 µs a blob, at 4 µs a unit),
+#: and whatever it holds (some 30); a boundary pixel searched by the array code costs 256
+MIN_SEARCH_UNITS, LEAST_SEARCH_UNITS, BLOB_UNITS, ARRAY_SEARCH_COST = 4096, 2048, 1.25, 256
 
 
 def _half_radius(points, cx, cy, *, exact: bool, iterations: int = 3):
@@ -545,9 +539,7 @@ def bewri(ctx):
         disk of that range rasterises to, but a disk of another radius does, gets the
         mean without the prior (``outside_prior`` True).
     fit_budget : float, default FIT_BUDGET (inf with ``exact``)
-        Boundary pixels searched a frame pixel (Cost); the default, at least
-        :data:`MIN_SEARCH_UNITS`, is less :data:`BLOB_UNITS` a blob and at least
-        :data:`LEAST_SEARCH_UNITS`; a value given is used as it is.
+        Boundary pixels searched a frame pixel (Cost); a value given is used as it is.
 
     Returns
     -------
@@ -566,12 +558,11 @@ def bewri(ctx):
         raise InputError(f"bewri option grid must be an integer >= 4; got {grid!r}")
     exact = bool(opts["exact"])
     prior = _radius_range(opts["radius_range"])
-    budget = frame_budget(opts["fit_budget"], ctx.image.data.size,
-                          default=np.inf if exact else FIT_BUDGET, floor=MIN_SEARCH_UNITS,
-                          method="bewri", unit="boundary pixels searched",
-                          blobs=ctx.n_blobs, per_blob=BLOB_UNITS, least=LEAST_SEARCH_UNITS)
-    base, _ = centroid(ctx)
     n = ctx.n_blobs
+    budget = frame_budget(opts["fit_budget"], ctx.image.data.size, blobs=n, per_blob=BLOB_UNITS,
+                          default=np.inf if exact else FIT_BUDGET, floor=MIN_SEARCH_UNITS,
+                          least=LEAST_SEARCH_UNITS, method="bewri", unit="boundary pixels searched")
+    base, _ = centroid(ctx)
     bp = boundary_pixels(ctx.segments)
     start, r_in, r_out = ring_search(bp, base)
     xy = base.copy()

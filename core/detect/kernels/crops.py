@@ -30,7 +30,7 @@ from ... import jit
 from ..segments import Segments
 from ..selection import FLOOR_SIGMAS, BlobPixels
 from . import scan as compiled_scan
-from .floors import border_floor
+from .floors import border_floor, trimmed_ring_mean
 
 __all__ = ["group_blobs"]
 
@@ -352,24 +352,6 @@ def _lone_blob(image, x0, y0, x1, y1, fx, fy, high, level, neighbours, grid, tod
     return n_px, n_seg, n_ring
 
 
-def _trimmed_ring_mean(ring, n, level):
-    """:func:`core.detect.selection.ring_background` of the ring values ``ring[:n]`` (in
-    raster order): the mean of those at most a quarter of the way from their mean to the
-    level, or that mean where there are none (0 for no ring)."""
-    total = 0.0
-    for i in range(n):
-        total += ring[i]
-    first = total / max(n, 1)
-    limit = first + 0.25 * (level - first)
-    total = 0.0
-    k = 0
-    for i in range(n):
-        if ring[i] <= limit:
-            total += ring[i]
-            k += 1
-    return total / k if k > 0 else first
-
-
 def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, sigmas,
             neighbours, background, given, grey, tight):
     """:func:`_crop` on each rectangle ``rects[g]`` of the image, keeping the blobs whose
@@ -466,7 +448,7 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
                     top = max(top, lone_v[i])
                     n_px += 1
                 plateau[n_blobs] = max(top, 0.0)
-                bg[n_blobs] = background if given else _trimmed_ring_mean(ring, n_ring,
+                bg[n_blobs] = background if given else trimmed_ring_mean(ring, n_ring,
                                                                           level)
                 shared[n_blobs] = False
                 n_blobs += 1
@@ -537,7 +519,7 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
 
 
 jit.compile_kernels(globals(), ["_nearest_run_blob", "_workspace_need", "_take", "_crop",
-                                 "_lone_blob", "_trimmed_ring_mean",
+                                 "_lone_blob",
                                  "_grown", "_groups"])
 
 

@@ -1,7 +1,7 @@
 """Compiled statistics of the crop kernel (numba): the local floor of a crop's border
 (:func:`border_floor`, the number :func:`core.detect.crops.local_floor` gives), by
 medians counted over the values' levels (:func:`median_of`) in time linear in the
-values, whatever they are.
+values, whatever they are; and a blob's ring background (:func:`trimmed_ring_mean`).
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 
 from ... import jit
 
-__all__ = ["border_floor", "median_of", "rank_value"]
+__all__ = ["border_floor", "median_of", "rank_value", "trimmed_ring_mean"]
 
 #: The most bins of one coarse counting pass of :func:`rank_value`.
 _RANK_BINS = 256
@@ -123,4 +123,23 @@ def border_floor(image, x0, y0, x1, y1, sigmas, scratch, counts, work):
     return median + sigmas * 1.4826 * 0.5 * median_of(scratch, n, counts, work)
 
 
-jit.compile_kernels(globals(), ["rank_value", "median_of", "border_floor"])
+def trimmed_ring_mean(ring, n, level):
+    """:func:`core.detect.selection.ring_background` of the ring values ``ring[:n]`` (in
+    raster order): the mean of those at most a quarter of the way from their mean to the
+    level, or that mean where there are none (0 for no ring)."""
+    total = 0.0
+    for i in range(n):
+        total += ring[i]
+    first = total / max(n, 1)
+    limit = first + 0.25 * (level - first)
+    total = 0.0
+    k = 0
+    for i in range(n):
+        if ring[i] <= limit:
+            total += ring[i]
+            k += 1
+    return total / k if k > 0 else first
+
+
+jit.compile_kernels(globals(), ["rank_value", "median_of", "border_floor",
+                                 "trimmed_ring_mean"])
