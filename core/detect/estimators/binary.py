@@ -254,19 +254,24 @@ def _binding(points, i0, i1, x, y, reach, farthest, keep):
     return n
 
 
-def _radii2_of(inner, kin, n_in, outer, kout, n_out, x, y):
-    """:func:`_ring_radii2` over the pixels ``inner[kin[:n_in]]``, ``outer[kout[:n_out]]``."""
-    far = -np.inf
-    for i in range(n_in):
-        dx = inner[kin[i], 0] - x
-        dy = inner[kin[i], 1] - y
-        far = max(far, dx * dx + dy * dy)
-    near = np.inf
-    for i in range(n_out):
-        dx = outer[kout[i], 0] - x
-        dy = outer[kout[i], 1] - y
-        near = min(near, dx * dx + dy * dy)
-    return far, near
+def _grid_radii2(points, keep, n_keep, gx, gy, farthest, out):
+    """``out[a, b]``: the largest (``farthest``) or smallest squared distance from the grid
+    point ``(gx[a], gy[b])`` to the points ``points[keep[:n_keep]]``, each ``dx² + dy²``
+    as :func:`_ring_radii2` sums it; the squares along each axis are computed once per
+    point, not once per grid point."""
+    n = len(gx)
+    out[:, :] = -np.inf if farthest else np.inf
+    sx = np.empty(n)
+    sy = np.empty(n)
+    for k in range(n_keep):
+        px, py = points[keep[k], 0], points[keep[k], 1]
+        for a in range(n):
+            sx[a] = (px - gx[a]) * (px - gx[a])
+            sy[a] = (py - gy[a]) * (py - gy[a])
+        for a in range(n):
+            for b in range(n):
+                d = sx[a] + sy[b]
+                out[a, b] = max(out[a, b], d) if farthest else min(out[a, b], d)
 
 
 def _ring_search_blobs(inner, inner_ptr, outer, outer_ptr, offs, half_width, levels, todo,
@@ -274,8 +279,18 @@ def _ring_search_blobs(inner, inner_ptr, outer, outer_ptr, offs, half_width, lev
     """:func:`ring_search` of the blobs ``todo`` (compiled): ``centre``, ``r_in``, ``r_out``
     in place, the same arithmetic as :func:`_ring_search_arrays`. Each level's grid is
     searched over the pixels that can bind within its reach (:func:`_binding`): the same
-    extremes, fewer distances."""
+    extremes, fewer distances. ``offs`` is the ``n × n`` grid, x slowest."""
     mid = offs.shape[0] // 2
+    n = int(round(np.sqrt(offs.shape[0])))
+    tx = np.empty(n)
+    ty = np.empty(n)
+    for a in range(n):
+        tx[a] = offs[a * n, 0]
+        ty[a] = offs[a, 1]
+    gx = np.empty(n)
+    gy = np.empty(n)
+    far = np.empty((n, n))
+    near = np.empty((n, n))
     longest = 1
     for k in range(centre.shape[0]):
         longest = max(longest, inner_ptr[k + 1] - inner_ptr[k], outer_ptr[k + 1] - outer_ptr[k])
@@ -293,24 +308,27 @@ def _ring_search_blobs(inner, inner_ptr, outer, outer_ptr, offs, half_width, lev
         for _ in range(levels):
             n_in = _binding(inner, i0, i1, cx, cy, h * spread, True, kin)
             n_out = _binding(outer, o0, o1, cx, cy, h * spread, False, kout)
+            for a in range(n):
+                gx[a] = cx + h * tx[a]
+                gy[a] = cy + h * ty[a]
+            _grid_radii2(inner, kin, n_in, gx, gy, True, far)
+            _grid_radii2(outer, kout, n_out, gx, gy, False, near)
             g_best, g_mid = -np.inf, -np.inf
             bx, by = cx, cy
             for j in range(offs.shape[0]):
-                x = cx + h * offs[j, 0]
-                y = cy + h * offs[j, 1]
-                far, near = _radii2_of(inner, kin, n_in, outer, kout, n_out, x, y)
-                g = np.sqrt(near) - np.sqrt(far)
+                a, b = j // n, j % n
+                g = np.sqrt(near[a, b]) - np.sqrt(far[a, b])
                 if j == mid:
                     g_mid = g
                 if g > g_best:  # the first maximum, as argmax
-                    g_best, bx, by = g, x, y
+                    g_best, bx, by = g, gx[a], gy[b]
             if g_mid >= g_best - 1e-12:
                 bx, by = cx + h * offs[mid, 0], cy + h * offs[mid, 1]
             cx, cy = bx, by
             h *= 0.375
-        far, near = _ring_radii2(inner, i0, i1, outer, o0, o1, cx, cy)
+        far2, near2 = _ring_radii2(inner, i0, i1, outer, o0, o1, cx, cy)
         centre[k, 0], centre[k, 1] = cx, cy
-        r_in[k], r_out[k] = np.sqrt(far), np.sqrt(near)
+        r_in[k], r_out[k] = np.sqrt(far2), np.sqrt(near2)
 
 
 def _shape_keys(inner, inner_ptr, outer, outer_ptr, start, keys, origin):
@@ -372,7 +390,7 @@ def _same_offsets(points, ptr, k, r, origin):
     return True
 
 
-jit.compile_kernels(globals(), ["_ring_radii2", "_binding", "_radii2_of", "_ring_search_blobs",
+jit.compile_kernels(globals(), ["_ring_radii2", "_binding", "_grid_radii2", "_ring_search_blobs",
                                  "_shape_keys", "_same_offsets", "_confirm_shapes"])
 
 
