@@ -70,32 +70,66 @@ def _ptr(blob: np.ndarray, n: int) -> np.ndarray:
     return ptr
 
 
-def _is_on(row_ptr, rx1, rx2, y, x):
-    """Whether pixel ``(x, y)`` lies in one of the runs of row ``y`` (``rx1[row_ptr[y]:
-    row_ptr[y + 1]]`` … ``rx2``, sorted by their first column): a binary search."""
+def _first_ending_at(row_ptr, rx2, y, x):
+    """The first run of row ``y`` (``row_ptr[y]:row_ptr[y + 1]``, sorted by column) that
+    ends at or after column ``x``: a binary search."""
     lo, hi = row_ptr[y], row_ptr[y + 1]
-    while lo < hi:  # the first run ending at or after x
+    while lo < hi:
         mid = (lo + hi) // 2
         if rx2[mid] < x:
             lo = mid + 1
         else:
             hi = mid
-    return lo < row_ptr[y + 1] and rx1[lo] <= x
+    return lo
+
+
+def _on_near(rx1, rx2, p, end, x):
+    """Whether column ``x`` lies in one of the runs ``p`` to ``p + 2`` of a row whose runs
+    end at ``end``: where run ``p`` is the first ending at or after ``x - 1``, the runs the
+    3-pixel window ``x - 1 … x + 1`` can meet (two where runs are maximal, three where
+    a run of one pixel touches both)."""
+    for q in range(p, min(p + 3, end)):
+        if rx1[q] <= x <= rx2[q]:
+            return True
+    return False
 
 
 def _scan_boundaries(y, x1, x2, blob, row_ptr, rx1, rx2, h, w, dy, dx, inner_out, pairs):
     """The inner boundary pixels ``(x, y, blob)`` of the runs ``y, x1, x2, blob`` in their
     order and, when ``pairs`` has room, each (blob, raster key of an off neighbour) pair
-    (compiled). Returns the counts of both (the second also when there is no room)."""
+    (compiled). Returns the counts of both (the second also when there is no room). The
+    run's own row and the rows above and below are walked with one pointer each (the first
+    of their runs ending at or after ``x - 1``), so a pixel costs no search."""
     n_in = 0
     n_pairs = 0
     stride = w + 2
     for s in range(len(y)):
+        ys = y[s]
+        up = _first_ending_at(row_ptr, rx2, ys - 1, x1[s] - 1) if ys > 0 else 0
+        down = _first_ending_at(row_ptr, rx2, ys + 1, x1[s] - 1) if ys < h - 1 else 0
+        same = _first_ending_at(row_ptr, rx2, ys, x1[s] - 1)
+        up_end = row_ptr[ys] if ys > 0 else 0
+        down_end = row_ptr[ys + 2] if ys < h - 1 else 0
+        same_end = row_ptr[ys + 1]
         for x in range(x1[s], x2[s] + 1):
+            while up < up_end and rx2[up] < x - 1:
+                up += 1
+            while down < down_end and rx2[down] < x - 1:
+                down += 1
+            while same < same_end and rx2[same] < x - 1:
+                same += 1
             boundary = False
             for k in range(8):
-                ny, nx = y[s] + dy[k], x + dx[k]
-                if ny < 0 or ny >= h or nx < 0 or nx >= w or _is_on(row_ptr, rx1, rx2, ny, nx):
+                ny, nx = ys + dy[k], x + dx[k]
+                if ny < 0 or ny >= h or nx < 0 or nx >= w:
+                    continue
+                if dy[k] == 0:
+                    on = _on_near(rx1, rx2, same, same_end, nx)
+                elif dy[k] < 0:
+                    on = _on_near(rx1, rx2, up, up_end, nx)
+                else:
+                    on = _on_near(rx1, rx2, down, down_end, nx)
+                if on:
                     continue
                 boundary = True
                 if n_pairs < len(pairs):
@@ -105,13 +139,13 @@ def _scan_boundaries(y, x1, x2, blob, row_ptr, rx1, rx2, h, w, dy, dx, inner_out
             if boundary:
                 if n_in < len(inner_out):
                     inner_out[n_in, 0] = x
-                    inner_out[n_in, 1] = y[s]
+                    inner_out[n_in, 1] = ys
                     inner_out[n_in, 2] = blob[s]
                 n_in += 1
     return n_in, n_pairs
 
 
-jit.compile_kernels(globals(), ["_is_on", "_scan_boundaries"])
+jit.compile_kernels(globals(), ["_first_ending_at", "_on_near", "_scan_boundaries"])
 
 
 def boundary_pixels(seg: Segments, *, compiled: bool = jit.AVAILABLE) -> BoundaryPixels:
