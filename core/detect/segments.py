@@ -24,6 +24,7 @@ hardware produces them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -83,7 +84,13 @@ class Segments:
         return np.bincount(self.blob, weights=self.dx, minlength=self.n_blobs).astype(np.int64)
 
     def blob_bboxes(self) -> np.ndarray:
-        """``(n_blobs, 4)`` int array ``[x_min, y_min, x_max, y_max]`` (inclusive)."""
+        """``(n_blobs, 4)`` int array ``[x_min, y_min, x_max, y_max]`` (inclusive); a copy
+        of the boxes computed on first use (the processor and the estimators ask for them
+        several times a frame)."""
+        return self._bboxes.copy()
+
+    @cached_property
+    def _bboxes(self) -> np.ndarray:
         n = self.n_blobs
         out = np.zeros((n, 4), dtype=np.int64)
         if n == 0:
@@ -101,7 +108,7 @@ class Segments:
     def touches_border(self) -> np.ndarray:
         """Boolean ``(n_blobs,)``: the blob reaches the image edge (its centre is unreliable)."""
         h, w = self.shape
-        b = self.blob_bboxes()
+        b = self._bboxes
         return (b[:, 0] == 0) | (b[:, 1] == 0) | (b[:, 2] == w - 1) | (b[:, 3] == h - 1)
 
     def select(self, keep_blobs: np.ndarray) -> Segments:
