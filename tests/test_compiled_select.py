@@ -88,13 +88,19 @@ def test_several_crops_equal_the_array_code_crop_by_crop(mode):
     for img in (image, view):
         seg, px = group_blobs(img, rects, members, box_ptr, 102, 25.5, mode, None, True)
         assert seg.n_blobs == sum(p.n_blobs for p in want_px) > 3
-        for f in SEG:
-            np.testing.assert_array_equal(
-                getattr(seg, f), np.concatenate([getattr(w, f) + (o if f == "blob" else 0)
-                                                 for w, o in _offsets(want_seg)]), err_msg=f)
-        for f in ("y", "x", "value", "above", "background", "plateau", "shared"):
-            np.testing.assert_array_equal(
-                getattr(px, f), np.concatenate([getattr(w, f) for w in want_px]), err_msg=f)
+        _assert_crop_by_crop(seg, px, want_seg, want_px)
+
+
+def _assert_crop_by_crop(seg, px, want_seg, want_px):
+    """The kernel's segments and pixels of several crops are the array code's, crop after
+    crop (blobs numbered on)."""
+    for f in SEG:
+        np.testing.assert_array_equal(
+            getattr(seg, f), np.concatenate([getattr(w, f) + (o if f == "blob" else 0)
+                                             for w, o in _offsets(want_seg)]), err_msg=f)
+    for f in ("y", "x", "value", "above", "background", "plateau", "shared"):
+        np.testing.assert_array_equal(
+            getattr(px, f), np.concatenate([getattr(w, f) for w in want_px]), err_msg=f)
 
 
 def _offsets(parts):
@@ -205,10 +211,4 @@ def test_crowded_blobs_on_a_lit_floor_equal_the_array_code(mode, scale):
     assert len(boxes) > 100 and np.mean(crowded) > 0.5
     assert np.mean(local_floor(image, outer) >= threshold) > 0.9
     assert seg.n_blobs == len(boxes)
-    for f in SEG:
-        np.testing.assert_array_equal(
-            getattr(seg, f), np.concatenate([getattr(w, f) + (o if f == "blob" else 0)
-                                             for w, o in _offsets(want_seg)]), err_msg=f)
-    for f in ("y", "x", "value", "above", "background", "plateau", "shared"):
-        np.testing.assert_array_equal(
-            getattr(px, f), np.concatenate([getattr(w, f) for w in want_px]), err_msg=f)
+    _assert_crop_by_crop(seg, px, want_seg, want_px)
