@@ -84,16 +84,17 @@ class Segments:
         return np.bincount(self.blob, weights=self.dx, minlength=self.n_blobs).astype(np.int64)
 
     def blob_bboxes(self) -> np.ndarray:
-        """``(n_blobs, 4)`` int array ``[x_min, y_min, x_max, y_max]`` (inclusive); a copy
-        of the boxes computed on first use (the processor and the estimators ask for them
+        """``(n_blobs, 4)`` int array ``[x_min, y_min, x_max, y_max]`` (inclusive), read-only:
+        computed on first use and kept (the processor and the estimators ask for them
         several times a frame)."""
-        return self._bboxes.copy()
+        return self._bboxes
 
     @cached_property
     def _bboxes(self) -> np.ndarray:
         n = self.n_blobs
         out = np.zeros((n, 4), dtype=np.int64)
         if n == 0:
+            out.flags.writeable = False
             return out
         # segments grouped by blob (raster order kept within each): reductions per group
         order = np.argsort(self.blob, kind="stable")
@@ -103,6 +104,7 @@ class Segments:
         out[:, 1] = y[start]
         out[:, 2] = np.maximum.reduceat(self.x2[order], start)
         out[:, 3] = y[np.append(start[1:], len(y)) - 1]
+        out.flags.writeable = False
         return out
 
     def touches_border(self) -> np.ndarray:
