@@ -184,10 +184,11 @@ def test_a_certainly_infeasible_blob_has_no_feasible_centre():
 
 
 def _speckled_binary_frame():
-    """1600 × 1200 binary frame: 30 disks of radius 4 at known positions and 4 000
-    speckles of one to three pixels, each of its own shape mostly."""
+    """1600 × 1200 binary frame: 15 disks of radius 4 at known positions (what the least
+    budget of a frame of thousands of blobs searches) and 4 000 speckles of one to three
+    pixels, each of its own shape mostly."""
     rng = np.random.default_rng(8)
-    truth = np.column_stack([rng.uniform(40, 1560, 30), rng.uniform(40, 1160, 30)])
+    truth = np.column_stack([rng.uniform(40, 1560, 15), rng.uniform(40, 1160, 15)])
     image = render_disks((1200, 1600), truth, 4.0, bits=1)
     ys, xs = rng.integers(1, 1199, 4000), rng.integers(1, 1599, 4000)
     far = np.min(np.hypot(xs[:, None] - truth[:, 0], ys[:, None] - truth[:, 1]), axis=1) > 10

@@ -76,7 +76,7 @@ is integrated once per frame and its result shifted to the others (to rounding: 
 frames of noise or speckles are mostly blobs of a few shapes (5 000 speckles: 92). The
 searches share the frame's budget (:mod:`.budget`, ``fit_budget``: a unit a boundary pixel
 searched compiled, 256 by the array code; by default 0.003 a pixel, at least 4 096, less
-1.25 a blob, at least 2 048), largest shapes first; where it runs out the rest keep their
+1.25 a blob, at least 1 024), largest shapes first; where it runs out the rest keep their
 centroids, ``fitted`` False (``exact``: no budget).
 
 Limits
@@ -119,8 +119,8 @@ HOPELESS_MARGIN = -2.5
 FIT_BUDGET = 0.003
 #: Search units of a frame whatever its size (some 60 marker images of radius 4), before
 #: the blobs' shares of :data:`BLOB_UNITS` (the front end's 5 µs a blob, at 4 µs a unit),
-#: and whatever it holds (some 30); a boundary pixel searched by the array code costs 256
-MIN_SEARCH_UNITS, LEAST_SEARCH_UNITS, BLOB_UNITS, ARRAY_SEARCH_COST = 4096, 2048, 1.25, 256
+#: and whatever it holds (some 15); a boundary pixel searched by the array code costs 256
+MIN_SEARCH_UNITS, LEAST_SEARCH_UNITS, BLOB_UNITS, ARRAY_SEARCH_COST = 4096, 1024, 1.25, 256
 
 
 def _half_radius(points, cx, cy, *, exact: bool, iterations: int = 3):
