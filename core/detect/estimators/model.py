@@ -82,9 +82,11 @@ each blob the front end found (:mod:`.budget`: its share of the frame's work), a
 least 65 536 (some 5 ms: the 25 marker images with the most signal among thousands of
 noise blobs). Blobs are fitted in
 the order of their signal (the sum of their selected grey values above the background:
-marker images before noise), 64 at a time, each first for at most :data:`FIRST_PASS`
-iterations; the fits that need more go on once the budget has taken every blob it can. A blob whose one evaluation would cost more than a sixteenth of
-the budget is not fitted. Where the budget runs out, the blobs it did not take keep the
+marker images before noise), 64 at a time (a window shape after another), each first for
+at most :data:`FIRST_PASS` iterations, until the first blob the budget cannot take; the
+fits that need more go on once the budget has taken every blob it can. A blob whose one
+evaluation would cost more than a sixteenth of the budget is not fitted (and does not
+stop the others). Where the budget runs out, the blobs it did not take keep the
 background-subtracted weighted centroid of their selected pixels, with ``fitted`` False
 (and no ``residual``, ``sigma_x``, ``sigma_y``), fits it stopped are not ``converged``, and
 the result's notes say how many; the budget counts cells, not seconds, so the same frame
@@ -288,7 +290,10 @@ def _batches(bucket, order, budget):
     while first < len(order) and not budget.spent:
         chunk = order[first:first + _PRIORITY_CHUNK]
         first += len(chunk)
-        yield from _by_shape(bucket, chunk)
+        for batch in _by_shape(bucket, chunk):
+            if budget.spent:  # a blob was turned away: the chunk's other shapes wait too
+                return
+            yield batch
 
 
 def _by_shape(bucket, blobs):
