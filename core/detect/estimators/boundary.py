@@ -94,58 +94,104 @@ def _on_near(rx1, rx2, p, end, x):
     return False
 
 
-def _scan_boundaries(y, x1, x2, blob, row_ptr, rx1, rx2, h, w, dy, dx, inner_out, pairs):
-    """The inner boundary pixels ``(x, y, blob)`` of the runs ``y, x1, x2, blob`` in their
-    order and, when ``pairs`` has room, each (blob, raster key of an off neighbour) pair
-    (compiled). Returns the counts of both (the second also when there is no room). The
-    run's own row and the rows above and below are walked with one pointer each (the first
-    of their runs ending at or after ``x - 1``), so a pixel costs no search."""
-    n_in = 0
-    n_pairs = 0
+def _grow(buffer, need):
+    """``buffer`` copied into one of at least ``need`` rows (twice as long)."""
+    out = np.empty((max(need, 2 * len(buffer)),) + buffer.shape[1:], buffer.dtype)
+    out[:len(buffer)] = buffer
+    return out
+
+
+def _sort_small(v):
+    """``v`` sorted in place: by insertion where it is short (a blob's few dozen keys),
+    else by ``np.sort``."""
+    if len(v) > 48:
+        v[:] = np.sort(v)
+        return
+    for i in range(1, len(v)):
+        key = v[i]
+        j = i - 1
+        while j >= 0 and v[j] > key:
+            v[j + 1] = v[j]
+            j -= 1
+        v[j + 1] = key
+
+
+def _scan_boundaries(y, x1, x2, blob, run_order, row_ptr, rx1, rx2, h, w, dy, dx, n_blobs):
+    """The inner and outer boundary pixels of the runs ``y, x1, x2, blob`` (compiled), blob
+    after blob: the runs ``run_order`` (grouped by blob, in their order within each), each
+    pixel's 8 neighbours looked up in the runs of its row and the rows above and below
+    (``row_ptr``, ``rx1``, ``rx2``: each row's runs by column), walked with one pointer
+    each (the first run ending at or after ``x - 1``). Returns ``inner`` ``(P, 2)`` and
+    ``outer`` ``(Q, 2)`` float64 ``(x, y)`` and their ``(n_blobs + 1,)`` pointers: the
+    inner pixels in run order, each blob's outer pixels once, by raster key."""
     stride = w + 2
-    for s in range(len(y)):
-        ys = y[s]
-        up = _first_ending_at(row_ptr, rx2, ys - 1, x1[s] - 1) if ys > 0 else 0
-        down = _first_ending_at(row_ptr, rx2, ys + 1, x1[s] - 1) if ys < h - 1 else 0
-        same = _first_ending_at(row_ptr, rx2, ys, x1[s] - 1)
-        up_end = row_ptr[ys] if ys > 0 else 0
-        down_end = row_ptr[ys + 2] if ys < h - 1 else 0
-        same_end = row_ptr[ys + 1]
-        for x in range(x1[s], x2[s] + 1):
-            while up < up_end and rx2[up] < x - 1:
-                up += 1
-            while down < down_end and rx2[down] < x - 1:
-                down += 1
-            while same < same_end and rx2[same] < x - 1:
-                same += 1
-            boundary = False
-            for k in range(8):
-                ny, nx = ys + dy[k], x + dx[k]
-                if ny < 0 or ny >= h or nx < 0 or nx >= w:
-                    continue
-                if dy[k] == 0:
-                    on = _on_near(rx1, rx2, same, same_end, nx)
-                elif dy[k] < 0:
-                    on = _on_near(rx1, rx2, up, up_end, nx)
-                else:
-                    on = _on_near(rx1, rx2, down, down_end, nx)
-                if on:
-                    continue
-                boundary = True
-                if n_pairs < len(pairs):
-                    pairs[n_pairs, 0] = blob[s]
-                    pairs[n_pairs, 1] = (ny + 1) * stride + (nx + 1)
-                n_pairs += 1
-            if boundary:
-                if n_in < len(inner_out):
-                    inner_out[n_in, 0] = x
-                    inner_out[n_in, 1] = ys
-                    inner_out[n_in, 2] = blob[s]
-                n_in += 1
-    return n_in, n_pairs
+    inner = np.empty((max(len(y), 16), 2))
+    outer = np.empty((max(2 * len(y), 16), 2))
+    keys = np.empty(64, np.int64)  # the off-neighbour keys of the current blob
+    inner_ptr = np.zeros(n_blobs + 1, np.int64)
+    outer_ptr = np.zeros(n_blobs + 1, np.int64)
+    n_in = 0
+    n_out = 0
+    r = 0
+    for b in range(n_blobs):
+        n_keys = 0
+        while r < len(run_order) and blob[run_order[r]] == b:
+            s = run_order[r]
+            r += 1
+            ys = y[s]
+            up = _first_ending_at(row_ptr, rx2, ys - 1, x1[s] - 1) if ys > 0 else 0
+            down = _first_ending_at(row_ptr, rx2, ys + 1, x1[s] - 1) if ys < h - 1 else 0
+            same = _first_ending_at(row_ptr, rx2, ys, x1[s] - 1)
+            up_end = row_ptr[ys] if ys > 0 else 0
+            down_end = row_ptr[ys + 2] if ys < h - 1 else 0
+            same_end = row_ptr[ys + 1]
+            for x in range(x1[s], x2[s] + 1):
+                while up < up_end and rx2[up] < x - 1:
+                    up += 1
+                while down < down_end and rx2[down] < x - 1:
+                    down += 1
+                while same < same_end and rx2[same] < x - 1:
+                    same += 1
+                boundary = False
+                for k in range(8):
+                    ny, nx = ys + dy[k], x + dx[k]
+                    if ny < 0 or ny >= h or nx < 0 or nx >= w:
+                        continue
+                    if dy[k] == 0:
+                        on = _on_near(rx1, rx2, same, same_end, nx)
+                    elif dy[k] < 0:
+                        on = _on_near(rx1, rx2, up, up_end, nx)
+                    else:
+                        on = _on_near(rx1, rx2, down, down_end, nx)
+                    if on:
+                        continue
+                    boundary = True
+                    if n_keys == len(keys):
+                        keys = _grow(keys, n_keys + 1)
+                    keys[n_keys] = (ny + 1) * stride + (nx + 1)
+                    n_keys += 1
+                if boundary:
+                    if n_in == len(inner):
+                        inner = _grow(inner, n_in + 1)
+                    inner[n_in, 0] = x
+                    inner[n_in, 1] = ys
+                    n_in += 1
+        inner_ptr[b + 1] = n_in
+        mine = keys[:n_keys]  # each off neighbour once, by raster key
+        _sort_small(mine)
+        for i in range(n_keys):
+            if i > 0 and mine[i] == mine[i - 1]:
+                continue
+            if n_out == len(outer):
+                outer = _grow(outer, n_out + 1)
+            outer[n_out, 0] = mine[i] % stride - 1
+            outer[n_out, 1] = mine[i] // stride - 1
+            n_out += 1
+        outer_ptr[b + 1] = n_out
+    return inner[:n_in].copy(), inner_ptr, outer[:n_out].copy(), outer_ptr
 
 
-jit.compile_kernels(globals(), ["_first_ending_at", "_on_near", "_scan_boundaries"])
+jit.compile_kernels(globals(), ["_first_ending_at", "_on_near", "_grow", "_sort_small", "_scan_boundaries"])
 
 
 def boundary_pixels(seg: Segments, *, compiled: bool = jit.AVAILABLE) -> BoundaryPixels:
@@ -196,31 +242,19 @@ def boundary_pixels(seg: Segments, *, compiled: bool = jit.AVAILABLE) -> Boundar
 
 def _boundary_pixels_compiled(seg: Segments) -> BoundaryPixels:
     """:func:`boundary_pixels` by :func:`_scan_boundaries`: the runs of each row sorted by
-    column for the look-ups, two passes (count, then fill)."""
+    column for the look-ups, one pass over the runs grouped by blob."""
     h, w = seg.shape
-    n = seg.n_blobs
     y = np.asarray(seg.y, np.int64)
     x1 = np.asarray(seg.x1, np.int64)
     x2 = np.asarray(seg.x2, np.int64)
     blob = np.asarray(seg.blob, np.int64)
     order = np.lexsort((x1, y))
-    rx1, rx2 = x1[order], x2[order]
     row_ptr = np.searchsorted(y[order], np.arange(h + 1))
-    args = (y, x1, x2, blob, row_ptr, rx1, rx2, h, w, _DY, _DX)
-    n_in, n_pairs = _scan_boundaries(*args, np.empty((0, 3), np.int64),
-                                     np.empty((0, 2), np.int64))
-    found = np.empty((n_in, 3), np.int64)
-    pairs = np.empty((n_pairs, 2), np.int64)
-    _scan_boundaries(*args, found, pairs)
-    io = np.argsort(found[:, 2], kind="stable")
-    inner = found[io, :2].astype(np.float64)
-    stride = np.int64(w) + 2
-    span = np.int64(h + 2) * stride
-    okey = np.unique(pairs[:, 0] * span + pairs[:, 1])
-    ob = okey // span
-    rest = okey % span
-    outer = np.column_stack([rest % stride - 1, rest // stride - 1]).astype(np.float64)
-    return BoundaryPixels(inner, _ptr(found[io, 2], n), outer, _ptr(ob, n))
+    run_order = np.argsort(blob, kind="stable")
+    inner, inner_ptr, outer, outer_ptr = _scan_boundaries(
+        y, x1, x2, blob, run_order, row_ptr, x1[order], x2[order], h, w, _DY, _DX,
+        seg.n_blobs)
+    return BoundaryPixels(inner, inner_ptr, outer, outer_ptr)
 
 
 def edge_points(seg: Segments, *, columns: bool = True):
