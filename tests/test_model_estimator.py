@@ -317,8 +317,9 @@ def test_fit_budget_bounds_the_work_and_fits_the_markers_first(monkeypatch):
     blobs = find_segments(image, THRESHOLD).n_blobs
     share = max(model_module.FIT_BUDGET * image.size, model_module.MIN_FIT_CELLS) - (
         model_module.BLOB_CELLS * blobs)
-    limit = max(share, model_module.LEAST_FIT_CELLS)
-    assert share < model_module.LEAST_FIT_CELLS
+    least = model_module.LEAST_FIT_RATE * image.size
+    limit = max(share, least)
+    assert share < least
     assert start == limit and budget.spent  # the work stops at the budget ...
     assert 0 <= budget.left < 0.01 * limit
     fitted = found.quality["fitted"]

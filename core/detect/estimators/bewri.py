@@ -76,7 +76,7 @@ is integrated once per frame and its result shifted to the others (to rounding: 
 frames of noise or speckles are mostly blobs of a few shapes (5 000 speckles: 92). The
 searches share the frame's budget (:mod:`.budget`, ``fit_budget``: a unit a boundary pixel
 searched compiled, 256 by the array code; by default 0.003 a pixel, at least 4 096, less
-1.25 a blob, at least 1 024), largest shapes first; where it runs out the rest keep their
+1.25 a blob, at least 0.0005 a pixel), largest shapes first; where it runs out the rest keep their
 centroids, ``fitted`` False (``exact``: no budget).
 
 Limits
@@ -105,8 +105,7 @@ from .coverage import pixel_coverage
 
 __all__ = ["FIT_BUDGET", "HOPELESS_MARGIN", "bewri", "feasible_mean"]
 
-#: smallest radius that can cover half a pixel (πr² = 1/2)
-_R_MIN = np.sqrt(0.5 / np.pi)
+_R_MIN = np.sqrt(0.5 / np.pi)  # the smallest radius that covers half a pixel: πr² = 1/2
 _RAYS = np.exp(1j * np.pi * np.arange(16) / 8)
 _RAY_XY = np.column_stack([_RAYS.real, _RAYS.imag])
 _NO_PRIOR = (0.0, np.inf)  # no radius information: every radius a disk can have
@@ -117,10 +116,10 @@ _STEPS = 2.0 * 0.5 ** np.arange(12)
 HOPELESS_MARGIN = -2.5
 #: Default ``fit_budget``: boundary pixels searched per pixel of the frame (see Cost).
 FIT_BUDGET = 0.003
-#: Search units of a frame whatever its size (some 60 marker images of radius 4), before
-#: the blobs' shares of :data:`BLOB_UNITS` (the front end's 5 µs a blob, at 4 µs a unit),
-#: and whatever it holds (some 15); a boundary pixel searched by the array code costs 256
-MIN_SEARCH_UNITS, LEAST_SEARCH_UNITS, BLOB_UNITS, ARRAY_SEARCH_COST = 4096, 1024, 1.25, 256
+#: Search units of a frame whatever its size (some 60 marker images of radius 4), less
+#: :data:`BLOB_UNITS` a blob (the front end's 5 µs, at 4 µs a unit), and at least per pixel
+#: (960, some 15 marker images, at 1600 × 1200); an array-code boundary pixel costs 256
+MIN_SEARCH_UNITS, LEAST_SEARCH_RATE, BLOB_UNITS, ARRAY_SEARCH_COST = 4096, 5e-4, 1.25, 256
 
 
 def _half_radius(points, cx, cy, *, exact: bool, iterations: int = 3):
@@ -559,9 +558,10 @@ def bewri(ctx):
     exact = bool(opts["exact"])
     prior = _radius_range(opts["radius_range"])
     n = ctx.n_blobs
-    budget = frame_budget(opts["fit_budget"], ctx.image.data.size, blobs=n, per_blob=BLOB_UNITS,
-                          default=np.inf if exact else FIT_BUDGET, floor=MIN_SEARCH_UNITS,
-                          least=LEAST_SEARCH_UNITS, method="bewri", unit="boundary pixels searched")
+    size = ctx.image.data.size
+    budget = frame_budget(opts["fit_budget"], size, blobs=n, per_blob=BLOB_UNITS, default=np.inf
+                          if exact else FIT_BUDGET, floor=MIN_SEARCH_UNITS, least=LEAST_SEARCH_RATE
+                          * size, method="bewri", unit="boundary pixels searched")
     base, _ = centroid(ctx)
     bp = boundary_pixels(ctx.segments)
     start, r_in, r_out = ring_search(bp, base)

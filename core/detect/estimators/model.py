@@ -67,7 +67,7 @@ tol : float
 fit_budget : float
     Model cells the frame's fits may evaluate, per pixel of the frame (default
     :data:`FIT_BUDGET`, 0.1, at least :data:`MIN_FIT_CELLS`, less :data:`BLOB_CELLS` for
-    each blob of the frame, and at least :data:`LEAST_FIT_CELLS`; a value given is used as
+    each blob of the frame, and at least :data:`LEAST_FIT_RATE` a pixel; a value given is used as
     it is: 0 fits nothing, ``inf`` has no limit). See Cost.
 
 Cost
@@ -79,8 +79,8 @@ cells to converge (8 evaluations), some 0.15 ms compiled. A frame of thousands o
 work, linear in its pixels: 0.1 cells a pixel (192 000 on a 1600 × 1200 frame, some 70
 marker images of radius 5) and at least 131 072 (a small frame's 40), less 64 cells for
 each blob the front end found (:mod:`.budget`: its share of the frame's work), and at
-least 65 536 (some 5 ms: the 25 marker images with the most signal among thousands of
-noise blobs). Blobs are fitted in
+least 1/30 a pixel (64 000 on that frame, some 5 ms: the 25 marker images with the most
+signal among thousands of noise blobs). Blobs are fitted in
 the order of their signal (the sum of their selected grey values above the background:
 marker images before noise), 64 at a time (a window shape after another), each first for
 at most :data:`FIRST_PASS` iterations, until the first blob the budget cannot take; the
@@ -128,8 +128,9 @@ FIT_BUDGET = 0.1
 #: centre), in model cells (some 75 ns each), taken off the default budget for each blob.
 BLOB_CELLS = 64
 #: Model cells a frame may evaluate, whatever its size (some 40 marker images of radius 5),
-#: before the blobs' share; and whatever it holds (some 25).
-MIN_FIT_CELLS, LEAST_FIT_CELLS = 1 << 17, 1 << 16
+#: before the blobs' share; and per pixel whatever it holds (64 000 cells, some 25 marker
+#: images, on a 1600 × 1200 frame).
+MIN_FIT_CELLS, LEAST_FIT_RATE = 1 << 17, 1.0 / 30.0
 _MIN_RADIUS = 0.05
 
 
@@ -198,7 +199,7 @@ def model_fit(ctx):
     budget = frame_budget(opts["fit_budget"], img_h * img_w, default=FIT_BUDGET,
                           floor=MIN_FIT_CELLS, method="model", unit="model cells evaluated",
                           blob_share=1.0 / 16.0, blobs=n, per_blob=BLOB_CELLS,
-                          least=LEAST_FIT_CELLS)
+                          least=LEAST_FIT_RATE * img_h * img_w)
     signal, moments = _signal(pix, n)
     top = float(ctx.image.full_scale)
     pending = []
