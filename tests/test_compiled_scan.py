@@ -44,9 +44,21 @@ def _check(image, threshold, level):
 @pytest.mark.parametrize("width", [1, 2, 31, 32, 33, 63, 255, 256, 257, 300, 513, 1280])
 @pytest.mark.parametrize("density", [0.02, 0.3, 0.7])
 def test_random_images_equal_opencvs_components(width, density):
+    """The compiled components are OpenCV's; a frame with more runs than the scan's room
+    (:data:`MAX_RUNS`, or one run per ``PIXELS_PER_RUN`` pixels if more) is left to the
+    general path instead."""
+    from core.detect.kernels.scan import PIXELS_PER_RUN
+
     rng = np.random.default_rng(width)
     image = np.where(rng.random((37, width)) < density,
                      rng.integers(50, 256, (37, width)), 0).astype(np.uint8)
+    runs = 0  # the most runs of the selection level's and of the comparator's
+    for level in (49, 150):
+        above = np.pad(image > level, ((0, 0), (1, 0)))
+        runs = max(runs, int(np.count_nonzero(above[:, 1:] & ~above[:, :-1])))
+    if runs > max(MAX_RUNS, image.size // PIXELS_PER_RUN):
+        assert find_components(image, 150, 49) is None
+        return
     _check(image, 150, 49)
     _check(image, 150, 150)  # comparator only: one blob per component
 

@@ -34,9 +34,10 @@ AVAILABLE = jit.AVAILABLE
 
 #: Fewest runs the compiled scan makes room for; a frame gets one run for every
 #: :data:`PIXELS_PER_RUN` pixels if that is more (more runs: a frame of noise or glare,
-#: which the caller hands to the general path). The room (7 int32 a run) stays below two
-#: bytes a pixel.
-MAX_RUNS = 1 << 16
+#: which the caller hands to the general path), and never more than its rows can hold. The
+#: room (7 int32 a run) stays below two bytes a pixel on any frame of 64 000 pixels or
+#: more (it was 65 536 runs at least, 1.8 MB: six times a VGA frame).
+MAX_RUNS = 1 << 12
 PIXELS_PER_RUN = 16
 
 #: Pixels per block whose maximum decides whether the block is looked into, and per
@@ -361,7 +362,8 @@ def find_components(image: np.ndarray, threshold: float, level: float) -> Compon
     Components or None
         None where the kernels cannot run (no numba, another dtype, a view that is not
         C-contiguous) or the frame holds more than :data:`MAX_RUNS` runs and more than one
-        per :data:`PIXELS_PER_RUN` pixels (so the cost stays linear in the pixels).
+        per :data:`PIXELS_PER_RUN` pixels (so the cost and the memory stay linear in the
+        pixels).
     """
     if not AVAILABLE or image.dtype not in (np.uint8, np.uint16) or image.ndim != 2 or (
             not image.flags.c_contiguous) or image.size == 0:
@@ -371,7 +373,7 @@ def find_components(image: np.ndarray, threshold: float, level: float) -> Compon
     high = integer_bound(threshold, image.dtype)
     *found, complete = _components(
         image.ravel(), h, w, image.dtype.type(low), image.dtype.type(high), low == high,
-        max(MAX_RUNS, h * w // PIXELS_PER_RUN))
+        min(max(MAX_RUNS, h * w // PIXELS_PER_RUN), h * ((w + 1) // 2) + 1))
     return Components(*found) if complete else None
 
 
