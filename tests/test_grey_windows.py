@@ -55,3 +55,32 @@ def test_window_path_equals_flat_path(estimator, options):
             assert quality.keys() == quality_o.keys()
             for k in quality:
                 np.testing.assert_allclose(quality[k], quality_o[k], rtol=1e-12, atol=1e-9)
+
+
+def test_compiled_edge_shifts_are_the_array_codes():
+    """weighted-boundary's edge correction, pixel by pixel compiled, sums the same shifts
+    as the array code a chunk at a time: 8-bit, 16-bit and float frames, blobs on the image
+    edges (their outside neighbours read the background), and a speckled frame whose
+    pixels take several chunks."""
+    from core.detect.estimators.grey import _fills, _moved_by_arrays
+    from core.detect.kernels import windows as compiled
+
+    if not compiled.AVAILABLE:
+        pytest.skip("numba is not installed: the array code runs alone")
+    rng = np.random.default_rng(12)
+    speckled = render_disks((400, 600), rng.uniform(10, 590, (40, 2)) * [1, 0.65], 3.0,
+                            bits=8, noise=0.02, rng=4)
+    ys, xs = rng.integers(0, 400, 3000), rng.integers(0, 600, 3000)
+    speckled[ys, xs] = rng.integers(110, 255, 3000)
+    cases = list(_frames()) + [(speckled, 102, 25)]
+    for img, threshold, level in cases:
+        grey = as_grey(img)
+        ctx = BlobContext(grey, extract_blobs(grey.data, threshold=threshold, level=level),
+                          threshold, level)
+        px = ctx.pixels()
+        w, _, fill = _fills(px)
+        want = _moved_by_arrays(grey.data, px, w, fill)
+        got = compiled.moved_sums(grey.data, px.y, px.x, px.blob, px.background, fill, w,
+                                  px.n_blobs)
+        assert np.count_nonzero(want) > 0
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)

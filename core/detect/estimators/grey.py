@@ -263,14 +263,12 @@ def weighted_boundary(ctx):
     w, contrast, fill = _fills(px)
     data = ctx.image.data
     n = px.n_blobs
-    moved = np.zeros((2, n))  # Σ w·(dx, dy) of each blob's moved pixels
-    for start in range(0, len(fill), _CHUNK):  # bounded temporaries on crowded frames
-        # only partly filled pixels move; full and empty ones keep their centres
-        chunk = fill[start:start + _CHUNK]
-        at = start + np.flatnonzero((chunk > 0.0) & (chunk < 1.0))
-        dx, dy = _edge_shift(data, px.y[at], px.x[at], px.background[px.blob[at]], fill[at])
-        moved[0] += np.bincount(px.blob[at], w[at] * dx, n)
-        moved[1] += np.bincount(px.blob[at], w[at] * dy, n)
+    from ..kernels import windows as compiled  # imports numba: only once grey values are read
+
+    if compiled.AVAILABLE:
+        moved = compiled.moved_sums(data, px.y, px.x, px.blob, px.background, fill, w, n)
+    else:
+        moved = _moved_by_arrays(data, px, w, fill)
     del fill
     xy, total = _weighted_mean(px, w, px.x, px.y)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -278,9 +276,26 @@ def weighted_boundary(ctx):
     return xy, {"peak": contrast, "sum": total}
 
 
-#: Pixels of :func:`weighted_boundary` looked at a time (its temporaries: some 15 float64
-#: arrays of this length).
-_CHUNK = 1 << 13
+def _moved_by_arrays(data, px, w, fill):
+    """:func:`core.detect.kernels.windows.moved_sums` by the array code, a chunk of pixels
+    at a time."""
+    n = px.n_blobs
+    moved = np.zeros((2, n))  # Σ w·(dx, dy) of each blob's moved pixels
+    step = max(_MIN_CHUNK, data.size // _PIXELS_PER_CHUNK_PIXEL)  # bounded temporaries
+    for start in range(0, len(fill), step):
+        # only partly filled pixels move; full and empty ones keep their centres
+        chunk = fill[start:start + step]
+        at = start + np.flatnonzero((chunk > 0.0) & (chunk < 1.0))
+        dx, dy = _edge_shift(data, px.y[at], px.x[at], px.background[px.blob[at]], fill[at])
+        moved[0] += np.bincount(px.blob[at], w[at] * dx, n)
+        moved[1] += np.bincount(px.blob[at], w[at] * dy, n)
+    return moved
+
+
+#: Selected pixels :func:`weighted_boundary` looks at a time: one per this many frame
+#: pixels, and at least :data:`_MIN_CHUNK` (its temporaries, some 15 float64 arrays of
+#: this length, stay below half the frame's bytes).
+_PIXELS_PER_CHUNK_PIXEL, _MIN_CHUNK = 256, 1 << 12
 
 
 def _edge_shift(data, y, x, bg, fill):

@@ -210,7 +210,8 @@ def model_fit(ctx):
             converged[blobs] = fit.summary(ctx.image)
         fitted[blobs] = True
 
-    for shape, idx in _batches(bucket, np.argsort(-signal, kind="stable"), budget):
+    cells = max(_MIN_BATCH_CELLS, _BATCH_CELLS_PER_PIXEL * img_h * img_w)
+    for shape, idx in _batches(bucket, np.argsort(-signal, kind="stable"), budget, cells):
         h, w = shape
         gy = y_lo[idx, None, None] + np.arange(h)[None, :, None]
         gx = x_lo[idx, None, None] + np.arange(w)[None, None, :]
@@ -260,10 +261,11 @@ def model_fit(ctx):
     return xy, quality
 
 
-#: Most window cells one batch of fits holds (each cell costs some 20 float64 arrays of
-#: the model and its Jacobian, more with the blur's padding): bounded memory, and a blob
+#: Most window cells one batch of fits holds, per pixel of the frame, and at least (each
+#: cell costs some 20 float64 arrays of the model and its Jacobian, more with the blur's
+#: padding: some 0.6 bytes a frame pixel): memory in proportion to the frame, and a blob
 #: whose fitted blur grows wide widens the convolutions of its own batch only.
-_BATCH_CELLS = 1 << 13
+_BATCH_CELLS_PER_PIXEL, _MIN_BATCH_CELLS = 1.0 / 256.0, 1 << 10
 
 #: Iterations every fit the budget takes gets first; the fits that need more go on once
 #: every blob has had these (a fit of noise that does not converge takes no more than
@@ -283,23 +285,24 @@ def _cells(theta, shape):
     return (h + 2 * half) * (w + 2 * half)
 
 
-def _batches(bucket, order, budget):
+def _batches(bucket, order, budget, cells):
     """``((h, w), idx)`` of blobs of one window shape ``bucket`` ``(B, 2)``, in chunks of
-    at most :data:`_BATCH_CELLS` cells: blobs in ``order`` (the most signal first) while
-    the ``budget`` lasts."""
+    at most ``cells`` cells: blobs in ``order`` (the most signal first) while the
+    ``budget`` lasts."""
     first = 0
     while first < len(order) and not budget.spent:
         chunk = order[first:first + _PRIORITY_CHUNK]
         first += len(chunk)
-        for batch in _by_shape(bucket, chunk):
+        for batch in _by_shape(bucket, chunk, cells):
             if budget.spent:  # a blob was turned away: the chunk's other shapes wait too
                 return
             yield batch
 
 
-def _by_shape(bucket, blobs):
-    """The batches of ``blobs``: one window shape after the other, in the order of each
-    shape's first blob; blobs in their given order."""
+def _by_shape(bucket, blobs, cells):
+    """The batches of ``blobs``, of at most ``cells`` cells (one blob at least): one window
+    shape after the other, in the order of each shape's first blob; blobs in their given
+    order."""
     shapes, first, inverse = np.unique(bucket[blobs], axis=0, return_index=True,
                                        return_inverse=True)
     inverse = inverse.ravel()
@@ -307,7 +310,7 @@ def _by_shape(bucket, blobs):
         shape = shapes[s_i]
         idx = blobs[inverse == s_i]
         h, w = int(shape[0]), int(shape[1])
-        step = max(1, _BATCH_CELLS // (h * w))
+        step = max(1, int(cells) // (h * w))
         for start in range(0, len(idx), step):
             yield (h, w), idx[start:start + step]
 

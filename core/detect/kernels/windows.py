@@ -22,7 +22,8 @@ import numpy as np
 
 from ... import jit
 
-__all__ = ["AVAILABLE", "interpolated_windows", "weighted_windows", "window_statistics"]
+__all__ = ["AVAILABLE", "interpolated_windows", "moved_sums", "weighted_windows",
+           "window_statistics"]
 
 #: True when the kernels can be compiled (numba is installed).
 AVAILABLE = jit.AVAILABLE
@@ -198,8 +199,59 @@ def scatter_windows(slot, x0, y0, py, px, pvalue, pblob, pabove, sy, sx1, sx2, s
                 comparator[k, sy[j] - y0[b], x - x0[b]] = True
 
 
+def _covered_offset(fill, a, b):
+    """:func:`core.detect.estimators.grey._covered_offset` of one pixel (the same
+    arithmetic)."""
+    f = min(max(fill, 0.0), 1.0)
+    if not f > 0:
+        return 0.0
+    small = f <= 0.5
+    g = f if small else 1.0 - f
+    c = 0.5 * (a + b)
+    e = 0.5 * (a - b)
+    f1 = 0.5 * b / max(a, 1e-300) if a > 0 else 0.0
+    if not g > 0:
+        m = c
+    elif g <= f1:
+        m = c - (2.0 / 3.0) * np.sqrt(2.0 * a * b * g)
+    else:
+        t = e - a * (g - f1)
+        m = (f1 * (e + b / 3.0) + (g - f1) * 0.5 * (t + e)) / g
+    return m if small else g * m / f
+
+
+def moved_sums(data, y, x, blob, background, fill, weight, n):
+    """``(2, n)``: each blob's ``Σ w·(dx, dy)`` of the covered-part shifts of its partly
+    filled pixels (:func:`core.detect.estimators.grey.weighted_boundary`'s edge
+    correction, its :func:`~core.detect.estimators.grey._edge_shift` pixel by pixel,
+    without temporaries; neighbours outside the image read the blob's ``background``)."""
+    h, wd = data.shape
+    out = np.zeros((2, n))
+    for i in range(len(y)):
+        f = fill[i]
+        if not (f > 0.0 and f < 1.0):
+            continue
+        yy, xx, b = y[i], x[i], blob[i]
+        bg = background[b]
+        right = float(data[yy, xx + 1]) if xx < wd - 1 else bg
+        left = float(data[yy, xx - 1]) if xx > 0 else bg
+        down = float(data[yy + 1, xx]) if yy < h - 1 else bg
+        up = float(data[yy - 1, xx]) if yy > 0 else bg
+        gx = right - left
+        gy = down - up
+        norm = np.sqrt(gx * gx + gy * gy)
+        nx = gx / norm if norm > 0 else 0.0
+        ny = gy / norm if norm > 0 else 0.0
+        ax, ay = abs(nx), abs(ny)
+        m = _covered_offset(f, max(ax, ay), min(ax, ay))
+        out[0, b] += weight[i] * (m * nx)
+        out[1, b] += weight[i] * (m * ny)
+    return out
+
+
 jit.compile_kernels(globals(), ["_edge_sum", "_end_position", "_interpolated_windows",
-                                 "_window_statistics", "_weighted_windows", "scatter_windows"])
+                                 "_window_statistics", "_weighted_windows", "scatter_windows",
+                                 "_covered_offset", "moved_sums"])
 
 
 def window_statistics(values, low, level, *, inner: int):
