@@ -416,7 +416,7 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
         if (grey and loose[g] and level >= threshold and len(tight) == len(rects)
                 and box_ptr[g + 1] - j == 1 and boxes[j, 0] == boxes[j, 2]
                 and boxes[j, 1] == boxes[j, 3]):  # one blob, at the threshold
-            if len(grid) < (h + 2) * (w + 2):
+            if len(grid) < (h + 2) * (w + 2) or len(lone_y) < h * w:  # _lone_blob's room
                 grid = np.empty(2 * (h + 2) * (w + 2), np.int8)
                 todo = np.empty(4 * h * w, np.int64)
                 lone_v, ring = np.empty(2 * h * w), np.empty(2 * h * w)
