@@ -134,6 +134,32 @@ def test_the_compiled_first_order_mean_is_the_array_mean(radius):
 
 
 @pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
+def test_the_vector_radii_are_the_pixel_by_pixel_radii_to_the_bit():
+    """The feasible-set kernel's radii, extremes and limits (kernels.feasible) are those of
+    bewri's one-pixel rule bit for bit, centres on and 1e-13 px from a pixel centre
+    included (the clamp to the smallest radius is taken after the extreme there)."""
+    from core.detect.kernels import feasible
+
+    rng = np.random.default_rng(5)
+    pixels = rng.integers(-6, 7, size=(41, 2)).astype(float)
+    centres = np.vstack([rng.uniform(-2, 2, (200, 2)), pixels[:5], pixels[:5] + 1e-13])
+    work = np.empty(len(pixels))
+    r_min = bewri_module._R_MIN
+    for x, y in centres:
+        one = np.array([max(bewri_module._rho(px - x, py - y), r_min) for px, py in pixels])
+        feasible._radii_at(pixels[:, 0].copy(), pixels[:, 1].copy(), x, y, work)
+        assert max(feasible._largest(work), r_min) == one.max()
+        assert max(feasible._smallest(work), r_min) == one.min()
+        inner, outer = pixels[:23], pixels[23:]
+        want = bewri_module._first_order_limits(inner, outer, np.array([x]), np.array([y]),
+                                                0.0, np.inf)
+        got = feasible._limits_at(inner[:, 0].copy(), inner[:, 1].copy(), outer[:, 0].copy(),
+                                  outer[:, 1].copy(), x, y, r_min, 0.0, np.inf, work, work.copy())
+        assert got == (want[0][0], want[1][0])
+    assert feasible._largest(work[:0]) == -np.inf and feasible._smallest(work[:0]) == np.inf
+
+
+@pytest.mark.skipif(not jit.AVAILABLE, reason="numba is not installed")
 @pytest.mark.parametrize("seed", range(4))
 def test_the_compiled_boundary_scan_is_the_array_scan(seed):
     """The same inner and outer boundary pixels in the same order, on noise blobs that

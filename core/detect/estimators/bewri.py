@@ -34,7 +34,8 @@ pixels that can bind somewhere on the grid (within 0.08 px of the extreme), whic
 feasible set that of the exact comparator rule. The default is the first-order rule: on
 the wide draw of the tests both give the same centres to a few 1e-4 px, and the exact rule
 costs 5-8 times as much (the first-order search and integration run compiled where numba
-is installed, some 300 µs a marker image of radius 4.5 px; the exact rule in numpy).
+is installed, :func:`core.detect.kernels.feasible.first_order_mean`, some 120 µs a marker
+image of radius 4.5 px; the exact rule in numpy).
 
 Radius prior
 ------------
@@ -98,6 +99,7 @@ import numpy as np
 
 from ... import jit
 from ...errors import InputError
+from ..kernels.feasible import first_order_mean
 from .binary import _options, centroid, ring_search, shape_representatives
 from .boundary import boundary_pixels
 from .budget import frame_budget
@@ -183,116 +185,6 @@ def _first_order_limits(inner, outer, cx, cy, lo, hi):
     return r_lo, r_hi
 
 
-def _bound_limits(inner, outer, x, y, lo, hi):
-    """``r_lo, r_hi`` of :func:`_first_order_limits` at one centre (compiled)."""
-    top = -np.inf
-    for p in range(inner.shape[0]):
-        top = max(top, _rho(inner[p, 0] - x, inner[p, 1] - y))
-    bottom = np.inf
-    for q in range(outer.shape[0]):
-        bottom = min(bottom, _rho(outer[q, 0] - x, outer[q, 1] - y))
-    return max(top, lo), min(bottom, hi)
-
-
-def _binding_pixels(inner, outer, x, y, reach, margin):
-    """:func:`_may_bind` (compiled)."""
-    rho_in = np.empty(inner.shape[0])
-    rho_out = np.empty(outer.shape[0])
-    for p in range(inner.shape[0]):
-        rho_in[p] = _rho(inner[p, 0] - x, inner[p, 1] - y)
-    for q in range(outer.shape[0]):
-        rho_out[q] = _rho(outer[q, 0] - x, outer[q, 1] - y)
-    return (inner[rho_in >= rho_in.max() - 2 * reach - margin],
-            outer[rho_out <= rho_out.min() + 2 * reach + margin])
-
-
-def _first_order_mean(inner, outer, x0, y0, grid, lo, hi, rays, steps, out):
-    """:func:`feasible_mean` with the first-order rule, compiled: the same steps
-    (:func:`_most_feasible`, :func:`_extent`, :func:`_may_bind`, the grid), ``out`` =
-    ``[x, y, radius, std]``. Returns False where the Python code turns to the exact rule
-    (no feasible centre found, a feasible set below 1e-3 px or an empty grid sum)."""
-    # the most feasible point: the start, else a shrinking 7 x 7 grid search
-    r_lo, r_hi = _bound_limits(inner, outer, x0, y0, lo, hi)
-    cx, cy = x0, y0
-    if not r_hi > r_lo:
-        found = False
-        h = 0.3
-        for _ in range(8):
-            best, bx, by, b_lo, b_hi = -np.inf, cx, cy, 0.0, 0.0
-            for i in range(7):
-                for j in range(7):
-                    x = cx + h * (-1.0 + i / 3.0)
-                    y = cy + h * (-1.0 + j / 3.0)
-                    a, b = _bound_limits(inner, outer, x, y, lo, hi)
-                    if b - a > best:
-                        best, bx, by, b_lo, b_hi = b - a, x, y, a, b
-            cx, cy = bx, by
-            if b_hi > b_lo:
-                found = True
-                break
-            h *= 0.4
-        if not found:
-            return False
-    # the feasible set's extent along the rays: bracketed, then bisected
-    n_rays, n_steps = rays.shape[0], steps.shape[0]
-    lo_t = np.empty(n_rays)
-    hi_t = np.empty(n_rays)
-    for a in range(n_rays):
-        k = n_steps
-        for s in range(n_steps):
-            r0, r1 = _bound_limits(inner, outer, cx + steps[s] * rays[a, 0],
-                                   cy + steps[s] * rays[a, 1], lo, hi)
-            if r1 > r0:
-                k = s
-                break
-        hi_t[a] = 2.0 * 0.5 ** (k - 1.0) if k > 0 else steps[0]
-        lo_t[a] = 0.5 * hi_t[a] if k < n_steps else 0.0
-        if k == n_steps:
-            hi_t[a] = steps[n_steps - 1]
-    near_in, near_out = _binding_pixels(inner, outer, cx, cy, hi_t.max(), 0.5)
-    for _ in range(6):
-        for a in range(n_rays):
-            mid = 0.5 * (lo_t[a] + hi_t[a])
-            r0, r1 = _bound_limits(near_in, near_out, cx + mid * rays[a, 0],
-                                   cy + mid * rays[a, 1], lo, hi)
-            if r1 > r0:
-                lo_t[a] = mid
-            else:
-                hi_t[a] = mid
-    reach = hi_t.max()
-    if reach < 1e-3:
-        return False
-    # the mean over a grid on the feasible set
-    half = 1.15 * reach + 0.01
-    near_in, near_out = _binding_pixels(inner, outer, cx, cy, np.sqrt(2.0) * half, 0.5)
-    t = np.empty(grid)
-    for i in range(grid):
-        t[i] = (i - 0.5 * (grid - 1)) * (2.0 * half / grid)
-    weight = np.empty((grid, grid))
-    total = 0.0
-    sx = 0.0
-    sy = 0.0
-    sr = 0.0
-    for i in range(grid):
-        for j in range(grid):
-            a, b = _bound_limits(near_in, near_out, cx + t[i], cy + t[j], lo, hi)
-            w = max(b - a, 0.0)
-            weight[i, j] = w
-            total += w
-            sx += w * (cx + t[i])
-            sy += w * (cy + t[j])
-            sr += w * 0.5 * (a + b)
-    if not total > 0:
-        return False
-    mx, my = sx / total, sy / total
-    var = 0.0
-    for i in range(grid):
-        for j in range(grid):
-            var += weight[i, j] * ((cx + t[i] - mx) ** 2 + (cy + t[j] - my) ** 2)
-    out[0], out[1], out[2], out[3] = mx, my, sr / total, np.sqrt(var / (2.0 * total))
-    return True
-
-
 def _certainly_infeasible(inner, outer, x0, y0, reach=0.5, cells=21):
     """Whether no disk of either rule rasterises to the blob with its centre within
     ``reach`` (per axis) of ``(x0, y0)``: the region every centre :func:`_most_feasible`
@@ -324,9 +216,7 @@ def _certainly_infeasible(inner, outer, x0, y0, reach=0.5, cells=21):
     return True
 
 
-jit.compile_kernels(globals(), ["_rho", "_first_order_limits", "_bound_limits",
-                                 "_binding_pixels", "_first_order_mean",
-                                 "_certainly_infeasible"])
+jit.compile_kernels(globals(), ["_rho", "_first_order_limits", "_certainly_infeasible"])
 
 
 def _limits(inner, outer, cx, cy, *, exact: bool, prior=_NO_PRIOR, tol: float = 0.08,
@@ -511,8 +401,8 @@ def _shape_mean(inner, outer, start, grid, exact, prior, budget):
     if jit.AVAILABLE and not exact and budget.take(size):
         out = np.empty(4)
         lo, hi = _NO_PRIOR if prior is None else prior
-        if _first_order_mean(inner, outer, float(start[0]), float(start[1]), int(grid),
-                             float(lo), float(hi), _RAY_XY, _STEPS, out):
+        if first_order_mean(inner, outer, float(start[0]), float(start[1]), int(grid),
+                            _R_MIN, float(lo), float(hi), _RAY_XY, _STEPS, out):
             return out[:2].copy(), float(out[2]), float(out[3])
     elif jit.AVAILABLE and not exact:  # the budget is spent
         return None
