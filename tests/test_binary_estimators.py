@@ -186,11 +186,12 @@ def test_bewri_exact_rule_matches_approximation(rng_seed):
 
 
 def test_bewri_feasible_set_contains_truth(rng_seed):
-    # the true disk rasterises to the blob, so the feasible set holds the true centre
+    # the true disk rasterises to the blob, so the feasible set holds the true centre (all
+    # 20 blobs searched: more than a small frame's default budget)
     image, truth = _field(3, 20, rng_seed + 1)
     seg = find_segments(image, 0.5)
     bp = boundary_pixels(seg)
-    res = detect_markers(image, threshold=0.5, method="bewri")
+    res = detect_markers(image, threshold=0.5, method="bewri", fit_budget=np.inf)
     for k in range(seg.n_blobs):
         j = np.argmin(np.linalg.norm(truth - res.xy[k], axis=1))
         inner = bp.inner[bp.inner_ptr[k] : bp.inner_ptr[k + 1]]

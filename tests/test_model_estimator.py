@@ -44,7 +44,9 @@ def _frames(n_frames, rng, *, radius=5.0, noise=0.0, blur_sigma=0.0):
 
 
 def _errors(frames, **options):
-    """Centre errors ``(N, 2)`` of ``model`` over all frames, and the pooled quality."""
+    """Centre errors ``(N, 2)`` of ``model`` over all frames, and the pooled quality
+    (every marker fitted: 25 marker images are more than a small frame's default budget)."""
+    options.setdefault("fit_budget", np.inf)
     errors, quality = [], []
     for image, centres in frames:
         found = detect_markers(image, threshold=THRESHOLD, method="model", **options)
@@ -340,7 +342,7 @@ def test_fit_budget_bounds_the_work_and_fits_the_markers_first(monkeypatch):
 
 
 def test_a_frame_of_markers_keeps_its_budget_less_the_blobs_share(monkeypatch):
-    """The default budget is 0.1 cells a pixel less 64 a blob: a 1600 × 1200 frame of 60
+    """The default budget is 0.08 cells a pixel less 64 a blob: a 1600 × 1200 frame of 60
     marker images keeps nearly all of it and fits every marker."""
     import core.detect.estimators.model as model_module
 
@@ -363,13 +365,17 @@ def test_a_frame_of_markers_keeps_its_budget_less_the_blobs_share(monkeypatch):
 
 
 def test_small_frames_are_fitted_whole_within_the_floor():
-    """A frame smaller than the budget's floor still fits its few markers."""
+    """A frame smaller than the budget's floor still fits its few markers (its floor
+    holds some 7 marker images of radius 5: the rate alone would fit one)."""
+    import core.detect.estimators.model as model_module
+
     rng = np.random.default_rng(3)
-    truth = 30.0 + 40.0 * np.stack(np.meshgrid(np.arange(4), np.arange(4)), -1).reshape(-1, 2)
+    truth = 30.0 + 40.0 * np.stack(np.meshgrid(np.arange(3), np.arange(2)), -1).reshape(-1, 2)
     truth = truth + rng.random(truth.shape)
     image = render_disks((180, 180), truth, 5.0)
+    assert 2 * 2_500 > model_module.FIT_BUDGET * image.size  # more than the rate's cells
     found = detect_markers(image, threshold=THRESHOLD, method="model")
-    assert len(found) == 16 and np.all(found.quality["fitted"]) and not found.notes
+    assert len(found) == 6 and np.all(found.quality["fitted"]) and not found.notes
 
 
 @pytest.mark.parametrize("bad", [-1.0, "lots", True, np.nan])

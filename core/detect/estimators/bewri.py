@@ -76,9 +76,11 @@ centre up to a shift by whole pixels) have the same feasible set shifted, so eac
 is integrated once per frame and its result shifted to the others (to rounding: 1e-13 px);
 frames of noise or speckles are mostly blobs of a few shapes (5 000 speckles: 92). The
 searches share the frame's budget (:mod:`.budget`, ``fit_budget``: a unit a boundary pixel
-searched compiled, 256 by the array code; by default 0.003 a pixel, at least 4 096, less
-1.25 a blob, at least 0.0005 a pixel), largest shapes first; where it runs out the rest keep their
-centroids, ``fitted`` False (``exact``: no budget).
+searched compiled, some 2 µs, 256 by the array code; by default 0.003 a pixel: 5 760 on
+a 1600 × 1200 frame, some 90 marker images of radius 4.5, 920 on a VGA frame, some 14; at
+least 512 whatever the frame's size, a small frame's 8 marker images, some 1 ms; less 2.5 a
+blob, and at least 0.0005 a pixel), largest shapes first; where it runs out the rest keep
+their centroids, ``fitted`` False (``exact``: no budget).
 
 Limits
 ------
@@ -118,10 +120,12 @@ _STEPS = 2.0 * 0.5 ** np.arange(12)
 HOPELESS_MARGIN = -2.5
 #: Default ``fit_budget``: boundary pixels searched per pixel of the frame (see Cost).
 FIT_BUDGET = 0.003
-#: Search units of a frame whatever its size (some 60 marker images of radius 4), less
-#: :data:`BLOB_UNITS` a blob (the front end's 5 µs, at 4 µs a unit), and at least per pixel
-#: (960, some 15 marker images, at 1600 × 1200); an array-code boundary pixel costs 256
-MIN_SEARCH_UNITS, LEAST_SEARCH_RATE, BLOB_UNITS, ARRAY_SEARCH_COST = 4096, 5e-4, 1.25, 256
+#: Search units of a frame whatever its size (some 8 marker images of radius 4.5: a
+#: constant of the frame's cost, some 1 ms, which a frame of fewer than 170 000 pixels adds
+#: to its share of 3 OpenCV passes), less :data:`BLOB_UNITS` a blob (the front end's 5 µs,
+#: at 2 µs a unit), and at least per pixel (960, some 15 marker images, at 1600 × 1200); an
+#: array-code boundary pixel costs 256
+MIN_SEARCH_UNITS, LEAST_SEARCH_RATE, BLOB_UNITS, ARRAY_SEARCH_COST = 512, 5e-4, 2.5, 256
 
 
 def _half_radius(points, cx, cy, *, exact: bool, iterations: int = 3):

@@ -66,7 +66,7 @@ tol : float
     Convergence: centre and radius steps below this, in pixels (default 1e-6).
 fit_budget : float
     Model cells the frame's fits may evaluate, per pixel of the frame (default
-    :data:`FIT_BUDGET`, 0.1, at least :data:`MIN_FIT_CELLS`, less :data:`BLOB_CELLS` for
+    :data:`FIT_BUDGET`, 0.08, at least :data:`MIN_FIT_CELLS`, less :data:`BLOB_CELLS` for
     each blob of the frame, and at least :data:`LEAST_FIT_RATE` a pixel; a value given is used as
     it is: 0 fits nothing, ``inf`` has no limit). See Cost.
 
@@ -76,8 +76,9 @@ One evaluation of a blob's model costs a cell per pixel of its window, padded by
 blur's reach (``(h + 2⌈4σ⌉)(w + 2⌈4σ⌉)``); a marker image of radius 4 px takes some 2 000
 cells to converge (8 evaluations), some 0.15 ms compiled. A frame of thousands of blobs
 (speckles, a lit floor, a lamp's halo) would take seconds, so the frame has a budget of
-work, linear in its pixels: 0.1 cells a pixel (192 000 on a 1600 × 1200 frame, some 70
-marker images of radius 5) and at least 131 072 (a small frame's 40), less 64 cells for
+work, linear in its pixels: 0.08 cells a pixel (153 600 on a 1600 × 1200 frame, some 70
+marker images of radius 4.5, some 14 ms; 24 576 on a VGA frame, some 11) and at least
+16 384 whatever the frame's size (a small frame's 7 marker images, some 1.5 ms), less 64 cells for
 each blob the front end found (:mod:`.budget`: its share of the frame's work), and at
 least 1/30 a pixel (64 000 on that frame, some 5 ms: the 25 marker images with the most
 signal among thousands of noise blobs). Blobs are fitted in
@@ -123,14 +124,15 @@ __all__ = ["model_fit", "coverage_derivatives", "blurred_disk"]
 _OPTIONS = ("blur", "blur_start", "margin", "read_noise", "max_iter", "tol", "fit_budget")
 
 #: Default ``fit_budget``: model cells evaluated per pixel of the frame.
-FIT_BUDGET = 0.1
+FIT_BUDGET = 0.08
 #: The front end's work on one blob (some 5 µs: its selection, background and cheap
 #: centre), in model cells (some 75 ns each), taken off the default budget for each blob.
 BLOB_CELLS = 64
-#: Model cells a frame may evaluate, whatever its size (some 40 marker images of radius 5),
-#: before the blobs' share; and per pixel whatever it holds (64 000 cells, some 25 marker
-#: images, on a 1600 × 1200 frame).
-MIN_FIT_CELLS, LEAST_FIT_RATE = 1 << 17, 1.0 / 30.0
+#: Model cells a frame may evaluate, whatever its size (some 7 marker images of radius 5:
+#: a constant of the frame's cost, some 1.5 ms, which a frame of fewer than 200 000 pixels
+#: adds to its share of 3 OpenCV passes), before the blobs' share; and per pixel whatever
+#: it holds (64 000 cells, some 25 marker images, on a 1600 × 1200 frame).
+MIN_FIT_CELLS, LEAST_FIT_RATE = 1 << 14, 1.0 / 30.0
 _MIN_RADIUS = 0.05
 
 
