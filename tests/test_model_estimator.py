@@ -421,3 +421,20 @@ def test_array_code_fits_as_the_compiled_code(monkeypatch):
     slow = detect_markers(image, threshold=THRESHOLD, method="model")
     np.testing.assert_allclose(slow.xy, fast.xy, atol=1e-4)
     np.testing.assert_allclose(slow.quality["blur"], fast.quality["blur"], atol=1e-3)
+
+
+def test_centre_variances_are_the_pseudo_inverse_diagonal():
+    """The compiled centre variances equal ``pinv(JᵀJ)``'s first two diagonal entries,
+    for full-rank matrices, a parameter without influence (a sharp fit's blur), a matrix
+    scaled near the underflow and one whose centre has no influence (the fallback)."""
+    from core.detect.estimators.model import _centre_variances
+
+    rng = np.random.default_rng(0)
+    jac = rng.normal(size=(120, 40, 6))
+    normal = np.einsum("gnp,gnq->gpq", jac, jac)
+    normal[:40, 5, :] = normal[:40, :, 5] = 0.0
+    normal[40:60] *= 1e-200
+    normal[60:80, 0, :] = normal[60:80, :, 0] = 0.0
+    pseudo = np.linalg.pinv(normal)
+    np.testing.assert_allclose(_centre_variances(normal),
+                               np.column_stack([pseudo[:, 0, 0], pseudo[:, 1, 1]]), rtol=1e-12)

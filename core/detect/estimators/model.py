@@ -395,6 +395,22 @@ def _normal_equations(jac, mask, res, rows):
     return np.einsum("gnp,gnq->gpq", ja, ja), np.einsum("gnp,gn->gp", ja, res[rows])
 
 
+def _centre_variances(normal):
+    """``((JᵀJ)⁺₀₀, (JᵀJ)⁺₁₁)`` ``(G, 2)`` of the normal matrices ``(G, P, P)``: solved
+    compiled over the parameters with influence, the pseudo-inverse where that is near
+    singular (or without numba)."""
+    from ..kernels import model as compiled
+
+    var = np.empty((len(normal), 2))
+    fallback = np.ones(len(normal), dtype=bool)
+    if compiled.AVAILABLE:
+        compiled.centre_variances(normal, var, fallback)
+    if fallback.any():
+        cov = np.linalg.pinv(normal[fallback])
+        var[fallback] = np.column_stack([cov[:, 0, 0], cov[:, 1, 1]])
+    return var
+
+
 def _constrain(theta, shape):
     theta[:, 2] = np.maximum(theta[:, 2], _MIN_RADIUS)
     if theta.shape[1] > 5:
@@ -528,10 +544,10 @@ class _Fit:
         mask, cost, theta, opts = self.mask, self.cost, self.theta, self.opts
         g_n, n_par = theta.shape
         n_eff = mask.sum(axis=1)
-        cov = np.linalg.pinv(_normal_equations(self.jac, mask, self.res, np.arange(g_n))[0])
+        var = _centre_variances(_normal_equations(self.jac, mask, self.res, np.arange(g_n))[0])
         residual = np.sqrt(cost / np.maximum(n_eff, 1.0)) / np.abs(theta[:, 3])
         s2 = _noise_variance(self.model, self.res, mask, cost, n_eff, n_par, opts, image,
                              self.top)
-        sx = np.sqrt(np.maximum(cov[:, 0, 0], 0.0) * s2)
-        sy = np.sqrt(np.maximum(cov[:, 1, 1], 0.0) * s2)
+        sx = np.sqrt(np.maximum(var[:, 0], 0.0) * s2)
+        sy = np.sqrt(np.maximum(var[:, 1], 0.0) * s2)
         return theta, residual, sx, sy, self.done & ~self.halted

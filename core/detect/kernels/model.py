@@ -245,6 +245,60 @@ def _solve(a, b, n):
     return True
 
 
+def centre_variances(normal, out, fallback, rel_pivot=1e-12):
+    """``out[g] = ((JᵀJ)⁻¹₀₀, (JᵀJ)⁻¹₁₁)`` ``(G, 2)`` of the normal matrices ``normal``
+    ``(G, P, P)``, over the parameters whose diagonal is positive (a parameter without
+    influence, the blur of a sharp fit, is left out, as the pseudo-inverse leaves it);
+    ``fallback[g]`` True where that matrix is near singular (a pivot below
+    ``rel_pivot`` × its largest diagonal, or a centre parameter without influence): the
+    caller takes the pseudo-inverse there."""
+    n_par = normal.shape[1]
+    a = np.empty((n_par, n_par))
+    b = np.empty(n_par)
+    keep = np.empty(n_par, np.int64)
+    for g in range(normal.shape[0]):
+        m = 0
+        scale = 0.0
+        for p in range(n_par):
+            if normal[g, p, p] > 0.0:
+                keep[m] = p
+                m += 1
+                scale = max(scale, normal[g, p, p])
+        fallback[g] = m < 2 or keep[0] != 0 or keep[1] != 1
+        for e in range(2):
+            if fallback[g]:
+                break
+            for r in range(m):
+                b[r] = 1.0 if r == e else 0.0
+                for c in range(m):
+                    a[r, c] = normal[g, keep[r], keep[c]]
+            for c in range(m):  # Gaussian elimination, partial pivoting
+                piv = c
+                for r in range(c + 1, m):
+                    if abs(a[r, c]) > abs(a[piv, c]):
+                        piv = r
+                if not abs(a[piv, c]) > rel_pivot * scale:
+                    fallback[g] = True
+                    break
+                if piv != c:
+                    for k in range(m):
+                        a[c, k], a[piv, k] = a[piv, k], a[c, k]
+                    b[c], b[piv] = b[piv], b[c]
+                for r in range(c + 1, m):
+                    f = a[r, c] / a[c, c]
+                    for k in range(c, m):
+                        a[r, k] -= f * a[c, k]
+                    b[r] -= f * b[c]
+            if fallback[g]:
+                break
+            for c in range(m - 1, -1, -1):
+                total = b[c]
+                for k in range(c + 1, m):
+                    total -= a[c, k] * b[k]
+                b[c] = total / a[c, c]
+            out[g, e] = b[e]
+
+
 def _clip(model, jac, noise, top):
     """The mean of ``clip(model + n, 0, top)``, ``n ~ N(0, noise²)``, and its Jacobian, in
     place (see :func:`core.detect.estimators.model_image._clipped`)."""
@@ -354,5 +408,5 @@ def levenberg_marquardt(values, mask, x_lo, y_lo, h, w, theta, lam, done, halted
 
 jit.compile_kernels(globals(), (
     "_area_under", "_sign", "_quadrant_area", "_corner_terms", "_gaussian", "_coverage_cells",
-    "blurred_disks", "_blob_normal", "normal_equations", "_solve", "_clip",
+    "blurred_disks", "_blob_normal", "normal_equations", "_solve", "centre_variances", "_clip",
     "levenberg_marquardt"))
