@@ -259,3 +259,31 @@ def test_bewri_fit_budget_is_checked():
     for bad in (-1, "lots", True, np.nan):
         with pytest.raises(InputError, match="fit_budget"):
             detect_markers(image, threshold=0.5, method="bewri", fit_budget=bad)
+
+
+def test_blobs_beyond_the_budgets_reach_are_not_examined(monkeypatch):
+    """On a frame of thousands of speckles the boundary pixels are listed only for the
+    blobs the budget can reach (largest first); the centres the search gives are those of
+    a search that lists every blob, and the rest keep their centroids, not fitted."""
+    image, _ = _speckled_binary_frame()
+    listed = []
+    original = bewri_module.boundary_pixels
+
+    def counting(seg, **kwargs):
+        listed.append(seg.n_blobs)
+        return original(seg, **kwargs)
+
+    monkeypatch.setattr(bewri_module, "boundary_pixels", counting)
+    found = detect_markers(image, threshold=0.5, method="bewri")
+    n = len(found)
+    assert listed[0] < n / 4  # most speckles never listed
+    monkeypatch.setattr(bewri_module, "_within_reach",
+                        lambda seg, radius, units: np.ones(len(radius), dtype=bool))
+    every = detect_markers(image, threshold=0.5, method="bewri")
+    assert listed[1] >= n == len(every)  # every blob listed (the processor drops a few)
+    fitted = found.quality["fitted"]
+    assert 15 <= fitted.sum() < n and np.all(every.quality["fitted"][fitted])
+    np.testing.assert_array_equal(found.xy[fitted], every.xy[fitted])
+    centroids = detect_markers(image, threshold=0.5, method="centroid").xy
+    np.testing.assert_array_equal(found.xy[~fitted], centroids[~fitted])
+    assert not np.any(found.quality["infeasible"][~fitted])

@@ -80,7 +80,10 @@ searched compiled, some 2 µs, 256 by the array code; by default 0.003 a pixel: 
 a 1600 × 1200 frame, some 90 marker images of radius 4.5, 920 on a VGA frame, some 14; at
 least 512 whatever the frame's size, a small frame's 8 marker images, some 1 ms; less 2.5 a
 blob, and at least 0.0005 a pixel), largest shapes first; where it runs out the rest keep
-their centroids, ``fitted`` False (``exact``: no budget).
+their centroids, ``fitted`` False (``exact``: no budget). The blobs the budget cannot reach
+(each search costs at least two boundary pixels a row and a column of its box) are not
+looked at, not even for their boundary pixels: on a VGA frame of 800 speckles that was
+the search's front end, 0.8 of an OpenCV pass.
 
 Limits
 ------
@@ -417,50 +420,35 @@ def _shape_mean(inner, outer, start, grid, exact, prior, budget):
     return feasible_mean(inner, outer, start, grid=grid, exact=exact, radius_range=prior)
 
 
-def bewri(ctx):
-    """BEWRI centre estimate of every blob (per-blob loop; see the module docstring).
+def _within_reach(seg, radius, units):
+    """``(B,)`` bool: the blobs the search can reach with ``units`` in the order of
+    :func:`_search` (largest first). Each blob a search takes costs at least its inner
+    and outer boundary pixels, two a column and two a row of its box at least (one for a
+    blob at the image edge, whose pixels beyond are unobserved); the blobs past the point
+    where those alone exceed the budget are not looked at (their boundary pixels are not
+    even listed: on a frame of thousands of speckles most of the search's front end)."""
+    n = len(radius)
+    if not np.isfinite(units) or n == 0:
+        return np.ones(n, dtype=bool)
+    box = seg.blob_bboxes()
+    least = 2 * np.maximum(box[:, 2] - box[:, 0], box[:, 3] - box[:, 1]) + 2
+    least = np.where(seg.touches_border(), 1, least)
+    order = np.argsort(-radius, kind="stable")
+    reach = int(np.searchsorted(np.cumsum(least[order]), units, side="right")) + 1
+    within = np.zeros(n, dtype=bool)
+    within[order[:reach]] = True
+    return within
 
-    Options
-    -------
-    grid : int, default 24
-        Integration grid points per axis (>= 4).
-    exact : bool, default False
-        Use the exact half-coverage rule; False: the first-order curvature correction.
-    radius_range : (float, float) or None, default None
-        Prior range of the marker image radius, px: the feasible set is cut to
-        ``lo <= r <= hi`` (uniform prior there). None: no radius information. A blob no
-        disk of that range rasterises to, but a disk of another radius does, gets the
-        mean without the prior (``outside_prior`` True).
-    fit_budget : float, default FIT_BUDGET (inf with ``exact``)
-        Boundary pixels searched a frame pixel (Cost); a value given is used as it is.
 
-    Returns
-    -------
-    xy : (B, 2) float64
-    quality : dict
-        ``fit_radius`` (mean feasible radius), ``posterior_std`` (RMS per-axis std of the
-        feasible centres), ``infeasible`` (bool: empty feasible set; then the centroid,
-        ``fit_radius = sqrt(area/π)`` and ``posterior_std`` NaN), ``fitted`` (bool: False
-        where the budget ran out: the centroid, neither feasible nor infeasible); with
-        ``radius_range`` also ``outside_prior`` (bool).
-    """
-    opts = _options(ctx, {"grid": 24, "exact": False, "radius_range": None,
-                          "fit_budget": None}, "bewri")
-    grid = opts["grid"]
-    if not isinstance(grid, (int, np.integer)) or grid < 4:
-        raise InputError(f"bewri option grid must be an integer >= 4; got {grid!r}")
-    exact = bool(opts["exact"])
-    prior = _radius_range(opts["radius_range"])
-    n = ctx.n_blobs
-    size = ctx.image.data.size
-    budget = frame_budget(opts["fit_budget"], size, blobs=n, per_blob=BLOB_UNITS, default=np.inf
-                          if exact else FIT_BUDGET, floor=MIN_SEARCH_UNITS, least=LEAST_SEARCH_RATE
-                          * size, method="bewri", unit="boundary pixels searched")
-    base, _ = centroid(ctx)
-    bp = boundary_pixels(ctx.segments)
+def _search(seg, base, radius, grid, exact, prior, budget):
+    """The BEWRI search of the blobs of ``seg`` (their centroids ``base`` (B, 2) and area
+    radii ``radius`` (B,)): ``(xy, radius, std, infeasible, outside_prior, undecided)``,
+    each (B, ...), the budget spent largest shape first (see :func:`bewri`)."""
+    n = seg.n_blobs
+    bp = boundary_pixels(seg)
     start, r_in, r_out = ring_search(bp, base)
     xy = base.copy()
-    radius = np.sqrt(ctx.segments.blob_areas() / np.pi)
+    radius = radius.copy()
     std = np.full(n, np.nan)
     infeasible = np.ones(n, dtype=bool)
     outside = np.zeros(n, dtype=bool)
@@ -487,6 +475,61 @@ def bewri(ctx):
     xy[copies] = xy[of] - origin[of] + origin[copies]
     radius[copies], std[copies], outside[copies] = radius[of], std[of], outside[of]
     infeasible[copies] = False
+    return xy, radius, std, infeasible, outside, undecided
+
+
+def bewri(ctx):
+    """BEWRI centre estimate of every blob (per-blob loop; see the module docstring).
+
+    Options
+    -------
+    grid : int, default 24
+        Integration grid points per axis (>= 4).
+    exact : bool, default False
+        Use the exact half-coverage rule; False: the first-order curvature correction.
+    radius_range : (float, float) or None, default None
+        Prior range of the marker image radius, px: the feasible set is cut to
+        ``lo <= r <= hi`` (uniform prior there). None: no radius information. A blob no
+        disk of that range rasterises to, but a disk of another radius does, gets the
+        mean without the prior (``outside_prior`` True).
+    fit_budget : float, default FIT_BUDGET (inf with ``exact``)
+        Boundary pixels searched a frame pixel (Cost); a value given is used as it is.
+
+    Returns
+    -------
+    xy : (B, 2) float64
+    quality : dict
+        ``fit_radius`` (mean feasible radius), ``posterior_std`` (RMS per-axis std of the
+        feasible centres), ``infeasible`` (bool: empty feasible set; then the centroid,
+        ``fit_radius = sqrt(area/π)`` and ``posterior_std`` NaN), ``fitted`` (bool: False
+        where the budget ran out or could not reach: the centroid, neither feasible nor
+        infeasible); with
+        ``radius_range`` also ``outside_prior`` (bool).
+    """
+    opts = _options(ctx, {"grid": 24, "exact": False, "radius_range": None,
+                          "fit_budget": None}, "bewri")
+    grid = opts["grid"]
+    if not isinstance(grid, (int, np.integer)) or grid < 4:
+        raise InputError(f"bewri option grid must be an integer >= 4; got {grid!r}")
+    exact = bool(opts["exact"])
+    prior = _radius_range(opts["radius_range"])
+    n = ctx.n_blobs
+    size = ctx.image.data.size
+    budget = frame_budget(opts["fit_budget"], size, blobs=n, per_blob=BLOB_UNITS, default=np.inf
+                          if exact else FIT_BUDGET, floor=MIN_SEARCH_UNITS, least=LEAST_SEARCH_RATE
+                          * size, method="bewri", unit="boundary pixels searched")
+    base, _ = centroid(ctx)
+    radius = np.sqrt(ctx.segments.blob_areas() / np.pi)
+    xy = base.copy()
+    std = np.full(n, np.nan)
+    infeasible = np.zeros(n, dtype=bool)
+    outside = np.zeros(n, dtype=bool)
+    undecided = ~_within_reach(ctx.segments, radius, budget.left)
+    examined = np.flatnonzero(~undecided)
+    seg = ctx.segments if len(examined) == n else ctx.segments.select(~undecided)
+    found = _search(seg, base[examined], radius[examined], grid, exact, prior, budget)
+    xy[examined], radius[examined], std[examined], infeasible[examined], \
+        outside[examined], undecided[examined] = found
     quality = {"fit_radius": radius, "posterior_std": std, "infeasible": infeasible,
                "fitted": ~undecided}
     if prior is not None:
