@@ -246,6 +246,7 @@ class _MixedBlobs(Blobs):
         super().__init__(crops.shape, crops.threshold, crops.level, crops.mode,
                          crops._background, crops._image, stack=stack)
         self._crops = crops
+        self._boxes = None
         k = len(stack)
         first = stack.comp.reshape(k, -1).argmax(axis=1)  # flat image index of the first
         stack_key = stack.index.reshape(k, -1)[np.arange(k), first]  # comparator pixel
@@ -295,7 +296,10 @@ class _MixedBlobs(Blobs):
         return out
 
     def boxes(self) -> np.ndarray:
-        return self._per_blob(self._stack.boxes(), self._crops.boxes())
+        if self._boxes is None:
+            self._boxes = self._per_blob(self._stack.boxes(), self._crops.boxes())
+            self._boxes.flags.writeable = False
+        return self._boxes
 
     def areas(self) -> np.ndarray:
         return self._per_blob(self._stack.areas(), self._crops.areas())

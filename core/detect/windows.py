@@ -170,8 +170,13 @@ class WindowStack:
 
     def boxes(self) -> np.ndarray:
         """``(K, 4)`` int64 image box ``[x_min, y_min, x_max, y_max]`` (inclusive) of each
-        window's comparator pixels."""
-        return mask_boxes(self.comp, self.corner)
+        window's comparator pixels, read-only (computed on first use and kept: the
+        processor and the estimators ask for them)."""
+        def make():
+            out = mask_boxes(self.comp, self.corner)
+            out.flags.writeable = False
+            return out
+        return self._get("boxes", make)
 
     def touches_border(self, shape) -> np.ndarray:
         h, w = shape

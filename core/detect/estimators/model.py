@@ -186,7 +186,7 @@ def model_fit(ctx):
     n = ctx.n_blobs
     img_h, img_w = data.shape
     pix = ctx.pixels("neighbours")
-    box = ctx.segments.blob_bboxes()
+    box = ctx.blobs.boxes()
     m = opts["margin"]
     x_lo, y_lo = np.maximum(box[:, 0] - m, 0), np.maximum(box[:, 1] - m, 0)
     x_hi, y_hi = np.minimum(box[:, 2] + m, img_w - 1), np.minimum(box[:, 3] + m, img_h - 1)
