@@ -438,3 +438,32 @@ def test_centre_variances_are_the_pseudo_inverse_diagonal():
     pseudo = np.linalg.pinv(normal)
     np.testing.assert_allclose(_centre_variances(normal),
                                np.column_stack([pseudo[:, 0, 0], pseudo[:, 1, 1]]), rtol=1e-12)
+
+
+def test_signal_and_owners_are_those_of_the_array_code(monkeypatch):
+    """The compiled signal and moments equal the array code's bit for bit, and the
+    owners sorted as key and owner pairs equal those sorted by a permutation (a frame of
+    many small blobs, some pixels shared by two blobs' selections)."""
+    from core.detect.estimators import model as model_module
+    from core.detect.kernels import model as compiled
+
+    image, _ = _speckled_frame()
+    got = []
+    monkeypatch.setattr(model_module, "_signal",
+                        lambda pix, n, original=model_module._signal: got.append((pix, n))
+                        or original(pix, n))
+    detect_markers(image, threshold=THRESHOLD, method="model", fit_budget=0)
+    pix, n = got[0]
+    fast = model_module._signal(pix, n)
+    monkeypatch.setattr(compiled, "AVAILABLE", False)
+    slow = model_module._signal(pix, n)
+    np.testing.assert_array_equal(fast[0], slow[0])
+    np.testing.assert_array_equal(fast[1], slow[1])
+    h, w = image.shape
+    pairs = model_module._owners(pix, h, w)
+    wide = model_module._owners(pix, 1 << 16, 1 << 16)  # a frame of 2^32 pixels: int64 keys
+    key = pix.y * np.int64(w) + pix.x
+    order = np.argsort(key, kind="stable")
+    np.testing.assert_array_equal(pairs[0], key[order])
+    np.testing.assert_array_equal(pairs[1], pix.blob[order])
+    assert pairs[0].dtype == np.int32 and wide[0].dtype == np.int64

@@ -276,7 +276,7 @@ class _MixedBlobs(Blobs):
     @property
     def pixels(self) -> BlobPixels:
         if self._pixels is None:
-            self._pixels = merge_pixels([self._stack.pixels(), self._crops.pixels],
+            self._pixels = merge_pixels([self._stack.pixel_fields(), self._crops.pixels],
                                         list(self._position), self.n_blobs)
         return self._pixels
 

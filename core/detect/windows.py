@@ -223,10 +223,51 @@ class WindowStack:
             np.zeros(n, dtype=bool), self.mode, self.level,
         )
 
+    def pixel_fields(self) -> _PixelFields:
+        """The fields of :meth:`pixels`, each made when it is read and not kept: for
+        :func:`core.detect.selection.merge_pixels`, which reads each once, so that the
+        stack's flat pixels are never all held beside the merged ones."""
+        return _PixelFields(self)
+
     def bytes_per_frame(self, *, grey: bool, value_bytes: int) -> int:
         mask = self.selected if grey else self.comp
         total = 6 * len(self._runs(mask)[0])
         return total + (value_bytes * int(np.count_nonzero(mask)) if grey else 0)
+
+
+class _PixelFields:
+    """:meth:`WindowStack.pixels`' fields, each computed anew when read (the positions of
+    the selected cells are kept: 8 bytes a pixel)."""
+
+    def __init__(self, stack: WindowStack):
+        self._stack = stack
+        self._flat = np.flatnonzero(stack.selected)
+        self.background, self.plateau = stack.background, stack.plateau
+        self.shared = np.zeros(len(stack), dtype=bool)
+        self.mode, self.level = stack.mode, stack.level
+
+    @property
+    def value(self) -> np.ndarray:
+        return self._stack.values.ravel()[self._flat].astype(np.float64)
+
+    @property
+    def above(self) -> np.ndarray:
+        return self._stack.low.ravel()[self._flat]
+
+    @property
+    def blob(self) -> np.ndarray:
+        return self._flat // self._stack.values[0].size
+
+    def _index(self) -> np.ndarray:
+        return self._stack.index.ravel()[self._flat].astype(np.int64)
+
+    @property
+    def y(self) -> np.ndarray:
+        return self._index() // self._stack.width
+
+    @property
+    def x(self) -> np.ndarray:
+        return self._index() % self._stack.width
 
 
 def mask_boxes(mask: np.ndarray, corner: np.ndarray) -> np.ndarray:

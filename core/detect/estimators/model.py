@@ -190,7 +190,6 @@ def model_fit(ctx):
     m = opts["margin"]
     x_lo, y_lo = np.maximum(box[:, 0] - m, 0), np.maximum(box[:, 1] - m, 0)
     x_hi, y_hi = np.minimum(box[:, 2] + m, img_w - 1), np.minimum(box[:, 3] + m, img_h - 1)
-    owner_key, owner = _owners(pix, img_h, img_w)
     n_par = 6 if opts["blur"] is None else 5
     theta = np.full((n, n_par), np.nan)
     out = {k: np.full(n, np.nan) for k in ("residual", "sigma_x", "sigma_y")}
@@ -213,36 +212,29 @@ def model_fit(ctx):
         fitted[blobs] = True
 
     cells = max(_MIN_BATCH_CELLS, _BATCH_CELLS_PER_PIXEL * img_h * img_w)
+    owners = _owners(pix, img_h, img_w)
     for shape, idx in _batches(bucket, np.argsort(-signal, kind="stable"), budget, cells):
-        h, w = shape
-        gy = y_lo[idx, None, None] + np.arange(h)[None, :, None]
-        gx = x_lo[idx, None, None] + np.arange(w)[None, None, :]
-        valid = (gy <= y_hi[idx, None, None]) & (gx <= x_hi[idx, None, None])
-        values = data[np.minimum(gy, img_h - 1), np.minimum(gx, img_w - 1)].astype(np.float64)
-        k = np.broadcast_to((gy * np.int64(img_w) + gx).astype(owner_key.dtype), valid.shape)
-        pos = np.clip(np.searchsorted(owner_key, k), 0, max(len(owner_key) - 1, 0))
-        if len(owner_key):
-            taken = (owner_key[pos] == k) & (owner[pos] != idx[:, None, None])
-            valid &= ~taken
-        mask = valid.reshape(len(idx), h * w).astype(np.float64)
-        values = np.where(valid, values, 0.0).reshape(len(idx), h * w)
+        values, mask, gx, gy = _windows(data, idx, shape, (x_lo, y_lo, x_hi, y_hi), owners)
         start = _start(values, mask, gx, gy, pix.background[idx], pix.plateau[idx], opts, n_par)
         take = budget.admit(_cells(start, shape))
         if len(take) == 0:
             continue
-        fit = _Fit(values[take], mask[take], x_lo[idx[take]], y_lo[idx[take]], (h, w),
+        fit = _Fit(values[take], mask[take], x_lo[idx[take]], y_lo[idx[take]], shape,
                    start[take], idx[take], opts, top)
         fit.iterate(FIRST_PASS, budget)
         record(fit)
         rest = fit.unfinished()
         if rest is not None:
             pending.append(rest)
+    # the last batch's windows and state, and the pixels' keys, are not needed again
+    owners = fit = values = mask = gx = gy = start = None
     # the slow fits go on while the budget lasts; the others keep their first pass's result
-    for rest in pending:
-        fit = _Fit.resume(rest, budget, opts, top)
+    while pending:
+        fit = _Fit.resume(pending.pop(0), budget, opts, top)
         if fit is not None:
             fit.iterate(opts["max_iter"], budget)
             record(fit)
+        del fit
     rest = np.flatnonzero(~fitted)
     if len(rest):
         theta[rest] = _unfitted(pix, signal, moments, rest, n_par, opts)
@@ -317,19 +309,57 @@ def _by_shape(bucket, blobs, cells):
             yield (h, w), idx[start:start + step]
 
 
+def _windows(data, idx, shape, limits, owners):
+    """The ``shape`` windows of the blobs ``idx`` ``(G,)``: values and mask ``(G, h·w)``
+    (0 outside the blob's box grown by the margin, cut by the image, and on pixels another
+    blob selected) and the cells' image columns and rows ``(G, h, w)``."""
+    img_h, img_w = data.shape
+    x_lo, y_lo, x_hi, y_hi = limits
+    owner_key, owner = owners
+    h, w = shape
+    gy = y_lo[idx, None, None] + np.arange(h)[None, :, None]
+    gx = x_lo[idx, None, None] + np.arange(w)[None, None, :]
+    valid = (gy <= y_hi[idx, None, None]) & (gx <= x_hi[idx, None, None])
+    values = data[np.minimum(gy, img_h - 1), np.minimum(gx, img_w - 1)].astype(np.float64)
+    k = np.broadcast_to((gy * np.int64(img_w) + gx).astype(owner_key.dtype), valid.shape)
+    pos = np.clip(np.searchsorted(owner_key, k), 0, max(len(owner_key) - 1, 0))
+    if len(owner_key):
+        taken = (owner_key[pos] == k) & (owner[pos] != idx[:, None, None])
+        valid &= ~taken
+    mask = valid.reshape(len(idx), h * w).astype(np.float64)
+    values = np.where(valid, values, 0.0).reshape(len(idx), h * w)
+    return values, mask, gx, gy
+
+
 def _owners(pix, img_h, img_w):
     """The raster keys ``y W + x`` of every selected pixel, sorted, and the blob owning
-    each: ``(P,), (P,)``, int32 where the frame allows (half the memory)."""
-    wide = img_h * img_w >= 1 << 31 or len(pix.blob) and pix.blob[-1] >= 1 << 31
-    dtype = np.int64 if wide else np.int32
-    key = pix.y.astype(dtype) * dtype(img_w) + pix.x.astype(dtype)
-    order = np.argsort(key, kind="stable")
-    return key[order], pix.blob[order].astype(dtype)
+    each: ``(P,), (P,)``, int32 where the frame allows (half the memory; then sorted as
+    one int64 key and owner pair, in place, without a permutation of the pixels' size)."""
+    if img_h * img_w >= 1 << 31 or len(pix.blob) and pix.blob[-1] >= 1 << 31:
+        key = pix.y * np.int64(img_w) + pix.x
+        order = np.argsort(key, kind="stable")
+        return key[order], pix.blob[order]
+    pair = pix.y * np.int64(img_w)
+    pair += pix.x
+    pair <<= 32
+    pair |= pix.blob  # blobs in increasing order: a pixel two blobs share sorts as before
+    pair.sort()
+    owner = (pair & 0xFFFFFFFF).astype(np.int32)
+    pair >>= 32
+    return pair.astype(np.int32), owner
 
 
 def _signal(pix, n):
     """Each blob's signal, the sum of its selected values above its background ``(n,)``,
-    and their first moments ``(2, n)`` (x, y)."""
+    and their first moments ``(2, n)`` (x, y): in one compiled pass where numba is (the
+    array code holds three arrays of the pixels' size)."""
+    from ..kernels import model as compiled
+
+    if compiled.AVAILABLE:
+        signal, moments = np.empty(n), np.empty((2, n))
+        compiled.blob_signal(pix.value, pix.background, pix.blob, pix.x, pix.y, signal,
+                             moments)
+        return signal, moments
     above = pix.value - pix.background[pix.blob]
     np.maximum(above, 0.0, out=above)
     return np.bincount(pix.blob, above, n), np.stack(
@@ -340,12 +370,12 @@ def _unfitted(pix, signal, moments, blobs, n_par, opts):
     """Parameters of the ``blobs`` the budget did not fit: the background-subtracted
     weighted centroid of each one's selected pixels, its equivalent radius and contrast,
     its background (and the start σ)."""
-    n = len(signal)
-    cx, cy = moments / np.where(signal > 0, signal, 1.0)
-    amp = np.maximum(pix.plateau - pix.background, 1e-9)
-    theta = np.column_stack([cx, cy, np.sqrt(signal / (np.pi * amp)), amp, pix.background,
-                             np.full(n, opts["blur_start"])][:n_par])[blobs]
-    theta[signal[blobs] <= 0, :2] = np.nan  # no pixel above the background: no centre
+    signal, background = signal[blobs], pix.background[blobs]
+    cx, cy = moments[:, blobs] / np.where(signal > 0, signal, 1.0)
+    amp = np.maximum(pix.plateau[blobs] - background, 1e-9)
+    theta = np.column_stack([cx, cy, np.sqrt(signal / (np.pi * amp)), amp, background,
+                             np.full(len(blobs), opts["blur_start"])][:n_par])
+    theta[signal <= 0, :2] = np.nan  # no pixel above the background: no centre
     return theta
 
 

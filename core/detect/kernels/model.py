@@ -299,6 +299,20 @@ def centre_variances(normal, out, fallback, rel_pivot=1e-12):
             out[g, e] = b[e]
 
 
+def blob_signal(value, background, blob, x, y, signal, moments):
+    """Each blob's selected values above its background, summed (``signal`` (n,)) and
+    weighted by x and y (``moments`` (2, n)), in place: one pass over the pixels
+    ``value, blob, x, y`` (P,), nothing of their size allocated."""
+    signal[:] = 0.0
+    moments[:] = 0.0
+    for p in range(value.shape[0]):
+        b = blob[p]
+        above = max(value[p] - background[b], 0.0)
+        signal[b] += above
+        moments[0, b] += above * x[p]
+        moments[1, b] += above * y[p]
+
+
 def _clip(model, jac, noise, top):
     """The mean of ``clip(model + n, 0, top)``, ``n ~ N(0, noise²)``, and its Jacobian, in
     place (see :func:`core.detect.estimators.model_image._clipped`)."""
@@ -408,5 +422,5 @@ def levenberg_marquardt(values, mask, x_lo, y_lo, h, w, theta, lam, done, halted
 
 jit.compile_kernels(globals(), (
     "_area_under", "_sign", "_quadrant_area", "_corner_terms", "_gaussian", "_coverage_cells",
-    "blurred_disks", "_blob_normal", "normal_equations", "_solve", "centre_variances", "_clip",
+    "blurred_disks", "_blob_normal", "normal_equations", "_solve", "centre_variances", "blob_signal", "_clip",
     "levenberg_marquardt"))
