@@ -9,7 +9,9 @@ size of the real uEye frames of ``../shared/data/images``) goes through
   about :data:`SECONDS` a figure, from :data:`MIN_ROUNDS` to :data:`MAX_ROUNDS`),
   beside one ``cv2.connectedComponentsWithStats`` pass over the same frame thresholded at
   the same level (grey conversion included for colour frames), OpenCV on one thread
-  (``cv2.setNumThreads(1)``), and the ratio (the requirement: at most 3);
+  (``cv2.setNumThreads(1)``), and the ratio (the requirement: at most 3), the median of
+  each round's ratio: a shared machine's slow spells slow both runs of a round, so the
+  paired ratio varies less than the ratio of the medians;
 - peak extra memory (``tracemalloc``: numpy's and Python's allocations, OpenCV's
   scratch buffers excepted) beside the frame's bytes, and the ratio (at most 4).
 
@@ -46,7 +48,7 @@ from core.detect.processor import detect_markers
 from core.synth.adversarial import frames
 
 #: Seconds of rounds each time figure takes, about; and the fewest and most rounds.
-SECONDS, MIN_ROUNDS, MAX_ROUNDS = 0.6, 3, 25
+SECONDS, MIN_ROUNDS, MAX_ROUNDS = 0.6, 3, 400
 
 
 def opencv_pass(image, threshold):
@@ -69,7 +71,9 @@ def peak_memory(f) -> int:
     return peak - base
 
 
-def _median_ms(funcs, repeat):
+def _round_times(funcs, repeat):
+    """Seconds of each of ``funcs`` in ``repeat`` interleaved rounds after a warm-up:
+    ``{name: (repeat,) array}``."""
     for f in funcs.values():
         f()
     times = {k: [] for k in funcs}
@@ -78,7 +82,11 @@ def _median_ms(funcs, repeat):
             t0 = time.perf_counter()
             f()
             times[k].append(time.perf_counter() - t0)
-    return {k: 1e3 * float(np.median(v)) for k, v in times.items()}
+    return {k: np.array(v) for k, v in times.items()}
+
+
+def _median_ms(funcs, repeat):
+    return {k: 1e3 * float(np.median(v)) for k, v in _round_times(funcs, repeat).items()}
 
 
 def centre_cut(image, size):
@@ -128,12 +136,14 @@ def main(methods=None, names=None, size=None) -> list[dict]:
             start = time.perf_counter()
             run()
             rounds = _rounds(time.perf_counter() - start)
-            t = _median_ms({"cv": baseline, m: run}, rounds)
+            paired = _round_times({"cv": baseline, m: run}, rounds)
+            t = {k: 1e3 * float(np.median(v)) for k, v in paired.items()}
             t4 = _median_ms({m: run_tiled}, max(MIN_ROUNDS, rounds // 4))[m]
             found = run()
             mem = peak_memory(run)
             rows.append(dict(stage="adversarial", figure=f"{name}: {m} ms ({len(found)} found)",
-                             value=t[m], baseline=t["cv"], ratio=t[m] / t["cv"],
+                             value=t[m], baseline=t["cv"],
+                             ratio=float(np.median(paired[m] / paired["cv"])),
                              unit="ms (baseline: one CC pass, 1 thread)"))
             rows.append(dict(stage="adversarial", figure=f"{name}: {m} peak memory",
                              value=mem / 1e6, baseline=image.nbytes / 1e6,

@@ -106,3 +106,34 @@ def test_threshold_in_raw_counts_and_the_default():
     img = np.rint(_signal() * 255).astype(np.uint8)
     assert detect_markers(img).threshold == 0.5 * img.max()
     assert len(detect_markers(img, threshold=250)) == 0  # above the plateau: nothing
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32, np.float64])
+def test_the_compiled_inside_check_is_the_array_check(dtype, monkeypatch):
+    """Whether a centre lies on its blob: the compiled check answers as the array code on
+    random boxes, centres on their edges and corners, beyond the image's edges and NaN."""
+    from core import jit
+    from core.detect import processor
+
+    if not jit.AVAILABLE:
+        pytest.skip("numba is not installed: the array code runs alone")
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        h, w = rng.integers(1, 40, 2)
+        data = (rng.random((h, w)) * 200).astype(dtype)
+        n = 60
+        x0, y0 = rng.integers(0, w, n), rng.integers(0, h, n)
+        x1 = np.minimum(x0 + rng.integers(0, 5, n), w - 1)
+        y1 = np.minimum(y0 + rng.integers(0, 5, n), h - 1)
+        boxes = np.column_stack([x0, y0, x1, y1]).astype(np.int64)
+        xy = np.column_stack([rng.uniform(-3, w + 2, n), rng.uniform(-3, h + 2, n)])
+        xy[:10] = np.column_stack([x0[:10] - 0.5, y1[:10] + 0.5])  # on the boxes' corners
+        xy[10:15] = np.column_stack([x1[10:15] + 0.5 + 1e-9, y0[10:15]])  # just beyond
+        xy[rng.random(n) < 0.1] = np.nan
+        threshold = float(rng.uniform(20, 180))
+        fast = processor._inside_blobs(xy, boxes, data, threshold)
+        with monkeypatch.context() as patch:
+            patch.setattr(jit, "AVAILABLE", False)
+            slow = processor._inside_blobs(xy, boxes, data, threshold)
+        np.testing.assert_array_equal(fast, slow)
+        assert fast.any() and not fast.all()

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import jit
 from ..errors import InputError
 from .blobs import MAX_BLOBS, Blobs, blob_pixels, extract_blobs
 from .components import row_pair_max
@@ -388,6 +389,13 @@ def _inside_blobs(xy, boxes, data, threshold) -> np.ndarray:
     image edge may have its centre beyond that edge (its box is open there); inside the
     image the same holds for it. NaN centres give False. (Within a box, a pixel above the
     threshold belongs to the blob unless two blobs' boxes interleave.)"""
+    from .kernels import checks
+
+    if jit.AVAILABLE:
+        on = np.empty(len(xy), dtype=bool)
+        checks.inside_blobs(np.ascontiguousarray(xy, dtype=np.float64), boxes, data,
+                            float(threshold), on)
+        return on
     h, w = data.shape
     lo = boxes[:, :2] - 0.5
     hi = boxes[:, 2:] + 0.5

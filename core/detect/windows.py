@@ -81,13 +81,17 @@ class WindowStack:
     """
 
     def __init__(self, values, corner, comp, edge, width, threshold, level, mode, background,
-                 index=None):
+                 index=None, boxes=None):
         self.values, self.corner, self.comp = values, corner, comp
         self.edge = edge  # (K,) the component's box reaches the image edge
         self.width, self.threshold, self.level, self.mode = width, threshold, level, mode
         self.given_background = background
         self.box = np.arange(len(values))  # the box (of those cut) of each window
         self._cache = {} if index is None else {"index": index}
+        if boxes is not None:  # the comparator boxes, where the caller knows them
+            boxes = np.array(boxes, dtype=np.int64)
+            boxes.flags.writeable = False
+            self._cache["boxes"] = boxes
 
     def __len__(self) -> int:
         return len(self.values)
