@@ -218,15 +218,16 @@ def normal_equations(jac, mask, res, rows, normal, grad):
         _blob_normal(jac, mask, res, rows[a], normal[a], grad[a])
 
 
-def _solve(a, b, n):
+def _solve(a, b, n, tiny=0.0):
     """``a x = b`` for the ``n × n`` system in place (Gaussian elimination with partial
-    pivoting); ``b`` becomes ``x``. False where ``a`` is singular."""
+    pivoting); ``b`` becomes ``x``. False where ``a`` is singular (a pivot of magnitude
+    ``tiny`` or less)."""
     for c in range(n):
         piv = c
         for r in range(c + 1, n):
             if abs(a[r, c]) > abs(a[piv, c]):
                 piv = r
-        if a[piv, c] == 0.0:
+        if not abs(a[piv, c]) > tiny:
             return False
         if piv != c:
             for k in range(n):
@@ -272,30 +273,9 @@ def centre_variances(normal, out, fallback, rel_pivot=1e-12):
                 b[r] = 1.0 if r == e else 0.0
                 for c in range(m):
                     a[r, c] = normal[g, keep[r], keep[c]]
-            for c in range(m):  # Gaussian elimination, partial pivoting
-                piv = c
-                for r in range(c + 1, m):
-                    if abs(a[r, c]) > abs(a[piv, c]):
-                        piv = r
-                if not abs(a[piv, c]) > rel_pivot * scale:
-                    fallback[g] = True
-                    break
-                if piv != c:
-                    for k in range(m):
-                        a[c, k], a[piv, k] = a[piv, k], a[c, k]
-                    b[c], b[piv] = b[piv], b[c]
-                for r in range(c + 1, m):
-                    f = a[r, c] / a[c, c]
-                    for k in range(c, m):
-                        a[r, k] -= f * a[c, k]
-                    b[r] -= f * b[c]
-            if fallback[g]:
+            if not _solve(a, b, m, rel_pivot * scale):
+                fallback[g] = True
                 break
-            for c in range(m - 1, -1, -1):
-                total = b[c]
-                for k in range(c + 1, m):
-                    total -= a[c, k] * b[k]
-                b[c] = total / a[c, c]
             out[g, e] = b[e]
 
 
