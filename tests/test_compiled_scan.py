@@ -183,3 +183,22 @@ def test_room_for_runs_grows_with_the_frame():
     assert MAX_RUNS < runs < image.size // PIXELS_PER_RUN
     found = find_components(image, 100, 50)
     assert found is not None and len(found.boxes) == runs
+
+
+@pytest.mark.skipif(not compiled_scan.AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("name", ["markers", "gradient", "speckles", "lamps"])
+def test_the_stacks_boxes_from_the_scan_are_its_masks_boxes(name):
+    """The one-pass window stack takes its comparator boxes from the scan; they are the
+    boxes of its comparator masks, window by window."""
+    from core.detect.components import window_cut
+    from core.detect.windows import mask_boxes
+    from core.synth.adversarial import frames
+
+    frame = frames([name])[name]
+    image = frame.image if frame.image.ndim == 2 else cv2.cvtColor(frame.image,
+                                                                    cv2.COLOR_BGR2GRAY)
+    cut = window_cut(image, threshold=frame.threshold, level=0.6 * frame.threshold,
+                     mode="neighbours", background=None)
+    assert cut is not None and cut.stack is not None and len(cut.stack) > 0
+    np.testing.assert_array_equal(cut.stack.boxes(),
+                                  mask_boxes(cut.stack.comp, cut.stack.corner))
