@@ -467,3 +467,33 @@ def test_signal_and_owners_are_those_of_the_array_code(monkeypatch):
     np.testing.assert_array_equal(pairs[0], key[order])
     np.testing.assert_array_equal(pairs[1], pix.blob[order])
     assert pairs[0].dtype == np.int32 and wide[0].dtype == np.int64
+
+
+@pytest.mark.parametrize("read_noise", [None, 2.55])
+def test_the_compiled_fit_summary_is_the_array_summary(read_noise, monkeypatch):
+    """Residuals and standard errors of a batch of fits from the compiled statistics pass
+    equal the array code's (to summation order), with and without a given read noise."""
+    from core.detect.estimators import model as model_module
+    from core.detect.kernels import model as compiled
+
+    if not compiled.AVAILABLE:
+        pytest.skip("numba is not installed: the array code runs alone")
+    fits = []
+    original = model_module._Fit.summary
+
+    def keep(self, image):
+        fits.append((self, image))
+        return original(self, image)
+
+    monkeypatch.setattr(model_module._Fit, "summary", keep)
+    image, _ = next(_frames(1, np.random.default_rng(9), noise=0.01, blur_sigma=0.6))
+    detect_markers(image, threshold=THRESHOLD, method="model", read_noise=read_noise)
+    assert fits
+    for fit, grey in fits:
+        fast = original(fit, grey)
+        with monkeypatch.context() as patch:
+            patch.setattr(compiled, "AVAILABLE", False)
+            slow = original(fit, grey)
+        for got, want in zip(fast[1:4], slow[1:4], strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-12)
+            assert np.all(np.isfinite(got))

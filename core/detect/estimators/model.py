@@ -449,6 +449,12 @@ def _constrain(theta, shape):
     return theta
 
 
+def _given_variance(read_noise, image):
+    """The noise variance of a given ``read_noise``: its square, plus 1/12 LSB² for
+    integer images (their quantisation)."""
+    return read_noise ** 2 + (1.0 / 12.0 if image.data.dtype.kind in "ui" else 0.0)
+
+
 def _noise_variance(model, res, mask, cost, n_eff, n_par, opts, image, top):
     """Per-blob noise variance for the standard errors.
 
@@ -457,8 +463,7 @@ def _noise_variance(model, res, mask, cost, n_eff, n_par, opts, image, top):
     clipped pixels (a zero background) have less scatter than the noise.
     """
     if opts["read_noise"] is not None:
-        lsb = 1.0 / 12.0 if image.data.dtype.kind in "ui" else 0.0
-        return np.full(len(model), opts["read_noise"] ** 2 + lsb)
+        return np.full(len(model), _given_variance(opts["read_noise"], image))
     s_all = np.sqrt(cost / np.maximum(n_eff - n_par, 1.0))[:, None]
     free = (mask > 0) & (model > 3 * s_all) & (model < top - 3 * s_all)
     n_free = free.sum(axis=1)
@@ -571,13 +576,23 @@ class _Fit:
     def summary(self, image):
         """``(theta, residual, sigma_x, sigma_y, converged)`` of the fits (see the module's
         Quality)."""
+        from ..kernels import model as compiled
+
         mask, cost, theta, opts = self.mask, self.cost, self.theta, self.opts
         g_n, n_par = theta.shape
-        n_eff = mask.sum(axis=1)
-        var = _centre_variances(_normal_equations(self.jac, mask, self.res, np.arange(g_n))[0])
+        if compiled.AVAILABLE:  # one pass over the cells, no temporaries of their size
+            normal, n_eff, s2 = np.empty((g_n, n_par, n_par)), np.empty(g_n), np.empty(g_n)
+            noise = opts["read_noise"]
+            compiled.fit_statistics(self.jac, mask, self.res, self.model, cost, self.top,
+                                    -1.0 if noise is None else _given_variance(noise, image),
+                                    normal, n_eff, s2)
+        else:
+            normal = _normal_equations(self.jac, mask, self.res, np.arange(g_n))[0]
+            n_eff = mask.sum(axis=1)
+            s2 = _noise_variance(self.model, self.res, mask, cost, n_eff, n_par, opts, image,
+                                 self.top)
+        var = _centre_variances(normal)
         residual = np.sqrt(cost / np.maximum(n_eff, 1.0)) / np.abs(theta[:, 3])
-        s2 = _noise_variance(self.model, self.res, mask, cost, n_eff, n_par, opts, image,
-                             self.top)
         sx = np.sqrt(np.maximum(var[:, 0], 0.0) * s2)
         sy = np.sqrt(np.maximum(var[:, 1], 0.0) * s2)
         return theta, residual, sx, sy, self.done & ~self.halted

@@ -246,6 +246,33 @@ def _solve(a, b, n, tiny=0.0):
     return True
 
 
+def fit_statistics(jac, mask, res, model, cost, top, noise_var, normal, n_eff, s2):
+    """Per blob of a batch, in one pass over its cells: ``normal`` (G, P, P) ``JᵀJ`` of
+    the masked Jacobian, ``n_eff`` (G,) its cells, ``s2`` (G,) the noise variance of the
+    standard errors: ``noise_var`` where it is given (>= 0), else the residual variance
+    of the cells whose model lies 3 residual sigmas inside ``(0, top)``, or of all cells
+    where fewer than ``2 P`` do (``core.detect.estimators.model._noise_variance``)."""
+    n_cells, n_par = jac.shape[1], jac.shape[2]
+    grad = np.empty(n_par)
+    for g in range(jac.shape[0]):
+        _blob_normal(jac, mask, res, g, normal[g], grad)
+        total = 0.0
+        for c in range(n_cells):
+            total += mask[g, c]
+        n_eff[g] = total
+        if noise_var >= 0.0:
+            s2[g] = noise_var
+            continue
+        s_all = math.sqrt(cost[g] / max(total - n_par, 1.0))
+        n_free = 0
+        squares = 0.0
+        for c in range(n_cells):
+            if mask[g, c] > 0.0 and 3.0 * s_all < model[g, c] < top - 3.0 * s_all:
+                n_free += 1
+                squares += res[g, c] * res[g, c]
+        s2[g] = squares / max(n_free - n_par, 1.0) if n_free > 2 * n_par else s_all * s_all
+
+
 def centre_variances(normal, out, fallback, rel_pivot=1e-12):
     """``out[g] = ((JᵀJ)⁻¹₀₀, (JᵀJ)⁻¹₁₁)`` ``(G, 2)`` of the normal matrices ``normal``
     ``(G, P, P)``, over the parameters whose diagonal is positive (a parameter without
@@ -402,5 +429,5 @@ def levenberg_marquardt(values, mask, x_lo, y_lo, h, w, theta, lam, done, halted
 
 jit.compile_kernels(globals(), (
     "_area_under", "_sign", "_quadrant_area", "_corner_terms", "_gaussian", "_coverage_cells",
-    "blurred_disks", "_blob_normal", "normal_equations", "_solve", "centre_variances", "blob_signal", "_clip",
+    "blurred_disks", "_blob_normal", "normal_equations", "_solve", "fit_statistics", "centre_variances", "blob_signal", "_clip",
     "levenberg_marquardt"))
