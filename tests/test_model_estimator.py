@@ -497,3 +497,33 @@ def test_the_compiled_fit_summary_is_the_array_summary(read_noise, monkeypatch):
         for got, want in zip(fast[1:4], slow[1:4], strict=True):
             np.testing.assert_allclose(got, want, rtol=1e-12)
             assert np.all(np.isfinite(got))
+
+
+def test_the_compiled_windows_are_the_array_windows(monkeypatch):
+    """The fit windows cut compiled (values, mask: cells of other blobs' selections, the
+    window's box and the image edge excluded) equal the array code's, on a frame of many
+    small blobs that share pixels and reach the image edge."""
+    from core.detect.estimators import model as model_module
+    from core.detect.kernels import model as compiled
+
+    if not compiled.AVAILABLE:
+        pytest.skip("numba is not installed: the array code runs alone")
+    calls = []
+    original = model_module._windows
+
+    def keep(*args):
+        calls.append(args)
+        return original(*args)
+
+    monkeypatch.setattr(model_module, "_windows", keep)
+    image, _ = _speckled_frame()
+    detect_markers(image, threshold=THRESHOLD, method="model")
+    assert calls
+    for args in calls:
+        fast = original(*args)
+        with monkeypatch.context() as patch:
+            patch.setattr(compiled, "AVAILABLE", False)
+            slow = original(*args)
+        for got, want in zip(fast, slow, strict=True):
+            np.testing.assert_array_equal(got, want)
+        assert 0 < fast[1].sum() < fast[1].size

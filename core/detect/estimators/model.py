@@ -313,12 +313,19 @@ def _windows(data, idx, shape, limits, owners):
     """The ``shape`` windows of the blobs ``idx`` ``(G,)``: values and mask ``(G, h·w)``
     (0 outside the blob's box grown by the margin, cut by the image, and on pixels another
     blob selected) and the cells' image columns and rows ``(G, h, w)``."""
+    from ..kernels import model as compiled
+
     img_h, img_w = data.shape
     x_lo, y_lo, x_hi, y_hi = limits
     owner_key, owner = owners
     h, w = shape
     gy = y_lo[idx, None, None] + np.arange(h)[None, :, None]
     gx = x_lo[idx, None, None] + np.arange(w)[None, None, :]
+    if compiled.AVAILABLE:
+        values, mask = np.empty((len(idx), h, w)), np.empty((len(idx), h, w))
+        compiled.cut_windows(data, idx, x_lo, y_lo, x_hi, y_hi, owner_key, owner, values,
+                             mask)
+        return values.reshape(len(idx), h * w), mask.reshape(len(idx), h * w), gx, gy
     valid = (gy <= y_hi[idx, None, None]) & (gx <= x_hi[idx, None, None])
     values = data[np.minimum(gy, img_h - 1), np.minimum(gx, img_w - 1)].astype(np.float64)
     k = np.broadcast_to((gy * np.int64(img_w) + gx).astype(owner_key.dtype), valid.shape)

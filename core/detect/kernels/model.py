@@ -246,6 +246,37 @@ def _solve(a, b, n, tiny=0.0):
     return True
 
 
+def cut_windows(data, idx, x_lo, y_lo, x_hi, y_hi, owner_key, owner, values, mask):
+    """The windows of the blobs ``idx`` (G,): ``values`` and ``mask`` (G, h, w) float64
+    written (``core.detect.estimators.model._windows``): each window's cells from
+    ``(x_lo, y_lo)`` of its blob, valid within ``(x_hi, y_hi)`` and where the pixel's raster
+    key ``y W + x`` is not first owned by another blob (``owner_key`` sorted, ``owner``
+    beside it); the value 0 where not valid."""
+    img_h, img_w = data.shape
+    n_keys = owner_key.shape[0]
+    for g in range(idx.shape[0]):
+        b = idx[g]
+        for i in range(values.shape[1]):
+            y = y_lo[b] + i
+            for j in range(values.shape[2]):
+                x = x_lo[b] + j
+                valid = y <= y_hi[b] and x <= x_hi[b]
+                if valid and n_keys:
+                    key = y * img_w + x
+                    lo, hi = 0, n_keys  # the first position whose key is not below
+                    while lo < hi:
+                        mid = (lo + hi) // 2
+                        if owner_key[mid] < key:
+                            lo = mid + 1
+                        else:
+                            hi = mid
+                    pos = min(lo, n_keys - 1)
+                    valid = not (owner_key[pos] == key and owner[pos] != b)
+                mask[g, i, j] = 1.0 if valid else 0.0
+                values[g, i, j] = float(data[min(y, img_h - 1), min(x, img_w - 1)]) if valid \
+                    else 0.0
+
+
 def fit_statistics(jac, mask, res, model, cost, top, noise_var, normal, n_eff, s2):
     """Per blob of a batch, in one pass over its cells: ``normal`` (G, P, P) ``JᵀJ`` of
     the masked Jacobian, ``n_eff`` (G,) its cells, ``s2`` (G,) the noise variance of the
@@ -429,5 +460,5 @@ def levenberg_marquardt(values, mask, x_lo, y_lo, h, w, theta, lam, done, halted
 
 jit.compile_kernels(globals(), (
     "_area_under", "_sign", "_quadrant_area", "_corner_terms", "_gaussian", "_coverage_cells",
-    "blurred_disks", "_blob_normal", "normal_equations", "_solve", "fit_statistics", "centre_variances", "blob_signal", "_clip",
+    "blurred_disks", "_blob_normal", "normal_equations", "_solve", "cut_windows", "fit_statistics", "centre_variances", "blob_signal", "_clip",
     "levenberg_marquardt"))
