@@ -449,19 +449,19 @@ def test_signal_and_owners_are_those_of_the_array_code(monkeypatch):
 
     image, _ = _speckled_frame()
     got = []
-    monkeypatch.setattr(model_module, "_signal",
-                        lambda pix, n, original=model_module._signal: got.append((pix, n))
-                        or original(pix, n))
+    monkeypatch.setattr(model_module, "signal_moments",
+                        lambda pix, n, original=model_module.signal_moments:
+                        got.append((pix, n)) or original(pix, n))
     detect_markers(image, threshold=THRESHOLD, method="model", fit_budget=0)
     pix, n = got[0]
-    fast = model_module._signal(pix, n)
+    fast = model_module.signal_moments(pix, n)
     monkeypatch.setattr(compiled, "AVAILABLE", False)
-    slow = model_module._signal(pix, n)
+    slow = model_module.signal_moments(pix, n)
     np.testing.assert_array_equal(fast[0], slow[0])
     np.testing.assert_array_equal(fast[1], slow[1])
     h, w = image.shape
-    pairs = model_module._owners(pix, h, w)
-    wide = model_module._owners(pix, 1 << 16, 1 << 16)  # a frame of 2^32 pixels: int64 keys
+    pairs = model_module.pixel_owners(pix, h, w)
+    wide = model_module.pixel_owners(pix, 1 << 16, 1 << 16)  # a frame of 2^32 pixels: int64 keys
     key = pix.y * np.int64(w) + pix.x
     order = np.argsort(key, kind="stable")
     np.testing.assert_array_equal(pairs[0], key[order])
@@ -509,13 +509,13 @@ def test_the_compiled_windows_are_the_array_windows(monkeypatch):
     if not compiled.AVAILABLE:
         pytest.skip("numba is not installed: the array code runs alone")
     calls = []
-    original = model_module._windows
+    original = model_module.fit_windows
 
     def keep(*args):
         calls.append(args)
         return original(*args)
 
-    monkeypatch.setattr(model_module, "_windows", keep)
+    monkeypatch.setattr(model_module, "fit_windows", keep)
     image, _ = _speckled_frame()
     detect_markers(image, threshold=THRESHOLD, method="model")
     assert calls

@@ -118,6 +118,7 @@ import numpy as np
 from ...errors import InputError
 from .budget import frame_budget
 from .model_image import blurred_disk, coverage_derivatives, evaluate
+from .model_windows import fit_windows, pixel_owners, signal_moments
 
 __all__ = ["model_fit", "coverage_derivatives", "blurred_disk"]
 
@@ -201,7 +202,7 @@ def model_fit(ctx):
                           floor=MIN_FIT_CELLS, method="model", unit="model cells evaluated",
                           blob_share=1.0 / 16.0, blobs=n, per_blob=BLOB_CELLS,
                           least=LEAST_FIT_RATE * img_h * img_w)
-    signal, moments = _signal(pix, n)
+    signal, moments = signal_moments(pix, n)
     top = float(ctx.image.full_scale)
     pending = []
 
@@ -212,9 +213,9 @@ def model_fit(ctx):
         fitted[blobs] = True
 
     cells = max(_MIN_BATCH_CELLS, _BATCH_CELLS_PER_PIXEL * img_h * img_w)
-    owners = _owners(pix, img_h, img_w)
+    owners = pixel_owners(pix, img_h, img_w)
     for shape, idx in _batches(bucket, np.argsort(-signal, kind="stable"), budget, cells):
-        values, mask, gx, gy = _windows(data, idx, shape, (x_lo, y_lo, x_hi, y_hi), owners)
+        values, mask, gx, gy = fit_windows(data, idx, shape, (x_lo, y_lo, x_hi, y_hi), owners)
         start = _start(values, mask, gx, gy, pix.background[idx], pix.plateau[idx], opts, n_par)
         take = budget.admit(_cells(start, shape))
         if len(take) == 0:
@@ -307,70 +308,6 @@ def _by_shape(bucket, blobs, cells):
         step = max(1, int(cells) // (h * w))
         for start in range(0, len(idx), step):
             yield (h, w), idx[start:start + step]
-
-
-def _windows(data, idx, shape, limits, owners):
-    """The ``shape`` windows of the blobs ``idx`` ``(G,)``: values and mask ``(G, h·w)``
-    (0 outside the blob's box grown by the margin, cut by the image, and on pixels another
-    blob selected) and the cells' image columns and rows ``(G, h, w)``."""
-    from ..kernels import model as compiled
-
-    img_h, img_w = data.shape
-    x_lo, y_lo, x_hi, y_hi = limits
-    owner_key, owner = owners
-    h, w = shape
-    gy = y_lo[idx, None, None] + np.arange(h)[None, :, None]
-    gx = x_lo[idx, None, None] + np.arange(w)[None, None, :]
-    if compiled.AVAILABLE:
-        values, mask = np.empty((len(idx), h, w)), np.empty((len(idx), h, w))
-        compiled.cut_windows(data, idx, x_lo, y_lo, x_hi, y_hi, owner_key, owner, values,
-                             mask)
-        return values.reshape(len(idx), h * w), mask.reshape(len(idx), h * w), gx, gy
-    valid = (gy <= y_hi[idx, None, None]) & (gx <= x_hi[idx, None, None])
-    values = data[np.minimum(gy, img_h - 1), np.minimum(gx, img_w - 1)].astype(np.float64)
-    k = np.broadcast_to((gy * np.int64(img_w) + gx).astype(owner_key.dtype), valid.shape)
-    pos = np.clip(np.searchsorted(owner_key, k), 0, max(len(owner_key) - 1, 0))
-    if len(owner_key):
-        taken = (owner_key[pos] == k) & (owner[pos] != idx[:, None, None])
-        valid &= ~taken
-    mask = valid.reshape(len(idx), h * w).astype(np.float64)
-    values = np.where(valid, values, 0.0).reshape(len(idx), h * w)
-    return values, mask, gx, gy
-
-
-def _owners(pix, img_h, img_w):
-    """The raster keys ``y W + x`` of every selected pixel, sorted, and the blob owning
-    each: ``(P,), (P,)``, int32 where the frame allows (half the memory; then sorted as
-    one int64 key and owner pair, in place, without a permutation of the pixels' size)."""
-    if img_h * img_w >= 1 << 31 or len(pix.blob) and pix.blob[-1] >= 1 << 31:
-        key = pix.y * np.int64(img_w) + pix.x
-        order = np.argsort(key, kind="stable")
-        return key[order], pix.blob[order]
-    pair = pix.y * np.int64(img_w)
-    pair += pix.x
-    pair <<= 32
-    pair |= pix.blob  # blobs in increasing order: a pixel two blobs share sorts as before
-    pair.sort()
-    owner = (pair & 0xFFFFFFFF).astype(np.int32)
-    pair >>= 32
-    return pair.astype(np.int32), owner
-
-
-def _signal(pix, n):
-    """Each blob's signal, the sum of its selected values above its background ``(n,)``,
-    and their first moments ``(2, n)`` (x, y): in one compiled pass where numba is (the
-    array code holds three arrays of the pixels' size)."""
-    from ..kernels import model as compiled
-
-    if compiled.AVAILABLE:
-        signal, moments = np.empty(n), np.empty((2, n))
-        compiled.blob_signal(pix.value, pix.background, pix.blob, pix.x, pix.y, signal,
-                             moments)
-        return signal, moments
-    above = pix.value - pix.background[pix.blob]
-    np.maximum(above, 0.0, out=above)
-    return np.bincount(pix.blob, above, n), np.stack(
-        [np.bincount(pix.blob, above * pix.x, n), np.bincount(pix.blob, above * pix.y, n)])
 
 
 def _unfitted(pix, signal, moments, blobs, n_par, opts):

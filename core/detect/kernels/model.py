@@ -248,7 +248,7 @@ def _solve(a, b, n, tiny=0.0):
 
 def cut_windows(data, idx, x_lo, y_lo, x_hi, y_hi, owner_key, owner, values, mask):
     """The windows of the blobs ``idx`` (G,): ``values`` and ``mask`` (G, h, w) float64
-    written (``core.detect.estimators.model._windows``): each window's cells from
+    written (``core.detect.estimators.model_windows.fit_windows``): each window's cells from
     ``(x_lo, y_lo)`` of its blob, valid within ``(x_hi, y_hi)`` and where the pixel's raster
     key ``y W + x`` is not first owned by another blob (``owner_key`` sorted, ``owner``
     beside it); the value 0 where not valid."""
@@ -460,5 +460,5 @@ def levenberg_marquardt(values, mask, x_lo, y_lo, h, w, theta, lam, done, halted
 
 jit.compile_kernels(globals(), (
     "_area_under", "_sign", "_quadrant_area", "_corner_terms", "_gaussian", "_coverage_cells",
-    "blurred_disks", "_blob_normal", "normal_equations", "_solve", "cut_windows", "fit_statistics", "centre_variances", "blob_signal", "_clip",
-    "levenberg_marquardt"))
+    "blurred_disks", "_blob_normal", "normal_equations", "_solve", "cut_windows",
+    "fit_statistics", "centre_variances", "blob_signal", "_clip", "levenberg_marquardt"))
