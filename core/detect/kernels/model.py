@@ -251,7 +251,8 @@ def cut_windows(data, idx, x_lo, y_lo, x_hi, y_hi, owner_key, owner, values, mas
     written (``core.detect.estimators.model_windows.fit_windows``): each window's cells from
     ``(x_lo, y_lo)`` of its blob, valid within ``(x_hi, y_hi)`` and where the pixel's raster
     key ``y W + x`` is not first owned by another blob (``owner_key`` sorted, ``owner``
-    beside it); the value 0 where not valid."""
+    beside it: the first of a key's entries, by a binary search); the value 0 where not
+    valid."""
     img_h, img_w = data.shape
     n_keys = owner_key.shape[0]
     for g in range(idx.shape[0]):
@@ -263,14 +264,7 @@ def cut_windows(data, idx, x_lo, y_lo, x_hi, y_hi, owner_key, owner, values, mas
                 valid = y <= y_hi[b] and x <= x_hi[b]
                 if valid and n_keys:
                     key = y * img_w + x
-                    lo, hi = 0, n_keys  # the first position whose key is not below
-                    while lo < hi:
-                        mid = (lo + hi) // 2
-                        if owner_key[mid] < key:
-                            lo = mid + 1
-                        else:
-                            hi = mid
-                    pos = min(lo, n_keys - 1)
+                    pos = min(np.searchsorted(owner_key, key), n_keys - 1)
                     valid = not (owner_key[pos] == key and owner[pos] != b)
                 mask[g, i, j] = 1.0 if valid else 0.0
                 values[g, i, j] = float(data[min(y, img_h - 1), min(x, img_w - 1)]) if valid \
