@@ -215,13 +215,15 @@ def model_fit(ctx):
     cells = max(_MIN_BATCH_CELLS, _BATCH_CELLS_PER_PIXEL * img_h * img_w)
     owners = pixel_owners(pix, img_h, img_w)
     for shape, idx in _batches(bucket, np.argsort(-signal, kind="stable"), budget, cells):
-        values, mask, gx, gy = fit_windows(data, idx, shape, (x_lo, y_lo, x_hi, y_hi), owners)
-        start = _start(values, mask, gx, gy, pix.background[idx], pix.plateau[idx], opts, n_par)
-        take = budget.admit(_cells(start, shape))
+        # a first evaluation's cost is the window's and the start blur's: admitted before
+        # any window is cut, so that blobs the budget turns away cost nothing more
+        take = budget.admit(_start_cells(len(idx), shape, opts, n_par))
         if len(take) == 0:
             continue
-        fit = _Fit(values[take], mask[take], x_lo[idx[take]], y_lo[idx[take]], shape,
-                   start[take], idx[take], opts, top)
+        idx = idx[take]
+        values, mask, gx, gy = fit_windows(data, idx, shape, (x_lo, y_lo, x_hi, y_hi), owners)
+        start = _start(values, mask, gx, gy, pix.background[idx], pix.plateau[idx], opts, n_par)
+        fit = _Fit(values, mask, x_lo[idx], y_lo[idx], shape, start, idx, opts, top)
         fit.iterate(FIRST_PASS, budget)
         record(fit)
         rest = fit.unfinished()
@@ -278,6 +280,13 @@ def _cells(theta, shape):
         return np.full(len(theta), float(h * w))
     half = np.ceil(4.0 * np.maximum(theta[:, 5], 0.0))
     return (h + 2 * half) * (w + 2 * half)
+
+
+def _start_cells(count, shape, opts, n_par):
+    """:func:`_cells` of ``count`` blobs' first evaluation in windows of ``shape``: at the
+    start blur (:func:`_start`'s), before any window is cut."""
+    blur = np.full((count, 6), opts["blur_start"])
+    return _cells(blur[:, :n_par], shape)
 
 
 def _batches(bucket, order, budget, cells):

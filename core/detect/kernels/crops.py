@@ -79,8 +79,13 @@ def _nearest_run_blob(y, x, runs, cy, mid, half, cblob):
 
 
 def _workspace_need(h, w):
-    """Entries of each :func:`_crop` workspace buffer an ``h × w`` crop may use."""
-    return 24 * (h + 2) * (w + 2) + 64
+    """Entries of the int64, float64 and bool :func:`_crop` workspaces an ``h × w`` crop
+    may use. With at most ``cap = h ⌈w/2⌉ + 1`` runs (so as many blobs) and ``h w``
+    selected pixels and ring values: floats ``2 cap`` (midpoints, half lengths) ``+ 2 h w +
+    5 cap`` (per blob), bools ``cap + h w``; the ints, runs as int32 pairs and the grid
+    among them, within ``24 (h + 2) (w + 2)``."""
+    cells = (h + 2) * (w + 2)
+    return 24 * cells + 64, 6 * cells + 64, 2 * cells + 64
 
 
 def _take(buffer, at, n):
@@ -95,7 +100,7 @@ def _crop(flat, h, w, low, high, level, neighbours, background, given, grey, wi,
     (``flat``, raster order), as :func:`core.detect.segments.find_segments` and
     :func:`core.detect.selection.select_pixels` give them. The arrays are cut from the
     int32/int64, float64 and bool workspaces ``wi``, ``wf``, ``wb`` (views, valid until the
-    next crop; each at least :func:`_workspace_need` long, ``wi`` as int64)."""
+    next crop; at least :func:`_workspace_need` long, ``wi`` as int64)."""
     at_i = np.zeros(1, np.int64)
     at_f = np.zeros(1, np.int64)
     at_b = np.zeros(1, np.int64)
@@ -417,12 +422,12 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
                 and box_ptr[g + 1] - j == 1 and boxes[j, 0] == boxes[j, 2]
                 and boxes[j, 1] == boxes[j, 3]):  # one blob, at the threshold
             if len(grid) < (h + 2) * (w + 2) or len(lone_y) < h * w:  # _lone_blob's room
-                grid = np.empty(2 * (h + 2) * (w + 2), np.int8)
-                todo = np.empty(4 * h * w, np.int64)
-                lone_v, ring = np.empty(2 * h * w), np.empty(2 * h * w)
-                lone_y, lone_x = np.empty(2 * h * w, np.int64), np.empty(2 * h * w, np.int64)
-                lone_a = np.empty(2 * h * w, np.bool_)
-                lone_seg = np.empty((2 * h * w, 3), np.int64)
+                grid = np.empty((h + 2) * (w + 2), np.int8)  # (as large as this crop needs)
+                todo = np.empty(2 * h * w, np.int64)
+                lone_v, ring = np.empty(h * w), np.empty(h * w)
+                lone_y, lone_x = np.empty(h * w, np.int64), np.empty(h * w, np.int64)
+                lone_a = np.empty(h * w, np.bool_)
+                lone_seg = np.empty((h * w, 3), np.int64)
             if n_blobs + 1 > len(bg):
                 bg, plateau, shared = (_grown(bg, n_blobs + 1), _grown(plateau, n_blobs + 1),
                                        _grown(shared, n_blobs + 1))
@@ -453,15 +458,18 @@ def _groups(image, rects, boxes, box_ptr, lows, high, levels, loose, threshold, 
                 shared[n_blobs] = False
                 n_blobs += 1
                 continue
+        # the buffers grow to the largest crop so far, no further: one crop of a few
+        # hundred pixels among small ones would otherwise hold twice its need
         if len(pixels) < h * w:
-            pixels = np.empty(2 * h * w, image.dtype)
+            pixels = np.empty(h * w, image.dtype)
         sub = pixels[:h * w]
         for r in range(h):
             sub[r * w:(r + 1) * w] = image[y0 + r, x0:x1 + 1]
-        need = _workspace_need(h, w)
-        if len(wi) < need:
-            wi, wf, wb = (np.empty(2 * need, np.int64), np.empty(2 * need),
-                          np.empty(2 * need, np.bool_))
+        need_i, need_f, need_b = _workspace_need(h, w)
+        if len(wi) < need_i:
+            # the old workspace freed before the new one is allocated
+            wi, wf, wb = np.empty(0, np.int64), np.empty(0), np.empty(0, np.bool_)
+            wi, wf, wb = np.empty(need_i, np.int64), np.empty(need_f), np.empty(need_b, np.bool_)
         (cy, cx0, cx1, cblob, nb, oy, ox, value, ob, ptr, above, cbg, cplateau,
          cshared) = _crop(sub, h, w, low[0], high, level, neighbours, background, given,
                           grey, wi, wf, wb)
