@@ -123,28 +123,16 @@ def _scanned(image, found, threshold, level, mode, background, max_area,
     component is cut out as a window when it holds one blob, lies in that blob's inner box,
     fits a window and meets no other component; the other blobs go to crops. Components
     with no comparator pixel are not markers."""
-    from .kernels import scan
+    from .crops import REACH
+    from .kernels import plan, scan
 
     h, w = image.shape
     if len(found.boxes) == 0:
         return WindowCut(*_NOTHING)
     big = oversized(found.blob_areas, found.blob_boxes, max_area, max_extent)
-    one = np.full(len(found.boxes), -1, np.int64)  # the blob of each one-blob component
-    single = found.blobs[found.blob_component] == 1
-    one[found.blob_component[single]] = np.flatnonzero(single)
-    aside = found.blobs > 1
-    has_one = one >= 0
-    contained = np.zeros(len(found.boxes), dtype=bool)  # one blob, in its inner box
-    if has_one.any():  # the component must lie in its blob's inner box, the blob be kept
-        c = np.flatnonzero(has_one)
-        inner = reach_boxes(found.blob_boxes[one[c]], (h, w))[1]
-        box = found.boxes[c]
-        contained[c] = ~((box[:, :2] < inner[:, :2]) | (box[:, 2:] > inner[:, 2:])).any(axis=1)
-        aside[c] = ~contained[c] | big[one[c]]
-    grown, size, corner, edge, meeting, _ = scan.squares(found, (h, w), MAX_WINDOW,
-                                                         len(found.boxes), aside)
-    alone = np.flatnonzero(~meeting & has_one)
-    alone, size, corner = _window_budget(alone, grown, size, corner, image.size, (h, w))
+    alone, size, grown, corner, edge, contained, one = plan.plan_cut(
+        found, (h, w), big, reach=REACH, max_window=MAX_WINDOW, margin=MARGIN,
+        n_pixels=image.size)
     cut = np.zeros(len(found.boxes), dtype=bool)
     cut[alone] = True
     rest = ~cut[found.blob_component] & ~big
@@ -158,29 +146,6 @@ def _scanned(image, found, threshold, level, mode, background, max_area,
                             boxes=found.blob_boxes[one[alone]])
     return WindowCut(stack, found.blob_boxes[rest], found.blob_first[rest],
                      int(np.count_nonzero(big)), ~contained[found.blob_component[rest]])
-
-
-def _window_budget(alone, grown, size, corner, n_pixels, shape):
-    """At most about ``n_pixels / 8`` window cells: where the windows of side ``size``
-    would hold more (thousands of speckles beside a few large markers), the side shrinks
-    to the largest that keeps the budget and the larger components go to crops. Returns
-    the windows kept, their side and the corners ``(K, 2)`` of the squares."""
-    if len(alone) == 0 or len(alone) * (size + MARGIN) ** 2 <= max(n_pixels // 8, 1 << 12):
-        return alone, size, corner
-    h, w = shape
-    extent = grown[alone, 2:] - grown[alone, :2]
-    side = extent.max(axis=1) + 1
-    sides = np.sort(side)
-    fits = np.arange(1, len(sides) + 1) * (sides + MARGIN) ** 2 <= max(n_pixels // 8, 1 << 12)
-    if not fits.any():
-        return alone[:0], size, corner
-    size = int(sides[np.flatnonzero(fits)[-1]])
-    keep = side <= size
-    alone, extent = alone[keep], extent[keep]
-    corner = corner.copy()
-    corner[alone] = np.minimum(np.maximum(grown[alone, :2] - (size - 1 - extent) // 2, 0),
-                               [w - size, h - size])
-    return alone, size, corner
 
 
 def _contoured(image, threshold, level, mode, background, row_pairs, max_area,
