@@ -5,7 +5,13 @@ import numpy as np
 import pytest
 
 from core.detect.estimators.coverage import pixel_coverage
-from core.detect.segments import dilate_segments, find_segments, segment_pixels, segments_from_mask
+from core.detect.segments import (
+    dilate_segments,
+    find_segments,
+    merge_segments,
+    segment_pixels,
+    segments_from_mask,
+)
 from core.detect.selection import bytes_per_frame, select_pixels
 from core.errors import ImageError
 from core.synth.disks import disk_coverage
@@ -185,3 +191,29 @@ def test_compiled_labelling_equals_opencvs_and_the_graphs(density, width, monkey
     arrays = segments.label_segments(y, x1, x2, img.shape[1])  # mask or graph by the area
     assert compiled[1] == arrays[1] > 1
     assert np.array_equal(compiled[0], arrays[0])
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_merged_parts_are_the_whole_images_segments(compiled, monkeypatch):
+    """Blobs found on parts of an image (its left and right halves, blobs split between
+    them numbered apart) merge to the whole image's runs in raster order, each blob
+    renumbered in raster order of its first run, by the compiled merge and by the array
+    code alike; the labels say where each part's blobs went."""
+    from core.detect.kernels import scan
+
+    if compiled and not scan.AVAILABLE:
+        pytest.skip("the compiled merge needs numba")
+    monkeypatch.setattr(scan, "AVAILABLE", compiled)
+    rng = np.random.default_rng(3)
+    image = (rng.random((40, 64)) < 0.2).astype(np.uint8) * 255
+    image[:, 31] = 0  # the halves' blobs do not touch: the parts hold disjoint blobs
+    whole = find_segments(image, 100)
+    left, right = image.copy(), image.copy()
+    left[:, 32:], right[:, :32] = 0, 0
+    parts = [find_segments(right, 100), find_segments(left, 100)]
+    merged, labels = merge_segments(parts, image.shape)
+    for field in ("y", "x2", "dx", "blob"):
+        np.testing.assert_array_equal(getattr(merged, field), getattr(whole, field))
+    assert merged.n_blobs == whole.n_blobs
+    for part, new in zip(parts, labels, strict=True):
+        np.testing.assert_array_equal(merged.blob_bboxes()[new], part.blob_bboxes())

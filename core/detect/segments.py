@@ -350,12 +350,26 @@ def merge_segments(parts: list[Segments], shape: tuple[int, int]) -> tuple[Segme
     labels : list of (n_blobs of the part,) int64
         The new number of each part's blobs.
     """
-    y = np.concatenate([p.y for p in parts])
-    x2 = np.concatenate([p.x2 for p in parts])
-    dx = np.concatenate([p.dx for p in parts])
-    offsets = np.cumsum([0, *(p.n_blobs for p in parts)])
-    blob = np.concatenate([p.blob + o for p, o in zip(parts, offsets[:-1], strict=True)])
-    n = int(offsets[-1])
+    from .kernels import scan  # imports numba
+
+    offsets = [0]
+    for p in parts:
+        offsets.append(offsets[-1] + int(p.n_blobs))
+    n = offsets[-1]
+    if len(parts) == 1:  # (a few microseconds a call count on a small frame)
+        y, x2, dx, blob = parts[0].y, parts[0].x2, parts[0].dx, parts[0].blob
+    else:
+        y = np.concatenate([p.y for p in parts])
+        x2 = np.concatenate([p.x2 for p in parts])
+        dx = np.concatenate([p.dx for p in parts])
+        blob = np.concatenate([p.blob + o for p, o in zip(parts, offsets[:-1], strict=True)])
+
+    if scan.AVAILABLE:  # the runs lie in the image: their key y W + x1 orders them
+        out = np.empty_like(y), np.empty_like(x2), np.empty_like(dx), np.empty(len(y), np.int32)
+        new = np.empty(n, np.int64)
+        scan.raster_merge(y, x2, dx, blob, int(shape[1]), *out, new)
+        merged = Segments(*out, n, tuple(shape))
+        return merged, [new[a:b] for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
     order = np.lexsort((x2 - dx, y))
     y, x2, dx, blob = y[order], x2[order], dx[order], blob[order]
     first = np.unique(blob, return_index=True)[1]  # each blob's first segment

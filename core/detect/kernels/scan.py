@@ -296,9 +296,32 @@ def _cut_grown(flat, w, corner, grown, size, margin, out):
                     out[k, r, c] = 0
 
 
+def raster_merge(y, x2, dx, blob, width, out_y, out_x2, out_dx, out_blob, new):
+    """The runs ``y, x2, dx`` (L,) of disjoint blobs ``blob`` (L,), numbered anyhow, in
+    raster order (written to ``out_*``) and their blobs renumbered in raster order of their
+    first runs (``new``: each old number's new one), as
+    :func:`core.detect.segments.merge_segments` does with arrays. The order of the runs is
+    that of the key ``y W + x1`` (a stable sort: lexicographic in row and first column)."""
+    n_runs = y.shape[0]
+    key = np.empty(n_runs, np.int64)
+    for i in range(n_runs):
+        key[i] = np.int64(y[i]) * width + x2[i] - dx[i] + 1
+    order = np.argsort(key, kind="mergesort")
+    new[:] = -1
+    count = 0
+    for j in range(n_runs):
+        i = order[j]
+        out_y[j], out_x2[j], out_dx[j] = y[i], x2[i], dx[i]
+        b = blob[i]
+        if new[b] < 0:
+            new[b] = count
+            count += 1
+        out_blob[j] = new[b]
+
+
 jit.compile_kernels(globals(), ["_block_max", "_next_run", "_scan_rows", "_root", "_join_rows",
                                  "_label_sets", "_scan", "_run_boxes", "_components",
-                                 "_cut_grown", "_squares", "_label_runs"])
+                                 "_cut_grown", "_squares", "_label_runs", "raster_merge"])
 
 
 class Components:
