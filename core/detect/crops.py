@@ -192,7 +192,8 @@ def _crops(image, rects, members, box_ptr, threshold, level, mode, background, g
         out = pixels[0]  # in blob order, raster order within each, already
     else:
         out = merge_pixels(pixels, labels, merged.n_blobs)
-    return merged, replace(out, level=float(np.min(level)) if np.size(level) else 0.0)
+    lowest = float(np.min(level)) if np.size(level) else 0.0
+    return merged, out if out.level == lowest else replace(out, level=lowest)
 
 
 def _nothing(shape, mode, level, grey):
