@@ -54,15 +54,20 @@ def _array_plan(found, shape, big, n_pixels):
 
 def _frame(rng, h, w, kind):
     image = rng.normal(20, 4, (h, w))
-    yy, xx = np.mgrid[:h, :w]
     n = {"sparse": 6, "crowded": 400, "large": 12}[kind]
     for _ in range(n):
         cx, cy = rng.uniform(-3, w + 3), rng.uniform(-3, h + 3)
         r = rng.uniform(0.6, 2.0) if kind == "crowded" else rng.uniform(1.5, 30.0)
-        disk = (xx - cx) ** 2 + (yy - cy) ** 2 <= r * r
-        halo = (xx - cx) ** 2 + (yy - cy) ** 2 <= (r + rng.uniform(0, 8)) ** 2
-        image[halo] = np.maximum(image[halo], rng.uniform(40, 90))
-        image[disk] = rng.uniform(120, 255)
+        reach = r + rng.uniform(0, 8)
+        x0, x1 = max(int(cx - reach), 0), min(int(cx + reach) + 2, w)
+        y0, y1 = max(int(cy - reach), 0), min(int(cy + reach) + 2, h)
+        if x0 >= x1 or y0 >= y1:
+            continue
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        d2 = (xx - cx) ** 2 + (yy - cy) ** 2
+        patch = image[y0:y1, x0:x1]  # a view: drawn in place
+        patch[d2 <= reach * reach] = np.maximum(patch[d2 <= reach * reach], rng.uniform(40, 90))
+        patch[d2 <= r * r] = rng.uniform(120, 255)
     return np.clip(image, 0, 255).astype(np.uint8)
 
 
