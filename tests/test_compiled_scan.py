@@ -135,41 +135,6 @@ def test_comparator_only_selection_takes_the_one_pass_path():
         np.testing.assert_array_equal(fast.segments.blob, general.segments.blob)
 
 
-@pytest.mark.parametrize("seed", range(12))
-def test_squares_lay_out_the_windows(seed):
-    from core.detect.components import MAX_WINDOW, boxes_that_meet
-
-    rng = np.random.default_rng(seed)
-    shape = (int(rng.integers(30, 200)), int(rng.integers(30, 300)))
-    image = np.zeros(shape, np.uint8)
-    for _ in range(int(rng.integers(1, 40))):  # squares, some touching, at edges or large
-        y, x = rng.integers(0, shape[0]), rng.integers(0, shape[1])
-        s = rng.integers(1, 9) if rng.random() < 0.9 else rng.integers(30, 60)
-        image[y:y + s, x:x + s] = rng.choice([80, 200])
-    found = find_components(image, 150, 50)
-    limit = int(rng.integers(0, 12))  # most components set aside
-    grown, size, corner, edge, meeting, crowded = compiled_scan.squares(found, shape,
-                                                                        MAX_WINDOW, limit)
-    boxes = found.boxes
-    np.testing.assert_array_equal(grown[:, :2], np.maximum(boxes[:, :2] - 1, 0))
-    np.testing.assert_array_equal(grown[:, 2:], np.minimum(boxes[:, 2:] + 1,
-                                                           [shape[1] - 1, shape[0] - 1]))
-    np.testing.assert_array_equal(edge, (boxes[:, :2] == 0).any(axis=1) | (
-        boxes[:, 2] == shape[1] - 1) | (boxes[:, 3] == shape[0] - 1))
-    side = (grown[:, 2:] - grown[:, :2]).max(axis=1) + 1
-    expected = boxes_that_meet(grown) | (found.blobs > 1) | (side > min(MAX_WINDOW, *shape))
-    assert crowded == (np.count_nonzero(expected) > limit)
-    if crowded:
-        return
-    np.testing.assert_array_equal(meeting, expected)
-    cut = ~meeting & (found.blobs > 0)
-    assert size == (side[cut].max() if cut.any() else 0)
-    if cut.any():  # each cut square holds its grown box and lies inside the image
-        c, g = corner[cut], grown[cut]
-        assert (c >= 0).all() and (c + size <= [shape[1], shape[0]]).all()
-        assert (c <= g[:, :2]).all() and (g[:, 2:] < c + size).all()
-
-
 def test_room_for_runs_grows_with_the_frame():
     """A large frame with more runs than MAX_RUNS, but fewer than one per PIXELS_PER_RUN
     pixels, still takes the compiled scan: the cost stays linear in the pixels (a 2 x 2

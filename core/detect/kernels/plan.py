@@ -12,9 +12,90 @@ from __future__ import annotations
 import numpy as np
 
 from ... import jit
-from .scan import _squares
 
 __all__ = ["plan_cut"]
+
+def _overlap(grown, i, j):
+    return (grown[j, 0] <= grown[i, 2] and grown[i, 0] <= grown[j, 2]
+            and grown[j, 1] <= grown[i, 3] and grown[i, 1] <= grown[j, 3])
+
+
+def _meeting(grown, blobs, meeting):
+    """``meeting[c] = True`` for every component ``c`` with a comparator blob whose grown
+    box meets another's, and for that other one (as a sweep over every pair marks it;
+    components without a blob that meet none with one are left as they are: no window is
+    cut for them, and only a window's neighbours decide whether it is cut). The boxes'
+    tops do not decrease.
+
+    Below a component with a blob, the sweep reads the components that start by its
+    bottom row, as the full sweep does. Above it, only the components without a blob are
+    needed (one with a blob has found it in its own sweep), and of those only the ones
+    that reach down to its top: they are kept in an active list, dropped once they end
+    above the current top. A frame of thousands of noise components beside a few markers
+    so costs about the markers' neighbourhoods; the full sweep this replaces read every
+    component after a tall one (a lamp's halo) for that one alone, some 2 ms on a
+    1600 × 1200 frame."""
+    k = grown.shape[0]
+    active = np.empty(k, np.int64)  # components without a blob that may reach down
+    n_active = 0
+    added = 0
+    for c in range(k):
+        while added < c:
+            if blobs[added] == 0:
+                active[n_active] = added
+                n_active += 1
+            added += 1
+        if blobs[c] == 0:
+            continue
+        j = c + 1
+        while j < k and grown[j, 1] <= grown[c, 3]:
+            if _overlap(grown, c, j):
+                meeting[c] = True
+                meeting[j] = True
+            j += 1
+        top = grown[c, 1]
+        kept = 0
+        for a in range(n_active):
+            j = active[a]
+            if grown[j, 3] < top:  # ends above this top, so above every later one
+                continue
+            active[kept] = j
+            kept += 1
+            if _overlap(grown, c, j):
+                meeting[c] = True
+                meeting[j] = True
+        n_active = kept
+
+
+def _squares(boxes, blobs, h, w, max_window, grown, corner, edge, meeting):
+    """The windows' geometry of the components with a blob: the boxes grown by a pixel
+    within the image, the edge flags (the box reaches the image edge), ``meeting``
+    (several blobs, too large for a window or the image's smaller side, or meeting another
+    component: :func:`_meeting`), the windows' side ``S`` (the largest grown box cut) and
+    the corners of the ``S × S`` squares around the grown boxes, inside the image."""
+    k = len(boxes)
+    largest = min(max_window, h, w)
+    for i in range(k):
+        grown[i, 0] = max(boxes[i, 0] - 1, 0)
+        grown[i, 1] = max(boxes[i, 1] - 1, 0)
+        grown[i, 2] = min(boxes[i, 2] + 1, w - 1)
+        grown[i, 3] = min(boxes[i, 3] + 1, h - 1)
+        edge[i] = (boxes[i, 0] == 0 or boxes[i, 1] == 0 or boxes[i, 2] == w - 1
+                   or boxes[i, 3] == h - 1)
+        side = max(grown[i, 2] - grown[i, 0], grown[i, 3] - grown[i, 1]) + 1
+        if blobs[i] > 1 or side > largest:  # touching markers, or too large for a window
+            meeting[i] = True
+    _meeting(grown, blobs, meeting)
+    size = 0  # the windows' side: the largest grown box cut
+    for i in range(k):
+        if not meeting[i] and blobs[i] > 0:
+            size = max(size, grown[i, 2] - grown[i, 0] + 1, grown[i, 3] - grown[i, 1] + 1)
+    for i in range(k):
+        for a in range(2):
+            extent = grown[i, a + 2] - grown[i, a]
+            at = max(grown[i, a] - (size - 1 - extent) // 2, 0)
+            corner[i, a] = min(at, (w if a == 0 else h) - size)
+    return size
 
 
 def _plan(boxes, blobs, blob_boxes, blob_component, big, h, w, reach, max_window, margin,
@@ -40,7 +121,7 @@ def _plan(boxes, blobs, blob_boxes, blob_component, big, h, w, reach, max_window
                   and boxes[c, 3] <= min(blob_boxes[b, 3] + r, h - 1))
         contained[c] = inside
         meeting[c] = not inside or big[b]
-    size, _ = _squares(boxes, blobs, h, w, max_window, k, grown, corner, edge, meeting)
+    size = _squares(boxes, blobs, h, w, max_window, grown, corner, edge, meeting)
     n_alone = 0
     for c in range(k):
         if not meeting[c] and one[c] >= 0:
@@ -76,7 +157,7 @@ def _plan(boxes, blobs, blob_boxes, blob_component, big, h, w, reach, max_window
     return kept, size
 
 
-jit.compile_kernels(globals(), ["_plan"])
+jit.compile_kernels(globals(), ["_overlap", "_meeting", "_squares", "_plan"])
 
 
 def plan_cut(found, shape, big, *, reach: int, max_window: int, margin: int, n_pixels: int):
@@ -97,8 +178,9 @@ def plan_cut(found, shape, big, *, reach: int, max_window: int, margin: int, n_p
     size : int
         The windows' side ``S``.
     grown, corner, edge : (K, 4), (K, 2), (K,)
-        As :func:`core.detect.kernels.scan.squares` (the corners of the cut ones moved
-        where the side shrank).
+        The boxes grown by a pixel within the image, the corners of the ``S × S`` squares
+        around them (inside the image; meaningful for the cut ones), and whether each box
+        reaches the image edge.
     contained : (K,) bool
         One-blob components inside their blob's inner box.
     one : (K,) int64

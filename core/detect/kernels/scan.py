@@ -10,8 +10,8 @@ components come out exact, with their bounding boxes, the number of comparator b
 inside each (more than one: touching markers, which need the general path) and the image
 position of each one's first comparator pixel (blobs are numbered in that raster order).
 On the 1280 × 1024 bench frame this takes about 0.1 ms, most of it reading the frame from
-memory. :func:`squares` lays out the windows of a :class:`core.detect.windows.WindowStack`
-and :func:`cut_grown` cuts them.
+memory. :func:`core.detect.kernels.plan.plan_cut` lays out the windows of a
+:class:`core.detect.windows.WindowStack` and :func:`cut_grown` cuts them.
 
 numba compiles the kernels on first use and caches them on disk (:mod:`core.jit`); without
 numba :data:`AVAILABLE` is False and :func:`core.detect.blobs.extract_blobs` traces contours with
@@ -27,7 +27,7 @@ import numpy as np
 from ... import jit
 
 __all__ = ["AVAILABLE", "MAX_RUNS", "Components", "cut_grown", "find_components", "label_runs",
-           "integer_bound", "squares"]
+           "integer_bound", "raster_merge"]
 
 #: True when the kernels can be compiled (numba is installed).
 AVAILABLE = jit.AVAILABLE
@@ -243,44 +243,6 @@ def _label_runs(y, x1, x2, labels):
     return _label_sets(parent, n, labels)
 
 
-def _squares(boxes, blobs, h, w, max_window, limit, grown, corner, edge, meeting):
-    k = len(boxes)
-    largest = min(max_window, h, w)
-    n = 0
-    for i in range(k):
-        grown[i, 0] = max(boxes[i, 0] - 1, 0)
-        grown[i, 1] = max(boxes[i, 1] - 1, 0)
-        grown[i, 2] = min(boxes[i, 2] + 1, w - 1)
-        grown[i, 3] = min(boxes[i, 3] + 1, h - 1)
-        edge[i] = (boxes[i, 0] == 0 or boxes[i, 1] == 0 or boxes[i, 2] == w - 1
-                   or boxes[i, 3] == h - 1)
-        side = max(grown[i, 2] - grown[i, 0], grown[i, 3] - grown[i, 1]) + 1
-        if blobs[i] > 1 or side > largest:  # touching markers, or too large for a window
-            meeting[i] = True
-            n += 1
-    for i in range(k):  # a sweep: the grown boxes' tops do not decrease
-        j = i + 1
-        while j < k and grown[j, 1] <= grown[i, 3]:
-            if grown[j, 0] <= grown[i, 2] and grown[i, 0] <= grown[j, 2]:
-                for m in (i, j):
-                    if not meeting[m]:
-                        meeting[m] = True
-                        n += 1
-            j += 1
-        if n > limit:  # crowded: no need to look further
-            return 0, n
-    size = 0  # the windows' side: the largest grown box cut
-    for i in range(k):
-        if not meeting[i] and blobs[i] > 0:
-            size = max(size, grown[i, 2] - grown[i, 0] + 1, grown[i, 3] - grown[i, 1] + 1)
-    for i in range(k):
-        for a in range(2):
-            extent = grown[i, a + 2] - grown[i, a]
-            at = max(grown[i, a] - (size - 1 - extent) // 2, 0)
-            corner[i, a] = min(at, (w if a == 0 else h) - size)
-    return size, n
-
-
 def _cut_grown(flat, w, corner, grown, size, margin, out):
     for k in range(len(corner)):
         x0 = corner[k, 0]
@@ -321,7 +283,7 @@ def raster_merge(y, x2, dx, blob, width, out_y, out_x2, out_dx, out_blob, new):
 
 jit.compile_kernels(globals(), ["_block_max", "_next_run", "_scan_rows", "_root", "_join_rows",
                                  "_label_sets", "_scan", "_run_boxes", "_components",
-                                 "_cut_grown", "_squares", "_label_runs", "raster_merge"])
+                                 "_cut_grown", "_label_runs", "raster_merge"])
 
 
 class Components:
@@ -398,38 +360,6 @@ def find_components(image: np.ndarray, threshold: float, level: float) -> Compon
         image.ravel(), h, w, image.dtype.type(low), image.dtype.type(high), low == high,
         min(max(MAX_RUNS, h * w // PIXELS_PER_RUN), h * ((w + 1) // 2) + 1))
     return Components(*found) if complete else None
-
-
-def squares(found: Components, shape, max_window: int, limit: int, aside=None):
-    """The windows' geometry for the components ``found`` in an image of ``shape``
-    (compiled; as :func:`core.detect.blobs._squares` and :func:`core.detect.blobs._meeting`, except that
-    the windows are sized by the components they will hold and a component too large for
-    a window is set aside like meeting ones, not the whole frame).
-
-    Returns
-    -------
-    grown, size, corner, edge, meeting, crowded
-        ``grown`` (K, 4): the boxes grown by a pixel within the image; ``meeting`` (K,)
-        bool: the grown box meets another one, the component holds several comparator
-        blobs, or its grown box is wider or taller than ``max_window`` or the image's
-        smaller side; ``size``: the window side ``S``, the largest grown box of the others
-        with a comparator pixel (0 if none); ``corner`` (K, 2): the ``S × S`` squares
-        around the grown boxes, inside the image (meaningful for those); ``edge`` (K,)
-        bool: the box reaches the image edge; ``crowded``: more than ``limit`` are set
-        aside (``meeting`` is then incomplete).
-
-    ``aside`` ``(K,)`` bool, optional, marks components to set aside beforehand (as if they
-    met another): they are not cut, and the components they meet are set aside too.
-    """
-    h, w = shape
-    k = len(found.boxes)
-    grown = np.empty((k, 4), np.int64)
-    corner = np.zeros((k, 2), np.int64)
-    edge = np.empty(k, np.bool_)
-    meeting = np.zeros(k, np.bool_) if aside is None else np.array(aside, np.bool_)
-    size, n = _squares(found.boxes, found.blobs, h, w, int(max_window), int(limit), grown,
-                       corner, edge, meeting)
-    return grown, int(size), corner, edge, meeting, n > limit
 
 
 def cut_grown(image, corner, grown, size, margin):
