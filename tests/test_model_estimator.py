@@ -425,12 +425,16 @@ def test_array_code_fits_as_the_compiled_code(monkeypatch):
 
 def test_centre_variances_are_the_pseudo_inverse_diagonal():
     """The compiled centre variances equal ``pinv(JᵀJ)``'s first two diagonal entries,
-    for full-rank matrices, a parameter without influence (a sharp fit's blur), a matrix
-    scaled near the underflow and one whose centre has no influence (the fallback)."""
+    for full-rank matrices, a parameter without influence (a sharp fit's blur: a zero
+    curvature, or one that is rounding noise, solved without the SVD), a matrix scaled
+    near the underflow and one whose centre has no influence or a weak blur (the fallback)."""
     from core.detect.estimators.model import _centre_variances
+    from core.detect.kernels import model as compiled
 
     rng = np.random.default_rng(0)
-    jac = rng.normal(size=(120, 40, 6))
+    jac = rng.normal(size=(140, 40, 6))
+    jac[120:130, :, 5] *= 1e-12  # a blur whose curvature is rounding noise (a sharp fit)
+    jac[130:, :, 5] *= 1e-7  # a weak blur that still counts (1e-14 of the largest)
     normal = np.einsum("gnp,gnq->gpq", jac, jac)
     normal[:40, 5, :] = normal[:40, :, 5] = 0.0
     normal[40:60] *= 1e-200
@@ -438,6 +442,12 @@ def test_centre_variances_are_the_pseudo_inverse_diagonal():
     pseudo = np.linalg.pinv(normal)
     np.testing.assert_allclose(_centre_variances(normal),
                                np.column_stack([pseudo[:, 0, 0], pseudo[:, 1, 1]]), rtol=1e-12)
+    if compiled.AVAILABLE:  # only the centre without influence and the weak blur need SVD
+        fallback = np.zeros(len(normal), bool)
+        compiled.centre_variances(normal, np.empty((len(normal), 2)), fallback,
+                                  compiled.REL_PIVOT, compiled.NO_INFLUENCE)
+        np.testing.assert_array_equal(np.flatnonzero(fallback),
+                                      np.r_[60:80, 130:140])
 
 
 def test_signal_and_owners_are_those_of_the_array_code(monkeypatch):

@@ -387,7 +387,8 @@ def _centre_variances(normal):
     var = np.empty((len(normal), 2))
     fallback = np.ones(len(normal), dtype=bool)
     if compiled.AVAILABLE:
-        compiled.centre_variances(normal, var, fallback)
+        compiled.centre_variances(normal, var, fallback, compiled.REL_PIVOT,
+                                  compiled.NO_INFLUENCE)
     if fallback.any():
         cov = np.linalg.pinv(normal[fallback])
         var[fallback] = np.column_stack([cov[:, 0, 0], cov[:, 1, 1]])

@@ -298,10 +298,18 @@ def fit_statistics(jac, mask, res, model, cost, top, noise_var, normal, n_eff, s
         s2[g] = squares / max(n_free - n_par, 1.0) if n_free > 2 * n_par else s_all * s_all
 
 
-def centre_variances(normal, out, fallback, rel_pivot=1e-12):
+#: The pivots of :func:`centre_variances` below this × the largest diagonal are near
+#: singular; the diagonals below ``NO_INFLUENCE`` × the largest are no influence (numpy's
+#: default cutoff of the pseudo-inverse). Passed explicitly: numba's dispatch of a call
+#: that leaves default arguments out costs some 80 µs, thirty times the kernel's work.
+REL_PIVOT, NO_INFLUENCE = 1e-12, 1e-15
+
+
+def centre_variances(normal, out, fallback, rel_pivot, no_influence):
     """``out[g] = ((JᵀJ)⁻¹₀₀, (JᵀJ)⁻¹₁₁)`` ``(G, 2)`` of the normal matrices ``normal``
-    ``(G, P, P)``, over the parameters whose diagonal is positive (a parameter without
-    influence, the blur of a sharp fit, is left out, as the pseudo-inverse leaves it);
+    ``(G, P, P)``, over the parameters whose diagonal is above ``no_influence`` × the
+    largest (a parameter without influence, the blur of a sharp fit, is left out, as the
+    pseudo-inverse leaves a singular value below its default cutoff, 1e-15 × the largest);
     ``fallback[g]`` True where that matrix is near singular (a pivot below
     ``rel_pivot`` × its largest diagonal, or a centre parameter without influence): the
     caller takes the pseudo-inverse there."""
@@ -310,13 +318,17 @@ def centre_variances(normal, out, fallback, rel_pivot=1e-12):
     b = np.empty(n_par)
     keep = np.empty(n_par, np.int64)
     for g in range(normal.shape[0]):
-        m = 0
         scale = 0.0
         for p in range(n_par):
-            if normal[g, p, p] > 0.0:
+            scale = max(scale, normal[g, p, p])
+        m = 0
+        for p in range(n_par):
+            # a curvature that is rounding noise beside the largest (the blur of a sharp
+            # fit, 1e-25 of it or less: the model's slope in σ vanishes at σ = 0) is no
+            # influence either; it sent every batch with a sharp fit to the SVD
+            if normal[g, p, p] > no_influence * scale:
                 keep[m] = p
                 m += 1
-                scale = max(scale, normal[g, p, p])
         fallback[g] = m < 2 or keep[0] != 0 or keep[1] != 1
         for e in range(2):
             if fallback[g]:
