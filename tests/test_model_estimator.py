@@ -537,3 +537,39 @@ def test_the_compiled_windows_are_the_array_windows(monkeypatch):
         for got, want in zip(fast, slow, strict=True):
             np.testing.assert_array_equal(got, want)
         assert 0 < fast[1].sum() < fast[1].size
+
+
+@pytest.mark.parametrize("n_par", [5, 6])
+def test_the_compiled_start_is_the_array_start(monkeypatch, n_par):
+    """The fits' start computed compiled (weighted centroid, equivalent radius, contrast,
+    background, start blur) equals the array code's to rounding, on the windows of a frame
+    of many small blobs (some without any value above their background: centre 0, radius
+    1/2, as the array code gives them)."""
+    from core.detect.estimators import model as model_module
+    from core.detect.kernels import model as compiled
+
+    if not compiled.AVAILABLE:
+        pytest.skip("numba is not installed: the array code runs alone")
+    calls = []
+    original = model_module._start
+
+    def keep(*args):
+        calls.append(args)
+        return original(*args)
+
+    monkeypatch.setattr(model_module, "_start", keep)
+    image, _ = _speckled_frame()
+    detect_markers(image, threshold=THRESHOLD, method="model",
+                   **({} if n_par == 6 else {"blur": 0.6}))
+    assert calls
+    for values, mask, gx, gy, background, plateau, opts, n in calls:
+        assert n == n_par
+        fast = original(values, mask, gx, gy, background, plateau, opts, n)
+        with monkeypatch.context() as patch:
+            patch.setattr(compiled, "AVAILABLE", False)
+            slow = original(values, mask, gx, gy, background, plateau, opts, n)
+        np.testing.assert_allclose(fast, slow, rtol=1e-12, atol=1e-12)
+        # some zero-signal windows: the start of a blob with nothing above its background
+        dark = original(np.zeros_like(values), mask, gx, gy, background + 1.0, plateau, opts, n)
+        np.testing.assert_array_equal(dark[:, :3], np.column_stack(
+            [np.zeros(len(values)), np.zeros(len(values)), np.full(len(values), 0.5)]))

@@ -345,8 +345,19 @@ def _left_window(xy, radius, box, margin, shape):
 
 
 def _start(values, mask, gx, gy, background, plateau, opts, n_par):
-    """Background-subtracted weighted centroid, equivalent radius, amplitude (and σ)."""
+    """Background-subtracted weighted centroid, equivalent radius, amplitude (and σ);
+    compiled where numba is installed (one pass over the cells, no temporaries)."""
+    from ..kernels import model as compiled
+
     g_n = len(values)
+    if compiled.AVAILABLE:
+        theta = np.empty((g_n, n_par))
+        compiled.start_parameters(values, mask, gx[:, 0, 0].astype(np.int64),
+                                  gy[:, 0, 0].astype(np.int64), int(gx.shape[2]),
+                                  np.ascontiguousarray(background, np.float64),
+                                  np.ascontiguousarray(plateau, np.float64),
+                                  float(opts["blur_start"]), theta)
+        return theta
     amp = np.maximum(plateau - background, 1e-9)
     weight = np.maximum(values - background[:, None], 0.0) * mask
     total = weight.sum(axis=1)

@@ -271,6 +271,36 @@ def cut_windows(data, idx, x_lo, y_lo, x_hi, y_hi, owner_key, owner, values, mas
                     else 0.0
 
 
+def start_parameters(values, mask, x_lo, y_lo, w, background, plateau, blur_start, theta):
+    """Each window's start ``theta`` (G, P) in place, as
+    ``core.detect.estimators.model._start`` gives it with arrays: the centroid of the
+    masked values above the background ``background`` (G,) (cell ``c`` of a window at
+    ``(x_lo, y_lo)`` (G,) lies at ``(x_lo + c mod w, y_lo + c div w)``), the radius of a
+    disk of that signal at the contrast ``plateau − background`` (at least 1/2 px), the
+    contrast, the background (and ``blur_start``). In one pass over the cells, summed in
+    their order (the array code sums pairwise: the same to rounding)."""
+    g_n, n_cells = values.shape
+    for g in range(g_n):
+        bg = background[g]
+        total = 0.0
+        sum_x = 0.0
+        sum_y = 0.0
+        for c in range(n_cells):
+            weight = max(values[g, c] - bg, 0.0) * mask[g, c]
+            total += weight
+            sum_x += weight * (x_lo[g] + c % w)
+            sum_y += weight * (y_lo[g] + c // w)
+        safe = total if total > 0 else 1.0
+        amp = max(plateau[g] - bg, 1e-9)
+        theta[g, 0] = sum_x / safe
+        theta[g, 1] = sum_y / safe
+        theta[g, 2] = max(math.sqrt(total / (math.pi * amp)), 0.5)
+        theta[g, 3] = amp
+        theta[g, 4] = bg
+        if theta.shape[1] == 6:
+            theta[g, 5] = blur_start
+
+
 def fit_statistics(jac, mask, res, model, cost, top, noise_var, normal, n_eff, s2):
     """Per blob of a batch, in one pass over its cells: ``normal`` (G, P, P) ``JᵀJ`` of
     the masked Jacobian, ``n_eff`` (G,) its cells, ``s2`` (G,) the noise variance of the
@@ -467,4 +497,5 @@ def levenberg_marquardt(values, mask, x_lo, y_lo, h, w, theta, lam, done, halted
 jit.compile_kernels(globals(), (
     "_area_under", "_sign", "_quadrant_area", "_corner_terms", "_gaussian", "_coverage_cells",
     "blurred_disks", "_blob_normal", "normal_equations", "_solve", "cut_windows",
+    "start_parameters",
     "fit_statistics", "centre_variances", "blob_signal", "_clip", "levenberg_marquardt"))
