@@ -307,13 +307,15 @@ def _by_shape(bucket, blobs, cells):
     """The batches of ``blobs``, of at most ``cells`` cells (one blob at least): one window
     shape after the other, in the order of each shape's first blob; blobs in their given
     order."""
-    shapes, first, inverse = np.unique(bucket[blobs], axis=0, return_index=True,
-                                       return_inverse=True)
-    inverse = inverse.ravel()
+    hw = bucket[blobs].astype(np.int64)
+    # one integer a shape, in the order of (h, w): np.unique over rows (axis=0) costs
+    # some 30 us a call, over integers a few
+    wide = int(hw[:, 1].max()) + 1 if len(hw) else 1
+    keys, first, inverse = np.unique(hw[:, 0] * wide + hw[:, 1], return_index=True,
+                                     return_inverse=True)
     for s_i in np.argsort(first, kind="stable"):
-        shape = shapes[s_i]
+        h, w = divmod(int(keys[s_i]), wide)
         idx = blobs[inverse == s_i]
-        h, w = int(shape[0]), int(shape[1])
         step = max(1, int(cells) // (h * w))
         for start in range(0, len(idx), step):
             yield (h, w), idx[start:start + step]
