@@ -248,10 +248,17 @@ class _MixedBlobs(Blobs):
         self._crops = crops
         self._boxes = None
         k = len(stack)
-        first = stack.comp.reshape(k, -1).argmax(axis=1)  # flat image index of the first
-        stack_key = stack.index.reshape(k, -1)[np.arange(k), first]  # comparator pixel
+        # the flat image index of each blob's first comparator pixel: the stack's from its
+        # first comparator cell and its window's corner (the whole stack's cell index is not
+        # needed), the crops' from each blob's first run (runs in raster order, blobs
+        # numbered by their first: the running maximum of the numbers rises at each first)
+        side = stack.comp.shape[2]
+        row, col = np.divmod(stack.comp.reshape(k, -1).argmax(axis=1), side)
+        stack_key = (stack.corner[:, 1].astype(np.int64) + row) * self.shape[1] + (
+            stack.corner[:, 0] + col)
         seg = crops.segments
-        start = np.unique(seg.blob, return_index=True)[1]
+        blob = seg.blob.astype(np.int64)
+        start = np.flatnonzero(blob > np.maximum.accumulate(np.r_[-1, blob[:-1]]))
         crop_key = seg.y[start].astype(np.int64) * self.shape[1] + seg.x1[start]
         order = np.argsort(np.concatenate([stack_key, crop_key]), kind="stable")
         position = np.empty(len(order), np.int64)
