@@ -509,26 +509,36 @@ def test_the_compiled_fit_summary_is_the_array_summary(read_noise, monkeypatch):
             assert np.all(np.isfinite(got))
 
 
-def test_the_compiled_windows_are_the_array_windows(monkeypatch):
-    """The fit windows cut compiled (values, mask: cells of other blobs' selections, the
-    window's box and the image edge excluded) equal the array code's, on a frame of many
-    small blobs that share pixels and reach the image edge."""
+def _calls_on_speckles(monkeypatch, name, **options):
+    """The unwrapped function ``name`` of the model estimator and the arguments of each of
+    its calls while the estimator runs compiled on the speckled frame (skipped without
+    numba: the array code then runs alone)."""
     from core.detect.estimators import model as model_module
     from core.detect.kernels import model as compiled
 
     if not compiled.AVAILABLE:
         pytest.skip("numba is not installed: the array code runs alone")
     calls = []
-    original = model_module.fit_windows
+    original = getattr(model_module, name)
 
     def keep(*args):
         calls.append(args)
         return original(*args)
 
-    monkeypatch.setattr(model_module, "fit_windows", keep)
+    monkeypatch.setattr(model_module, name, keep)
     image, _ = _speckled_frame()
-    detect_markers(image, threshold=THRESHOLD, method="model")
+    detect_markers(image, threshold=THRESHOLD, method="model", **options)
     assert calls
+    return original, calls
+
+
+def test_the_compiled_windows_are_the_array_windows(monkeypatch):
+    """The fit windows cut compiled (values, mask: cells of other blobs' selections, the
+    window's box and the image edge excluded) equal the array code's, on a frame of many
+    small blobs that share pixels and reach the image edge."""
+    from core.detect.kernels import model as compiled
+
+    original, calls = _calls_on_speckles(monkeypatch, "fit_windows")
     for args in calls:
         fast = original(*args)
         with monkeypatch.context() as patch:
@@ -545,23 +555,10 @@ def test_the_compiled_start_is_the_array_start(monkeypatch, n_par):
     background, start blur) equals the array code's to rounding, on the windows of a frame
     of many small blobs (some without any value above their background: centre 0, radius
     1/2, as the array code gives them)."""
-    from core.detect.estimators import model as model_module
     from core.detect.kernels import model as compiled
 
-    if not compiled.AVAILABLE:
-        pytest.skip("numba is not installed: the array code runs alone")
-    calls = []
-    original = model_module._start
-
-    def keep(*args):
-        calls.append(args)
-        return original(*args)
-
-    monkeypatch.setattr(model_module, "_start", keep)
-    image, _ = _speckled_frame()
-    detect_markers(image, threshold=THRESHOLD, method="model",
-                   **({} if n_par == 6 else {"blur": 0.6}))
-    assert calls
+    original, calls = _calls_on_speckles(monkeypatch, "_start",
+                                         **({} if n_par == 6 else {"blur": 0.6}))
     for values, mask, gx, gy, background, plateau, opts, n in calls:
         assert n == n_par
         fast = original(values, mask, gx, gy, background, plateau, opts, n)
