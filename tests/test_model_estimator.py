@@ -570,3 +570,22 @@ def test_the_compiled_start_is_the_array_start(monkeypatch, n_par):
         dark = original(np.zeros_like(values), mask, gx, gy, background + 1.0, plateau, opts, n)
         np.testing.assert_array_equal(dark[:, :3], np.column_stack(
             [np.zeros(len(values)), np.zeros(len(values)), np.full(len(values), 0.5)]))
+
+
+@pytest.mark.parametrize("units, share", [(1000.0, 1.0), (1000.0, 1 / 16), (0.0, 1.0),
+                                          (np.inf, 1 / 16), (999.0, 1.0)])
+def test_blobs_of_equal_cost_are_admitted_as_by_their_costs(units, share):
+    """The budget takes blobs of one cost (a batch's window shape) as it takes them from
+    their costs: the same count from the first, the same units left, the same spent flag;
+    none above the one-blob cap, without spending it."""
+    from core.detect.estimators.budget import FrameBudget
+
+    for count in (0, 1, 3, 12):
+        for cost in (0.0, 1.0, 62.5, 144.0, 400.0, 2000.0):
+            by_costs, equal = FrameBudget(units, blob_share=share), FrameBudget(units,
+                                                                               blob_share=share)
+            for _ in range(3):  # several batches in a row
+                took = by_costs.admit(np.full(count, cost))
+                assert equal.admit_equal(count, cost) == len(took)
+                np.testing.assert_array_equal(took, np.arange(len(took)))
+                assert (equal.left, equal.spent) == (by_costs.left, by_costs.spent)

@@ -53,6 +53,19 @@ class FrameBudget:
         self.left -= units
         return True
 
+    def admit_equal(self, count: int, cost: float) -> int:
+        """:meth:`admit` of ``count`` blobs that each cost ``cost``: how many, from the
+        first, the budget takes (none above the one-blob cap); spent."""
+        if not cost <= self.blob_cap or count == 0:
+            return 0
+        if cost <= 0 or self.left >= count * cost:  # (an unlimited budget among them)
+            within = count
+        else:
+            within = int(self.left // cost)
+        self.left -= within * cost
+        self.spent |= within < count
+        return within
+
     def admit(self, costs) -> np.ndarray:
         """Positions of the blobs costing ``costs`` ``(B,)`` that the budget takes, in
         order, up to the first that would overrun it (blobs above the one-blob cap are

@@ -217,10 +217,10 @@ def model_fit(ctx):
     for shape, idx in _batches(bucket, np.argsort(-signal, kind="stable"), budget, cells):
         # a first evaluation's cost is the window's and the start blur's: admitted before
         # any window is cut, so that blobs the budget turns away cost nothing more
-        take = budget.admit(_start_cells(len(idx), shape, opts, n_par))
-        if len(take) == 0:
+        take = budget.admit_equal(len(idx), _start_cells(shape, opts, n_par))
+        if take == 0:
             continue
-        idx = idx[take]
+        idx = idx[:take]
         values, mask, gx, gy = fit_windows(data, idx, shape, (x_lo, y_lo, x_hi, y_hi), owners)
         start = _start(values, mask, gx, gy, pix.background[idx], pix.plateau[idx], opts, n_par)
         fit = _Fit(values, mask, x_lo[idx], y_lo[idx], shape, start, idx, opts, top)
@@ -282,11 +282,11 @@ def _cells(theta, shape):
     return (h + 2 * half) * (w + 2 * half)
 
 
-def _start_cells(count, shape, opts, n_par):
-    """:func:`_cells` of ``count`` blobs' first evaluation in windows of ``shape``: at the
-    start blur (:func:`_start`'s), before any window is cut."""
-    blur = np.full((count, 6), opts["blur_start"])
-    return _cells(blur[:, :n_par], shape)
+def _start_cells(shape, opts, n_par) -> float:
+    """:func:`_cells` of a blob's first evaluation in a window of ``shape``: at the start
+    blur (:func:`_start`'s), before any window is cut; the same for every blob of a
+    batch."""
+    return float(_cells(np.full((1, n_par), opts["blur_start"]), shape)[0])
 
 
 def _batches(bucket, order, budget, cells):
