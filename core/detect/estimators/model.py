@@ -113,6 +113,8 @@ fitted
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ...errors import InputError
@@ -286,7 +288,11 @@ def _start_cells(shape, opts, n_par) -> float:
     """:func:`_cells` of a blob's first evaluation in a window of ``shape``: at the start
     blur (:func:`_start`'s), before any window is cut; the same for every blob of a
     batch."""
-    return float(_cells(np.full((1, n_par), opts["blur_start"]), shape)[0])
+    h, w = shape
+    if n_par < 6:
+        return float(h * w)
+    half = math.ceil(4.0 * max(opts["blur_start"], 0.0))
+    return (h + 2.0 * half) * (w + 2.0 * half)
 
 
 def _batches(bucket, order, budget, cells):
