@@ -10,6 +10,8 @@ confidence intervals (``tests/accuracy_stats.py``); the bound is averaged over t
 The blur and clipping tests use :func:`core.synth.disks.render_disks` (random positions).
 """
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from accuracy_stats import axis_rms_ci, match
@@ -453,7 +455,8 @@ def test_centre_variances_are_the_pseudo_inverse_diagonal():
 def test_signal_and_owners_are_those_of_the_array_code(monkeypatch):
     """The compiled signal and moments equal the array code's bit for bit, and the
     owners sorted as key and owner pairs equal those sorted by a permutation (a frame of
-    many small blobs, some pixels shared by two blobs' selections)."""
+    many small blobs; and pixels shared by two blobs' selections: the lower blob first,
+    as a stable sort keeps them)."""
     from core.detect.estimators import model as model_module
     from core.detect.kernels import model as compiled
 
@@ -464,12 +467,12 @@ def test_signal_and_owners_are_those_of_the_array_code(monkeypatch):
                         got.append((pix, n)) or original(pix, n))
     detect_markers(image, threshold=THRESHOLD, method="model", fit_budget=0)
     pix, n = got[0]
+    h, w = image.shape
     fast = model_module.signal_moments(pix, n)
     monkeypatch.setattr(compiled, "AVAILABLE", False)
     slow = model_module.signal_moments(pix, n)
     np.testing.assert_array_equal(fast[0], slow[0])
     np.testing.assert_array_equal(fast[1], slow[1])
-    h, w = image.shape
     pairs = model_module.pixel_owners(pix, h, w)
     wide = model_module.pixel_owners(pix, 1 << 16, 1 << 16)  # a frame of 2^32 pixels: int64 keys
     key = pix.y * np.int64(w) + pix.x
@@ -477,6 +480,20 @@ def test_signal_and_owners_are_those_of_the_array_code(monkeypatch):
     np.testing.assert_array_equal(pairs[0], key[order])
     np.testing.assert_array_equal(pairs[1], pix.blob[order])
     assert pairs[0].dtype == np.int32 and wide[0].dtype == np.int64
+    # pixels two blobs' selections share (blobs grouped in order, each in raster order):
+    # the lower blob first, as a stable sort keeps them
+    rng = np.random.default_rng(1)
+    blob = np.repeat(np.arange(300), 20)
+    cy, cx = rng.integers(0, 60, 300), rng.integers(0, 80, 300)
+    ys, xs = cy[blob] + rng.integers(0, 4, len(blob)), cx[blob] + rng.integers(0, 4, len(blob))
+    raster = np.lexsort((xs, ys, blob))
+    shared = SimpleNamespace(y=ys[raster], x=xs[raster], blob=blob)
+    key = shared.y * np.int64(100) + shared.x
+    assert len(np.unique(key)) < len(key)
+    order = np.argsort(key, kind="stable")
+    keys, owners = model_module.pixel_owners(shared, 70, 100)
+    np.testing.assert_array_equal(keys, key[order])
+    np.testing.assert_array_equal(owners, shared.blob[order])
 
 
 @pytest.mark.parametrize("read_noise", [None, 2.55])
