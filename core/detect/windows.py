@@ -76,18 +76,18 @@ class WindowStack:
     row neighbours up to ``± M`` and its column neighbours up to ``± M (S + M)`` never
     belong to another window, and the stack reshaped to ``(K (S + M), S + M)`` is an image
     in which windows never touch. ``corner`` is each window's first cell ``(x, y)`` in the
-    image and ``index`` (computed on first use) each cell's flat image index. The
-    masks, background and plateau are computed on first use.
+    image (:meth:`image_index` gives a cell's flat image index). The masks, background and
+    plateau are computed on first use.
     """
 
     def __init__(self, values, corner, comp, edge, width, threshold, level, mode, background,
-                 index=None, boxes=None):
+                 boxes=None):
         self.values, self.corner, self.comp = values, corner, comp
         self.edge = edge  # (K,) the component's box reaches the image edge
         self.width, self.threshold, self.level, self.mode = width, threshold, level, mode
         self.given_background = background
         self.box = np.arange(len(values))  # the box (of those cut) of each window
-        self._cache = {} if index is None else {"index": index}
+        self._cache = {}
         if boxes is not None:  # the comparator boxes, where the caller knows them
             boxes = np.array(boxes, dtype=np.int64)
             boxes.flags.writeable = False
@@ -100,13 +100,6 @@ class WindowStack:
         if name not in self._cache:
             self._cache[name] = make()
         return self._cache[name]
-
-    @property
-    def index(self) -> np.ndarray:
-        """``(K, S + M, S + M)`` flat image index of every cell (int32 or int64, see
-        :func:`window_index`)."""
-        return self._get("index", lambda: window_index(
-            self.corner, self.values.shape[1] - MARGIN, self.width))
 
     @property
     def low(self) -> np.ndarray:
@@ -188,7 +181,7 @@ class WindowStack:
         near = np.flatnonzero(self.edge)  # only components at the edge can reach it
         if len(near):
             k, cell = np.nonzero(self.comp[near].reshape(len(near), -1))
-            y, x = np.divmod(self.index[near].reshape(len(near), -1)[k, cell], w)
+            y, x = np.divmod(self.image_index(near[k] * self.values[0].size + cell), w)
             at = (y == 0) | (x == 0) | (y == h - 1) | (x == w - 1)
             out[near[k[at]]] = True
         return out
@@ -202,7 +195,7 @@ class WindowStack:
 
     def segments(self, shape) -> Segments:
         starts, length = self._runs(self.comp)
-        first = self.index.ravel()[starts].astype(np.int64)
+        first = self.image_index(starts)
         order = np.argsort(first, kind="stable")  # raster order over all windows
         y, x1 = np.divmod(first[order], self.width)
         length = length[order]
@@ -211,12 +204,22 @@ class WindowStack:
                         length.astype(np.int32), blob.astype(np.int32), len(self),
                         tuple(shape))
 
+    def image_index(self, cells) -> np.ndarray:
+        """The flat image index ``y W + x`` (int64) of the stack's flat cells ``cells``
+        (inside the windows' squares), from their windows' corners: no index of every
+        cell is made."""
+        side = self.values.shape[1]
+        window, cell = np.divmod(cells, side * side)
+        row, col = np.divmod(cell, side)
+        return (self.corner[window, 1].astype(np.int64) + row) * self.width + (
+            self.corner[window, 0] + col)
+
     def pixels(self) -> BlobPixels:
         n = len(self)
         flat = np.flatnonzero(self.selected)
         value = self.values.ravel()[flat].astype(np.float64)
         low = self.low.ravel()[flat]
-        x = self.index.ravel()[flat].astype(np.int64)  # the image index; x in place below
+        x = self.image_index(flat)  # the image index; x in place below
         blob = np.floor_divide(flat, self.values[0].size, out=flat)
         y = x // self.width
         x -= y * self.width
@@ -263,7 +266,7 @@ class _PixelFields:
         return self._flat // self._stack.values[0].size
 
     def _index(self) -> np.ndarray:
-        return self._stack.index.ravel()[self._flat].astype(np.int64)
+        return self._stack.image_index(self._flat)
 
     @property
     def y(self) -> np.ndarray:
@@ -401,9 +404,9 @@ def cut_windows(image, corner, size, edge, threshold, level, mode, background, j
         if n_lit < k:  # components above the selection level only: not markers
             key = np.where(lit, key, h * w)
         order = np.argsort(key, kind="stable")[:n_lit]
-        values, index, comp, edge = values[order], index[order], comp[order], edge[order]
+        values, comp, edge = values[order], comp[order], edge[order]
         corner = corner[order]
-    stack = WindowStack(values, corner, comp, edge, w, threshold, level, mode, background, index)
+    stack = WindowStack(values, corner, comp, edge, w, threshold, level, mode, background)
     stack.box = order
     # one component above the selection level per window (unless the boxes guarantee
     # it), and one comparator blob in it (unless the two are the same)
