@@ -15,7 +15,9 @@ from ... import jit
 
 __all__ = ["plan_cut"]
 
+
 def _overlap(grown, i, j):
+    """The boxes ``grown[i]`` and ``grown[j]`` (inclusive) share a pixel."""
     return (grown[j, 0] <= grown[i, 2] and grown[i, 0] <= grown[j, 2]
             and grown[j, 1] <= grown[i, 3] and grown[i, 1] <= grown[j, 3])
 
