@@ -152,9 +152,9 @@ def test_room_for_runs_grows_with_the_frame():
 
 @pytest.mark.skipif(not compiled_scan.AVAILABLE, reason="numba is not installed")
 @pytest.mark.parametrize("name", ["markers", "gradient", "speckles", "lamps"])
-def test_the_stacks_boxes_from_the_scan_are_its_masks_boxes(name):
-    """The one-pass window stack takes its comparator boxes from the scan; they are the
-    boxes of its comparator masks, window by window."""
+def test_the_stacks_boxes_and_areas_from_the_scan_are_its_masks(name):
+    """The one-pass window stack takes its comparator boxes and areas from the scan; they
+    are the boxes and pixel counts of its comparator masks, window by window."""
     from core.detect.components import window_cut
     from core.detect.windows import mask_boxes
     from core.synth.adversarial import frames
@@ -167,3 +167,6 @@ def test_the_stacks_boxes_from_the_scan_are_its_masks_boxes(name):
     assert cut is not None and cut.stack is not None and len(cut.stack) > 0
     np.testing.assert_array_equal(cut.stack.boxes(),
                                   mask_boxes(cut.stack.comp, cut.stack.corner))
+    k = len(cut.stack)
+    np.testing.assert_array_equal(cut.stack.areas(),
+                                  np.count_nonzero(cut.stack.comp.reshape(k, -1), axis=1))

@@ -143,7 +143,8 @@ def _scanned(image, found, threshold, level, mode, background, max_area,
         values = scan.cut_grown(image, corner[alone], grown[alone], size, MARGIN)
         stack = WindowStack(values, corner[alone], above_level(values, float(threshold)),
                             edge[alone], w, float(threshold), level, mode, background,
-                            boxes=found.blob_boxes[one[alone]])
+                            boxes=found.blob_boxes[one[alone]],
+                            areas=found.blob_areas[one[alone]])
     return WindowCut(stack, found.blob_boxes[rest], found.blob_first[rest],
                      int(np.count_nonzero(big)), ~contained[found.blob_component[rest]])
 

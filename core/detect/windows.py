@@ -81,7 +81,7 @@ class WindowStack:
     """
 
     def __init__(self, values, corner, comp, edge, width, threshold, level, mode, background,
-                 boxes=None):
+                 boxes=None, areas=None):
         self.values, self.corner, self.comp = values, corner, comp
         self.edge = edge  # (K,) the component's box reaches the image edge
         self.width, self.threshold, self.level, self.mode = width, threshold, level, mode
@@ -92,6 +92,10 @@ class WindowStack:
             boxes = np.array(boxes, dtype=np.int64)
             boxes.flags.writeable = False
             self._cache["boxes"] = boxes
+        if areas is not None:  # and their pixel counts
+            areas = np.array(areas, dtype=np.int64)
+            areas.flags.writeable = False
+            self._cache["areas"] = areas
 
     def __len__(self) -> int:
         return len(self.values)
@@ -163,7 +167,10 @@ class WindowStack:
                            self.comp, self.origin, self.background, self.plateau)
 
     def areas(self) -> np.ndarray:
-        return self.comp.reshape(len(self), -1).view(np.uint8).sum(axis=1, dtype=np.int64)
+        """``(K,)`` int64 comparator pixels of each window: the scan's, where it gave them;
+        else counted (numpy casts the whole stack to sum it, 8 bytes a cell)."""
+        return self._get("areas", lambda: self.comp.reshape(len(self), -1).view(
+            np.uint8).sum(axis=1, dtype=np.int64))
 
     def boxes(self) -> np.ndarray:
         """``(K, 4)`` int64 image box ``[x_min, y_min, x_max, y_max]`` (inclusive) of each
