@@ -129,7 +129,8 @@ def _plan(boxes, blobs, blob_boxes, blob_component, big, h, w, reach, max_window
         if not meeting[c] and one[c] >= 0:
             alone[n_alone] = c
             n_alone += 1
-    # core.detect.components._window_budget: at most about n_pixels / 8 window cells
+    # the window budget: at most about n_pixels / 8 window cells (thousands of speckles
+    # beside a few large markers: the side shrinks, the larger components go to crops)
     cells = max(n_pixels // 8, 1 << 12)
     if n_alone == 0 or n_alone * (size + margin) ** 2 <= cells:
         return n_alone, size
